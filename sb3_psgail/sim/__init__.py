@@ -1,0 +1,1 @@
+"""Pure-numpy highway simulator: roadway geometry, dynamics, replay, features and metrics (no torch, no SB3)."""
