@@ -1,0 +1,403 @@
+"""The scene simulator: logged vehicles replay the recording, controlled ones follow the accel/turn-rate model.
+
+Many scene instances (a recording, a start frame and a set of controlled vehicles each) are simulated side by side in
+flat arrays, so one step of every instance is one vectorised update. The :class:`Simulator` is stateless with respect
+to episodes: :meth:`Simulator.reset` and :meth:`Simulator.step` take and return frozen :class:`SimState` values; only
+the VecEnv keeps the current one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from sb3_psgail.sim import dynamics
+from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
+from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, compute_features
+from sb3_psgail.sim.operations import wrap_angle
+from sb3_psgail.sim.roadway import Frenet, RoadwayBatch
+
+if TYPE_CHECKING:  # the simulator reads Scenes but must not import the data package at run time
+    from sb3_psgail.data.scene import Scene
+
+
+class InstanceSpec(NamedTuple):
+    """One scene instance to simulate."""
+
+    scene: int
+    """Index of the recording in :attr:`Simulator.scenes`."""
+    start: int
+    """Frame (column index) at which control starts; the state there is the logged one."""
+    controlled: np.ndarray
+    """(num_controlled,) vehicle indices of the scene, in slot order; each must be present over the whole window."""
+    horizon: int
+    """Number of steps until the instance ends."""
+
+
+@dataclass(frozen=True)
+class SimState:
+    """All instances at one instant. Per-vehicle fields are (num_vehicles,) over the flat vehicles of all instances,
+    ordered by instance; per-instance fields are (num_instances,)."""
+
+    specs: tuple[InstanceSpec, ...]
+    t: np.ndarray
+    """(num_instances,) steps taken since each instance's start."""
+    inst: np.ndarray
+    """Instance of each vehicle."""
+    vid: np.ndarray
+    """Vehicle index within its scene."""
+    log_row: np.ndarray
+    """Offset of the vehicle's row in the simulator's flat log bank."""
+    road: np.ndarray
+    """Roadway index (into :attr:`Simulator.roads`)."""
+    length: np.ndarray
+    width: np.ndarray
+    is_controlled: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    heading: np.ndarray
+    speed: np.ndarray
+    present: np.ndarray
+    phi: np.ndarray
+    """Heading relative to the lane (0 where absent). Units: rad"""
+    prev_speed: np.ndarray
+    """(num_vehicles, 2) values one and two steps before (and so on for heading, phi)."""
+    prev_heading: np.ndarray
+    prev_phi: np.ndarray
+    prev_valid: np.ndarray
+    frenet: Frenet
+    controlled: np.ndarray
+    """(num_controlled,) flat indices of the controlled vehicles, instance-major, in slot order."""
+
+    @property
+    def num_vehicles(self) -> int:
+        return len(self.inst)
+
+    @property
+    def num_instances(self) -> int:
+        return len(self.specs)
+
+    @property
+    def frame(self) -> np.ndarray:
+        """(num_vehicles,) current frame (column index into the scene) of each vehicle's instance."""
+        starts = np.array([s.start for s in self.specs], dtype=np.int64)
+        return (starts + self.t)[self.inst]
+
+    @property
+    def done(self) -> np.ndarray:
+        """(num_instances,) True where the instance reached its horizon."""
+        return self.t >= np.array([s.horizon for s in self.specs], dtype=np.int64)
+
+
+class StepResult(NamedTuple):
+    """What one step gives the controlled vehicles, in slot order; all fields (num_controlled,) unless noted."""
+
+    observation: np.ndarray
+    """(num_controlled, 66) features."""
+    is_colliding: np.ndarray
+    is_offroad: np.ndarray
+    hard_brake: np.ndarray
+    accel: np.ndarray
+    """Applied acceleration. Units: m/s²"""
+
+
+class Simulator:
+    """Replays recordings and propagates controlled vehicles, for many scene instances at once.
+
+    :param scenes: the recordings (read-only; their log Frenet frames are computed once here)
+    :param dynamics_config: action bounds and integration
+    :param observation_config: feature settings
+    :param metrics_config: thresholds of offroad and hard-brake
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        dynamics_config: DynamicsConfig | None = None,
+        observation_config: ObservationConfig | None = None,
+        metrics_config: MetricsConfig | None = None,
+    ) -> None:
+        if len(scenes) == 0:
+            raise ValueError("Simulator needs at least one scene")
+        self.scenes = tuple(scenes)
+        dts = {round(float(s.dt), 9) for s in self.scenes}
+        if len(dts) != 1:
+            raise ValueError(f"all scenes must share one dt, got {sorted(dts)} s")
+        dt = dts.pop()
+        self.dynamics_config = dynamics_config or DynamicsConfig(dt=dt)
+        if abs(self.dynamics_config.dt - dt) > 1e-9:
+            raise ValueError(f"dynamics dt {self.dynamics_config.dt} s differs from the scenes' dt {dt} s")
+        self.observation_config = observation_config or ObservationConfig()
+        self.metrics_config = metrics_config or MetricsConfig()
+        # one packed roadway per distinct Roadway object
+        road_index: dict[int, int] = {}
+        roads = []
+        self.scene_road = np.zeros(len(self.scenes), dtype=np.int64)
+        for i, scene in enumerate(self.scenes):
+            key = id(scene.roadway)
+            if key not in road_index:
+                road_index[key] = len(roads)
+                roads.append(scene.roadway)
+            self.scene_road[i] = road_index[key]
+        self.roads = RoadwayBatch(roads)
+        self._build_log_bank()
+
+    @property
+    def dt(self) -> float:
+        return self.dynamics_config.dt
+
+    def _build_log_bank(self) -> None:
+        """Flatten every scene's arrays into one bank, with the log's Frenet frames precomputed.
+
+        Row ``r`` of vehicle ``v`` of scene ``s`` starts at ``self.row_offset[s] + v * num_frames``; frame ``f`` is at
+        ``row + f``. One gather then serves logged vehicles of all instances, whatever their recording.
+        """
+        sizes = [s.num_vehicles * s.num_frames for s in self.scenes]
+        self.scene_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        cat = np.concatenate
+        self.bank_present = cat([s.present.ravel() for s in self.scenes])
+        self.bank_x = cat([s.x.ravel() for s in self.scenes])
+        self.bank_y = cat([s.y.ravel() for s in self.scenes])
+        self.bank_heading = cat([s.heading.ravel() for s in self.scenes])
+        self.bank_speed = cat([s.speed.ravel() for s in self.scenes])
+        road = cat([np.full(n, self.scene_road[i]) for i, n in enumerate(sizes)])
+        ok = self.bank_present
+        fr = self.roads.project(road[ok], self.bank_x[ok], self.bank_y[ok])
+        full = []
+        for field in fr:
+            a = np.zeros(len(ok), dtype=field.dtype)
+            a[ok] = field
+            full.append(a)
+        self.bank_frenet = Frenet(*full)
+        phi = np.zeros(len(ok))
+        phi[ok] = wrap_angle(self.bank_heading[ok] - fr.lane_heading)
+        self.bank_phi = phi
+
+    # --------------------------------------------------------------------------------------------------------------
+    def window_candidates(self, scene: int, start: int, horizon: int, prime_steps: int) -> np.ndarray:
+        """Vehicles present over the whole window [start - prime_steps, start + horizon] of a scene.
+
+        :return: (num_candidates,) vehicle indices
+        """
+        s = self.scenes[scene]
+        lo, hi = start - prime_steps, start + horizon
+        if lo < 0 or hi >= s.num_frames:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(s.present[:, lo : hi + 1].all(axis=1))
+
+    def reset(self, specs: Sequence[InstanceSpec]) -> tuple[SimState, StepResult]:
+        """Start instances at their logged state.
+
+        :param specs: the instances, in the order their controlled vehicles take the slots
+        :return: the state and the controlled vehicles' observations
+        """
+        state = self._assemble(tuple(specs), None, [True] * len(specs))
+        return state, self._observe(state, np.zeros(len(state.controlled)))
+
+    def reset_instances(self, state: SimState, which: Sequence[int], specs: Sequence[InstanceSpec]) -> SimState:
+        """Replace some instances by new ones, keeping the others as they are.
+
+        :param state: the current state
+        :param which: instance indices to replace
+        :param specs: their new specs, same length as ``which``
+        :return: the new state (observe it with :meth:`observe`)
+        """
+        new_specs = list(state.specs)
+        fresh = [False] * len(new_specs)
+        for k, spec in zip(which, specs, strict=True):
+            new_specs[k] = spec
+            fresh[k] = True
+        return self._assemble(tuple(new_specs), state, fresh)
+
+    def _assemble(self, specs: tuple[InstanceSpec, ...], old: SimState | None, fresh: list[bool]) -> SimState:
+        """Flat state of all instances: fresh ones built from the log, the others copied from ``old``."""
+        parts: list[dict[str, np.ndarray]] = []
+        t = np.zeros(len(specs), dtype=np.int64)
+        for k, spec in enumerate(specs):  # once per instance at reset, not on the step path
+            if fresh[k]:
+                parts.append(self._instance_block(k, spec))
+            else:
+                assert old is not None
+                rows = np.flatnonzero(old.inst == k)
+                block = {name: getattr(old, name)[rows] for name in _VEHICLE_FIELDS}
+                block["frenet"] = np.stack([np.asarray(f[rows], dtype=np.float64) for f in old.frenet], axis=1)
+                parts.append(block)
+                t[k] = old.t[k]
+        cat = {name: np.concatenate([p[name] for p in parts]) for name in (*_VEHICLE_FIELDS, "frenet")}
+        fr = cat.pop("frenet")
+        frenet = Frenet(fr[:, 0].astype(np.int64), *(fr[:, i] for i in range(1, 8)))
+        controlled = np.concatenate(
+            [
+                np.flatnonzero(cat["inst"] == k)[_order_of(cat["vid"][cat["inst"] == k], spec.controlled)]
+                for k, spec in enumerate(specs)
+            ]
+        ).astype(np.int64)
+        return SimState(specs=specs, t=t, frenet=frenet, controlled=controlled, **cat)
+
+    def _instance_block(self, k: int, spec: InstanceSpec) -> dict[str, np.ndarray]:
+        """Rows of one fresh instance: every vehicle present at some frame of its window, at the start frame."""
+        scene = self.scenes[spec.scene]
+        end = spec.start + spec.horizon
+        if spec.start < 2 or end >= scene.num_frames:
+            raise ValueError(
+                f"instance of scene {scene.scene_id!r}: start {spec.start} and horizon {spec.horizon} need frames "
+                f"[{spec.start - 2}, {end}] but the scene has 0..{scene.num_frames - 1}"
+            )
+        controlled = np.asarray(spec.controlled, dtype=np.int64)
+        if not scene.present[controlled, spec.start - 2 : end + 1].all():
+            raise ValueError(
+                f"scene {scene.scene_id!r}: controlled vehicles must be present over frames {spec.start - 2}..{end}"
+            )
+        vid = np.flatnonzero(scene.present[:, spec.start : end + 1].any(axis=1))
+        n = len(vid)
+        row = self.scene_offset[spec.scene] + vid * scene.num_frames
+        f = spec.start
+        is_ctrl = np.isin(vid, controlled)
+        block = {
+            "inst": np.full(n, k, dtype=np.int64),
+            "vid": vid.astype(np.int64),
+            "log_row": row.astype(np.int64),
+            "road": np.full(n, self.scene_road[spec.scene], dtype=np.int64),
+            "length": scene.length[vid].astype(np.float64),
+            "width": scene.width[vid].astype(np.float64),
+            "is_controlled": is_ctrl,
+            "present": self.bank_present[row + f],
+            "x": self.bank_x[row + f],
+            "y": self.bank_y[row + f],
+            "heading": self.bank_heading[row + f],
+            "speed": self.bank_speed[row + f],
+            "phi": self.bank_phi[row + f],
+            "prev_speed": np.stack([self.bank_speed[row + f - 1], self.bank_speed[row + f - 2]], axis=1),
+            "prev_heading": np.stack([self.bank_heading[row + f - 1], self.bank_heading[row + f - 2]], axis=1),
+            "prev_phi": np.stack([self.bank_phi[row + f - 1], self.bank_phi[row + f - 2]], axis=1),
+            "prev_valid": np.stack([self.bank_present[row + f - 1], self.bank_present[row + f - 2]], axis=1),
+            "frenet": np.stack([np.asarray(a[row + f], dtype=np.float64) for a in self.bank_frenet], axis=1),
+        }
+        return block
+
+    # --------------------------------------------------------------------------------------------------------------
+    def step(self, state: SimState, accel: np.ndarray, turn_rate: np.ndarray) -> tuple[SimState, StepResult]:
+        """Advance every instance by one frame.
+
+        :param state: the current state
+        :param accel: (num_controlled,) accelerations in slot order, clipped to the bounds here. Units: m/s²
+        :param turn_rate: (num_controlled,) turn rates in slot order, clipped to the bounds here. Units: rad/s
+        :return: the new state and the controlled vehicles' observations and metrics
+        """
+        cfg = self.dynamics_config
+        accel, turn_rate = dynamics.clip_action(np.asarray(accel, np.float64), np.asarray(turn_rate, np.float64), cfg)
+        t = state.t + 1
+        starts = np.array([s.start for s in state.specs], dtype=np.int64)
+        idx = state.log_row + (starts + t)[state.inst]
+        # logged vehicles replay the recording
+        present = self.bank_present[idx]
+        x = self.bank_x[idx]
+        y = self.bank_y[idx]
+        heading = self.bank_heading[idx]
+        speed = self.bank_speed[idx]
+        phi = self.bank_phi[idx].copy()
+        frenet = [np.array(a[idx]) for a in self.bank_frenet]
+        # controlled vehicles follow the dynamics and are projected onto the roadway
+        c = state.controlled
+        cx, cy, ch, cv = dynamics.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
+        x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
+        cf = self.roads.project(state.road[c], cx, cy)
+        for arr, val in zip(frenet, cf, strict=True):
+            arr[c] = val
+        phi[c] = wrap_angle(ch - cf.lane_heading)
+        new = replace(
+            state,
+            t=t,
+            x=x,
+            y=y,
+            heading=heading,
+            speed=speed,
+            present=present,
+            phi=phi,
+            prev_speed=np.stack([state.speed, state.prev_speed[:, 0]], axis=1),
+            prev_heading=np.stack([state.heading, state.prev_heading[:, 0]], axis=1),
+            prev_phi=np.stack([state.phi, state.prev_phi[:, 0]], axis=1),
+            prev_valid=np.stack([state.present, state.prev_valid[:, 0]], axis=1),
+            frenet=Frenet(*frenet),
+        )
+        return new, self._observe(new, accel)
+
+    def observe(self, state: SimState) -> StepResult:
+        """Observations and metrics of the controlled vehicles at the current state (applied accel read as 0)."""
+        return self._observe(state, np.zeros(len(state.controlled)))
+
+    def _observe(self, state: SimState, accel: np.ndarray) -> StepResult:
+        snap = VehicleSnapshot(
+            x=state.x,
+            y=state.y,
+            heading=state.heading,
+            speed=state.speed,
+            length=state.length,
+            width=state.width,
+            present=state.present,
+            group=state.inst,
+            prev_speed=state.prev_speed,
+            prev_heading=state.prev_heading,
+            prev_phi=state.prev_phi,
+            prev_valid=state.prev_valid,
+        )
+        obs = compute_features(snap, state.frenet, state.controlled, self.dt, self.observation_config)
+        margin = self.metrics_config.offroad_margin
+        f = FEATURE_INDEX
+        offroad = (obs[:, f["distance_road_edge_left"]] < -margin) | (obs[:, f["distance_road_edge_right"]] < -margin)
+        return StepResult(
+            observation=obs,
+            is_colliding=obs[:, f["is_colliding"]] > 0.5,
+            is_offroad=offroad,
+            hard_brake=accel <= self.metrics_config.hard_brake_accel,
+            accel=accel,
+        )
+
+    def logged(self, state: SimState, vehicles: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The recording's values for flat vehicles at the current frame (default: the controlled ones).
+
+        :return: dict of (len(vehicles),) arrays: x, y, heading, speed, present, lane_offset (Frenet t)
+        """
+        v = state.controlled if vehicles is None else np.asarray(vehicles)
+        idx = state.log_row[v] + state.frame[v]
+        return {
+            "x": self.bank_x[idx],
+            "y": self.bank_y[idx],
+            "heading": self.bank_heading[idx],
+            "speed": self.bank_speed[idx],
+            "present": self.bank_present[idx],
+            "lane_offset": self.bank_frenet.t[idx],
+        }
+
+
+_VEHICLE_FIELDS = (
+    "inst",
+    "vid",
+    "log_row",
+    "road",
+    "length",
+    "width",
+    "is_controlled",
+    "present",
+    "x",
+    "y",
+    "heading",
+    "speed",
+    "phi",
+    "prev_speed",
+    "prev_heading",
+    "prev_phi",
+    "prev_valid",
+)
+
+
+def _order_of(vids: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """Positions in ``vids`` of each id of ``wanted``, in ``wanted`` order (every id must be there)."""
+    sorter = np.argsort(vids)
+    pos = sorter[np.searchsorted(vids, wanted, sorter=sorter)]
+    if not np.array_equal(vids[pos], wanted):
+        raise ValueError("controlled vehicles are not among the instance's vehicles")
+    return pos
