@@ -15,7 +15,7 @@ def forward(
     speed: np.ndarray,
     accel: np.ndarray,
     turn_rate: np.ndarray,
-    config: DynamicsConfig = DynamicsConfig(),
+    config: DynamicsConfig | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Propagate vehicles one period with constant acceleration and turn rate, in Euler sub-steps.
 
@@ -32,6 +32,7 @@ def forward(
     :param config: period and number of sub-steps
     :return: ``(x, y, heading, speed)`` after one period, heading wrapped to [-π, π)
     """
+    config = config or DynamicsConfig()
     delta = config.dt / config.n_substeps
     for _ in range(config.n_substeps):
         x = x + speed * np.cos(heading) * delta

@@ -162,7 +162,7 @@ def compute_features(
     frenet: Frenet,
     ego: np.ndarray,
     dt: float,
-    config: ObservationConfig = ObservationConfig(),
+    config: ObservationConfig | None = None,
 ) -> np.ndarray:
     """The 66 features of REFERENCE §2 for the ego vehicles, against all present vehicles of their groups.
 
@@ -173,6 +173,7 @@ def compute_features(
     :param config: observation settings
     :return: (num_egos, 66) float64 features in :data:`FEATURE_NAMES` order
     """
+    config = config or ObservationConfig()
     ego = np.asarray(ego, dtype=np.int64)
     num_egos = len(ego)
     out = np.empty((num_egos, NUM_FEATURES))

@@ -18,7 +18,7 @@ from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, compute_features
 from sb3_psgail.sim.operations import wrap_angle
-from sb3_psgail.sim.roadway import Frenet, RoadwayBatch
+from sb3_psgail.sim.roadway import Frenet, Roadway, RoadwayBatch
 
 if TYPE_CHECKING:  # the simulator reads Scenes but must not import the data package at run time
     from sb3_psgail.data.scene import Scene
@@ -134,7 +134,7 @@ class Simulator:
         self.metrics_config = metrics_config or MetricsConfig()
         # one packed roadway per distinct Roadway object
         road_index: dict[int, int] = {}
-        roads = []
+        roads: list[Roadway] = []
         self.scene_road = np.zeros(len(self.scenes), dtype=np.int64)
         for i, scene in enumerate(self.scenes):
             key = id(scene.roadway)
