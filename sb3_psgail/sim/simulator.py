@@ -143,6 +143,10 @@ class Simulator:
                 roads.append(scene.roadway)
             self.scene_road[i] = road_index[key]
         self.roads = RoadwayBatch(roads)
+        #: index of each scene's first vehicle when all scenes' vehicles are numbered in one sequence
+        self.scene_offset_vehicles = np.concatenate([[0], np.cumsum([s.num_vehicles for s in self.scenes])[:-1]]).astype(
+            np.int64
+        )
         self._build_log_bank()
 
     @property

@@ -1,0 +1,371 @@
+"""DrivingVecEnv: an SB3 VecEnv in which every controlled vehicle is one env slot.
+
+A single SB3 policy acting on all slots is parameter sharing, with no change to SB3. The slots are filled by packing
+scene instances side by side: 100 slots can be 100 single-agent scenes (GAIL), 10 scenes of 10 agents (early in the
+PS-GAIL curriculum) or 1 scene of 100 agents. This is the only stateful layer: it holds the current
+:class:`~sb3_psgail.sim.simulator.SimState` and asks the stateless simulator for the next one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from sb3_psgail.data.scene import Scene
+from sb3_psgail.sim import dynamics
+from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
+from sb3_psgail.sim.features import NUM_FEATURES
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState, StepResult
+from sb3_psgail.sim.visualization import render_state
+
+AgentsPerScene = int | Literal["all"]
+
+
+class DrivingVecEnv(VecEnv):
+    """Vectorised highway scenes with one env slot per controlled vehicle.
+
+    Each episode of a scene instance starts at a sampled frame of a sampled recording; the controlled vehicles are
+    sampled without replacement among those present over the whole window (``prime_steps`` frames before the start to
+    ``horizon`` frames after it) and start from their logged state; every other vehicle replays the log. All slots of an
+    instance end together at the horizon (a truncation: ``TimeLimit.truncated`` is set and the value is bootstrapped),
+    or earlier when ``terminate_on_collision`` / ``terminate_on_offroad`` end it (a termination). Done instances are
+    reset automatically and ``infos[i]["terminal_observation"]`` holds the last observation, as in SB3.
+
+    Slot layout: instances are packed in order, each taking a contiguous run of slots. When every instance ends at the
+    same step (the default, fixed-horizon case) all of them are re-packed, and a new ``agents_per_scene`` takes effect
+    then; an instance that ends alone (early termination) is replaced by one controlling the same number of slots, so
+    the other instances' slots, and the recurrent states tied to them, stay where they are.
+
+    The environment reward is the negative sum of ``reward_weights`` times (collision, offroad, hard brake)
+    indicators; GAIL replaces it with the critic's reward (see ``VecCriticReward``), and reward augmentation adds it back.
+
+    :param scenes: the recordings to sample from
+    :param n_slots: number of env slots (controlled vehicles in total), fixed for the life of the env
+    :param agents_per_scene: vehicles controlled per instance, or ``"all"`` for all candidates of the window
+    :param horizon: steps per episode (200 = 20 s in the paper)
+    :param prime_steps: logged frames a controlled vehicle must have before the start (at least 2, for the temporal
+        features)
+    :param seed: seed of the sampling of recordings, start frames and vehicles
+    :param terminate_on_collision: end an instance's episode when one of its controlled vehicles collides
+    :param terminate_on_offroad: end it when one goes offroad
+    :param reward_weights: weights of the (collision, offroad, hard brake) penalties of the environment reward
+    :param dynamics_config: action bounds and integration (its dt must match the scenes')
+    :param observation_config: feature settings
+    :param metrics_config: offroad and hard-brake thresholds
+    :param render_mode: ``"rgb_array"`` (default) for :meth:`render`
+    :param simulator: an existing simulator over ``scenes`` to share (its log projections are reused)
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        n_slots: int = 100,
+        agents_per_scene: AgentsPerScene = 1,
+        horizon: int = 200,
+        prime_steps: int = 5,
+        seed: int | None = None,
+        terminate_on_collision: bool = False,
+        terminate_on_offroad: bool = False,
+        reward_weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
+        dynamics_config: DynamicsConfig | None = None,
+        observation_config: ObservationConfig | None = None,
+        metrics_config: MetricsConfig | None = None,
+        render_mode: str | None = "rgb_array",
+        simulator: Simulator | None = None,
+    ) -> None:
+        if not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
+            raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
+        if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
+        if not isinstance(prime_steps, (int, np.integer)) or prime_steps < 2:
+            raise ValueError(
+                f"prime_steps must be an integer >= 2 (the temporal features need two frames), got {prime_steps!r}"
+            )
+        if len(scenes) == 0:
+            raise ValueError("DrivingVecEnv needs at least one scene")
+        self.scenes = tuple(scenes)
+        self.sim = (
+            simulator if simulator is not None else Simulator(self.scenes, dynamics_config, observation_config, metrics_config)
+        )
+        self.horizon = int(horizon)
+        self.prime_steps = int(prime_steps)
+        self.terminate_on_collision = terminate_on_collision
+        self.terminate_on_offroad = terminate_on_offroad
+        self.reward_weights = tuple(float(w) for w in reward_weights)
+        if len(self.reward_weights) != 3:
+            raise ValueError(f"reward_weights must be (collision, offroad, hard_brake), got {reward_weights!r}")
+        self.render_mode = render_mode
+        self._candidate_counts = self._count_candidates()
+        self.agents_per_scene: AgentsPerScene = self._check_agents(agents_per_scene)
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(NUM_FEATURES,), dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        super().__init__(int(n_slots), observation_space, action_space)
+        self._rng = np.random.default_rng(seed)
+        self._seed = seed
+        self._vehicle_ids = np.concatenate([s.vehicle_ids for s in self.scenes]).astype(np.int64)
+        self._state: SimState | None = None
+        self._last: StepResult | None = None
+        self._actions: np.ndarray | None = None
+        self._slot_instance = np.zeros(self.num_envs, dtype=np.int64)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    # sampling of instances
+    def _count_candidates(self) -> list[np.ndarray]:
+        """For every scene, the number of vehicles present over the window of each start frame (0 if it does not fit)."""
+        counts = []
+        for scene in self.scenes:  # once per recording, at construction
+            first, last = scene.present_span()
+            starts = np.arange(scene.num_frames)
+            ok = (first[:, None] <= starts[None, :] - self.prime_steps) & (last[:, None] >= starts[None, :] + self.horizon)
+            counts.append(ok.sum(axis=0))
+        return counts
+
+    @property
+    def max_agents_per_scene(self) -> int:
+        """Most vehicles any recording has present over a whole window."""
+        return int(max(int(c.max()) for c in self._candidate_counts))
+
+    def _check_agents(self, k: AgentsPerScene) -> AgentsPerScene:
+        """Validate ``agents_per_scene`` against what the recordings can serve."""
+        most = self.max_agents_per_scene
+        if most == 0:
+            held = ", ".join(f"{s.source or s.scene_id} ({s.num_frames} frames)" for s in self.scenes)
+            raise ValueError(
+                f"no recording has a vehicle present for a whole window of {self.prime_steps} + {self.horizon} + 1 frames; "
+                f"the recordings hold: {held}. Use a shorter horizon or prime_steps."
+            )
+        if k == "all":
+            return k
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"agents_per_scene must be an integer >= 1 or 'all', got {k!r}")
+        if k > most:
+            per_scene = ", ".join(
+                f"{s.scene_id}: {int(c.max())}" for s, c in zip(self.scenes, self._candidate_counts, strict=True)
+            )
+            raise ValueError(
+                f"agents_per_scene={k} but no recording has more than {most} vehicles present over a window of "
+                f"{self.prime_steps} + {self.horizon} frames (most per recording: {per_scene})"
+            )
+        return int(k)
+
+    def set_agents_per_scene(self, k: AgentsPerScene) -> None:
+        """Change how many vehicles each instance controls; takes effect at the next re-pack of the instances.
+
+        :param k: vehicles per instance, or ``"all"``
+        """
+        self.agents_per_scene = self._check_agents(k)
+
+    def _sample_spec(self, want: int | None) -> InstanceSpec:
+        """A random instance controlling ``want`` vehicles (None: all candidates of the window)."""
+        need = 1 if want is None else want
+        windows = [np.flatnonzero(c >= need) for c in self._candidate_counts]
+        sizes = np.array([len(w) for w in windows])
+        if sizes.sum() == 0:
+            raise ValueError(f"no window of any recording has {need} vehicles present throughout")
+        # uniform over all (recording, start frame) windows that can serve the request
+        pick = int(self._rng.integers(sizes.sum()))
+        scene = int(np.searchsorted(np.cumsum(sizes), pick, side="right"))
+        start = int(windows[scene][pick - (np.cumsum(sizes)[scene] - sizes[scene])])
+        cand = self.sim.window_candidates(scene, start, self.horizon, self.prime_steps)
+        n = len(cand) if want is None else want
+        chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
+        return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=self.horizon)
+
+    def _pack(self) -> list[InstanceSpec]:
+        """Instances filling all slots: each controls ``agents_per_scene`` (or all its candidates), the last fewer."""
+        specs: list[InstanceSpec] = []
+        remaining = self.num_envs
+        while remaining > 0:
+            if self.agents_per_scene == "all":
+                spec = self._sample_spec(None)
+                if len(spec.controlled) > remaining:
+                    keep = np.sort(self._rng.choice(spec.controlled, size=remaining, replace=False))
+                    spec = spec._replace(controlled=keep)
+            else:
+                spec = self._sample_spec(min(int(self.agents_per_scene), remaining))
+            specs.append(spec)
+            remaining -= len(spec.controlled)
+        return specs
+
+    def _update_slots(self) -> None:
+        assert self._state is not None
+        self._slot_instance = self._state.inst[self._state.controlled]
+
+    # ------------------------------------------------------------------------------------------------------------------
+    # VecEnv API
+    def reset(self) -> VecEnvObs:
+        """Re-pack all instances from fresh samples and return the first observations, (n_slots, 66) float32."""
+        if self._seed is not None and self._state is None:
+            self._rng = np.random.default_rng(self._seed)
+        self._state, self._last = self.sim.reset(self._pack())
+        self._update_slots()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._last.observation.astype(np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._state is None:
+            raise RuntimeError("call reset() before step()")
+        actions = self._actions
+        if actions is None or actions.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {None if actions is None else actions.shape}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions contain NaN or inf")
+        accel, turn = dynamics.denormalize_action(actions, self.sim.dynamics_config)
+        self._state, res = self.sim.step(self._state, accel, turn)
+        self._last = res
+        obs = res.observation.astype(np.float32)
+        wc, wo, wh = self.reward_weights
+        rewards = -(wc * res.is_colliding + wo * res.is_offroad + wh * res.hard_brake).astype(np.float32)
+        infos = self._infos(res)
+        truncated = self._state.done
+        terminated = np.zeros(self._state.num_instances, dtype=bool)
+        if self.terminate_on_collision:
+            terminated |= np.bincount(self._slot_instance, res.is_colliding, minlength=len(terminated)) > 0
+        if self.terminate_on_offroad:
+            terminated |= np.bincount(self._slot_instance, res.is_offroad, minlength=len(terminated)) > 0
+        ended = truncated | terminated
+        dones = ended[self._slot_instance]
+        if dones.any():
+            for i in np.flatnonzero(dones):
+                infos[i]["terminal_observation"] = obs[i]
+                infos[i]["TimeLimit.truncated"] = bool(
+                    truncated[self._slot_instance[i]] and not terminated[self._slot_instance[i]]
+                )
+            obs = self._reset_ended(np.flatnonzero(ended))
+        return obs, rewards, dones, infos
+
+    def _reset_ended(self, ended: np.ndarray) -> np.ndarray:
+        """Reset ended instances (re-pack all when all ended) and return the observations of every slot."""
+        assert self._state is not None
+        if len(ended) == self._state.num_instances:
+            self._state, self._last = self.sim.reset(self._pack())
+        else:
+            counts = [len(self._state.specs[k].controlled) for k in ended]
+            specs = [self._sample_spec(c) for c in counts]
+            self._state = self.sim.reset_instances(self._state, ended.tolist(), specs)
+            self._last = self.sim.observe(self._state)
+        self._update_slots()
+        return self._last.observation.astype(np.float32)
+
+    def _infos(self, res: StepResult) -> list[dict[str, Any]]:
+        """Per-slot infos: identity, metrics, and simulated against logged position, lane offset and speed."""
+        st = self._state
+        assert st is not None
+        c = st.controlled
+        logged = self.sim.logged(st)
+        inst = self._slot_instance
+        n_ctrl = np.bincount(inst, minlength=st.num_instances)
+        scene_of = np.array([s.scene for s in st.specs])
+        vids = self._vehicle_ids[self.sim.scene_offset_vehicles[scene_of[inst]] + st.vid[c]]
+        scene_ids = [self.scenes[k].scene_id for k in scene_of]
+        # SB3 wants a list of dicts: convert whole columns with tolist() once, then zip
+        cols = zip(
+            vids.tolist(),
+            inst.tolist(),
+            n_ctrl[inst].tolist(),
+            st.t[inst].tolist(),
+            res.is_colliding.tolist(),
+            res.is_offroad.tolist(),
+            res.hard_brake.tolist(),
+            st.x[c].tolist(),
+            st.y[c].tolist(),
+            logged["x"].tolist(),
+            logged["y"].tolist(),
+            st.frenet.t[c].tolist(),
+            logged["lane_offset"].tolist(),
+            st.speed[c].tolist(),
+            logged["speed"].tolist(),
+            res.accel.tolist(),
+            strict=True,
+        )
+        return [
+            {
+                "vehicle_id": vid,
+                "scene_id": scene_ids[k],
+                "scene_index": k,
+                "n_controlled": n,
+                "step": t,
+                "is_colliding": col,
+                "is_offroad": off,
+                "hard_brake": hb,
+                "position": (x, y),
+                "logged_position": (lx, ly),
+                "lane_offset": lo,
+                "logged_lane_offset": llo,
+                "speed": v,
+                "logged_speed": lv,
+                "accel": a,
+            }
+            for vid, k, n, t, col, off, hb, x, y, lx, ly, lo, llo, v, lv, a in cols
+        ]
+
+    def close(self) -> None:
+        self._state = None
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of this env, once per requested slot (all slots share one simulator)."""
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Set an attribute of the env (shared by all slots, so ``indices`` only has to be valid)."""
+        list(self._get_indices(indices))
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Call a method of the env once and return its result for each requested slot."""
+        idx = list(self._get_indices(indices))
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in idx]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+        """Reseed the sampling; the next :meth:`reset` starts the same sequence as a fresh env with this seed."""
+        self._seed = seed
+        self._rng = np.random.default_rng(seed)
+        self._state = None
+        return [seed for _ in range(self.num_envs)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [self.render()]
+
+    def render(self, mode: str | None = None, instance: int = 0) -> np.ndarray | None:  # type: ignore[override]
+        """Top-down RGB frame of one instance: lanes, logged vehicles grey, controlled blue, colliding red.
+
+        :param mode: only ``"rgb_array"`` is supported
+        :param instance: which side-by-side instance to draw
+        :return: (H, W, 3) uint8 image
+        """
+        mode = mode or self.render_mode or "rgb_array"
+        if mode != "rgb_array":
+            raise ValueError(f"render mode {mode!r} is not supported; use 'rgb_array'")
+        if self._state is None:
+            raise RuntimeError("call reset() before render()")
+        return render_state(self.sim, self._state, instance)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def current_state(self) -> SimState:
+        """The whole world now (every vehicle of every instance), for rendering and metrics."""
+        if self._state is None:
+            raise RuntimeError("call reset() before current_state()")
+        return self._state
+
+    def controlled_per_instance(self) -> list[int]:
+        """How many vehicles each instance controls now."""
+        if self._state is None:
+            return []
+        return [len(s.controlled) for s in self._state.specs]
+
+    @property
+    def num_instances(self) -> int:
+        return 0 if self._state is None else self._state.num_instances
