@@ -61,14 +61,15 @@ class NGSIMEnv(gym.Env):
         super().reset(seed=seed)
         # the vec env's sampling is seeded from gymnasium's np_random, so reset(seed=s) is reproducible
         self.venv.seed(int(self.np_random.integers(2**31 - 1)))
-        obs = self.venv.reset()
+        obs = np.asarray(self.venv.reset())
         self._needs_reset = False
         return obs[0], {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (the episode ended)")
-        obs, rewards, dones, infos = self.venv.step(np.asarray(action, dtype=np.float32).reshape(1, 2))
+        vobs, rewards, dones, infos = self.venv.step(np.asarray(action, dtype=np.float32).reshape(1, 2))
+        obs = np.asarray(vobs)
         info = dict(infos[0])
         terminated = truncated = False
         if dones[0]:

@@ -329,7 +329,7 @@ class DrivingVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
-    def seed(self, seed: int | None = None) -> Sequence[None | int]:
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Reseed the sampling; the next :meth:`reset` starts the same sequence as a fresh env with this seed."""
         self._seed = seed
         self._rng = np.random.default_rng(seed)
