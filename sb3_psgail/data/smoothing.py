@@ -17,15 +17,20 @@ MIN_HEADING_SPEED = 1.0
 
 
 def symmetric_ema(values: np.ndarray, present: np.ndarray, frames: float) -> np.ndarray:
-    """Symmetric exponential moving average along the frame axis, restricted to each vehicle's present frames.
+    """Symmetric exponential smoothing along the frame axis, restricted to each vehicle's present frames.
 
-    .. math:: \\hat z_i = \\frac{\\sum_j e^{-|i-j|/\\tau} m_j z_j}{\\sum_j e^{-|i-j|/\\tau} m_j}, \\quad |i-j| \\le 3\\tau
+    Each value is replaced by a locally weighted linear fit with the weights of a symmetric exponential moving
+    average, :math:`w_{ij} = e^{-|i-j|/\tau} m_j` for :math:`|i-j| \le 3\tau` (:math:`m_j` the presence mask):
 
-    where :math:`m_j` is the presence mask, so the average never reaches into frames where the vehicle is absent.
+    .. math:: \hat z_i = a_i, \quad (a_i, b_i) = \arg\min \sum_j w_{ij} (z_j - a - b (j - i))^2
+
+    Inside a run the weights are symmetric and this is exactly the symmetric EMA of NGSIM.jl; near the ends of a run,
+    where the plain EMA can only average one side and drags a moving vehicle's position (and so its derived speed)
+    towards the interior, the linear term removes that bias: a vehicle at constant speed is reproduced exactly.
 
     :param values: (num_vehicles, num_frames) values, anything where absent
     :param present: (num_vehicles, num_frames) bool presence mask
-    :param frames: time constant :math:`\\tau` in frames (0 returns the input unchanged)
+    :param frames: time constant :math:`\tau` in frames (0 returns the input unchanged)
     :return: (num_vehicles, num_frames) smoothed values, NaN where absent
     """
     values = np.asarray(values, dtype=np.float64)
@@ -34,21 +39,32 @@ def symmetric_ema(values: np.ndarray, present: np.ndarray, frames: float) -> np.
         out[present] = values[present]
         return out
     half = int(np.ceil(3 * frames))
-    z = np.where(present, values, 0.0)
     m = present.astype(np.float64)
-    num = np.zeros_like(z)
-    den = np.zeros_like(z)
+    z = np.where(present, values, 0.0)
+    # centre each row on its first present value so the weighted sums stay well conditioned for large coordinates
+    ref = np.where(present.any(axis=1), z[np.arange(len(z)), present.argmax(axis=1)], 0.0)[:, None]
+    z = np.where(present, z - ref, 0.0)
+    s0, s1, s2, t0, t1 = (np.zeros_like(z) for _ in range(5))
     n = z.shape[1]
     for k in range(-half, half + 1):  # loop over kernel taps, vectorised over vehicles and frames
         w = np.exp(-abs(k) / frames)
-        if k >= 0:
-            num[:, : n - k] += w * z[:, k:]
-            den[:, : n - k] += w * m[:, k:]
-        else:
-            num[:, -k:] += w * z[:, :k]
-            den[:, -k:] += w * m[:, :k]
-    ok = present & (den > 0)
-    out[ok] = num[ok] / den[ok]
+        # frame i reads frame i + k
+        dst = slice(max(0, -k), n - max(0, k))
+        src = slice(max(0, k), n - max(0, -k))
+        wm = w * m[:, src]
+        s0[:, dst] += wm
+        s1[:, dst] += wm * k
+        s2[:, dst] += wm * k * k
+        t0[:, dst] += wm * z[:, src]
+        t1[:, dst] += wm * k * z[:, src]
+    det = s0 * s2 - s1 * s1
+    ok = present & (s0 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        linear = (s2 * t0 - s1 * t1) / det
+        mean = t0 / s0
+    # a vehicle seen in a single frame has no slope to fit: its mean is its value
+    fit = np.where(det > 1e-9 * np.maximum(s0 * s2, 1e-300), linear, mean)
+    out[ok] = (fit + ref)[ok]
     return out
 
 
