@@ -47,6 +47,8 @@ def symmetric_ema(values: np.ndarray, present: np.ndarray, frames: float) -> np.
     s0, s1, s2, t0, t1 = (np.zeros_like(z) for _ in range(5))
     n = z.shape[1]
     for k in range(-half, half + 1):  # loop over kernel taps, vectorised over vehicles and frames
+        if abs(k) >= n:  # a tap longer than the recording reads nothing
+            continue
         w = np.exp(-abs(k) / frames)
         # frame i reads frame i + k
         dst = slice(max(0, -k), n - max(0, k))

@@ -24,8 +24,10 @@ MIN_VERTEX_SPACING = 0.5
 GRID_CELL = 10.0
 #: Points farther than this from every centreline segment of a cell's candidates fall back to brute force. Units: m
 GRID_MARGIN = 15.0
-#: Lateral step and reach used once per vertex to find the road edges. Units: m
-EDGE_STEP = 0.1
+#: Road edges are found once per segment end by probing outwards every EDGE_COARSE_STEP up to EDGE_REACH, then
+#: refining to EDGE_STEP. Units: m
+EDGE_COARSE_STEP = 0.5
+EDGE_STEP = 0.01
 EDGE_REACH = 30.0
 
 
@@ -340,7 +342,9 @@ class RoadwayBatch:
         """Distance from each segment end to the left and right road edges, walking outwards along the normal.
 
         The road surface is the union of all lanes (a point is on the road when its nearest lane holds it within
-        half its width); the edge is where that surface first ends. Done once at build time.
+        half its width); the edge is where that surface first ends. Done once at build time: probes every
+        :data:`EDGE_COARSE_STEP` outwards, then refines the first step that leaves the road by bisection to
+        :data:`EDGE_STEP`. Both ends of a segment use the normal of that segment.
 
         :return: (num_segments, 2 ends, 2 sides) distances, left then right. Units: m
         """
@@ -348,25 +352,36 @@ class RoadwayBatch:
         half = self.seg_w / 2  # (S, 2)
         tangent = self.seg_d / self.seg_len[:, None]
         normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)  # left normal (S, 2)
-        steps = np.arange(0.0, EDGE_REACH + EDGE_STEP, EDGE_STEP)  # (K,)
-        out = np.zeros((len(self.seg_p0), 2, 2))
-        for side, sign in ((0, 1.0), (1, -1.0)):
-            for end in (0, 1):
-                base = ends[:, end, :]  # (S, 2)
-                offs = half[:, end, None] + steps[None, :]  # (S, K) distance from centre
-                pts = base[:, None, :] + sign * offs[..., None] * normal[:, None, :]  # (S, K, 2)
-                road = np.broadcast_to(self.seg_road[:, None], offs.shape)
-                on = np.zeros(offs.shape, dtype=bool)
-                for start in range(0, len(base), 256):  # chunked to bound memory
-                    sl = slice(start, start + 256)
-                    p = pts[sl].reshape(-1, 2)
-                    r = road[sl].ravel()
-                    seg, u, dist = self._nearest(r, p[:, 0], p[:, 1], self._candidates(r, p[:, 0], p[:, 1]))
-                    w = self.seg_w[seg, 0] * (1 - u) + self.seg_w[seg, 1] * u
-                    on[sl] = (dist <= w / 2 + 1e-6).reshape(offs[sl].shape)
-                # first step that leaves the road (the first sample, at half the own width, is on it by definition)
-                on[:, 0] = True
-                off = ~on
-                first_off = np.where(off.any(axis=1), off.argmax(axis=1), len(steps))
-                out[:, end, side] = half[:, end] + steps[np.maximum(first_off - 1, 0)]
-        return out
+        # one probe ray per (segment, end, side): origin, direction and the road it belongs to
+        origin = np.repeat(ends.reshape(-1, 2), 2, axis=0)  # (S * 2 ends * 2 sides, 2)
+        sign = np.tile([1.0, -1.0], 2 * len(self.seg_p0))
+        direction = np.repeat(np.repeat(normal, 2, axis=0), 2, axis=0) * sign[:, None]
+        start = np.repeat(half.reshape(-1), 2)
+        road = np.repeat(self.seg_road, 4)
+        coarse = np.arange(EDGE_COARSE_STEP, EDGE_REACH + EDGE_COARSE_STEP, EDGE_COARSE_STEP)  # (K,)
+        on = np.ones((len(origin), len(coarse) + 1), dtype=bool)  # column 0: the own half-width, on by definition
+        for k, step in enumerate(coarse):  # K probes, each vectorised over all rays
+            on[:, k + 1] = self._on_road(road, origin + direction * (start + step)[:, None])
+        off = ~on
+        first_off = np.where(off.any(axis=1), off.argmax(axis=1), len(coarse) + 1)
+        steps = np.concatenate([[0.0], coarse])
+        lo = steps[first_off - 1]  # last distance known on the road
+        hi = np.where(first_off <= len(coarse), steps[np.minimum(first_off, len(coarse))], lo)
+        while (hi - lo).max(initial=0.0) > EDGE_STEP:  # bisection on the rays that left the road
+            mid = (lo + hi) / 2
+            inside = self._on_road(road, origin + direction * (start + mid)[:, None])
+            lo = np.where(inside, mid, lo)
+            hi = np.where(inside, hi, mid)
+        # the edge lies in [lo, hi]; from the last point on the road, the rest of its lane's half-width finishes the
+        # walk (exact for a ray across straight lanes), bounded by hi
+        p = origin + direction * (start + lo)[:, None]
+        seg, u, dist = self._nearest(road, p[:, 0], p[:, 1], self._candidates(road, p[:, 0], p[:, 1]))
+        w = self.seg_w[seg, 0] * (1 - u) + self.seg_w[seg, 1] * u
+        rest = np.clip(w / 2 - dist, 0.0, hi - lo)
+        return (start + lo + rest).reshape(len(self.seg_p0), 2, 2)
+
+    def _on_road(self, road: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Whether each point lies within half the width of its nearest lane. ``points`` (n, 2), ``road`` (n,)."""
+        seg, u, dist = self._nearest(road, points[:, 0], points[:, 1], self._candidates(road, points[:, 0], points[:, 1]))
+        w = self.seg_w[seg, 0] * (1 - u) + self.seg_w[seg, 1] * u
+        return dist <= w / 2 + 1e-6
