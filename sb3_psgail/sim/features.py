@@ -1,8 +1,9 @@
 """The 66 PS-GAIL observation features (REFERENCE §2), for many vehicles of many scenes in one vectorised call.
 
 Vehicles are given as flat arrays with a ``group`` id: vehicles only see others of their own group (one group is one
-simulated scene instance, or one frame of a recording during expert extraction). Interactions are computed on a dense
-(egos, members of their group) table, so no Python loop runs over vehicles or groups.
+simulated scene instance, or one frame of a recording during expert extraction). Lidar and collisions are computed on a
+dense (egos, members of their group) table and leaders by one sort over (group, lane, s), so no Python loop runs over
+vehicles or groups.
 """
 
 from __future__ import annotations
@@ -78,33 +79,6 @@ class VehicleSnapshot(NamedTuple):
     """(num_vehicles, 2) heading relative to the lane one and two frames before. Units: rad"""
     prev_valid: np.ndarray
     """(num_vehicles, 2) bool; False where the vehicle was absent then (the differences read 0)"""
-
-
-def leader_search(
-    query: np.ndarray,
-    members: np.ndarray,
-    lane: np.ndarray,
-    s: np.ndarray,
-    max_distance: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest vehicle ahead in the same lane.
-
-    :param query: (q,) vehicle indices to find leaders for
-    :param members: (q, m) indices of the vehicles sharing each query's group, -1 padded
-    :param lane: (num_vehicles,) global lane index
-    :param s: (num_vehicles,) arc length along the lane. Units: m
-    :param max_distance: search reach along the lane. Units: m
-    :return: ``leader`` (q,) index or -1 and ``ds`` (q,) centre-to-centre distance along the lane (inf where none)
-    """
-    m = np.where(members >= 0, members, 0)
-    ds = s[m] - s[query, None]  # (q, m)
-    ok = (members >= 0) & (members != query[:, None]) & (lane[m] == lane[query, None]) & (ds > 0) & (ds <= max_distance)
-    ds = np.where(ok, ds, np.inf)
-    col = np.argmin(ds, axis=1) if ds.shape[1] else np.zeros(len(query), dtype=np.int64)
-    rows = np.arange(len(query))
-    best = ds[rows, col] if ds.shape[1] else np.full(len(query), np.inf)
-    leader = np.where(np.isfinite(best), m[rows, col] if ds.shape[1] else -1, -1)
-    return leader, best
 
 
 def _ray_box(ox: np.ndarray, oy: np.ndarray, dx: np.ndarray, dy: np.ndarray, hl: np.ndarray, hw: np.ndarray) -> np.ndarray:
@@ -210,7 +184,7 @@ def compute_features(
     # ---- neighbours: dense (egos, members of their group) table
     table, _ = group_table(snap.group, snap.present)
     members = table[snap.group[ego]]  # (E, M)
-    _leader_features(out, snap, frenet, ego, members, dt, config)
+    _leader_features(out, snap, frenet, ego, dt, config)
     _lidar_and_collision(out, snap, ego, members, config)
     # ---- flags and road edges (20-23)
     out[:, f["out_of_lane"]] = (
@@ -223,19 +197,56 @@ def compute_features(
     return out
 
 
+def find_leaders(
+    group: np.ndarray, lane: np.ndarray, s: np.ndarray, present: np.ndarray, max_distance: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest vehicle ahead in the same lane and group, for every present vehicle at once.
+
+    Vehicles are sorted by (group, lane, s); a vehicle's leader is the first one after the run of vehicles that share
+    its group, lane and s (ties in s are not leaders of each other; among tied leaders the lowest index wins).
+
+    :param group: (num_vehicles,) int group id
+    :param lane: (num_vehicles,) global lane index
+    :param s: (num_vehicles,) arc length along the lane. Units: m
+    :param present: (num_vehicles,) bool; absent vehicles neither have nor are leaders
+    :param max_distance: search reach along the lane. Units: m
+    :return: ``leader`` (num_vehicles,) index or -1 and ``ds`` (num_vehicles,) centre-to-centre distance along the
+        lane (inf where none)
+    """
+    n = len(group)
+    leader = np.full(n, -1, dtype=np.int64)
+    ds = np.full(n, np.inf)
+    idx = np.flatnonzero(present)
+    if len(idx) == 0:
+        return leader, ds
+    order = idx[np.lexsort((idx, s[idx], lane[idx], group[idx]))]
+    g, ln, ss = group[order], lane[order], s[order]
+    new_run = np.ones(len(order), dtype=bool)
+    new_run[1:] = (g[1:] != g[:-1]) | (ln[1:] != ln[:-1]) | (ss[1:] != ss[:-1])
+    run_start = np.flatnonzero(new_run)
+    # first sorted position after each vehicle's run of equal (group, lane, s)
+    nxt = np.append(run_start[1:], len(order))[np.cumsum(new_run) - 1]
+    nxt_c = np.minimum(nxt, len(order) - 1)
+    d = ss[nxt_c] - ss
+    ok = (nxt < len(order)) & (g[nxt_c] == g) & (ln[nxt_c] == ln) & (d <= max_distance)
+    leader[order] = np.where(ok, order[nxt_c], -1)
+    ds[order] = np.where(ok, d, np.inf)
+    return leader, ds
+
+
 def _leader_features(
     out: np.ndarray,
     snap: VehicleSnapshot,
     frenet: Frenet,
     ego: np.ndarray,
-    members: np.ndarray,
     dt: float,
     config: ObservationConfig,
 ) -> None:
     """Timegap, time-to-collision (15-18) and the fore-fore features (64-66), written into ``out``."""
     f = FEATURE_INDEX
     censor = config.censor_time
-    leader, ds = leader_search(ego, members, frenet.lane, frenet.s, config.leader_max_distance)
+    leaders, dist = find_leaders(snap.group, frenet.lane, frenet.s, snap.present, config.leader_max_distance)
+    leader, ds = leaders[ego], dist[ego]
     has = leader >= 0
     lead = np.where(has, leader, 0)
     v = snap.speed[ego]
@@ -249,8 +260,8 @@ def _leader_features(
     ttc_ok = has & (closing > 0)
     out[:, f["time_to_collision"]] = np.where(ttc_ok, np.clip(ttc, 0.0, censor), censor)
     out[:, f["time_to_collision_is_avail"]] = (~ttc_ok).astype(np.float64)
-    # leader's leader, searched in the leader's own group row
-    ff, ds2 = leader_search(lead, members, frenet.lane, frenet.s, config.leader_max_distance)
+    # the leader's leader: the leader of the leader, in the same lane and group
+    ff, ds2 = leaders[lead], dist[lead]
     has_ff = has & (ff >= 0)
     ffi = np.where(has_ff, ff, 0)
     gap2 = np.maximum(ds2 - (snap.length[lead] + snap.length[ffi]) / 2, 0.0)

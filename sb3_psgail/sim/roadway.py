@@ -359,14 +359,18 @@ class RoadwayBatch:
         start = np.repeat(half.reshape(-1), 2)
         road = np.repeat(self.seg_road, 4)
         coarse = np.arange(EDGE_COARSE_STEP, EDGE_REACH + EDGE_COARSE_STEP, EDGE_COARSE_STEP)  # (K,)
-        on = np.ones((len(origin), len(coarse) + 1), dtype=bool)  # column 0: the own half-width, on by definition
-        for k, step in enumerate(coarse):  # K probes, each vectorised over all rays
-            on[:, k + 1] = self._on_road(road, origin + direction * (start + step)[:, None])
-        off = ~on
-        first_off = np.where(off.any(axis=1), off.argmax(axis=1), len(coarse) + 1)
-        steps = np.concatenate([[0.0], coarse])
-        lo = steps[first_off - 1]  # last distance known on the road
-        hi = np.where(first_off <= len(coarse), steps[np.minimum(first_off, len(coarse))], lo)
+        # walk outwards; a ray stops being probed once it has left the road (most leave within a few lanes)
+        lo = np.zeros(len(origin))
+        hi = np.zeros(len(origin))
+        active = np.arange(len(origin))
+        for step in coarse:
+            inside = self._on_road(road[active], origin[active] + direction[active] * (start[active] + step)[:, None])
+            lo[active[inside]] = step
+            hi[active[~inside]] = step
+            active = active[inside]
+            if len(active) == 0:
+                break
+        hi[active] = lo[active]  # never left the road within EDGE_REACH
         while (hi - lo).max(initial=0.0) > EDGE_STEP:  # bisection on the rays that left the road
             mid = (lo + hi) / 2
             inside = self._on_road(road, origin + direction * (start + mid)[:, None])

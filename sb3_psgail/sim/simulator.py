@@ -251,9 +251,18 @@ class Simulator:
                 f"[{spec.start - 2}, {end}] but the scene has 0..{scene.num_frames - 1}"
             )
         controlled = np.asarray(spec.controlled, dtype=np.int64)
-        if not scene.present[controlled, spec.start - 2 : end + 1].all():
+        bad = controlled[(controlled < 0) | (controlled >= scene.num_vehicles)]
+        if len(bad):
             raise ValueError(
-                f"scene {scene.scene_id!r}: controlled vehicles must be present over frames {spec.start - 2}..{end}"
+                f"scene {scene.scene_id!r}: controlled vehicle index {int(bad[0])} is out of range 0..{scene.num_vehicles - 1}"
+            )
+        if len(np.unique(controlled)) != len(controlled):
+            raise ValueError(f"scene {scene.scene_id!r}: a controlled vehicle is listed more than once in {controlled}")
+        absent = ~scene.present[controlled, spec.start - 2 : end + 1].all(axis=1)
+        if absent.any():
+            raise ValueError(
+                f"scene {scene.scene_id!r}: controlled vehicles must be present over frames {spec.start - 2}..{end}, "
+                f"but vehicle index {int(controlled[absent][0])} (id {int(scene.vehicle_ids[controlled[absent][0]])}) is not"
             )
         vid = np.flatnonzero(scene.present[:, spec.start : end + 1].any(axis=1))
         n = len(vid)
@@ -293,6 +302,10 @@ class Simulator:
         """
         cfg = self.dynamics_config
         accel, turn_rate = dynamics.clip_action(np.asarray(accel, np.float64), np.asarray(turn_rate, np.float64), cfg)
+        done = state.done
+        if done.any():  # past the horizon the log gather would run into the next vehicle's row of the bank
+            k = int(np.flatnonzero(done)[0])
+            raise ValueError(f"instance {k} reached its horizon of {state.specs[k].horizon} steps: reset it before stepping")
         t = state.t + 1
         starts = np.array([s.start for s in state.specs], dtype=np.int64)
         idx = state.log_row + (starts + t)[state.inst]
