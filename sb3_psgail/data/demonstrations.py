@@ -11,7 +11,7 @@ import logging
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 
@@ -82,6 +82,31 @@ class ExtractionReport:
             "num_pairs": self.num_pairs,
             "num_clipped": self.num_clipped,
         }
+
+
+@overload
+def extract_demonstrations(
+    scenes: Sequence[Scene],
+    min_length: int = ...,
+    dynamics_config: DynamicsConfig | None = ...,
+    observation_config: ObservationConfig | None = ...,
+    max_chunk: int = ...,
+    simulator: Simulator | None = ...,
+    return_report: Literal[False] = ...,
+) -> list[Demonstration]: ...
+
+
+@overload
+def extract_demonstrations(
+    scenes: Sequence[Scene],
+    min_length: int = ...,
+    dynamics_config: DynamicsConfig | None = ...,
+    observation_config: ObservationConfig | None = ...,
+    max_chunk: int = ...,
+    simulator: Simulator | None = ...,
+    *,
+    return_report: Literal[True],
+) -> tuple[list[Demonstration], ExtractionReport]: ...
 
 
 def extract_demonstrations(

@@ -1,0 +1,378 @@
+"""The adversarial imitation loop shared by GAIL and PS-GAIL: a recurrent TRPO generator against a WGAN-GP critic.
+
+Each iteration (one ``learn`` round of SB3's on-policy loop):
+
+1. collect ``n_steps`` steps on every env slot; :class:`VecCriticReward` gives each step the critic's (normalised)
+   score of the observation and the action as its reward;
+2. train the critic for ``n_epochs`` on the new policy samples (plus the replay of the last iterations) against the
+   expert pairs;
+3. make one trust-region step of the policy on the rewards of step 1 and fit the value function.
+
+The rewards of an iteration come from the critic before that iteration's update, as in imitation's GAIL (the
+original rllab code re-scored the batch after the critic update). Unlike imitation's ``AdversarialTrainer``, which owns
+a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
+``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
+from sb3_psgail.common.callbacks import CurriculumCallback
+from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
+from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+SelfAdversarialTrainer = TypeVar("SelfAdversarialTrainer", bound="AdversarialTrainer")
+
+
+def demonstration_arrays(demonstrations: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Expert observation-action pairs from any accepted form of demonstrations.
+
+    :param demonstrations: a sequence of :class:`~sb3_psgail.data.demonstrations.Demonstration`, a sequence of
+        ``imitation`` ``Trajectory`` objects (their last observation, which has no action, is dropped), or an
+        ``(observations, actions)`` pair of arrays
+    :return: ``(observations (N, obs_dim), actions (N, act_dim))`` float32
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        obs, acts = (np.asarray(a, dtype=np.float32) for a in demonstrations)
+    else:
+        items = list(demonstrations)
+        if not items:
+            raise ValueError("demonstrations are empty")
+        if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+            obs = np.concatenate([np.asarray(d.observations) for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.actions) for d in items]).astype(np.float32)
+        elif all(hasattr(d, "obs") and hasattr(d, "acts") for d in items):
+            obs = np.concatenate([np.asarray(d.obs)[: len(d.acts)] for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.acts) for d in items]).astype(np.float32)
+        else:
+            raise TypeError(
+                "demonstrations must be Demonstration objects, imitation Trajectory objects or an (obs, acts) tuple, "
+                f"got {type(items[0]).__name__}"
+            )
+    if obs.ndim != 2 or acts.ndim != 2 or len(obs) != len(acts):
+        raise ValueError(f"demonstrations: observations {obs.shape} and actions {acts.shape} must be (N, d) with equal N")
+    for name, arr in (("observations", obs), ("actions", acts)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(
+                f"demonstrations: {name} hold NaN or inf ({int(bad.sum())} values; first at row {row}, column {col})"
+            )
+    return obs, acts
+
+
+def unwrap_driving_env(env: VecEnv) -> Any:
+    """The driving VecEnv under any VecEnv wrappers, or a ValueError if there is none.
+
+    :param env: a ``DrivingVecEnv`` (or a multi-process one) possibly wrapped
+    """
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    if not (hasattr(inner, "set_agents_per_scene") and hasattr(inner, "max_agents_per_scene")):
+        raise ValueError(
+            f"{type(env).__name__} is not a DrivingVecEnv (or SubprocDrivingVecEnv): GAIL and PS-GAIL need the "
+            "slot-per-vehicle env of sb3_psgail.envs to control the number of agents per scene"
+        )
+    return inner
+
+
+class AdversarialTrainer(RecurrentTRPO):
+    """Adversarial imitation with a recurrent TRPO generator and a WGAN-GP critic (see the module docstring).
+
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL); https://arxiv.org/abs/1606.03476 (GAIL)
+    Code: the original is sisl/ngsim_env (rllab + TensorFlow); the loop follows imitation's ``AdversarialTrainer``.
+
+    :param policy: the policy (``"MlpGruPolicy"`` or a class)
+    :param env: a :class:`~sb3_psgail.envs.DrivingVecEnv` (or a multi-process one); it is wrapped in ``VecMonitor``
+        and :class:`VecCriticReward` here, so pass it unwrapped
+    :param demonstrations: expert pairs (see :func:`demonstration_arrays`); may be None only when loading a model
+        for prediction (:meth:`set_demonstrations` gives them later)
+    :param critic_kwargs: keyword arguments of :class:`WGANGPCritic` (net_arch, dropout, ...)
+    :param critic_trainer_kwargs: keyword arguments of :class:`CriticTrainer` (n_epochs, batch_size, gp_weight,
+        optimizer_class, optimizer_kwargs, n_replay_iterations, ...)
+    :param reward_kwargs: keyword arguments of :class:`VecCriticReward` (normalize_reward, clip_reward,
+        env_reward_weight: how much of the env's own penalty reward to add, i.e. reward augmentation)
+    :param normalize_observations: z-score the policy's input with the expert statistics (inside the policy)
+    :param kwargs: keyword arguments of :class:`RecurrentTRPO` (n_steps, gamma, target_kl, ...)
+    """
+
+    #: agents per scene this variant forces on the env (None: whatever the env or the curriculum says)
+    fixed_agents_per_scene: ClassVar[int | None] = None
+
+    def __init__(
+        self,
+        policy: str | type,
+        env: GymEnv | None,
+        demonstrations: Any = None,
+        *,
+        critic_kwargs: dict[str, Any] | None = None,
+        critic_trainer_kwargs: dict[str, Any] | None = None,
+        reward_kwargs: dict[str, Any] | None = None,
+        normalize_observations: bool = True,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        self.critic_kwargs = dict(critic_kwargs or {})
+        self.critic_trainer_kwargs = dict(critic_trainer_kwargs or {})
+        self.reward_kwargs = dict(reward_kwargs or {})
+        self.normalize_observations = normalize_observations
+        self.n_iterations = 0
+        self.agents_per_scene: int | str | None = None
+        self._reward_wrapper_state: dict[str, float] | None = None
+        self._expert: tuple[np.ndarray, np.ndarray] | None = None
+        self.critic_trainer: CriticTrainer | None = None
+        if env is not None:
+            env = self._wrap_driving_env(env)
+        if demonstrations is not None:
+            self._expert = demonstration_arrays(demonstrations)
+            if env is not None:
+                self._check_expert_shapes(env)
+            if normalize_observations:
+                mean, std = expert_statistics(self._expert[0])
+                policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
+                policy_kwargs.setdefault("features_extractor_class", ExpertNormalizedExtractor)
+                policy_kwargs.setdefault("features_extractor_kwargs", {"mean": mean, "std": std})
+                kwargs["policy_kwargs"] = policy_kwargs
+        elif _init_setup_model:
+            raise ValueError(f"{type(self).__name__} needs demonstrations to train (pass demonstrations=...)")
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _wrap_driving_env(self, env: GymEnv) -> VecCriticReward:
+        """Wrap a driving env in VecMonitor and the critic reward (an already wrapped one is re-wrapped from its base)."""
+        if isinstance(env, VecCriticReward):
+            env = env.venv
+        if not isinstance(env, VecEnv):
+            raise ValueError(f"{type(self).__name__} needs a DrivingVecEnv, got {type(env).__name__}")
+        driving = unwrap_driving_env(env)
+        if self.fixed_agents_per_scene is not None:
+            driving.set_agents_per_scene(self.fixed_agents_per_scene)
+        elif self.agents_per_scene is not None:
+            driving.set_agents_per_scene(self.agents_per_scene)
+        monitored = env if _has_monitor(env) else VecMonitor(env)
+        wrapper = VecCriticReward(monitored, self._critic_scores, **self.reward_kwargs)
+        if self._reward_wrapper_state is not None:
+            wrapper.set_state(self._reward_wrapper_state)
+        return wrapper
+
+    def _check_expert_shapes(self, env: VecEnv) -> None:
+        assert self._expert is not None
+        obs, acts = self._expert
+        if not isinstance(env.observation_space, spaces.Box) or obs.shape[1:] != env.observation_space.shape:
+            raise ValueError(
+                f"demonstration observations have shape {obs.shape[1:]}, the env's are {env.observation_space.shape}"
+            )
+        if not isinstance(env.action_space, spaces.Box) or acts.shape[1:] != env.action_space.shape:
+            raise ValueError(f"demonstration actions have shape {acts.shape[1:]}, the env's are {env.action_space.shape}")
+        low, high = env.action_space.low, env.action_space.high
+        outside = (acts < low - 1e-6) | (acts > high + 1e-6)
+        if outside.any():
+            row, col = np.argwhere(outside)[0]
+            raise ValueError(
+                f"demonstration action {acts[row, col]} (row {row}) is outside the action space [{low[col]}, {high[col]}]"
+            )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+        self.critic = WGANGPCritic(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs).to(
+            self.device
+        )
+        opt_class = self.critic_trainer_kwargs.get("optimizer_class", th.optim.Adam)
+        opt_kwargs = {"lr": 4e-4, **(self.critic_trainer_kwargs.get("optimizer_kwargs") or {})}
+        self.critic_optimizer = opt_class(self.critic.parameters(), **opt_kwargs)
+        if self._expert is not None:
+            self._build_critic_trainer(fit_normalization=True)
+
+    def _build_critic_trainer(self, fit_normalization: bool) -> None:
+        assert self._expert is not None
+        obs, acts = self._expert
+        if fit_normalization:
+            self.critic.fit_input_normalization(obs, acts)
+        trainer_kwargs = {
+            k: v for k, v in self.critic_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
+        }
+        self.critic_trainer = CriticTrainer(
+            self.critic,
+            obs,
+            acts,
+            action_space=self.action_space if isinstance(self.action_space, spaces.Box) else None,
+            device=self.device,
+            seed=self.seed,
+            **trainer_kwargs,
+        )
+        # one optimizer object, saved with the model, whatever the trainer's life
+        self.critic_trainer.optimizer = self.critic_optimizer
+
+    def set_demonstrations(self, demonstrations: Any) -> None:
+        """Give (or replace) the expert data, e.g. after :meth:`load`; the critic's input normalisation is kept.
+
+        :param demonstrations: see :func:`demonstration_arrays`
+        """
+        self._expert = demonstration_arrays(demonstrations)
+        if self.env is not None:
+            self._check_expert_shapes(self.env)
+        self._build_critic_trainer(fit_normalization=False)
+
+    def _critic_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """Critic scores (expert is high) of observation-action pairs; the reward before normalisation."""
+        return self.critic.predict_scores(obs, acts)
+
+    @property
+    def reward_wrapper(self) -> VecCriticReward:
+        """The critic reward wrapper around the training env."""
+        env = self.env
+        while env is not None and not isinstance(env, VecCriticReward):
+            env = env.venv if isinstance(env, VecEnvWrapper) else None
+        if env is None:
+            raise RuntimeError("the model has no env; use set_env()")
+        return env
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use another DrivingVecEnv (same number of slots); it is wrapped like the constructor's env."""
+        super().set_env(self._wrap_driving_env(env), force_reset=force_reset)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, *args: Any, **kwargs: Any) -> Any:
+        if self.critic_trainer is None:
+            raise ValueError(f"{type(self).__name__} has no demonstrations: call set_demonstrations() before learn()")
+        if self.env is None:
+            raise ValueError("the model has no env; use set_env()")
+        callbacks: list[BaseCallback] = [WrappedRewardCallback(self.reward_wrapper)]
+        extra = self._extra_callbacks()
+        callbacks.extend(extra)
+        if callback is not None:
+            callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
+        total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
+        self.critic_trainer.set_logger(self.logger)
+        return total, cb
+
+    def _extra_callbacks(self) -> list[BaseCallback]:
+        """Callbacks a variant always runs (PS-GAIL's curriculum)."""
+        return []
+
+    def train(self) -> None:
+        """Train the critic on this iteration's policy samples, then make the trust-region step."""
+        assert self.critic_trainer is not None
+        buf = self.rollout_buffer
+        obs = buf.observations.reshape(-1, buf.observations.shape[-1])  # (n_steps, n_envs, d) -> (n_steps * n_envs, d)
+        acts = buf.actions.reshape(-1, buf.actions.shape[-1])
+        try:
+            self.critic_trainer.train(obs, acts)
+        except FloatingPointError as exc:
+            raise FloatingPointError(
+                f"{exc} (iteration {self.n_iterations}): training stopped before the policy step; nothing was saved, "
+                "so the last checkpoint on disk is intact"
+            ) from exc
+        super().train()
+        for name in ("train/policy_objective", "train/value_loss"):
+            value = self.logger.name_to_value.get(name)
+            if value is not None and not np.isfinite(value):
+                raise FloatingPointError(
+                    f"{name} is {value} at iteration {self.n_iterations}: training stopped, nothing was saved "
+                    "(the last checkpoint on disk is intact)"
+                )
+        if not all(th.isfinite(p).all() for p in self.policy.parameters()):
+            raise FloatingPointError(f"policy parameters became non-finite at iteration {self.n_iterations}: training stopped")
+        self.n_iterations += 1
+        self.logger.record("train/n_iterations", self.n_iterations, exclude="tensorboard")
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _excluded_save_params(self) -> list[str]:
+        # expert data and the trainer (which holds it) are never pickled, nor the modules saved as state dicts
+        return [*super()._excluded_save_params(), "_expert", "critic_trainer", "critic", "critic_optimizer"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        return [*state_dicts, "critic", "critic_optimizer"], tensors
+
+    def save(  # type: ignore[override]
+        self, path: str | os.PathLike, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
+    ) -> None:
+        """Save policy, critic, their optimizers, the reward normaliser and the curriculum position, atomically.
+
+        The zip is written to a temporary file in the same folder and renamed over ``path``, so an interrupted save
+        never leaves a truncated model behind. Expert data is not saved (give it again to :meth:`load`).
+
+        :param path: where to save (".zip" is added when missing, as SB3 does)
+        """
+        if self.env is not None:
+            self._reward_wrapper_state = self.reward_wrapper.get_state()
+        target = os.fspath(path)
+        if not target.endswith(".zip"):
+            target += ".zip"
+        folder = os.path.dirname(os.path.abspath(target))
+        os.makedirs(folder, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".zip", dir=folder)
+        os.close(fd)
+        try:
+            super().save(tmp, exclude=exclude, include=include)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfAdversarialTrainer],
+        path: str | os.PathLike,
+        env: GymEnv | None = None,
+        demonstrations: Any = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfAdversarialTrainer:
+        """Load a saved model; with ``demonstrations`` it can go on training where it stopped.
+
+        :param path: the saved zip
+        :param env: a DrivingVecEnv to continue on (same number of slots)
+        :param demonstrations: the expert data (not stored in the zip)
+        """
+        model = super().load(
+            os.fspath(path),
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
+        if model.env is not None:
+            # the env was wrapped before the saved attributes were restored: apply them now
+            if model._reward_wrapper_state is not None:
+                model.reward_wrapper.set_state(model._reward_wrapper_state)
+            if model.agents_per_scene is not None and cls.fixed_agents_per_scene is None:
+                unwrap_driving_env(model.env).set_agents_per_scene(model.agents_per_scene)
+        if demonstrations is not None:
+            model.set_demonstrations(demonstrations)
+        return model
+
+
+def _has_monitor(env: VecEnv) -> bool:
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        if isinstance(inner, VecMonitor):
+            return True
+        inner = inner.venv
+    return False
+
+
+__all__ = ["AdversarialTrainer", "CurriculumCallback", "demonstration_arrays", "unwrap_driving_env"]

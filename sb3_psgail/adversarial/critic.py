@@ -1,0 +1,514 @@
+"""The WGAN-GP critic of (PS-)GAIL, its gradient penalty and the loop that trains it.
+
+The critic scores an (observation, action) pair; the score is high on expert pairs
+(``scores_expert_is_high``). It is trained as a Wasserstein critic with a gradient penalty, minimising
+
+.. math::
+
+    L(D) = \\mathbb{E}_{x \\sim \\pi_\\theta}[D(x)] - \\mathbb{E}_{x \\sim \\pi_E}[D(x)]
+        + \\lambda \\, \\mathbb{E}_{\\hat x}\\left[(\\lVert \\nabla_{\\hat x} D(\\hat x) \\rVert_2 - 1)^2\\right],
+    \\qquad \\hat x = \\varepsilon x_E + (1 - \\varepsilon) x_\\pi, \\quad \\varepsilon \\sim U[0, 1],
+
+with :math:`x = (o, a)` the observation ⊕ action, :math:`\\pi_E` the expert data, :math:`\\pi_\\theta` the policy's
+samples and :math:`\\lambda = 2` (PS-GAIL, both the paper and the code). :math:`-L` without the penalty,
+:math:`\\mathbb{E}_{\\pi_E}[D] - \\mathbb{E}_{\\pi_\\theta}[D]`, estimates the Wasserstein-1 distance between the two
+distributions (Gulrajani et al. 2017, https://arxiv.org/abs/1704.00028, Algorithm 1). How the score becomes the
+policy's reward is in :mod:`sb3_psgail.adversarial.reward_wrapper`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.utils import get_device
+from torch import nn
+
+from sb3_psgail.adversarial.replay import PolicySampleReplay
+
+#: Features whose expert standard deviation is below this are only centred, not scaled (see ``fit_input_normalization``).
+_MIN_STD = 1e-6
+
+
+def _check_samples(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int, what: str) -> None:
+    """Raise a ValueError naming the problem if (obs, acts) are not finite (n, obs_dim), (n, act_dim) arrays."""
+    if obs.ndim != 2 or acts.ndim != 2 or obs.shape[1] != obs_dim or acts.shape[1] != act_dim or len(obs) != len(acts):
+        raise ValueError(
+            f"{what}: expected obs (n, {obs_dim}) and acts (n, {act_dim}) with the same n, got {obs.shape} and {acts.shape}"
+        )
+    for name, array in (("obs", obs), ("acts", acts)):
+        finite = np.isfinite(array)
+        if not finite.all():
+            rows = np.flatnonzero(~finite.all(axis=1))
+            cols = np.flatnonzero(~finite.all(axis=0))
+            raise ValueError(
+                f"{what}: non-finite {name} (NaN or inf) at rows {rows[:10].tolist()} (of {len(array)}), "
+                f"columns {cols[:10].tolist()}"
+            )
+
+
+class WGANGPCritic(nn.Module):
+    """Wasserstein critic D(o, a) of PS-GAIL: an MLP on observation ⊕ action with a scalar score, expert is high.
+
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL), https://arxiv.org/abs/1704.00028 (WGAN-GP)
+    Code: https://github.com/sisl/ngsim_env (hyperparameters), https://github.com/sisl/hgail (``WassersteinCritic``)
+
+    The input first goes through a fixed affine normalisation held in buffers (so it saves and loads with
+    ``state_dict``): :math:`z = \\operatorname{clip}((x - \\mu) / \\sigma, -c, c)`. It is the identity until
+    :meth:`fit_input_normalization` sets :math:`\\mu, \\sigma` from the expert data and :math:`c = 10` (the original
+    z-scores expert features and clips at ±10 σ). The same transform is applied to expert and policy inputs, and the
+    gradient penalty is taken in the normalised space ``z``, where the original code computed it.
+
+    :param observation_dim: size of the flat observation (66 for the driving features)
+    :param action_dim: size of the flat action (2: acceleration, turn rate, both in [-1, 1])
+    :param net_arch: hidden layer widths
+    :param activation_fn: activation after every hidden layer
+    :param dropout: dropout probability after every hidden activation (the original keeps 0.8, so 0.2); active in
+        ``train()`` mode only
+    """
+
+    input_mean: th.Tensor
+    input_std: th.Tensor
+    input_clip: th.Tensor
+
+    def __init__(
+        self,
+        observation_dim: int,
+        action_dim: int,
+        net_arch: Sequence[int] = (128, 128, 64),
+        activation_fn: type[nn.Module] = nn.ReLU,
+        dropout: float = 0.2,
+    ) -> None:
+        super().__init__()
+        if observation_dim < 1 or action_dim < 1:
+            raise ValueError(f"observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}")
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {dropout}")
+        self.observation_dim = observation_dim
+        self.action_dim = action_dim
+        self.net_arch = tuple(net_arch)
+        self.dropout = dropout
+        layers: list[nn.Module] = []
+        last = self.input_dim
+        for width in self.net_arch:
+            layers += [nn.Linear(last, width), activation_fn()]
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
+            last = width
+        layers.append(nn.Linear(last, 1))
+        self.net = nn.Sequential(*layers)
+        self.register_buffer("input_mean", th.zeros(self.input_dim))
+        self.register_buffer("input_std", th.ones(self.input_dim))
+        # +inf until fitted: raw inputs (e.g. 50 m lidar ranges) must not be clipped by an identity normalisation.
+        self.register_buffer("input_clip", th.tensor(math.inf))
+
+    @property
+    def input_dim(self) -> int:
+        """Size of observation ⊕ action."""
+        return self.observation_dim + self.action_dim
+
+    @property
+    def device(self) -> th.device:
+        """Device of the parameters."""
+        return self.input_mean.device
+
+    def fit_input_normalization(
+        self, obs: np.ndarray, acts: np.ndarray, clip_std: float = 10.0, normalize_actions: bool = False
+    ) -> None:
+        """Set the input normalisation to z-score the expert data, clipped at ``±clip_std`` standard deviations.
+
+        Features that are constant in the expert data (std < 1e-6, e.g. ``timegap_is_avail``) are only centred: dividing
+        by ~0 would turn any deviation of the policy into the clip value.
+
+        :param obs: (num_expert, obs_dim) expert observations
+        :param acts: (num_expert, act_dim) expert actions
+        :param clip_std: clip the z-scores at this many standard deviations (10 in the original)
+        :param normalize_actions: also z-score the actions; off by default because they are already in [-1, 1],
+            the original left them as they were
+        """
+        obs, acts = np.asarray(obs, dtype=np.float64), np.asarray(acts, dtype=np.float64)
+        _check_samples(obs, acts, self.observation_dim, self.action_dim, "expert data for the critic normalisation")
+        if len(obs) < 2:
+            raise ValueError(f"need at least 2 expert samples to fit the normalisation, got {len(obs)}")
+        if clip_std <= 0:
+            raise ValueError(f"clip_std must be > 0, got {clip_std}")
+        inputs = np.concatenate([obs, acts], axis=1)
+        mean, std = inputs.mean(axis=0), inputs.std(axis=0)
+        std[std < _MIN_STD] = 1.0
+        if not normalize_actions:
+            mean[self.observation_dim :], std[self.observation_dim :] = 0.0, 1.0
+        self.input_mean.copy_(th.as_tensor(mean))
+        self.input_std.copy_(th.as_tensor(std))
+        self.input_clip.fill_(clip_std)
+
+    def normalize_inputs(self, inputs: th.Tensor) -> th.Tensor:
+        """Apply the input normalisation.
+
+        :param inputs: (batch, input_dim) raw observation ⊕ action
+        :return: (batch, input_dim) normalised inputs ``z``
+        """
+        return th.clamp((inputs - self.input_mean) / self.input_std, -self.input_clip, self.input_clip)
+
+    def score_normalized(self, z: th.Tensor) -> th.Tensor:
+        """Score inputs that are already normalised.
+
+        :param z: (batch, input_dim) normalised inputs
+        :return: (batch,) scores, expert is high
+        """
+        return self.net(z).squeeze(-1)
+
+    def forward(self, inputs: th.Tensor) -> th.Tensor:
+        """Score raw observation ⊕ action inputs.
+
+        :param inputs: (batch, input_dim) observation ⊕ action
+        :return: (batch,) scores, expert is high
+        """
+        if inputs.shape[-1] != self.input_dim:
+            raise ValueError(f"critic expects inputs (batch, {self.input_dim}), got {tuple(inputs.shape)}")
+        return self.score_normalized(self.normalize_inputs(inputs))
+
+    def scores_expert_is_high(self, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:
+        """Score (observation, action) pairs.
+
+        :param obs: (batch, obs_dim) observations
+        :param acts: (batch, act_dim) actions
+        :return: (batch,) scores, higher means more expert-like
+        """
+        return self(th.cat([obs, acts], dim=-1))
+
+    def predict_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """Score numpy (observation, action) pairs in eval mode (no dropout), without gradients, in one batch.
+
+        The previous train/eval mode is restored afterwards.
+
+        :param obs: (batch, obs_dim) observations
+        :param acts: (batch, act_dim) actions
+        :return: (batch,) float32 scores, expert is high
+        """
+        obs, acts = np.asarray(obs), np.asarray(acts)
+        _check_samples(obs, acts, self.observation_dim, self.action_dim, "critic input")
+        was_training = self.training
+        self.eval()
+        try:
+            with th.no_grad():
+                inputs = th.as_tensor(np.concatenate([obs, acts], axis=1), dtype=self.input_mean.dtype, device=self.device)
+                scores = self(inputs)
+        finally:
+            self.train(was_training)
+        return scores.cpu().numpy().astype(np.float32)
+
+
+def gradient_penalty(
+    critic: WGANGPCritic,
+    expert: th.Tensor,
+    generated: th.Tensor,
+    *,
+    generator: th.Generator | None = None,
+    alpha: th.Tensor | float | None = None,
+) -> th.Tensor:
+    """WGAN-GP gradient penalty, without its weight λ.
+
+    .. math::
+
+        GP = \\mathbb{E}_{\\hat z}\\left[(\\lVert \\nabla_{\\hat z} D(\\hat z) \\rVert_2 - 1)^2\\right],
+        \\qquad \\hat z = \\alpha z_E + (1 - \\alpha) z_\\pi,
+
+    where ``z`` are the critic's normalised inputs and α is drawn per pair from U[0, 1] unless given. The result keeps
+    its graph (``create_graph=True``), so it can be back-propagated into the critic's parameters. Dropout follows the
+    critic's mode (in ``train()`` mode the penalised function is the dropped-out network, as in the original).
+
+    :param critic: the critic
+    :param expert: (batch, input_dim) raw expert observation ⊕ action
+    :param generated: (batch, input_dim) raw policy observation ⊕ action, same shape as ``expert``
+    :param generator: torch generator (on the inputs' device) for α
+    :param alpha: fixed interpolation coefficient: a float, or a (batch,) or (batch, 1) tensor
+    :return: scalar tensor, the penalty
+    """
+    if expert.shape != generated.shape or expert.ndim != 2:
+        raise ValueError(
+            f"expert and generated must both be (batch, input_dim) of the same shape, got {tuple(expert.shape)} "
+            f"and {tuple(generated.shape)}"
+        )
+    if alpha is None:
+        alpha = th.rand(expert.shape[0], 1, generator=generator, device=expert.device, dtype=expert.dtype)
+    elif isinstance(alpha, th.Tensor):
+        alpha = alpha.reshape(-1, 1) if alpha.ndim > 0 else alpha
+    z_hat = alpha * critic.normalize_inputs(expert) + (1 - alpha) * critic.normalize_inputs(generated)
+    z_hat = z_hat.detach().requires_grad_(True)
+    scores = critic.score_normalized(z_hat)
+    (grads,) = th.autograd.grad(scores.sum(), z_hat, create_graph=True)
+    # The tiny offset keeps the backward pass finite where the gradient vanishes (sqrt'(0) is infinite).
+    slopes = th.sqrt(grads.pow(2).sum(dim=1) + 1e-12)
+    return (slopes - 1.0).pow(2).mean()
+
+
+def compute_critic_stats(
+    scores_expert: th.Tensor, scores_gen: th.Tensor, penalty: th.Tensor, loss: th.Tensor, grad_norm: th.Tensor
+) -> dict[str, th.Tensor]:
+    """Statistics of one critic update, as detached tensors (kept on the device: no sync per update).
+
+    :param scores_expert: (half_batch,) scores of the expert half
+    :param scores_gen: (half_batch,) scores of the policy half
+    :param penalty: scalar gradient penalty, without λ
+    :param loss: scalar total loss
+    :param grad_norm: scalar L2 norm of the parameter gradients before clipping
+    :return: ``critic/...`` key -> scalar tensor
+    """
+    expert_mean, gen_mean = scores_expert.detach().mean(), scores_gen.detach().mean()
+    return {
+        "critic/loss": loss.detach(),
+        "critic/gradient_penalty": penalty.detach(),
+        "critic/wasserstein": expert_mean - gen_mean,
+        "critic/score_expert_mean": expert_mean,
+        "critic/score_gen_mean": gen_mean,
+        "critic/grad_norm": grad_norm.detach(),
+    }
+
+
+class CriticTrainer:
+    """Trains a :class:`WGANGPCritic` once per policy iteration on expert data and replayed policy samples.
+
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL, critic paragraph of the experiments)
+    Code: https://github.com/sisl/hgail (``Critic.train``, ``CriticDataset.batches``)
+
+    **What an epoch is.** As in the original ``CriticDataset``: one epoch is as many updates as it takes to see as
+    many policy samples as the current iteration brought, ``ceil(num_new / (batch_size / 2))`` updates. Each
+    update uses ``batch_size / 2`` policy pairs drawn uniformly, with replacement, from the union of the replay
+    memory (the last ``n_replay_iterations`` iterations) and ``batch_size / 2`` expert pairs taken in order from a
+    shuffled copy of the expert data, reshuffled whenever it runs out. With 10 000 new samples and the default batch
+    of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The critic is in ``train()`` mode (dropout on)
+    during the updates and is left in ``eval()`` mode afterwards, ready to score rewards.
+
+    Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes about 30 ms of CPU time on one core of
+    the shared Xeon it was measured on, dropout's random masks being ~40% of it, so the default 400 updates take
+    ~10 s on CPU; ``n_batches_per_epoch=1`` takes ~1 s.
+
+    Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
+    ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
+
+    Reproducibility: given ``seed``, the batches, the interpolation coefficients and the dropout masks are the same
+    from run to run (bitwise on CPU). Dropout draws from torch's global generator, so each :meth:`train` call forks
+    it and seeds it from this trainer's generator, then restores it: training does not disturb anyone else's
+    random stream.
+
+    :param critic: the critic to train; moved to ``device``
+    :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the critic normalises them)
+    :param expert_acts: (num_expert, act_dim) expert actions, in the policy's [-1, 1] units
+    :param n_epochs: epochs per :meth:`train` call (40 in PS-GAIL)
+    :param n_batches_per_epoch: updates per epoch; None (default) sizes the epoch as the original does, from the
+        number of new samples (see above). A fixed small number trades fidelity for speed: the cost of a call is
+        ``n_epochs * n_batches_per_epoch`` updates
+    :param batch_size: pairs per update, half expert and half policy (2000; the original code's ``critic_batch_size``
+        of 1000 is the size of each half)
+    :param gp_weight: λ, the weight of the gradient penalty (2 in PS-GAIL)
+    :param optimizer_class: optimizer class (Adam in the paper text, RMSprop in the original code)
+    :param optimizer_kwargs: optimizer keyword arguments; ``lr`` defaults to 4e-4
+    :param max_grad_norm: clip the global gradient norm to this value (None: no clipping)
+    :param n_replay_iterations: policy iterations kept in the replay memory (3; 1 trains on the latest samples only)
+    :param action_space: if given, policy actions are clipped to its bounds before training (the env applies the
+        clipped action and :class:`~sb3_psgail.adversarial.reward_wrapper.VecCriticReward` scores it; SB3's rollout
+        buffer stores the unclipped Gaussian sample), and expert actions outside the bounds raise a ValueError
+    :param device: torch device ("auto": CUDA when available)
+    :param seed: seed of the trainer's generator (None: nondeterministic)
+    :param logger: SB3 logger to record the statistics to, one mean per :meth:`train` call
+    """
+
+    def __init__(
+        self,
+        critic: WGANGPCritic,
+        expert_obs: np.ndarray,
+        expert_acts: np.ndarray,
+        *,
+        n_epochs: int = 40,
+        n_batches_per_epoch: int | None = None,
+        batch_size: int = 2000,
+        gp_weight: float = 2.0,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        max_grad_norm: float | None = 40.0,
+        n_replay_iterations: int = 3,
+        action_space: spaces.Box | None = None,
+        device: th.device | str = "auto",
+        seed: int | None = None,
+        logger: Logger | None = None,
+    ) -> None:
+        if n_epochs < 1:
+            raise ValueError(f"n_epochs must be >= 1, got {n_epochs}")
+        if n_batches_per_epoch is not None and n_batches_per_epoch < 1:
+            raise ValueError(f"n_batches_per_epoch must be >= 1 or None, got {n_batches_per_epoch}")
+        if batch_size < 2 or batch_size % 2 != 0:
+            raise ValueError(f"batch_size must be an even number >= 2 (half expert, half policy), got {batch_size}")
+        if gp_weight < 0:
+            raise ValueError(f"gp_weight must be >= 0, got {gp_weight}")
+        if max_grad_norm is not None and max_grad_norm <= 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
+        expert_obs, expert_acts = np.asarray(expert_obs), np.asarray(expert_acts)
+        _check_samples(expert_obs, expert_acts, critic.observation_dim, critic.action_dim, "expert data")
+        if len(expert_obs) == 0:
+            raise ValueError("expert data is empty")
+        if action_space is not None:
+            outside = (expert_acts < action_space.low - 1e-6) | (expert_acts > action_space.high + 1e-6)
+            if outside.any():
+                row, col = np.argwhere(outside)[0]
+                raise ValueError(
+                    f"expert action {expert_acts[row, col]} at row {row}, column {col} is outside the action bounds "
+                    f"[{action_space.low[col]}, {action_space.high[col]}] ({int(outside.any(axis=1).sum())} rows in all)"
+                )
+        self.n_epochs = n_epochs
+        self.n_batches_per_epoch = n_batches_per_epoch
+        self.batch_size = batch_size
+        self.gp_weight = gp_weight
+        self.max_grad_norm = max_grad_norm
+        self.action_space = action_space
+        self.logger = logger
+        self.device = get_device(device)
+        self.critic = critic.to(self.device)
+        self.optimizer = optimizer_class(self.critic.parameters(), **{"lr": 4e-4, **(optimizer_kwargs or {})})
+        self.replay = PolicySampleReplay(n_replay_iterations)
+        self.generator = th.Generator(device=self.device)
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(seed)
+        self._dtype = self.critic.input_mean.dtype
+        self._expert_inputs = th.as_tensor(
+            np.concatenate([expert_obs, expert_acts], axis=1), dtype=self._dtype, device=self.device
+        )  # (num_expert, input_dim)
+        self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
+        self._expert_pos = 0
+        self._n_updates = 0
+
+    @property
+    def num_expert(self) -> int:
+        """Number of expert pairs."""
+        return self._expert_inputs.shape[0]
+
+    @property
+    def n_updates(self) -> int:
+        """Critic updates done so far, over all :meth:`train` calls."""
+        return self._n_updates
+
+    def set_logger(self, logger: Logger) -> None:
+        """Record the statistics of later :meth:`train` calls to ``logger``.
+
+        :param logger: SB3 logger
+        """
+        self.logger = logger
+
+    def _expert_indices(self, n: int) -> th.Tensor:
+        """Next ``n`` indices of the shuffled expert data, reshuffling each time it runs out.
+
+        :param n: number of indices
+        :return: (n,) long tensor on the device
+        """
+        pieces = []
+        while n > 0:
+            if self._expert_pos >= len(self._expert_perm):
+                self._expert_perm = th.randperm(self.num_expert, generator=self.generator, device=self.device)
+                self._expert_pos = 0
+            take = min(n, len(self._expert_perm) - self._expert_pos)
+            pieces.append(self._expert_perm[self._expert_pos : self._expert_pos + take])
+            self._expert_pos += take
+            n -= take
+        return th.cat(pieces)
+
+    def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
+        """Add one iteration of policy samples to the replay memory and train the critic for ``n_epochs`` epochs.
+
+        :param gen_obs: (num_new, obs_dim) observations of the policy's latest rollout (raw features)
+        :param gen_acts: (num_new, act_dim) actions taken at them
+        :return: ``critic/...`` key -> mean over this call's updates, measured on the training batches (dropout on)
+            before each step; ``critic/n_updates`` is the running total
+        """
+        gen_obs, gen_acts = np.asarray(gen_obs), np.asarray(gen_acts)
+        _check_samples(gen_obs, gen_acts, self.critic.observation_dim, self.critic.action_dim, "policy samples")
+        if len(gen_obs) == 0:
+            raise ValueError("policy samples are empty")
+        if self.action_space is not None:
+            # The env applies, and VecCriticReward scores, the clipped action: the critic must learn on the same one.
+            gen_acts = np.clip(gen_acts, self.action_space.low, self.action_space.high)
+        self.replay.add(gen_obs, gen_acts)
+        union_obs, union_acts = self.replay.arrays()
+        gen_inputs = th.as_tensor(np.concatenate([union_obs, union_acts], axis=1), dtype=self._dtype, device=self.device)
+
+        # Draw every index and interpolation coefficient of the call up front: fewer small kernel launches per update.
+        half = self.batch_size // 2
+        n_batches = self.n_batches_per_epoch if self.n_batches_per_epoch is not None else math.ceil(len(gen_obs) / half)
+        n_updates = self.n_epochs * n_batches
+        gen_idx = th.randint(0, len(gen_inputs), (n_updates, half), generator=self.generator, device=self.device)
+        expert_idx = self._expert_indices(n_updates * half).view(n_updates, half)
+        alphas = th.rand(n_updates, half, 1, generator=self.generator, device=self.device, dtype=self._dtype)
+        dropout_seed = int(th.randint(0, 2**62, (1,), generator=self.generator, device=self.device).item())
+
+        fork_devices = [self.device] if self.device.type == "cuda" else []
+        stats: list[dict[str, th.Tensor]] = []
+        self.critic.train()
+        with th.random.fork_rng(devices=fork_devices, device_type=self.device.type):
+            # Seed only the generator(s) that were forked, so that no other device's stream changes.
+            th.random.default_generator.manual_seed(dropout_seed)
+            if self.device.type == "cuda":
+                with th.cuda.device(self.device):
+                    th.cuda.manual_seed(dropout_seed)
+            for update in range(n_updates):
+                x_expert = self._expert_inputs[expert_idx[update]]  # (half, input_dim)
+                x_gen = gen_inputs[gen_idx[update]]  # (half, input_dim)
+                # One forward pass for both halves; dropout masks stay independent per row.
+                scores = self.critic(th.cat([x_expert, x_gen]))
+                scores_expert, scores_gen = scores[:half], scores[half:]
+                penalty = gradient_penalty(self.critic, x_expert, x_gen, alpha=alphas[update])
+                loss = scores_gen.mean() - scores_expert.mean() + self.gp_weight * penalty
+
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                grad_norm = th.nn.utils.clip_grad_norm_(
+                    self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
+                )
+                self.optimizer.step()
+                stats.append(compute_critic_stats(scores_expert, scores_gen, penalty, loss, grad_norm))
+        # Scoring rewards happens next, and it must be deterministic (no dropout).
+        self.critic.eval()
+        self._n_updates += n_updates
+
+        # A single device -> host copy for the whole call.
+        keys = list(stats[0])
+        means = th.stack([th.stack([s[k] for s in stats]) for k in keys]).mean(dim=1).cpu().numpy()
+        result = {key: float(value) for key, value in zip(keys, means, strict=True)}
+        if not np.isfinite(means).all():
+            raise FloatingPointError(
+                f"critic training diverged: non-finite statistics {result} after {self._n_updates} updates "
+                "(inputs were checked finite; try a lower learning rate or a smaller max_grad_norm)"
+            )
+        result["critic/n_updates"] = float(self._n_updates)
+        if self.logger is not None:
+            for key, value in result.items():
+                self.logger.record(key, value, exclude="tensorboard" if key == "critic/n_updates" else None)
+        return result
+
+    def state_dict(self) -> dict[str, Any]:
+        """Critic, optimizer, update counter and generator state, for ``th.save`` (the replay memory is not saved).
+
+        :return: state dictionary
+        """
+        return {
+            "critic": self.critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "n_updates": self._n_updates,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned.
+
+        :param state: state dictionary
+        """
+        self.critic.load_state_dict(state["critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._n_updates = int(state["n_updates"])
+        self.generator.set_state(state["generator"])
+        self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
+        self._expert_pos = 0

@@ -1,0 +1,302 @@
+"""VecEnv wrapper that replaces the environment's reward by the critic's, and the callback that logs it.
+
+The critic scores the pair :math:`(o_t, a_t)`: the observation the policy acted on and the action it took there,
+the same pairing as the expert data (expert actions are the logged accelerations and turn rates *at* ``t``). The
+score becomes the reward of the step :math:`t \\to t+1`:
+
+.. math::
+
+    r_t = \\operatorname{clip}\\left(\\frac{D(o_t, a_t) - \\mu}{\\sqrt{\\sigma^2 + \\epsilon}}, -c, c\\right)
+        + w \\, r^{\\mathrm{env}}_t,
+
+with :math:`D` high on expert pairs (so imitating the expert is rewarded), :math:`\\mu, \\sigma^2` running statistics
+of the score over every step and slot (SB3's ``RunningMeanStd``), :math:`c = 10` and :math:`w` the
+``env_reward_weight`` (0 by default: pure imitation; > 0 adds the env's own reward, which is how reward augmentation
+plugs in). The normalisation makes the reward zero-mean and unit-variance before TRPO, as the PS-GAIL paper
+states (the original code clips the score at ±100 and divides by a running std).
+
+Which pair is scored, exactly. ``step_async`` receives :math:`a_t`; the wrapper keeps the observation the
+previous ``reset()``/``step_wait()`` returned, which is :math:`o_t`. For a slot that is done at step ``t`` the inner
+VecEnv returns the *first observation of the next episode* (it auto-resets) and puts :math:`o_{t+1}` in
+``info["terminal_observation"]``; the pair scored for that final step is still :math:`(o_t, a_t)` of the ending
+episode (the pre-reset observation), and the reset observation becomes :math:`o_0` of the next episode. Neither
+:math:`o_{t+1}` nor the terminal observation is ever scored.
+
+Action clipping. SB3 clips Box actions to the action space before ``env.step``, and our environment clips again
+before rescaling to physical units; expert actions lie in [-1, 1]. The wrapper therefore scores the action clipped
+to the action-space bounds, the one the env applies, while passing the actions on unchanged. The critic must be
+trained on clipped policy actions too (``CriticTrainer(action_space=...)``; SB3's rollout buffer keeps the unclipped
+Gaussian sample), or on the pairs this wrapper records (``record_samples=True``).
+
+Wrap the raw environment: the critic compares against raw expert features. An observation-normalising
+``VecNormalize`` goes *above* this wrapper, with ``norm_reward=False``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
+
+from sb3_psgail.adversarial.critic import WGANGPCritic
+
+#: ``reward_fn(obs, acts) -> scores``: obs (num_envs, obs_dim), acts (num_envs, act_dim) -> (num_envs,), expert is high.
+RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class VecCriticReward(VecEnvWrapper):
+    """Replace the reward of a VecEnv by the normalised critic score of (observation, action).
+
+    ``info["original_env_rew"]`` keeps the env's reward, ``info["critic_score"]`` the raw score and
+    ``info["critic_reward"]`` the normalised, clipped critic term of the emitted reward. See the module docstring for
+    the formula and for which (observation, action) pair is scored.
+
+    :param venv: the VecEnv to wrap (raw observations, flat ``Box`` observation and action spaces)
+    :param reward_fn: a :class:`~sb3_psgail.adversarial.critic.WGANGPCritic` (scored in eval mode, without gradients,
+        in one batch over all slots) or any ``reward_fn(obs, acts) -> scores`` callable
+    :param normalize_reward: z-score the critic score with running statistics (otherwise the raw score is used and
+        not clipped)
+    :param update_stats: update the running statistics on every step (turn off for evaluation, like
+        ``VecNormalize.training``)
+    :param clip_reward: clip the normalised score to ``±clip_reward``
+    :param env_reward_weight: weight ``w`` of the env's own reward added to the critic term
+    :param clip_actions: score actions clipped to the action-space bounds (what the env applies)
+    :param epsilon: added to the variance before the square root
+    :param stats_window_size: episodes kept for ``rollout/ep_rew_wrapped_mean`` (as SB3's ``ep_info_buffer``)
+    :param record_samples: keep every scored (observation, action) pair for :meth:`pop_samples`, so the critic can
+        be trained on exactly what it scored
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        reward_fn: WGANGPCritic | RewardFn,
+        *,
+        normalize_reward: bool = True,
+        update_stats: bool = True,
+        clip_reward: float = 10.0,
+        env_reward_weight: float = 0.0,
+        clip_actions: bool = True,
+        epsilon: float = 1e-8,
+        stats_window_size: int = 100,
+        record_samples: bool = False,
+    ) -> None:
+        super().__init__(venv)
+        obs_space, act_space = self.observation_space, self.action_space
+        if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
+            raise ValueError(f"VecCriticReward needs a flat Box observation space, got {obs_space}")
+        if not isinstance(act_space, spaces.Box) or len(act_space.shape) != 1:
+            raise ValueError(f"VecCriticReward needs a flat Box action space, got {act_space}")
+        if clip_reward <= 0:
+            raise ValueError(f"clip_reward must be > 0, got {clip_reward}")
+        if isinstance(reward_fn, WGANGPCritic):
+            if (reward_fn.observation_dim, reward_fn.action_dim) != (obs_space.shape[0], act_space.shape[0]):
+                raise ValueError(
+                    f"critic takes obs_dim={reward_fn.observation_dim}, act_dim={reward_fn.action_dim}, but the env has "
+                    f"observations {obs_space.shape} and actions {act_space.shape}"
+                )
+            self.reward_fn: RewardFn = reward_fn.predict_scores
+        else:
+            self.reward_fn = reward_fn
+        self.normalize_reward = normalize_reward
+        self.update_stats = update_stats
+        self.clip_reward = clip_reward
+        self.env_reward_weight = env_reward_weight
+        self.clip_actions = clip_actions
+        self.epsilon = epsilon
+        self.record_samples = record_samples
+        self.score_rms = RunningMeanStd(shape=())
+        self.episode_rewards: deque[float] = deque(maxlen=stats_window_size)
+        self._episode_returns = np.zeros(self.num_envs, dtype=np.float64)
+        self._last_obs: np.ndarray | None = None
+        self._last_actions: np.ndarray | None = None
+        self._samples: list[tuple[np.ndarray, np.ndarray]] = []
+        self.reset_reward_stats()
+
+    # --- VecEnv interface -------------------------------------------------------------------------------------------
+
+    def reset(self) -> VecEnvObs:
+        """Reset the wrapped env; every slot starts a new episode.
+
+        :return: (num_envs, obs_dim) first observations
+        """
+        obs = self.venv.reset()
+        self._last_obs = np.array(obs, copy=True)
+        self._last_actions = None
+        self._episode_returns[:] = 0.0
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Remember :math:`a_t` (clipped to the bounds, for scoring) and pass the actions on unchanged.
+
+        :param actions: (num_envs, act_dim) actions
+        """
+        actions = np.asarray(actions)
+        expected = (self.num_envs, *self.action_space.shape)  # type: ignore[misc]
+        if actions.shape != expected:
+            raise ValueError(f"expected actions of shape {expected}, got {actions.shape}")
+        scored = np.array(actions, dtype=np.float32, copy=True)
+        if self.clip_actions:
+            assert isinstance(self.action_space, spaces.Box)
+            np.clip(scored, self.action_space.low, self.action_space.high, out=scored)
+        self._last_actions = scored
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step the wrapped env and replace its reward by the critic's (see the module docstring).
+
+        :return: observations (num_envs, obs_dim), rewards (num_envs,) float32, dones (num_envs,), infos
+        """
+        if self._last_obs is None or self._last_actions is None:
+            raise RuntimeError("VecCriticReward: call reset() and step_async() before step_wait()")
+        obs, env_rewards, dones, infos = self.venv.step_wait()
+        scores = self._score(self._last_obs, self._last_actions)
+        if self.record_samples:
+            self._samples.append((self._last_obs, self._last_actions))
+        critic_rewards = self.normalize_score(scores, update=self.update_stats)
+        rewards = (critic_rewards + self.env_reward_weight * env_rewards).astype(np.float32)
+        for i, info in enumerate(infos):
+            info["original_env_rew"] = env_rewards[i]
+            info["critic_score"] = float(scores[i])
+            info["critic_reward"] = float(critic_rewards[i])
+
+        # Episode returns of the emitted reward, for rollout/ep_rew_wrapped_mean.
+        self._episode_returns += rewards
+        done_slots = np.flatnonzero(dones)
+        self.episode_rewards.extend(self._episode_returns[done_slots].tolist())
+        self._episode_returns[done_slots] = 0.0
+        self._reward_sum += float(rewards.sum())
+        self._reward_sq_sum += float(np.square(rewards, dtype=np.float64).sum())
+        self._reward_count += len(rewards)
+
+        self._last_obs = np.array(obs, copy=True)
+        self._last_actions = None
+        return obs, rewards, dones, infos
+
+    # --- scoring and normalisation ----------------------------------------------------------------------------------
+
+    def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Critic scores of (obs, actions), checked for NaN on the way in and out.
+
+        :param obs: (num_envs, obs_dim) observations
+        :param actions: (num_envs, act_dim) actions
+        :return: (num_envs,) float64 scores
+        """
+        for name, array in (("observation", obs), ("action", actions)):
+            finite = np.isfinite(array)
+            if not finite.all():
+                slots = np.flatnonzero(~finite.all(axis=1))
+                raise ValueError(
+                    f"VecCriticReward: non-finite {name} (NaN or inf) in env slots {slots[:10].tolist()}; "
+                    "the critic cannot score it"
+                )
+        scores = np.asarray(self.reward_fn(obs, actions), dtype=np.float64)
+        if scores.shape != (self.num_envs,):
+            raise ValueError(f"reward_fn must return shape ({self.num_envs},), got {scores.shape}")
+        if not np.isfinite(scores).all():
+            raise ValueError(f"reward_fn returned non-finite scores in env slots {np.flatnonzero(~np.isfinite(scores))}")
+        return scores
+
+    def normalize_score(self, scores: np.ndarray, update: bool = False) -> np.ndarray:
+        """Turn raw critic scores into the critic term of the reward.
+
+        :param scores: (n,) raw scores
+        :param update: first update the running statistics with ``scores``
+        :return: (n,) float64 normalised and clipped scores (the raw scores if ``normalize_reward`` is off)
+        """
+        if not self.normalize_reward:
+            return scores
+        if update:
+            self.score_rms.update(scores)
+        normalized = (scores - self.score_rms.mean) / np.sqrt(self.score_rms.var + self.epsilon)
+        return np.clip(normalized, -self.clip_reward, self.clip_reward)
+
+    def get_state(self) -> dict[str, float]:
+        """State of the score normaliser, to save next to the model.
+
+        :return: ``{"mean", "var", "count"}``
+        """
+        return {"mean": float(self.score_rms.mean), "var": float(self.score_rms.var), "count": float(self.score_rms.count)}
+
+    def set_state(self, state: dict[str, float]) -> None:
+        """Restore the score normaliser from :meth:`get_state`.
+
+        :param state: ``{"mean", "var", "count"}``
+        """
+        missing = {"mean", "var", "count"} - set(state)
+        if missing:
+            raise ValueError(f"normaliser state lacks keys {sorted(missing)}, got {sorted(state)}")
+        if not (state["var"] >= 0 and state["count"] > 0 and np.isfinite([state["mean"], state["var"]]).all()):
+            raise ValueError(f"invalid normaliser state {state}: need finite mean, var >= 0 and count > 0")
+        self.score_rms.mean = np.asarray(state["mean"], dtype=np.float64)
+        self.score_rms.var = np.asarray(state["var"], dtype=np.float64)
+        self.score_rms.count = float(state["count"])
+
+    # --- statistics and samples -------------------------------------------------------------------------------------
+
+    def reward_stats(self) -> dict[str, float]:
+        """Mean and std of the rewards emitted since the last :meth:`reset_reward_stats`.
+
+        :return: ``{"critic/reward_mean", "critic/reward_std", "n"}`` (NaN mean and std when no step was taken)
+        """
+        n = self._reward_count
+        if n == 0:
+            return {"critic/reward_mean": float("nan"), "critic/reward_std": float("nan"), "n": 0.0}
+        mean = self._reward_sum / n
+        var = max(self._reward_sq_sum / n - mean**2, 0.0)
+        return {"critic/reward_mean": mean, "critic/reward_std": float(np.sqrt(var)), "n": float(n)}
+
+    def reset_reward_stats(self) -> None:
+        """Start a new window for :meth:`reward_stats`."""
+        self._reward_sum = 0.0
+        self._reward_sq_sum = 0.0
+        self._reward_count = 0
+
+    def pop_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """The (observation, action) pairs scored since the last call (``record_samples=True`` only), then forget them.
+
+        :return: obs (num_steps * num_envs, obs_dim) and the clipped acts (num_steps * num_envs, act_dim), step-major
+        """
+        if not self.record_samples:
+            raise RuntimeError("pop_samples() needs VecCriticReward(record_samples=True)")
+        if not self._samples:
+            raise ValueError("no samples were recorded since the last pop_samples()")
+        obs = np.concatenate([o for o, _ in self._samples], axis=0)
+        acts = np.concatenate([a for _, a in self._samples], axis=0)
+        self._samples = []
+        return obs, acts
+
+
+class WrappedRewardCallback(BaseCallback):
+    """Log the reward :class:`VecCriticReward` emitted during each rollout.
+
+    Records at the end of every rollout ``critic/reward_mean`` and ``critic/reward_std`` (over the steps of that
+    rollout) and ``rollout/ep_rew_wrapped_mean`` (mean return of the emitted reward over the last
+    ``stats_window_size`` finished episodes, the same window as SB3's ``rollout/ep_rew_mean``).
+
+    :param venv: the reward wrapper (passed explicitly: the model's env may wrap it further)
+    :param verbose: verbosity
+    """
+
+    def __init__(self, venv: VecCriticReward, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.venv = venv
+
+    def _on_rollout_start(self) -> None:
+        self.venv.reset_reward_stats()
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        stats = self.venv.reward_stats()
+        if stats["n"] > 0:
+            self.logger.record("critic/reward_mean", stats["critic/reward_mean"])
+            self.logger.record("critic/reward_std", stats["critic/reward_std"])
+        if self.venv.episode_rewards:
+            self.logger.record("rollout/ep_rew_wrapped_mean", float(np.mean(self.venv.episode_rewards)))

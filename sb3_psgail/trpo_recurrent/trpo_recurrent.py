@@ -1,0 +1,696 @@
+"""Trust Region Policy Optimization with a recurrent (GRU) policy."""
+
+import copy
+import warnings
+from functools import partial
+from typing import Any, ClassVar, NamedTuple, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from sb3_contrib.common.recurrent.type_aliases import RecurrentRolloutBufferSamples, RNNStates
+from sb3_contrib.common.utils import conjugate_gradient_solver, flat_grad
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.distributions import Distribution, kl_divergence
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import explained_variance, obs_as_tensor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs
+from stable_baselines3.common.vec_env import VecEnv
+from torch import nn
+
+from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
+from sb3_psgail.trpo_recurrent.policies import MlpGruPolicy
+
+SelfRecurrentTRPO = TypeVar("SelfRecurrentTRPO", bound="RecurrentTRPO")
+
+
+class LineSearchResult(NamedTuple):
+    """Outcome of one trust-region step (all Python scalars, ready for the logger)."""
+
+    policy_objective: float
+    """Masked mean surrogate after the step (before it, when the step was rejected)."""
+    kl_divergence: float
+    """Masked mean KL(old || new) of the accepted step; 0.0 when rejected."""
+    is_success: bool
+    """Whether a step size satisfied both the improvement and the KL conditions."""
+    surrogate_gain: float
+    """Surrogate after minus surrogate before; 0.0 when rejected."""
+    n_steps_tried: int
+    """Number of step sizes evaluated (1: the full natural-gradient step was accepted; 0: no positive curvature)."""
+
+
+def actor_parameters(policy: RecurrentActorCriticPolicy) -> list[nn.Parameter]:
+    """
+    List the parameters that shape the action distribution, in a fixed order.
+
+    These are the policy features extractor (shared with the critic when ``share_features_extractor``), the actor
+    RNN, the policy MLP, the action head and ``log_std``. They move only in the trust-region step.
+
+    :param policy: a contrib recurrent policy (the GRU policy, or contrib's LSTM policies)
+    :return: the actor parameters, without duplicates
+    """
+    modules: list[nn.Module] = [
+        policy.pi_features_extractor,
+        policy.lstm_actor,
+        policy.mlp_extractor.policy_net,
+        policy.action_net,
+    ]
+    params = _unique_parameters(param for module in modules for param in module.parameters())
+    log_std = getattr(policy, "log_std", None)
+    if isinstance(log_std, nn.Parameter):
+        params.append(log_std)
+    return params
+
+
+def critic_parameters(policy: RecurrentActorCriticPolicy) -> list[nn.Parameter]:
+    """
+    List the parameters of the value function that are not also actor parameters.
+
+    A shared features extractor, and contrib's ``shared_lstm``, belong to the actor: the critic reads them (the
+    shared LSTM output detached, as contrib does) but the value loss never moves them, otherwise the critic step
+    would change the policy outside the trust region.
+
+    :param policy: a contrib recurrent policy
+    :return: the critic parameters, without duplicates
+    """
+    modules: list[nn.Module] = [policy.mlp_extractor.value_net, policy.value_net]
+    if policy.lstm_critic is not None:
+        modules.append(policy.lstm_critic)
+    if policy.critic is not None:
+        modules.append(policy.critic)
+    if not policy.share_features_extractor:
+        modules.append(policy.vf_features_extractor)
+    return _unique_parameters(param for module in modules for param in module.parameters())
+
+
+def _unique_parameters(params: Any) -> list[nn.Parameter]:
+    """Deduplicate parameters by identity, keeping the first occurrence's order."""
+    seen: set[int] = set()
+    unique = []
+    for param in params:
+        if id(param) not in seen:
+            seen.add(id(param))
+            unique.append(param)
+    return unique
+
+
+def _check_parameter_split(policy: RecurrentActorCriticPolicy) -> None:
+    """Raise if some trainable parameter is neither actor nor critic, or both (e.g. a custom module)."""
+    actor = {id(param) for param in actor_parameters(policy)}
+    critic = {id(param) for param in critic_parameters(policy)}
+    names = {id(param): name for name, param in policy.named_parameters()}
+    missing = [name for key, name in names.items() if key not in actor and key not in critic]
+    both = [names[key] for key in actor & critic]
+    if missing or both:
+        raise ValueError(
+            f"{type(policy).__name__}: RecurrentTRPO must know whether each parameter is actor or critic; "
+            f"not covered: {missing}, in both: {both}. Custom modules must live in the attributes contrib's "
+            "RecurrentActorCriticPolicy uses (pi/vf features extractors, lstm_actor, lstm_critic, critic, "
+            "mlp_extractor.policy_net/value_net, action_net, value_net, log_std)."
+        )
+
+
+def _assign_flat_(params: list[nn.Parameter], flat: th.Tensor) -> None:
+    """Copy a flat vector into the parameters in place (keeps the storage, so nn.GRU's flat weights stay valid)."""
+    offset = 0
+    with th.no_grad():
+        for param in params:
+            n_elements = param.numel()
+            param.copy_(flat[offset : offset + n_elements].view_as(param))
+            offset += n_elements
+
+
+def _as_tensor(obs: VecEnvObs | None, device: th.device) -> th.Tensor:
+    """Observation batch as a tensor (Dict observations are rejected in ``_setup_model``)."""
+    tensor = obs_as_tensor(obs, device)  # type: ignore[arg-type]
+    assert isinstance(tensor, th.Tensor), "RecurrentTRPO only supports array observations"
+    return tensor
+
+
+def _pair(states: tuple[th.Tensor, ...]) -> tuple[th.Tensor, th.Tensor]:
+    """Contrib's ``(h, c)`` state pair, typed as a pair (``RNNStates`` declares variable-length tuples)."""
+    return states[0], states[1]
+
+
+def _every_kth_sequence(data: RecurrentRolloutBufferSamples, k: int) -> RecurrentRolloutBufferSamples:
+    """
+    Keep sequences ``0, k, 2k, ...`` of a sample whose tensors are flattened sequence-major.
+
+    :param data: sample with tensors (n_seq * max_length, ...) and states (n_layers, n_seq, hidden_size)
+    :param k: keep one sequence in ``k``
+    :return: the same sample restricted to ``ceil(n_seq / k)`` sequences
+    """
+    n_seq = data.lstm_states.pi[0].shape[1]
+
+    def select(tensor: th.Tensor) -> th.Tensor:
+        # (n_seq * max_length, ...) -> (n_seq, max_length, ...) -> (n_kept, max_length, ...) -> (n_kept * max_length, ...)
+        return tensor.reshape(n_seq, -1, *tensor.shape[1:])[::k].flatten(0, 1)
+
+    def select_states(states: tuple[th.Tensor, ...]) -> tuple[th.Tensor, ...]:
+        # (n_layers, n_seq, hidden_size) -> (n_layers, n_kept, hidden_size)
+        return tuple(state[:, ::k].contiguous() for state in states)
+
+    return RecurrentRolloutBufferSamples(
+        observations=select(data.observations),
+        actions=select(data.actions),
+        old_values=select(data.old_values),
+        old_log_prob=select(data.old_log_prob),
+        advantages=select(data.advantages),
+        returns=select(data.returns),
+        lstm_states=RNNStates(select_states(data.lstm_states.pi), select_states(data.lstm_states.vf)),
+        episode_starts=select(data.episode_starts),
+        mask=select(data.mask),
+    )
+
+
+def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """Mean over the entries that are real steps, not padding.
+
+    :param values: (padded_batch_size,)
+    :param mask: (padded_batch_size,) boolean
+    :return: scalar
+    """
+    return values[mask].mean()
+
+
+class RecurrentTRPO(OnPolicyAlgorithm):
+    """
+    Trust Region Policy Optimization (TRPO) with a recurrent policy (GRU by default).
+
+    Paper: https://arxiv.org/abs/1502.05477 (TRPO); used with a GRU policy as the generator of PS-GAIL
+    (Bhattacharyya et al., "Multi-Agent Imitation Learning for Driving Simulation", IROS 2018)
+    Code: written for sb3-psgail after sb3-contrib's ``TRPO`` and ``RecurrentPPO`` (whose buffers, ``RNNStates``,
+    recurrent policy, ``conjugate_gradient_solver`` and ``flat_grad`` it reuses); the defaults follow the original
+    rllab-based code of PS-GAIL (sisl/ngsim_env).
+
+    Each ``train()`` makes one natural-gradient step on the whole rollout, taken as one sequence per env slot
+    (hidden states start from those stored during collection and reset at episode starts), then fits the value
+    function. With advantages :math:`\\hat A` and :math:`r_t(\\theta) = \\pi_\\theta(a_t|h_t) / \\pi_{old}(a_t|h_t)`,
+
+    .. math::
+
+        \\max_\\theta \\; L(\\theta) = \\mathbb{E}_t[r_t(\\theta) \\hat A_t] \\quad \\text{s.t.} \\quad
+        \\bar D_{KL}(\\theta) = \\mathbb{E}_t[D_{KL}(\\pi_{old}(\\cdot|h_t) \\,\\|\\, \\pi_\\theta(\\cdot|h_t))] < \\delta
+
+    where both expectations are masked means over real (unpadded) steps, and the KL of a diagonal Gaussian is summed
+    over action dimensions (the KL of the joint action distribution; contrib's TRPO averages it over dimensions).
+    The direction :math:`s \\approx (F + \\lambda I)^{-1} g` comes from ``cg_max_steps`` conjugate-gradient
+    iterations, with :math:`F v` the Hessian-vector product of :math:`\\bar D_{KL}` at :math:`\\theta_{old}` (the
+    Fisher-vector product) and :math:`g = \\nabla L`. The full step is :math:`\\sqrt{2\\delta / s^T (F+\\lambda I) s}\\,s`;
+    the backtracking line search shrinks it until :math:`L` improves and :math:`\\bar D_{KL} < \\delta`, and restores
+    the parameters if no step size passes.
+
+    :param policy: The policy model to use (``"MlpGruPolicy"`` or a ``RecurrentActorCriticPolicy`` subclass)
+    :param env: The environment to learn from (if registered in Gym, can be str). Any VecEnv with a Box (or
+        Discrete) action space and a non-Dict observation space; one env slot per agent works for many slots
+    :param learning_rate: Learning rate of the value function's optimizer (Adam), float or schedule
+    :param n_steps: Steps collected per env slot per update; the batch is ``n_steps * n_envs`` (with 100 slots the
+        default gives the original's 10 000 observation-action pairs)
+    :param batch_size: Minibatch size (in steps) of the value-function fit
+    :param gamma: Discount factor (0.95 in the original code)
+    :param gae_lambda: GAE factor (1.0 in the original code, i.e. Monte-Carlo returns minus the baseline)
+    :param cg_max_steps: Conjugate-gradient iterations (10, as in the original code)
+    :param cg_damping: Damping added to the Fisher matrix. Contrib's default 0.1; the original rllab optimizer used
+        ``reg_coeff=1e-5``
+    :param line_search_shrinking_factor: Step-size reduction per backtracking step (``theta + alpha^i * step``)
+    :param line_search_max_iter: Maximum number of step sizes tried (contrib's 10; the original code allowed 50)
+    :param n_critic_updates: Passes over the batch of the value-function fit per update
+    :param normalize_advantage: Whether to normalize the advantages (masked mean and std)
+    :param target_kl: Trust-region size: mean KL allowed per update. The code of the paper used 0.01 (default);
+        the paper text says 0.1
+    :param fisher_sub_sampling_factor: Estimate the Fisher matrix (the conjugate-gradient products) on every k-th
+        env slot's sequence only, which makes those products about k times cheaper for many slots; the gradient and the
+        line search always use the whole batch (Schulman's thesis, pp. 40-42; rllab's ``subsample_factor``).
+        1 (default, as in the original code) uses every sequence
+    :param stats_window_size: Window size for the rollout logging (episodes)
+    :param tensorboard_log: The log location for tensorboard (if None, no logging)
+    :param policy_kwargs: Additional arguments passed to the policy on creation
+    :param verbose: The verbosity level: 0 no output, 1 info, 2 debug
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run ("auto": CUDA if available)
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MlpGruPolicy": MlpGruPolicy}
+    policy: RecurrentActorCriticPolicy
+    rollout_buffer: RecurrentSequenceRolloutBuffer
+
+    def __init__(
+        self,
+        policy: str | type[RecurrentActorCriticPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        n_steps: int = 100,
+        batch_size: int = 128,
+        gamma: float = 0.95,
+        gae_lambda: float = 1.0,
+        cg_max_steps: int = 10,
+        cg_damping: float = 0.1,
+        line_search_shrinking_factor: float = 0.8,
+        line_search_max_iter: int = 10,
+        n_critic_updates: int = 10,
+        normalize_advantage: bool = True,
+        target_kl: float = 0.01,
+        fisher_sub_sampling_factor: int = 1,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            ent_coef=0.0,  # TRPO has no entropy bonus
+            vf_coef=0.0,  # the value function is fitted separately, after the policy step
+            max_grad_norm=0.0,  # no gradient clipping: the step size comes from the trust region
+            use_sde=False,
+            sde_sample_freq=-1,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
+            verbose=verbose,
+            seed=seed,
+            device=device,
+            _init_setup_model=False,
+            supported_action_spaces=(spaces.Box, spaces.Discrete),
+        )
+
+        values = {
+            "n_steps": n_steps,
+            "batch_size": batch_size,
+            "cg_max_steps": cg_max_steps,
+            "cg_damping": cg_damping,
+            "line_search_shrinking_factor": line_search_shrinking_factor,
+            "line_search_max_iter": line_search_max_iter,
+            "n_critic_updates": n_critic_updates,
+            "target_kl": target_kl,
+            "fisher_sub_sampling_factor": fisher_sub_sampling_factor,
+            "gamma": gamma,
+            "gae_lambda": gae_lambda,
+        }
+        checks = {
+            "n_steps >= 1": n_steps >= 1,
+            "batch_size >= 1": batch_size >= 1,
+            "cg_max_steps >= 1": cg_max_steps >= 1,
+            "cg_damping >= 0": cg_damping >= 0,
+            "0 < line_search_shrinking_factor < 1": 0 < line_search_shrinking_factor < 1,
+            "line_search_max_iter >= 1": line_search_max_iter >= 1,
+            "n_critic_updates >= 0": n_critic_updates >= 0,
+            "target_kl > 0": target_kl > 0,
+            "fisher_sub_sampling_factor >= 1": fisher_sub_sampling_factor >= 1,
+            "0 <= gamma <= 1": 0 <= gamma <= 1,
+            "0 <= gae_lambda <= 1": 0 <= gae_lambda <= 1,
+        }
+        failed = [rule for rule, ok in checks.items() if not ok]
+        if failed:
+            raise ValueError(f"RecurrentTRPO: invalid hyperparameters, expected {failed}; got {values}")
+        # Skipped by load(), which constructs with default arguments (and no setup) before restoring the saved ones
+        if self.env is not None and _init_setup_model:
+            buffer_size = self.env.num_envs * n_steps
+            # The advantage std of a single sample is NaN (https://github.com/pytorch/pytorch/issues/29372)
+            if normalize_advantage and buffer_size < 2:
+                raise ValueError(
+                    f"n_steps * n_envs must be > 1 to normalize advantages, got n_steps={n_steps}, n_envs={self.env.num_envs}"
+                )
+            if buffer_size % batch_size > 0:
+                warnings.warn(
+                    f"batch_size={batch_size} does not divide n_steps * n_envs = {buffer_size}: each value-function "
+                    f"pass ends with a truncated minibatch of {buffer_size % batch_size} steps",
+                    stacklevel=2,
+                )
+
+        self.batch_size = batch_size
+        self.cg_max_steps = cg_max_steps
+        self.cg_damping = cg_damping
+        self.line_search_shrinking_factor = line_search_shrinking_factor
+        self.line_search_max_iter = line_search_max_iter
+        self.n_critic_updates = n_critic_updates
+        self.normalize_advantage = normalize_advantage
+        self.target_kl = target_kl
+        self.fisher_sub_sampling_factor = fisher_sub_sampling_factor
+        # GRU hidden state per env slot carried across steps and rollouts, as contrib's (h, c) with c = 0.
+        self._last_lstm_states: RNNStates | None = None
+
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        if isinstance(self.observation_space, spaces.Dict):
+            raise ValueError("RecurrentTRPO does not support Dict observation spaces; flatten the observation first")
+
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        self.policy = self.policy.to(self.device)
+        if not isinstance(self.policy, RecurrentActorCriticPolicy):
+            raise ValueError(f"RecurrentTRPO needs a RecurrentActorCriticPolicy subclass, got {type(self.policy).__name__}")
+        _check_parameter_split(self.policy)
+
+        rnn = self.policy.lstm_actor
+        # (n_layers, n_envs, hidden_size); the critic RNN, when there is one, has the same shape (as in contrib)
+        state_shape = (rnn.num_layers, self.n_envs, rnn.hidden_size)
+        self._last_lstm_states = RNNStates(
+            (th.zeros(state_shape, device=self.device), th.zeros(state_shape, device=self.device)),
+            (th.zeros(state_shape, device=self.device), th.zeros(state_shape, device=self.device)),
+        )
+        self.rollout_buffer = RecurrentSequenceRolloutBuffer(
+            self.n_steps,
+            self.observation_space,
+            self.action_space,
+            (self.n_steps, *state_shape),
+            self.device,
+            gamma=self.gamma,
+            gae_lambda=self.gae_lambda,
+            n_envs=self.n_envs,
+        )
+
+    def collect_rollouts(
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        rollout_buffer: RolloutBuffer,
+        n_rollout_steps: int,
+    ) -> bool:
+        """
+        Run the current policy for ``n_rollout_steps`` steps per env slot and fill the recurrent buffer.
+
+        The buffer stores, with each step, the state the policy received (before the reset that
+        ``episode_starts`` triggers inside the policy), so the update can replay each slot's sequence exactly.
+
+        :param env: The training environment
+        :param callback: Callback called at each step (and at the beginning and end of the rollout)
+        :param rollout_buffer: Buffer to fill (a ``RecurrentRolloutBuffer``)
+        :param n_rollout_steps: Number of steps to collect per env slot
+        :return: True if the rollout completed, False if the callback stopped it
+        """
+        assert isinstance(rollout_buffer, RecurrentSequenceRolloutBuffer), "RecurrentTRPO needs its recurrent buffer"
+        assert self._last_obs is not None, "No previous observation was provided"
+        assert self._last_lstm_states is not None, "_setup_model() was not called"
+        self.policy.set_training_mode(False)
+        n_steps = 0
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+        lstm_states = self._last_lstm_states
+
+        while n_steps < n_rollout_steps:
+            with th.no_grad():
+                obs_tensor = _as_tensor(self._last_obs, self.device)
+                episode_starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
+                actions, values, log_probs, lstm_states = self.policy(obs_tensor, self._last_lstm_states, episode_starts)
+            actions_np = actions.cpu().numpy()
+            clipped_actions = actions_np
+            if isinstance(self.action_space, spaces.Box):
+                # The Gaussian is unbounded; the env only sees in-bounds actions, the buffer keeps the sampled ones.
+                clipped_actions = np.clip(actions_np, self.action_space.low, self.action_space.high)
+
+            new_obs, rewards, dones, infos = env.step(clipped_actions)
+            self.num_timesteps += env.num_envs
+
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            n_steps += 1
+
+            if isinstance(self.action_space, spaces.Discrete):
+                actions_np = actions_np.reshape(-1, 1)
+            rewards = self._bootstrap_truncated(rewards, dones, infos, lstm_states)
+
+            rollout_buffer.add(
+                self._last_obs,  # type: ignore[arg-type]
+                actions_np,
+                rewards,
+                self._last_episode_starts,  # type: ignore[arg-type]
+                values,
+                log_probs,
+                lstm_states=self._last_lstm_states,
+            )
+            self._last_obs = new_obs  # type: ignore[assignment]
+            self._last_episode_starts = dones
+            self._last_lstm_states = lstm_states
+
+        with th.no_grad():
+            # Value of the observation after the last step, from the state reached at the end of the rollout
+            episode_starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
+            values = self.policy.predict_values(_as_tensor(self._last_obs, self.device), _pair(lstm_states.vf), episode_starts)
+        rollout_buffer.compute_returns_and_advantage(last_values=values, dones=self._last_episode_starts)  # type: ignore[arg-type]
+
+        callback.update_locals(locals())
+        callback.on_rollout_end()
+        return True
+
+    def _bootstrap_truncated(
+        self, rewards: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]], lstm_states: RNNStates
+    ) -> np.ndarray:
+        """
+        Add ``gamma * V(terminal_observation)`` to the reward of slots whose episode was truncated (time limit).
+
+        See GitHub issue #633 of stable-baselines3. The values of all such slots come from one batched call; the
+        critic state is the one reached after this step, as the terminal observation continues the same episode.
+
+        :param rewards: (n_envs,)
+        :param dones: (n_envs,)
+        :param infos: one info dict per env slot
+        :param lstm_states: states after this step, each (n_layers, n_envs, hidden_size)
+        :return: (n_envs,) rewards with the bootstrap added
+        """
+        done_slots = np.flatnonzero(dones)
+        if done_slots.size == 0:
+            return rewards
+        slots = [
+            slot
+            for slot in done_slots
+            if infos[slot].get("TimeLimit.truncated", False) and infos[slot].get("terminal_observation") is not None
+        ]
+        if not slots:
+            return rewards
+        index = th.as_tensor(slots, device=self.device)
+        terminal_obs = np.stack([infos[slot]["terminal_observation"] for slot in slots])
+        # (n_layers, n_envs, hidden) -> (n_layers, n_truncated, hidden)
+        states_vf = (lstm_states.vf[0][:, index].contiguous(), lstm_states.vf[1][:, index].contiguous())
+        with th.no_grad():
+            terminal_values = self.policy.predict_values(
+                _as_tensor(terminal_obs, self.device), states_vf, th.zeros(len(slots), device=self.device)
+            )
+        rewards = rewards.copy()
+        rewards[slots] += self.gamma * terminal_values.flatten().cpu().numpy()
+        return rewards
+
+    def train(self) -> None:
+        """
+        Make one trust-region step on the whole rollout, then fit the value function.
+        """
+        # Switch to train mode (this affects batch norm / dropout)
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+
+        # One sample: every env slot's whole sequence, unpadded (mask all ones, kept for masked means anyway)
+        rollout_data = next(self.rollout_buffer.get(batch_size=None))
+        mask = rollout_data.mask > 1e-8
+
+        # cuDNN's RNN kernels are not twice differentiable; Fisher-vector products differentiate through the GRU twice.
+        with th.backends.cudnn.flags(enabled=False):
+            result = self._trust_region_step(rollout_data, mask)
+
+        value_losses = self._fit_value_function(rollout_data, mask)
+        self._n_updates += 1
+        explained_var = explained_variance(self.rollout_buffer.values.flatten(), self.rollout_buffer.returns.flatten())
+
+        self.logger.record("train/policy_objective", result.policy_objective)
+        self.logger.record("train/kl_divergence_loss", result.kl_divergence)
+        self.logger.record("train/is_line_search_success", float(result.is_success))
+        self.logger.record("train/surrogate_gain", result.surrogate_gain)
+        self.logger.record("train/line_search_steps", result.n_steps_tried)
+        self.logger.record("train/value_loss", float(np.mean(value_losses)) if value_losses else float("nan"))
+        self.logger.record("train/explained_variance", explained_var)
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+
+    def _action_distribution(self, rollout_data: RecurrentRolloutBufferSamples) -> Distribution:
+        """Action distribution of the current policy on the sequences, from the stored initial states."""
+        distribution, _ = self.policy.get_distribution(
+            rollout_data.observations, _pair(rollout_data.lstm_states.pi), rollout_data.episode_starts
+        )
+        return distribution
+
+    @staticmethod
+    def _mean_kl(old_distribution: Distribution, distribution: Distribution, mask: th.Tensor) -> th.Tensor:
+        """
+        Masked mean of KL(old || new) per step, summed over independent action dimensions.
+
+        :return: scalar
+        """
+        kl = kl_divergence(old_distribution, distribution)
+        if kl.ndim > 1:
+            # (batch, action_dim) -> (batch,): KL of the joint diagonal Gaussian
+            kl = kl.sum(dim=-1)
+        return _masked_mean(kl, mask)
+
+    @staticmethod
+    def _surrogate(
+        distribution: Distribution, actions: th.Tensor, advantages: th.Tensor, old_log_prob: th.Tensor, mask: th.Tensor
+    ) -> th.Tensor:
+        """Masked mean of ``ratio * advantage``, the importance-sampled surrogate objective (scalar)."""
+        ratio = th.exp(distribution.log_prob(actions) - old_log_prob)
+        return _masked_mean(ratio * advantages, mask)
+
+    def fisher_vector_product(
+        self, params: list[nn.Parameter], kl_gradient: th.Tensor, vector: th.Tensor, retain_graph: bool = True
+    ) -> th.Tensor:
+        """
+        Damped Fisher-vector product :math:`(F + \\lambda I) v`, as the Hessian-vector product of the mean KL.
+
+        :param params: actor parameters, in the order of ``kl_gradient``
+        :param kl_gradient: (n_actor_params,) gradient of the mean KL built with ``create_graph=True``
+        :param vector: (n_actor_params,)
+        :param retain_graph: keep the graph for further products
+        :return: (n_actor_params,)
+        """
+        return flat_grad(th.dot(kl_gradient, vector), params, retain_graph=retain_graph) + self.cg_damping * vector
+
+    def _trust_region_step(self, rollout_data: RecurrentRolloutBufferSamples, mask: th.Tensor) -> LineSearchResult:
+        """
+        Natural-gradient step with backtracking line search on the actor parameters.
+
+        :param rollout_data: the whole rollout, one sequence per env slot
+        :param mask: (batch,) boolean, True for real steps
+        :return: what happened, for logging
+        """
+        actor_params = actor_parameters(self.policy)
+        actions = rollout_data.actions
+        if isinstance(self.action_space, spaces.Discrete):
+            actions = actions.long().flatten()
+        advantages = rollout_data.advantages
+        if self.normalize_advantage:
+            advantages = (advantages - advantages[mask].mean()) / (advantages[mask].std() + 1e-8)
+
+        with th.no_grad():
+            # A shallow copy keeps the old torch distribution: SB3 reuses the Distribution object on the next call.
+            old_distribution = copy.copy(self._action_distribution(rollout_data))
+        distribution = self._action_distribution(rollout_data)
+        objective = self._surrogate(distribution, actions, advantages, rollout_data.old_log_prob, mask)
+        if self.fisher_sub_sampling_factor > 1:
+            # The Fisher matrix is estimated on every k-th sequence only (whole sequences, so the recurrence is kept)
+            fisher_data = _every_kth_sequence(rollout_data, self.fisher_sub_sampling_factor)
+            fisher_mask = fisher_data.mask > 1e-8
+            with th.no_grad():
+                fisher_old = copy.copy(self._action_distribution(fisher_data))
+            kl = self._mean_kl(fisher_old, self._action_distribution(fisher_data), fisher_mask)
+        else:
+            kl = self._mean_kl(old_distribution, distribution, mask)
+
+        policy_gradient = flat_grad(objective, actor_params, retain_graph=True)
+        kl_gradient = flat_grad(kl, actor_params, create_graph=True, retain_graph=True)
+        n_actor_params = sum(param.numel() for param in actor_params)
+        if policy_gradient.numel() != n_actor_params or kl_gradient.numel() != n_actor_params:
+            raise RuntimeError(
+                f"Some actor parameters do not affect the action distribution ({n_actor_params} parameters, "
+                f"{policy_gradient.numel()} surrogate and {kl_gradient.numel()} KL gradient entries)"
+            )
+
+        fisher_product = partial(self.fisher_vector_product, actor_params, kl_gradient)
+        direction = conjugate_gradient_solver(fisher_product, policy_gradient, max_iter=self.cg_max_steps)
+        curvature = th.dot(direction, fisher_product(direction, retain_graph=False)).item()
+        objective_before = objective.item()
+        if not np.isfinite(curvature) or curvature <= 0:
+            return LineSearchResult(objective_before, 0.0, False, 0.0, 0)
+        # Largest step whose quadratic KL model equals target_kl
+        full_step = np.sqrt(2.0 * self.target_kl / curvature) * direction
+
+        original = th.cat([param.detach().reshape(-1) for param in actor_params]).clone()
+        step_coefficient = 1.0
+        with th.no_grad():
+            for n_tried in range(1, self.line_search_max_iter + 1):
+                _assign_flat_(actor_params, original + step_coefficient * full_step)
+                candidate = self._action_distribution(rollout_data)
+                new_objective = self._surrogate(candidate, actions, advantages, rollout_data.old_log_prob, mask).item()
+                new_kl = self._mean_kl(old_distribution, candidate, mask).item()
+                # Accept only a step that improves the surrogate and stays inside the trust region
+                if new_kl < self.target_kl and new_objective > objective_before:
+                    return LineSearchResult(new_objective, new_kl, True, new_objective - objective_before, n_tried)
+                step_coefficient *= self.line_search_shrinking_factor
+        # No step size passed: back to the old policy
+        _assign_flat_(actor_params, original)
+        return LineSearchResult(objective_before, 0.0, False, 0.0, self.line_search_max_iter)
+
+    def _critic_is_recurrent(self) -> bool:
+        """Whether the value function reads an RNN state (own RNN, or contrib's shared LSTM)."""
+        return self.policy.lstm_critic is not None or self.policy.shared_lstm
+
+    def _fit_value_function(self, rollout_data: RecurrentRolloutBufferSamples, mask: th.Tensor) -> list[float]:
+        """
+        ``n_critic_updates`` passes of minibatch Adam on the squared error to the GAE returns.
+
+        A feedforward critic samples individual steps (no sequences needed); a recurrent one uses contrib's
+        padded sequence minibatches. Only critic parameters receive gradients.
+
+        :param rollout_data: the whole rollout, one sequence per env slot
+        :param mask: (batch,) boolean, True for real steps
+        :return: the loss of every minibatch
+        """
+        critic_params = critic_parameters(self.policy)
+        value_losses: list[float] = []
+        if self._critic_is_recurrent():
+            for _ in range(self.n_critic_updates):
+                for batch in self.rollout_buffer.get(self.batch_size):
+                    batch_mask = batch.mask > 1e-8
+                    values = self.policy.predict_values(batch.observations, _pair(batch.lstm_states.vf), batch.episode_starts)
+                    value_loss = _masked_mean((batch.returns - values.flatten()) ** 2, batch_mask)
+                    self._critic_step(value_loss, critic_params)
+                    value_losses.append(value_loss.item())
+            return value_losses
+
+        observations = rollout_data.observations[mask]
+        returns = rollout_data.returns[mask]
+        # A feedforward critic ignores these state and episode-start arguments of predict_values
+        unused_states = _pair(rollout_data.lstm_states.vf)
+        unused_starts = th.zeros(1, device=self.device)
+        for _ in range(self.n_critic_updates):
+            for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):
+                values = self.policy.predict_values(observations[indices], unused_states, unused_starts)
+                value_loss = th.mean((returns[indices] - values.flatten()) ** 2)
+                self._critic_step(value_loss, critic_params)
+                value_losses.append(value_loss.item())
+        return value_losses
+
+    def _critic_step(self, value_loss: th.Tensor, critic_params: list[nn.Parameter]) -> None:
+        """One optimizer step on the critic parameters only (actor parameters get no gradient)."""
+        self.policy.optimizer.zero_grad()
+        value_loss.backward(inputs=critic_params)
+        self.policy.optimizer.step()
+
+    def learn(
+        self: SelfRecurrentTRPO,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "RecurrentTRPO",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfRecurrentTRPO:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        # The carried hidden states are tensors tied to the current env; _setup_model re-creates them on load.
+        return [*super()._excluded_save_params(), "_last_lstm_states"]

@@ -1,0 +1,339 @@
+"""Tests of the WGAN-GP critic, its gradient penalty, the critic trainer and the policy-sample replay memory."""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import Logger
+
+from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, gradient_penalty
+from sb3_psgail.adversarial.replay import PolicySampleReplay
+
+OBS_DIM, ACT_DIM = 4, 2
+
+
+@pytest.fixture(autouse=True, scope="module")
+def torch_single_threaded() -> Iterator[None]:
+    """Small networks run faster on one thread, and the timings do not depend on the machine's load."""
+    n_threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n_threads)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
+
+
+def _gaussians(rng: np.random.Generator, n: int, shift: float) -> tuple[np.ndarray, np.ndarray]:
+    """(obs, acts) with obs ~ N(shift, 1) and acts ~ U[-1, 1], float32."""
+    obs = rng.normal(shift, 1.0, size=(n, OBS_DIM)).astype(np.float32)
+    acts = rng.uniform(-1, 1, size=(n, ACT_DIM)).astype(np.float32)
+    return obs, acts
+
+
+def _small_trainer(expert: tuple[np.ndarray, np.ndarray], seed: int = 0, **kwargs) -> CriticTrainer:
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    params = {"n_epochs": 2, "batch_size": 256, "device": "cpu", "seed": seed, **kwargs}
+    return CriticTrainer(critic, *expert, **params)
+
+
+# --- gradient penalty --------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fitted", [False, True], ids=["identity_norm", "fitted_norm"])
+@pytest.mark.parametrize("alpha", [0.3, "per_row"])
+def test_gradient_penalty_matches_finite_differences(rng: np.random.Generator, fitted: bool, alpha: float | str) -> None:
+    batch = 6
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.0).double().eval()
+    expert = np.concatenate(_gaussians(rng, batch, 1.0), axis=1).astype(np.float64)
+    generated = np.concatenate(_gaussians(rng, batch, -1.0), axis=1).astype(np.float64)
+    mean, std = np.zeros(OBS_DIM + ACT_DIM), np.ones(OBS_DIM + ACT_DIM)
+    if fitted:
+        fit_obs, fit_acts = _gaussians(rng, 500, 3.0)
+        critic.fit_input_normalization(fit_obs * 2.0, fit_acts)
+        mean, std = critic.input_mean.numpy(), critic.input_std.numpy()
+    coef = rng.uniform(size=(batch, 1)) if alpha == "per_row" else np.full((batch, 1), alpha)
+
+    penalty = gradient_penalty(
+        critic, th.as_tensor(expert), th.as_tensor(generated), alpha=th.as_tensor(coef) if alpha == "per_row" else alpha
+    )
+
+    # Central differences of the score, in the normalised space where the penalty is defined.
+    z_hat = coef * np.clip((expert - mean) / std, -10, 10) + (1 - coef) * np.clip((generated - mean) / std, -10, 10)
+    h = 1e-6
+    eye = np.eye(OBS_DIM + ACT_DIM) * h
+    plus = th.as_tensor((z_hat[:, None, :] + eye).reshape(-1, OBS_DIM + ACT_DIM))  # (batch * dim, dim)
+    minus = th.as_tensor((z_hat[:, None, :] - eye).reshape(-1, OBS_DIM + ACT_DIM))
+    with th.no_grad():
+        grad = ((critic.score_normalized(plus) - critic.score_normalized(minus)) / (2 * h)).numpy().reshape(batch, -1)
+    expected = np.mean((np.linalg.norm(grad, axis=1) - 1.0) ** 2)
+    assert penalty.item() == pytest.approx(expected, rel=1e-6, abs=1e-9)
+
+
+@pytest.mark.parametrize("weight_norm, expected", [(1.0, 0.0), (3.0, 4.0), (0.5, 0.25)])
+def test_gradient_penalty_of_linear_critic(weight_norm: float, expected: float) -> None:
+    """A linear critic has the same slope everywhere: GP = (||w|| - 1)^2, whatever the inputs."""
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(), dropout=0.0)
+    with th.no_grad():
+        weight = th.arange(1.0, OBS_DIM + ACT_DIM + 1).unsqueeze(0)
+        critic.net[0].weight.copy_(weight / weight.norm() * weight_norm)
+    penalty = gradient_penalty(critic, th.randn(50, OBS_DIM + ACT_DIM), th.randn(50, OBS_DIM + ACT_DIM))
+    assert penalty.item() == pytest.approx(expected, abs=1e-5)
+    assert penalty.requires_grad  # differentiable into the parameters (create_graph)
+
+
+def test_gradient_penalty_rejects_mismatched_batches() -> None:
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    with pytest.raises(ValueError, match="same shape"):
+        gradient_penalty(critic, th.zeros(4, OBS_DIM + ACT_DIM), th.zeros(3, OBS_DIM + ACT_DIM))
+
+
+# --- critic module -----------------------------------------------------------------------------------------------------
+
+
+def test_critic_architecture_defaults() -> None:
+    critic = WGANGPCritic(66, 2)
+    linears = [m for m in critic.net if isinstance(m, th.nn.Linear)]
+    assert [(m.in_features, m.out_features) for m in linears] == [(68, 128), (128, 128), (128, 64), (64, 1)]
+    assert [m.p for m in critic.net if isinstance(m, th.nn.Dropout)] == [0.2, 0.2, 0.2]
+    assert critic(th.zeros(5, 68)).shape == (5,)
+    custom = WGANGPCritic(3, 1, net_arch=(7,), activation_fn=th.nn.Tanh, dropout=0.0)
+    assert isinstance(custom.net[1], th.nn.Tanh) and len(custom.net) == 3
+    with pytest.raises(ValueError, match="dropout"):
+        WGANGPCritic(3, 1, dropout=1.0)
+    with pytest.raises(ValueError, match="expects inputs"):
+        critic(th.zeros(5, 67))
+
+
+def test_fit_input_normalization(rng: np.random.Generator) -> None:
+    obs, acts = _gaussians(rng, 2000, 5.0)
+    obs[:, 1] *= 30.0
+    obs[:, 2] = 7.0  # constant in the expert data: centred, not scaled
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    raw = th.as_tensor(np.concatenate([obs, acts], axis=1))
+    assert th.equal(critic.normalize_inputs(raw), raw)  # identity (and no clipping) before fitting
+
+    critic.fit_input_normalization(obs, acts)
+    z = critic.normalize_inputs(raw).numpy()
+    np.testing.assert_allclose(z[:, [0, 1, 3]].mean(axis=0), 0.0, atol=1e-5)
+    np.testing.assert_allclose(z[:, [0, 1, 3]].std(axis=0), 1.0, atol=1e-4)
+    np.testing.assert_array_equal(z[:, 2], 0.0)
+    np.testing.assert_allclose(z[:, OBS_DIM:], acts)  # actions are left as they are by default
+    outlier = raw[:1].clone()
+    outlier[0, 0] = 1e6
+    assert critic.normalize_inputs(outlier)[0, 0].item() == pytest.approx(10.0)
+
+    critic.fit_input_normalization(obs, acts, normalize_actions=True)
+    np.testing.assert_allclose(critic.normalize_inputs(raw).numpy()[:, OBS_DIM:].std(axis=0), 1.0, atol=1e-4)
+
+
+def test_predict_scores_is_eval_mode_and_restores_mode(rng: np.random.Generator) -> None:
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM).train()
+    obs, acts = _gaussians(rng, 64, 0.0)
+    first, second = critic.predict_scores(obs, acts), critic.predict_scores(obs, acts)
+    np.testing.assert_array_equal(first, second)  # no dropout
+    assert first.shape == (64,) and first.dtype == np.float32
+    assert critic.training
+    with th.no_grad():
+        np.testing.assert_allclose(
+            critic.eval().scores_expert_is_high(th.as_tensor(obs), th.as_tensor(acts)).numpy(), first, rtol=1e-6
+        )
+
+
+def test_save_load_state_dict_reproduces_scores(rng: np.random.Generator) -> None:
+    expert = _gaussians(rng, 1000, 1.0)
+    trainer = _small_trainer(expert)
+    trainer.critic.fit_input_normalization(*expert)
+    trainer.train(*_gaussians(rng, 512, -1.0))
+    held_out = _gaussians(rng, 100, 0.0)
+    buffer = io.BytesIO()
+    th.save(trainer.critic.state_dict(), buffer)
+    buffer.seek(0)
+
+    restored = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    restored.load_state_dict(th.load(buffer))
+    np.testing.assert_array_equal(restored.predict_scores(*held_out), trainer.critic.predict_scores(*held_out))
+    assert restored.input_clip.item() == 10.0  # normalisation buffers travel with the state_dict
+
+
+@pytest.mark.parametrize("where", ["obs", "acts"])
+def test_nan_inputs_raise(rng: np.random.Generator, where: str) -> None:
+    obs, acts = _gaussians(rng, 10, 0.0)
+    (obs if where == "obs" else acts)[3, 1] = np.nan
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    with pytest.raises(ValueError, match=rf"non-finite {where} .*rows \[3\]"):
+        critic.predict_scores(obs, acts)
+    with pytest.raises(ValueError, match="non-finite"):
+        critic.fit_input_normalization(obs, acts)
+    with pytest.raises(ValueError, match="expert data: non-finite"):
+        CriticTrainer(critic, obs, acts, device="cpu")
+    trainer = _small_trainer(_gaussians(rng, 100, 1.0))
+    with pytest.raises(ValueError, match="policy samples: non-finite"):
+        trainer.train(obs, acts)
+
+
+def test_non_finite_training_raises(rng: np.random.Generator) -> None:
+    trainer = _small_trainer(_gaussians(rng, 300, 1.0))
+    with th.no_grad():
+        trainer.critic.net[0].weight[0, 0] = np.nan
+    with pytest.raises(FloatingPointError, match="critic training diverged"):
+        trainer.train(*_gaussians(rng, 300, -1.0))
+
+
+def test_bad_shapes_and_arguments_raise(rng: np.random.Generator) -> None:
+    expert = _gaussians(rng, 100, 1.0)
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    with pytest.raises(ValueError, match=r"expected obs \(n, 4\)"):
+        CriticTrainer(critic, expert[0][:, :3], expert[1], device="cpu")
+    with pytest.raises(ValueError, match="even number"):
+        CriticTrainer(critic, *expert, batch_size=1001, device="cpu")
+    with pytest.raises(ValueError, match="outside the action bounds"):
+        CriticTrainer(critic, expert[0], expert[1] * 2, action_space=spaces.Box(-1, 1, (ACT_DIM,)), device="cpu")
+
+
+# --- trainer -----------------------------------------------------------------------------------------------------------
+
+
+def test_critic_learns_to_rank_separable_gaussians(rng: np.random.Generator) -> None:
+    expert = _gaussians(rng, 4000, 1.0)
+    trainer = _small_trainer(expert, n_epochs=3)
+    history = [trainer.train(*_gaussians(rng, 2000, -1.0)) for _ in range(4)]
+
+    assert history[-1]["critic/wasserstein"] > history[0]["critic/wasserstein"] + 0.5
+    assert history[-1]["critic/loss"] < history[0]["critic/loss"] - 0.5
+    assert not trainer.critic.training  # left ready to score rewards
+    scores_expert = trainer.critic.predict_scores(*_gaussians(rng, 500, 1.0))
+    scores_gen = trainer.critic.predict_scores(*_gaussians(rng, 500, -1.0))
+    assert scores_expert.mean() > scores_gen.mean() + 1.0
+    # Held-out ranking: an expert pair outscores a policy pair almost always (AUC).
+    assert (scores_expert[:, None] > scores_gen[None, :]).mean() > 0.95
+
+
+def test_trainer_counts_updates_per_epoch_as_the_original(rng: np.random.Generator) -> None:
+    trainer = _small_trainer(_gaussians(rng, 300, 1.0), n_epochs=2, batch_size=200)
+    stats = trainer.train(*_gaussians(rng, 250, -1.0))
+    assert stats["critic/n_updates"] == 2 * math.ceil(250 / 100)
+    stats = trainer.train(*_gaussians(rng, 100, -1.0))  # the epoch follows the *new* samples, not the replay union
+    assert stats["critic/n_updates"] == 6 + 2 * 1
+    fixed = _small_trainer(_gaussians(rng, 300, 1.0), n_epochs=3, n_batches_per_epoch=1)
+    assert fixed.train(*_gaussians(rng, 5000, -1.0))["critic/n_updates"] == 3
+
+
+def test_trainer_is_reproducible_and_keeps_global_rng(rng: np.random.Generator) -> None:
+    expert, gen = _gaussians(rng, 600, 1.0), _gaussians(rng, 400, -1.0)
+    results = []
+    for seed in (0, 0, 1):
+        th.manual_seed(1234)  # the critic's initial weights
+        trainer = _small_trainer(expert, seed=seed)
+        global_state = th.get_rng_state()
+        stats = trainer.train(*gen)
+        assert th.equal(th.get_rng_state(), global_state)
+        results.append((stats, th.cat([p.detach().flatten() for p in trainer.critic.parameters()])))
+    assert results[0][0] == results[1][0]
+    assert th.equal(results[0][1], results[1][1])
+    assert not th.equal(results[0][1], results[2][1])
+
+
+def test_trainer_records_to_logger(rng: np.random.Generator) -> None:
+    logger = Logger(folder=None, output_formats=[])
+    trainer = _small_trainer(_gaussians(rng, 300, 1.0), logger=logger)
+    stats = trainer.train(*_gaussians(rng, 300, -1.0))
+    expected_keys = {
+        "critic/loss",
+        "critic/gradient_penalty",
+        "critic/wasserstein",
+        "critic/score_expert_mean",
+        "critic/score_gen_mean",
+        "critic/grad_norm",
+        "critic/n_updates",
+    }
+    assert set(stats) == expected_keys
+    assert logger.name_to_value.keys() >= expected_keys
+    assert logger.name_to_value["critic/wasserstein"] == pytest.approx(
+        stats["critic/score_expert_mean"] - stats["critic/score_gen_mean"], abs=1e-5
+    )
+    assert "tensorboard" in logger.name_to_excluded["critic/n_updates"]
+    assert stats["critic/gradient_penalty"] >= 0 and stats["critic/grad_norm"] > 0
+
+
+def test_trainer_clips_policy_actions_and_accepts_rmsprop(rng: np.random.Generator) -> None:
+    trainer = _small_trainer(
+        _gaussians(rng, 300, 1.0),
+        action_space=spaces.Box(-1, 1, (ACT_DIM,)),
+        optimizer_class=th.optim.RMSprop,
+        optimizer_kwargs={"alpha": 0.9},
+    )
+    obs, acts = _gaussians(rng, 200, -1.0)
+    trainer.train(obs, acts * 3)
+    assert np.abs(trainer.replay.arrays()[1]).max() == 1.0
+    assert isinstance(trainer.optimizer, th.optim.RMSprop) and trainer.optimizer.defaults["lr"] == 4e-4
+
+
+def test_trainer_state_dict_round_trip(rng: np.random.Generator) -> None:
+    expert, gen = _gaussians(rng, 300, 1.0), _gaussians(rng, 300, -1.0)
+    trainer = _small_trainer(expert)
+    trainer.train(*gen)
+    state = trainer.state_dict()
+    clone = _small_trainer(expert, seed=99)
+    clone.load_state_dict(state)
+    assert clone.n_updates == trainer.n_updates
+    held_out = _gaussians(rng, 50, 0.0)
+    np.testing.assert_array_equal(clone.critic.predict_scores(*held_out), trainer.critic.predict_scores(*held_out))
+
+
+@pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
+def test_trainer_on_cuda(rng: np.random.Generator) -> None:
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    trainer = CriticTrainer(critic, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0)
+    stats = trainer.train(*_gaussians(rng, 512, -1.0))
+    assert trainer.critic.device.type == "cuda" and np.isfinite(list(stats.values())).all()
+    assert trainer.critic.predict_scores(*_gaussians(rng, 10, 0.0)).shape == (10,)
+
+
+# --- replay memory -----------------------------------------------------------------------------------------------------
+
+
+def test_replay_keeps_exactly_the_last_iterations(rng: np.random.Generator) -> None:
+    replay = PolicySampleReplay(n_iterations=3)
+    sizes = [5, 10, 20, 30, 40]
+    for iteration, size in enumerate(sizes):
+        replay.add(np.full((size, OBS_DIM), iteration), np.full((size, ACT_DIM), -iteration))
+    assert replay.num_iterations == 3
+    assert replay.iteration_sizes == [20, 30, 40]
+    assert replay.num_samples == 90
+    obs, acts = replay.arrays()
+    assert set(np.unique(obs)) == {2, 3, 4}
+    np.testing.assert_array_equal(obs[:, 0], -acts[:, 0])  # pairs stay aligned
+
+    sample_obs, sample_acts = replay.sample(9000, rng)
+    np.testing.assert_array_equal(sample_obs[:, 0], -sample_acts[:, 0])
+    # Uniform over the union: each iteration is drawn in proportion to its size.
+    fractions = [np.mean(sample_obs[:, 0] == it) for it in (2, 3, 4)]
+    np.testing.assert_allclose(fractions, [20 / 90, 30 / 90, 40 / 90], atol=0.02)
+
+
+def test_replay_copies_and_validates() -> None:
+    replay = PolicySampleReplay(n_iterations=2)
+    obs, acts = np.zeros((4, OBS_DIM)), np.zeros((4, ACT_DIM))
+    replay.add(obs, acts)
+    obs[:] = 5.0
+    assert replay.arrays()[0].max() == 0.0
+    with pytest.raises(ValueError, match="n_iterations"):
+        PolicySampleReplay(n_iterations=0)
+    with pytest.raises(ValueError, match="same num_samples"):
+        replay.add(np.zeros((4, OBS_DIM)), np.zeros((3, ACT_DIM)))
+    with pytest.raises(ValueError, match="dims changed"):
+        replay.add(np.zeros((4, OBS_DIM + 1)), np.zeros((4, ACT_DIM)))
+    with pytest.raises(ValueError, match="non-finite values in policy obs at rows \\[1\\]"):
+        replay.add(np.array([[0.0] * OBS_DIM, [np.inf] * OBS_DIM]), np.zeros((2, ACT_DIM)))
+    replay.clear()
+    with pytest.raises(ValueError, match="empty"):
+        replay.arrays()

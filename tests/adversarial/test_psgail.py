@@ -1,0 +1,164 @@
+"""PSGAIL and GAIL end to end: logging, curriculum, save/load/continue, and the errors raised before training."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_psgail.adversarial import GAIL, PSGAIL
+from sb3_psgail.common.callbacks import CurriculumCallback
+from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.envs import DrivingVecEnv
+
+TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_straight_road_scene(40, 200, rng=np.random.default_rng(0), num_lanes=4)
+
+
+@pytest.fixture(scope="module")
+def demos(scene):
+    return extract_demonstrations([scene])
+
+
+def make_env(scene, agents=5, seed=0):
+    return DrivingVecEnv([scene], n_slots=10, agents_per_scene=agents, horizon=30, seed=seed)
+
+
+@pytest.mark.parametrize("algo", [PSGAIL, GAIL])
+def test_learn_logs_every_quantity(algo, scene, demos, tmp_path):
+    model = algo("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(400)
+    import pandas as pd
+
+    log = pd.read_csv(tmp_path / "progress.csv")
+    for key in (
+        "critic/loss",
+        "critic/gradient_penalty",
+        "critic/wasserstein",
+        "critic/score_expert_mean",
+        "critic/score_gen_mean",
+        "critic/reward_mean",
+        "critic/reward_std",
+        "train/policy_objective",
+        "train/kl_divergence_loss",
+        "train/is_line_search_success",
+        "train/explained_variance",
+        "train/std",
+        "train/value_loss",
+        "rollout/ep_rew_mean",
+        "rollout/ep_rew_wrapped_mean",
+    ):
+        assert key in log.columns, key
+        assert log[key].notna().any(), key
+    assert model.n_iterations == 2
+
+
+def test_gail_controls_one_vehicle_per_scene(scene, demos):
+    env = make_env(scene, agents=5)
+    GAIL("MlpGruPolicy", env, demos, **TINY)
+    env.reset()
+    assert env.controlled_per_instance() == [1] * 10
+
+
+def test_curriculum_grows_agents_and_resumes_after_load(scene, demos, tmp_path):
+    env = make_env(scene, agents=1)
+    curriculum = {"start": 2, "increment": 2, "every_n_iterations": 1, "max_agents": 6}
+    model = PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **TINY)
+    model.learn(600)  # 3 iterations of 10 slots x 20 steps
+    # stage after 3 iterations: 2 + 2 * 3 = 8, capped at 6; the env re-packs at its next horizon
+    assert model.agents_per_scene == 6
+    for _ in range(30):
+        env.step(np.zeros((10, 2), dtype=np.float32))
+    assert max(env.controlled_per_instance()) == 6
+    model.save(tmp_path / "psgail")
+    loaded = PSGAIL.load(tmp_path / "psgail", env=make_env(scene, agents=1, seed=3), demonstrations=demos)
+    assert loaded.n_iterations == 3 and loaded.agents_per_scene == 6
+    assert loaded.get_env().get_attr("agents_per_scene")[0] == 6
+
+
+@pytest.mark.parametrize("algo", [PSGAIL, GAIL])
+def test_save_load_identical_then_continue(algo, scene, demos, tmp_path):
+    model = algo("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.learn(400)
+    model.save(tmp_path / "model.zip")
+    loaded = algo.load(tmp_path / "model.zip", env=make_env(scene), demonstrations=demos)
+    for name in ("policy", "critic"):
+        a, b = getattr(model, name).state_dict(), getattr(loaded, name).state_dict()
+        assert a.keys() == b.keys()
+        for k in a:
+            assert th.equal(a[k], b[k]), f"{name}.{k}"
+    assert loaded.reward_wrapper.get_state() == model.reward_wrapper.get_state()
+    obs = make_env(scene).reset()
+    act_a, _ = model.predict(obs, deterministic=True)
+    act_b, _ = loaded.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(act_a, act_b)
+    before = [p.detach().clone() for p in loaded.policy.parameters()]
+    loaded.learn(200, reset_num_timesteps=False)
+    assert loaded.n_iterations == model.n_iterations + 1
+    assert any(not th.equal(p, q) for p, q in zip(before, loaded.policy.parameters(), strict=True))
+
+
+def test_save_is_atomic_and_leaves_no_temp_files(scene, demos, tmp_path):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.save(tmp_path / "m")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"]
+
+
+def test_load_without_demonstrations_predicts_but_refuses_to_learn(scene, demos, tmp_path):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.save(tmp_path / "m")
+    loaded = PSGAIL.load(tmp_path / "m", env=make_env(scene))
+    loaded.predict(make_env(scene).reset())
+    with pytest.raises(ValueError, match="no demonstrations"):
+        loaded.learn(100)
+
+
+def test_bad_inputs_fail_before_training(scene, demos):
+    obs = np.concatenate([d.observations for d in demos])
+    acts = np.concatenate([d.actions for d in demos])
+    with pytest.raises(ValueError, match="observations have shape"):
+        PSGAIL("MlpGruPolicy", make_env(scene), (obs[:, :10], acts), **TINY)
+    with pytest.raises(ValueError, match="actions have shape"):
+        PSGAIL("MlpGruPolicy", make_env(scene), (obs, acts[:, :1]), **TINY)
+    bad = obs.copy()
+    bad[3, 7] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        PSGAIL("MlpGruPolicy", make_env(scene), (bad, acts), **TINY)
+    with pytest.raises(ValueError, match="not a DrivingVecEnv"):
+        PSGAIL("MlpGruPolicy", DummyVecEnv([lambda: __import__("gymnasium").make("Pendulum-v1")]), (obs, acts), **TINY)
+    with pytest.raises(ValueError, match="needs demonstrations"):
+        PSGAIL("MlpGruPolicy", make_env(scene), None, **TINY)
+    model = PSGAIL(
+        "MlpGruPolicy", make_env(scene), demos, curriculum={"start": 5, "increment": 50, "max_agents": 500}, **TINY
+    )
+    with pytest.raises(ValueError, match="at most"):
+        model.learn(100)
+
+
+def test_curriculum_callback_schedule():
+    cb = CurriculumCallback(start=10, increment=10, every_n_iterations=200, max_agents=50)
+    assert [cb.agents_at(i) for i in (0, 199, 200, 799, 800, 5000)] == [10, 10, 20, 40, 50, 50]
+    assert cb.stage_at(5000) == 4
+    with pytest.raises(ValueError):
+        CurriculumCallback(start=0)
+    with pytest.raises(ValueError):
+        CurriculumCallback(start=10, max_agents=5)
+
+
+def test_nan_in_critic_stops_training_with_a_message(scene, demos, tmp_path):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.save(tmp_path / "good")
+    with th.no_grad():
+        next(model.critic.parameters()).fill_(float("nan"))
+    with pytest.raises((FloatingPointError, ValueError), match="(?i)nan|non-finite"):
+        model.learn(400)
+    reloaded = PSGAIL.load(tmp_path / "good", env=make_env(scene), demonstrations=demos)
+    assert all(th.isfinite(p).all() for p in reloaded.critic.parameters())
