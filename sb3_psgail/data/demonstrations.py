@@ -163,7 +163,7 @@ def _extract_scene(
     counts = usable.sum(axis=1)
     keep = counts >= min_length
     report.num_vehicles += n
-    report.skipped_short[scene.scene_id] = int((~keep).sum())
+    report.skipped_short[scene.scene_id] = report.skipped_short.get(scene.scene_id, 0) + int((~keep).sum())
     usable &= keep[:, None]
     # actions of the smoothed log: entry f takes frame f to f + 1
     accel, turn = dynamics.inverse(np.nan_to_num(scene.heading), np.nan_to_num(scene.speed), scene.dt)
