@@ -1,0 +1,82 @@
+"""Evaluation against the log: rollouts of any method, the paper's metrics, a realism score, results, figures, video.
+
+``evaluate(model_or_driver, scenes, ...)`` returns one DataFrame row per controlled vehicle per step; every metric is
+computed from it. Baselines (logged replay, constant velocity, IDM + MOBIL, random) share the :class:`Driver`
+interface with trained models.
+"""
+
+from sb3_psgail.evaluation.baselines import (
+    BASELINES,
+    ConstantVelocityDriver,
+    Driver,
+    IDMDriver,
+    IDMParams,
+    LoggedReplayDriver,
+    PolicyDriver,
+    RandomDriver,
+    as_driver,
+)
+from sb3_psgail.evaluation.metrics import (
+    METRICS,
+    CollisionRateMetric,
+    HardBrakeRateMetric,
+    MeanRMSEMetric,
+    OffroadRateMetric,
+    RMSEMetric,
+    emergent_rates,
+    logger_summary,
+    make_metric,
+    mean_rmse,
+    rmse_by_horizon,
+    rmse_vs_n_controlled,
+)
+from sb3_psgail.evaluation.plots import plot_all, plot_emergent_rates, plot_rmse_vs_horizon, plot_rmse_vs_n_controlled
+from sb3_psgail.evaluation.realism import RealismConfig, RealismFeature, RealismMetric, realism_likelihoods, realism_scores
+from sb3_psgail.evaluation.render import render_rollout, render_rollout_video, write_video
+from sb3_psgail.evaluation.results import EvaluationResult, load_results, load_rollouts, save_results, save_rollouts, summarize
+from sb3_psgail.evaluation.rollout import ROLLOUT_METRICS, evaluate, sample_instances
+
+__all__ = [
+    "BASELINES",
+    "METRICS",
+    "ROLLOUT_METRICS",
+    "CollisionRateMetric",
+    "ConstantVelocityDriver",
+    "Driver",
+    "EvaluationResult",
+    "HardBrakeRateMetric",
+    "IDMDriver",
+    "IDMParams",
+    "LoggedReplayDriver",
+    "MeanRMSEMetric",
+    "OffroadRateMetric",
+    "PolicyDriver",
+    "RMSEMetric",
+    "RandomDriver",
+    "RealismConfig",
+    "RealismFeature",
+    "RealismMetric",
+    "as_driver",
+    "emergent_rates",
+    "evaluate",
+    "load_results",
+    "load_rollouts",
+    "logger_summary",
+    "make_metric",
+    "mean_rmse",
+    "plot_all",
+    "plot_emergent_rates",
+    "plot_rmse_vs_horizon",
+    "plot_rmse_vs_n_controlled",
+    "realism_likelihoods",
+    "realism_scores",
+    "render_rollout",
+    "render_rollout_video",
+    "rmse_by_horizon",
+    "rmse_vs_n_controlled",
+    "sample_instances",
+    "save_results",
+    "save_rollouts",
+    "summarize",
+    "write_video",
+]

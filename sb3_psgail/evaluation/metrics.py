@@ -1,0 +1,325 @@
+"""The paper's metrics (REFERENCE §6), computed from the DataFrame of :func:`~sb3_psgail.evaluation.rollout.evaluate`.
+
+- **RMSE at horizon t** of the global position, the lane offset and the speed, for t = 1 .. 20 s:
+
+  .. math:: \\mathrm{RMSE}(t) = \\sqrt{\\frac{1}{m} \\sum_{i=1}^{m} \\lVert q_i^{sim}(t) - q_i^{log}(t) \\rVert^2}
+
+  over the m simulated trajectories (one per controlled vehicle, rollout and sample). This is the true RMSE; the
+  original notebooks averaged absolute errors instead.
+- **Emergent rates**: offroad duration (fraction of steps with the vehicle centre more than 1 m past a road edge),
+  collision rate (fraction of steps colliding) and hard-brake rate (fraction of steps with accel <= -3 m/s²), over
+  all controlled-vehicle steps.
+- **Mean RMSE over the episode** (Fig. 3): the mean over the steps 1 .. horizon of the per-step RMSE, and its sweep
+  over the number of controlled vehicles, :func:`rmse_vs_n_controlled`.
+
+Metrics are ``<Thing>Metric`` classes with a ``compute(df)`` method, registered by name in :data:`METRICS`
+(:func:`make_metric` builds one); the functions below are shortcuts over them.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+
+import numpy as np
+import pandas as pd
+
+if TYPE_CHECKING:
+    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.evaluation.rollout import NControlled
+
+#: Quantities compared with the log, and their (simulated, logged) column pairs.
+QUANTITY_COLUMNS: dict[str, tuple[tuple[str, str], ...]] = {
+    "position": (("x", "logged_x"), ("y", "logged_y")),
+    "lane_offset": (("lane_offset", "logged_lane_offset"),),
+    "speed": (("speed", "logged_speed"),),
+}
+QUANTITIES: tuple[str, ...] = tuple(QUANTITY_COLUMNS)
+#: Emergent rates and the boolean column each is the mean of.
+RATE_COLUMNS: dict[str, str] = {
+    "collision_rate": "is_colliding",
+    "offroad_rate": "is_offroad",
+    "hard_brake_rate": "hard_brake",
+}
+
+
+def require_columns(df: pd.DataFrame, columns: Sequence[str], what: str) -> None:
+    """Raise a ValueError naming the columns ``what`` needs that ``df`` lacks."""
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise ValueError(f"{what} needs columns {missing} (a DataFrame from sb3_psgail.evaluation.evaluate)")
+    if len(df) == 0:
+        raise ValueError(f"{what}: the DataFrame is empty")
+
+
+def squared_error(df: pd.DataFrame, quantity: str) -> np.ndarray:
+    """Squared error against the log of one quantity, row by row.
+
+    :param df: rollout rows
+    :param quantity: ``"position"`` (squared Euclidean distance), ``"lane_offset"`` or ``"speed"``
+    :return: (num_rows,) squared errors. Units: m², m² or (m/s)²
+    """
+    if quantity not in QUANTITY_COLUMNS:
+        raise ValueError(f"unknown quantity {quantity!r}; known: {list(QUANTITY_COLUMNS)}")
+    pairs = QUANTITY_COLUMNS[quantity]
+    require_columns(df, [c for pair in pairs for c in pair], f"the {quantity} error")
+    return sum((df[a].to_numpy(np.float64) - df[b].to_numpy(np.float64)) ** 2 for a, b in pairs)  # type: ignore[return-value]
+
+
+def frame_period(df: pd.DataFrame) -> float:
+    """Simulation period of the rows (``time_s / step``). Units: s"""
+    require_columns(df, ["step", "time_s"], "the frame period")
+    ok = df["step"].to_numpy() > 0
+    if not ok.any():
+        raise ValueError("no row has step > 0")
+    return float(df["time_s"].to_numpy()[ok][0] / df["step"].to_numpy()[ok][0])
+
+
+def horizon_steps(df: pd.DataFrame, horizons_s: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Steps of the requested horizons (default: every whole second up to the longest rollout).
+
+    :return: ``(horizons_s, steps)`` arrays
+    :raises ValueError: for a horizon that is not a whole number of steps or is beyond the rollouts
+    """
+    dt = frame_period(df)
+    last = int(df["step"].max())
+    if horizons_s is None:
+        h = np.arange(1, int(np.floor(last * dt + 1e-9)) + 1, dtype=np.float64)
+        if len(h) == 0:
+            raise ValueError(f"the rollouts last {last * dt:g} s, shorter than the first whole-second horizon")
+    else:
+        h = np.asarray(horizons_s, dtype=np.float64).reshape(-1)
+    steps = np.rint(h / dt).astype(np.int64)
+    off = np.abs(steps * dt - h) > 1e-6
+    if off.any():
+        raise ValueError(f"horizon {h[off][0]} s is not a whole number of {dt} s steps")
+    beyond = (steps < 1) | (steps > last)
+    if beyond.any():
+        raise ValueError(f"horizon {h[beyond][0]} s is outside the rollouts' steps 1..{last} ({last * dt:g} s)")
+    return h, steps
+
+
+class DataFrameMetric(abc.ABC):
+    """A metric of the rollout DataFrame."""
+
+    #: registry key
+    name: ClassVar[str]
+
+    @abc.abstractmethod
+    def compute(self, df: pd.DataFrame) -> Any:
+        """The metric's value on the rows of ``df``."""
+
+
+#: Every DataFrame metric by name.
+METRICS: dict[str, type[DataFrameMetric]] = {}
+_M = TypeVar("_M", bound=type[DataFrameMetric])
+
+
+def register_metric(cls: _M) -> _M:
+    """Class decorator adding a metric to :data:`METRICS` under its ``name``."""
+    if cls.name in METRICS and METRICS[cls.name] is not cls:
+        raise ValueError(f"a metric named {cls.name!r} is already registered ({METRICS[cls.name].__name__})")
+    METRICS[cls.name] = cls
+    return cls
+
+
+def make_metric(name: str, **kwargs: Any) -> DataFrameMetric:
+    """The registered metric of that name, built with ``kwargs``."""
+    if name not in METRICS:
+        raise ValueError(f"unknown metric {name!r}; known: {sorted(METRICS)}")
+    return METRICS[name](**kwargs)
+
+
+@register_metric
+class RMSEMetric(DataFrameMetric):
+    """RMSE of one quantity against the log at each horizon: the square root of the mean over all trajectories
+    (rows at that step) of the squared error. True RMSE, not the mean absolute error of the original notebooks.
+
+    :param quantity: ``"position"``, ``"lane_offset"`` or ``"speed"``
+    :param horizons_s: horizons (default: every whole second up to the longest rollout). Units: s
+    """
+
+    name = "rmse"
+
+    def __init__(self, quantity: str = "position", horizons_s: Sequence[float] | None = None) -> None:
+        if quantity not in QUANTITY_COLUMNS:
+            raise ValueError(f"unknown quantity {quantity!r}; known: {list(QUANTITY_COLUMNS)}")
+        self.quantity = quantity
+        self.horizons_s = horizons_s
+
+    def compute(self, df: pd.DataFrame) -> pd.Series:
+        """:return: RMSE indexed by ``horizon_s`` (m for position and lane offset, m/s for speed)"""
+        h, steps = horizon_steps(df, self.horizons_s)
+        err = squared_error(df, self.quantity)
+        step = df["step"].to_numpy()
+        sums = np.bincount(step, weights=err, minlength=int(steps.max()) + 1)
+        counts = np.bincount(step, minlength=int(steps.max()) + 1)
+        rmse = np.sqrt(sums[steps] / np.maximum(counts[steps], 1))
+        return pd.Series(rmse, index=pd.Index(h, name="horizon_s"), name=f"rmse_{self.quantity}")
+
+
+@register_metric
+class MeanRMSEMetric(DataFrameMetric):
+    """Mean over the steps 1 .. horizon of the per-step RMSE of one quantity (Fig. 3 of the paper).
+
+    :param quantity: ``"position"``, ``"lane_offset"`` or ``"speed"``
+    """
+
+    name = "mean_rmse"
+
+    def __init__(self, quantity: str = "position") -> None:
+        if quantity not in QUANTITY_COLUMNS:
+            raise ValueError(f"unknown quantity {quantity!r}; known: {list(QUANTITY_COLUMNS)}")
+        self.quantity = quantity
+
+    def compute(self, df: pd.DataFrame) -> float:
+        err = squared_error(df, self.quantity)
+        step = df["step"].to_numpy()
+        sums = np.bincount(step, weights=err)
+        counts = np.bincount(step)
+        present = counts > 0
+        return float(np.sqrt(sums[present] / counts[present]).mean())
+
+
+class _RateMetric(DataFrameMetric):
+    """Fraction of the rows (controlled-vehicle steps) where a boolean column is True.
+
+    :param logged: rate of the logged vehicles (``logged_*`` column) instead: the expert's rate on the same instances
+    """
+
+    column: ClassVar[str]
+
+    def __init__(self, logged: bool = False) -> None:
+        self.logged = logged
+
+    def compute(self, df: pd.DataFrame) -> float:
+        col = f"logged_{self.column}" if self.logged else self.column
+        require_columns(df, [col], self.name)
+        return float(df[col].to_numpy(dtype=bool).mean())
+
+
+@register_metric
+class CollisionRateMetric(_RateMetric):
+    """Fraction of steps on which a controlled vehicle's box overlaps another vehicle's."""
+
+    name = "collision_rate"
+    column = "is_colliding"
+
+
+@register_metric
+class OffroadRateMetric(_RateMetric):
+    """Offroad duration: fraction of steps with the vehicle centre more than 1 m past a road edge."""
+
+    name = "offroad_rate"
+    column = "is_offroad"
+
+
+@register_metric
+class HardBrakeRateMetric(_RateMetric):
+    """Fraction of steps with a longitudinal acceleration of -3 m/s² or less."""
+
+    name = "hard_brake_rate"
+    column = "hard_brake"
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+def rmse_by_horizon(df: pd.DataFrame, horizons_s: Sequence[float] | None = None) -> pd.DataFrame:
+    """RMSE of position, lane offset and speed at each horizon (Fig. 1).
+
+    :param df: rollout rows
+    :param horizons_s: horizons (default: every whole second up to the longest rollout). Units: s
+    :return: indexed by ``horizon_s``; columns ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed`` and
+        ``n_trajectories`` (rows at that step)
+    """
+    out = pd.concat([RMSEMetric(q, horizons_s).compute(df) for q in QUANTITIES], axis=1)
+    _, steps = horizon_steps(df, horizons_s)
+    counts = np.bincount(df["step"].to_numpy(), minlength=int(steps.max()) + 1)
+    out["n_trajectories"] = counts[steps]
+    return out
+
+
+def mean_rmse(df: pd.DataFrame) -> dict[str, float]:
+    """Mean RMSE over the episode of every quantity.
+
+    :return: ``{"rmse_position": ..., "rmse_lane_offset": ..., "rmse_speed": ...}``
+    """
+    return {f"rmse_{q}": MeanRMSEMetric(q).compute(df) for q in QUANTITIES}
+
+
+def emergent_rates(df: pd.DataFrame, logged: bool = False) -> dict[str, float]:
+    """Collision, offroad and hard-brake rates (Fig. 2).
+
+    :param df: rollout rows
+    :param logged: the rates of the log on the same rows (the expert) instead of the simulated ones
+    :return: ``{"collision_rate": ..., "offroad_rate": ..., "hard_brake_rate": ...}``
+    """
+    return {name: make_metric(name, logged=logged).compute(df) for name in RATE_COLUMNS}
+
+
+def logger_summary(df: pd.DataFrame, horizons_s: Sequence[float] = (1, 2, 3, 4, 5)) -> dict[str, float]:
+    """The ``eval/...`` logger keys of STYLE §5 (``eval/rmse_pos_1s``, ``eval/collision_rate``, ...).
+
+    :param df: rollout rows
+    :param horizons_s: horizons to report; those beyond the rollouts are left out
+    :return: key -> value, ready for ``logger.record``
+    """
+    last = int(df["step"].max()) * frame_period(df)
+    keep = [h for h in horizons_s if h <= last + 1e-9]
+    out: dict[str, float] = {}
+    if keep:
+        table = rmse_by_horizon(df, keep)
+        short = {"position": "pos", "lane_offset": "lane_offset", "speed": "speed"}
+        for q in QUANTITIES:
+            for h, v in zip(table.index.to_numpy(dtype=float), table[f"rmse_{q}"].to_numpy(), strict=True):
+                out[f"eval/rmse_{short[q]}_{h:g}s"] = float(v)
+    out.update({f"eval/{k}": v for k, v in emergent_rates(df).items()})
+    out["eval/mean_ep_length"] = float(df.groupby(["rollout", "sample", "vehicle_index"])["step"].max().mean())
+    return out
+
+
+def rmse_vs_n_controlled(
+    model_or_driver: Any,
+    scenes: Sequence[Scene] | None,
+    n_controlled_values: Sequence[NControlled] = (1, 5, 10, 20, "all"),
+    evaluate_fn: Callable[..., pd.DataFrame] | None = None,
+    **evaluate_kwargs: Any,
+) -> pd.DataFrame:
+    """Mean RMSE over the episode as a function of the number of controlled vehicles (Fig. 3); the others replay.
+
+    Every count is evaluated with the same seed and settings; the simulator is built once.
+
+    :param model_or_driver: the method
+    :param scenes: the recordings (or None with ``simulator=`` in ``evaluate_kwargs``)
+    :param n_controlled_values: counts to sweep (ints or ``"all"``)
+    :param evaluate_fn: the evaluation function (default :func:`~sb3_psgail.evaluation.rollout.evaluate`)
+    :param evaluate_kwargs: passed to it (``n_rollouts``, ``horizon``, ``seed``, ...)
+    :return: one row per count: ``n_controlled`` (the label, a string), ``mean_n_controlled`` (vehicles controlled
+        per instance, on average), ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed``, ``n_rows``
+    """
+    from sb3_psgail.evaluation.baselines import as_driver
+    from sb3_psgail.evaluation.rollout import evaluate
+    from sb3_psgail.sim.simulator import Simulator
+
+    if len(n_controlled_values) == 0:
+        raise ValueError("n_controlled_values is empty")
+    run = evaluate_fn or evaluate
+    kwargs = dict(evaluate_kwargs)
+    if kwargs.get("simulator") is None:
+        if scenes is None:
+            raise ValueError("rmse_vs_n_controlled needs scenes or simulator=")
+        kwargs["simulator"] = Simulator(
+            scenes,
+            kwargs.pop("dynamics_config", None),
+            kwargs.pop("observation_config", None),
+            kwargs.pop("metrics_config", None),
+        )
+    driver = as_driver(model_or_driver, deterministic=kwargs.get("deterministic", True))
+    rows = []
+    for n in n_controlled_values:  # one evaluation per count
+        df = run(driver, None, n_controlled=n, **kwargs)
+        per_instance = df.groupby("rollout")["n_controlled"].first()
+        rows.append(
+            {"n_controlled": str(n), "mean_n_controlled": float(per_instance.mean()), **mean_rmse(df), "n_rows": len(df)}
+        )
+    return pd.DataFrame(rows)

@@ -1,0 +1,174 @@
+"""The paper's figures from saved results (matplotlib, Agg canvas, PNG).
+
+- Fig. 1 :func:`plot_rmse_vs_horizon`: RMSE of position, lane offset and speed against the horizon, one line per method.
+- Fig. 2 :func:`plot_emergent_rates`: collision, offroad and hard-brake rates per method, with the expert (the log).
+- Fig. 3 :func:`plot_rmse_vs_n_controlled`: mean RMSE over the episode against the number of controlled vehicles.
+
+Every function takes summaries (:class:`~sb3_psgail.evaluation.results.EvaluationResult`) or a results folder, and
+draws on its own ``Figure`` with the Agg canvas, so no pyplot state or display backend is touched.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sb3_psgail.evaluation.results import EvaluationResult, load_results
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+Results = Sequence[EvaluationResult] | EvaluationResult | str | os.PathLike
+
+#: Axis labels of the RMSE quantities.
+_QUANTITY_LABELS = {
+    "position": "position RMSE [m]",
+    "lane_offset": "lane offset RMSE [m]",
+    "speed": "speed RMSE [m/s]",
+}
+_RATE_LABELS = {"collision_rate": "collision", "offroad_rate": "offroad", "hard_brake_rate": "hard brake"}
+EXPERT_METHOD = "logged_replay"
+
+
+def _results(results: Results) -> list[EvaluationResult]:
+    if isinstance(results, EvaluationResult):
+        return [results]
+    if isinstance(results, (str, os.PathLike)):
+        return load_results(results)
+    items = list(results)
+    if not items:
+        raise ValueError("no results to plot")
+    return items
+
+
+def _figure(ncols: int, width: float, height: float) -> tuple[Figure, list[Axes]]:
+    # the object-oriented API with an explicit Agg canvas: safe in threads and headless runs
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+    return fig, axes
+
+
+def _save(fig: Figure, path: str | os.PathLike) -> Path:
+    target = Path(path)
+    if target.suffix.lower() != ".png":
+        raise ValueError(f"figures are written as PNG; got {target.name!r}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(target)
+    return target
+
+
+def plot_rmse_vs_horizon(results: Results, path: str | os.PathLike) -> Path:
+    """Fig. 1: RMSE against the horizon, one panel per quantity, one line per method.
+
+    :param results: summaries or a results folder
+    :param path: PNG to write
+    :return: the path
+    """
+    items = _results(results)
+    fig, axes = _figure(3, 12.0, 3.6)
+    for ax, q in zip(axes, _QUANTITY_LABELS, strict=True):
+        for r in items:
+            t = r.rmse_by_horizon
+            ax.plot(t.index.to_numpy(dtype=float), t[f"rmse_{q}"].to_numpy(), marker="o", markersize=3, label=r.method)
+        ax.set_xlabel("horizon [s]")
+        ax.set_ylabel(_QUANTITY_LABELS[q])
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("RMSE against the log")
+    return _save(fig, path)
+
+
+def plot_emergent_rates(results: Results, path: str | os.PathLike, include_expert: bool = True) -> Path:
+    """Fig. 2: emergent rates per method, grouped by metric, with the expert.
+
+    The expert is the method named ``"logged_replay"`` when present, else the log's rates on the first result's
+    instances (``expert_rates``).
+
+    :param results: summaries or a results folder
+    :param path: PNG to write
+    :param include_expert: add the expert's bars
+    :return: the path
+    """
+    items = _results(results)
+    series: list[tuple[str, dict[str, float]]] = []
+    has_replay = any(r.method == EXPERT_METHOD for r in items)
+    if include_expert and not has_replay:
+        series.append(("expert (log)", items[0].expert_rates))
+    for r in items:
+        series.append(("expert (logged replay)" if r.method == EXPERT_METHOD else r.method, r.rates))
+    fig, axes = _figure(1, 7.5, 3.8)
+    ax = axes[0]
+    metrics = list(_RATE_LABELS)
+    x = np.arange(len(metrics))
+    width = 0.8 / len(series)
+    for i, (label, rates) in enumerate(series):
+        values = [rates.get(m, np.nan) for m in metrics]
+        bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label)
+        ax.bar_label(bars, fmt="%.3f", fontsize=6, padding=1)
+    ax.set_xticks(x, [_RATE_LABELS[m] for m in metrics])
+    ax.set_ylabel("fraction of vehicle steps")
+    ax.set_title("Emergent behaviour")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def plot_rmse_vs_n_controlled(results: Results, path: str | os.PathLike) -> Path:
+    """Fig. 3: mean RMSE over the episode against the number of controlled vehicles, one line per method.
+
+    :param results: summaries (those without a sweep are skipped) or a results folder
+    :param path: PNG to write
+    :return: the path
+    :raises ValueError: when no result holds a sweep
+    """
+    items = [r for r in _results(results) if r.rmse_vs_n_controlled is not None]
+    if not items:
+        raise ValueError("no result holds an rmse_vs_n_controlled sweep")
+    fig, axes = _figure(3, 12.0, 3.6)
+    labels: list[str] = []
+    for r in items:  # the union of the counts, in first-seen order, gives the categorical x axis
+        assert r.rmse_vs_n_controlled is not None
+        for n in r.rmse_vs_n_controlled["n_controlled"].astype(str):
+            if n not in labels:
+                labels.append(n)
+    pos = {n: i for i, n in enumerate(labels)}
+    for ax, q in zip(axes, _QUANTITY_LABELS, strict=True):
+        for r in items:
+            sweep = r.rmse_vs_n_controlled
+            assert sweep is not None
+            xs = [pos[n] for n in sweep["n_controlled"].astype(str)]
+            ax.plot(xs, sweep[f"rmse_{q}"].to_numpy(), marker="o", markersize=4, label=r.method)
+        ax.set_xticks(range(len(labels)), labels)
+        ax.set_xlabel("controlled vehicles per scene")
+        ax.set_ylabel("mean " + _QUANTITY_LABELS[q])
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Mean RMSE over the episode against the number of controlled vehicles")
+    return _save(fig, path)
+
+
+def plot_all(results: Results, folder: str | os.PathLike) -> dict[str, Path]:
+    """Every figure the results support, as ``fig1_rmse_vs_horizon.png`` and so on in ``folder``.
+
+    :return: figure name -> path
+    """
+    items = _results(results)
+    out = Path(folder)
+    paths = {
+        "fig1": plot_rmse_vs_horizon(items, out / "fig1_rmse_vs_horizon.png"),
+        "fig2": plot_emergent_rates(items, out / "fig2_emergent_rates.png"),
+    }
+    if any(r.rmse_vs_n_controlled is not None for r in items):
+        paths["fig3"] = plot_rmse_vs_n_controlled(items, out / "fig3_rmse_vs_n_controlled.png")
+    return paths

@@ -1,0 +1,353 @@
+"""Rollouts of any method against the log: :func:`evaluate` returns one DataFrame row per controlled vehicle per step.
+
+Protocol (REFERENCE §6): ``n_rollouts`` instances are sampled, each a (recording, start frame, set of controlled
+vehicles); each is simulated ``n_samples`` times from the same logged start (more than once only for the realism
+score, which needs a distribution per vehicle). Vehicles that are not controlled replay the log. Every instance of
+a batch, and one replay of the log per sampled instance, are stepped side by side in one simulator state, so a step
+of the whole batch is one vectorised update.
+
+Columns of the returned DataFrame (one row per (rollout, sample, vehicle, step), steps 1 .. horizon):
+
+============================  ==========================================================================================
+``scene_id``, ``scene_index``  the recording (its id and index in ``scenes``)
+``rollout``, ``sample``       which sampled instance (0 .. n_rollouts - 1) and which simulation of it (0 .. n_samples - 1)
+``start_frame``               column index of the scene at which control starts (step 0)
+``vehicle_id``, ``vehicle_index``  the controlled vehicle (id in the recording, row in the scene's arrays)
+``step``, ``time_s``          steps since the start and the same in seconds
+``n_controlled``              vehicles controlled in the instance
+``x``, ``y``, ``heading``     simulated pose (m, m, rad)
+metric columns                one per name of :data:`ROLLOUT_METRICS` (see :mod:`sb3_psgail.sim.metrics`): ``speed``,
+                              ``lane_offset``, ``accel``, ``angular_speed``, ``angular_accel``, ``is_colliding``,
+                              ``is_offroad``, ``hard_brake``, ``distance_to_nearest_object``, ``time_to_collision``,
+                              ``distance_to_road_edge``
+``logged_*``                  the same quantities (pose and metrics) of the same vehicle in the replay of the log, i.e.
+                              what the recording shows at that frame
+============================  ==========================================================================================
+
+Every metric of :mod:`sb3_psgail.evaluation.metrics` and :mod:`sb3_psgail.evaluation.realism` is computed from
+these columns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+import pandas as pd
+
+import sb3_psgail
+from sb3_psgail.evaluation.baselines import as_driver, driver_name, follows_log
+from sb3_psgail.sim import dynamics
+from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
+from sb3_psgail.sim.metrics import VehicleObservation, compute_step_metrics, observe_vehicles
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
+
+if TYPE_CHECKING:
+    from sb3_psgail.data.scene import Scene
+
+NControlled = int | Literal["all"]
+
+#: Per-step metrics recorded for the simulated and the logged vehicles (DataFrame columns).
+ROLLOUT_METRICS: tuple[str, ...] = (
+    "speed",
+    "lane_offset",
+    "accel",
+    "angular_speed",
+    "angular_accel",
+    "is_colliding",
+    "is_offroad",
+    "hard_brake",
+    "distance_to_nearest_object",
+    "time_to_collision",
+    "distance_to_road_edge",
+)
+#: Pose columns recorded besides the metrics.
+POSE_COLUMNS: tuple[str, ...] = ("x", "y", "heading")
+#: Identity columns of every row.
+ID_COLUMNS: tuple[str, ...] = (
+    "scene_id",
+    "scene_index",
+    "rollout",
+    "sample",
+    "start_frame",
+    "vehicle_id",
+    "vehicle_index",
+    "step",
+    "time_s",
+    "n_controlled",
+)
+
+
+def _check_n_controlled(n_controlled: Any) -> NControlled:
+    if n_controlled == "all":
+        return "all"
+    if isinstance(n_controlled, bool) or not isinstance(n_controlled, (int, np.integer)) or n_controlled < 1:
+        raise ValueError(f"n_controlled must be an integer >= 1 or 'all', got {n_controlled!r}")
+    return int(n_controlled)
+
+
+def sample_instances(
+    simulator: Simulator,
+    n_controlled: NControlled,
+    n_rollouts: int,
+    horizon: int,
+    prime_steps: int = 5,
+    rng: np.random.Generator | None = None,
+) -> list[InstanceSpec]:
+    """Sample (recording, start frame, controlled vehicles) instances, as :class:`~sb3_psgail.envs.DrivingVecEnv` does.
+
+    A window (recording, start frame) qualifies when enough vehicles are present from ``prime_steps`` frames before the
+    start to ``horizon`` frames after it. Windows are drawn uniformly without replacement, starting over once all have
+    been drawn; the controlled vehicles of each are drawn without replacement among its candidates (all of them for
+    ``"all"``) and sorted.
+
+    :param simulator: the simulator over the recordings
+    :param n_controlled: vehicles per instance, or ``"all"`` candidates of the window
+    :param n_rollouts: number of instances
+    :param horizon: steps per instance
+    :param prime_steps: logged frames each controlled vehicle must have before the start (>= 2)
+    :param rng: random generator (default seeded with 0)
+    :return: the instances
+    :raises ValueError: when no window can serve ``n_controlled`` vehicles
+    """
+    n_controlled = _check_n_controlled(n_controlled)
+    if n_rollouts < 1:
+        raise ValueError(f"n_rollouts must be >= 1, got {n_rollouts}")
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1, got {horizon}")
+    if prime_steps < 2:
+        raise ValueError(f"prime_steps must be >= 2 (the temporal features need two frames), got {prime_steps}")
+    rng = rng if rng is not None else np.random.default_rng(0)
+    need = 1 if n_controlled == "all" else n_controlled
+    win_scene: list[np.ndarray] = []
+    win_start: list[np.ndarray] = []
+    most = 0
+    for k, scene in enumerate(simulator.scenes):  # once per recording
+        first, last = scene.present_span()
+        starts = np.arange(scene.num_frames)
+        ok = (first[:, None] <= starts[None, :] - prime_steps) & (last[:, None] >= starts[None, :] + horizon)
+        counts = ok.sum(axis=0)
+        most = max(most, int(counts.max()))
+        good = np.flatnonzero(counts >= need)
+        win_scene.append(np.full(len(good), k))
+        win_start.append(good)
+    scenes_of = np.concatenate(win_scene)
+    starts_of = np.concatenate(win_start)
+    if len(scenes_of) == 0:
+        held = ", ".join(f"{s.scene_id} ({s.num_frames} frames)" for s in simulator.scenes[:10])
+        raise ValueError(
+            f"no window of {prime_steps} + {horizon} + 1 frames has {need} vehicle(s) present throughout (at most {most} "
+            f"in any window); recordings: {held}{' ...' if len(simulator.scenes) > 10 else ''}. "
+            "Use a shorter horizon, fewer controlled vehicles or other recordings."
+        )
+    order = np.concatenate([rng.permutation(len(scenes_of)) for _ in range(-(-n_rollouts // len(scenes_of)))])[:n_rollouts]
+    specs = []
+    for w in order:  # once per sampled instance
+        k, start = int(scenes_of[w]), int(starts_of[w])
+        cand = simulator.window_candidates(k, start, horizon, prime_steps)
+        chosen = cand if n_controlled == "all" else np.sort(rng.choice(cand, size=n_controlled, replace=False))
+        specs.append(InstanceSpec(scene=k, start=start, controlled=np.asarray(chosen, dtype=np.int64), horizon=horizon))
+    return specs
+
+
+def evaluate(
+    model_or_driver: Any,
+    scenes: Sequence[Scene] | None = None,
+    *,
+    n_controlled: NControlled = 1,
+    n_rollouts: int = 10,
+    n_samples: int = 1,
+    horizon: int = 200,
+    seed: int | None = 0,
+    prime_steps: int = 5,
+    deterministic: bool = True,
+    instances: Sequence[InstanceSpec] | None = None,
+    simulator: Simulator | None = None,
+    max_instances: int = 512,
+    method: str | None = None,
+    dynamics_config: DynamicsConfig | None = None,
+    observation_config: ObservationConfig | None = None,
+    metrics_config: MetricsConfig | None = None,
+) -> pd.DataFrame:
+    """Simulate sampled instances with a model or a driver and record every controlled vehicle at every step.
+
+    :param model_or_driver: an SB3 / sb3_psgail model (anything with ``predict(obs, state, episode_start,
+        deterministic)``, recurrent or not) or a :class:`~sb3_psgail.evaluation.baselines.Driver`
+    :param scenes: the recordings (may be omitted when ``simulator`` is given)
+    :param n_controlled: vehicles controlled per instance, or ``"all"`` candidates of the window
+    :param n_rollouts: number of sampled instances (the paper's m trajectories)
+    :param n_samples: simulations of each instance from the same start (the k rollouts of the realism score; with
+        ``deterministic=True`` and a deterministic driver they are identical)
+    :param horizon: steps per rollout (200 = 20 s at 10 Hz in the paper)
+    :param seed: seed of the sampling of instances and of the drivers' randomness
+    :param prime_steps: logged frames each controlled vehicle must have before the start (as in the training env)
+    :param deterministic: models act with the mode of their action distribution
+    :param instances: explicit instances instead of sampled ones (all with horizon ``horizon``; ``n_controlled`` and
+        ``n_rollouts`` are then ignored)
+    :param simulator: an existing simulator over ``scenes`` to reuse (e.g. a ``DrivingVecEnv``'s ``sim``)
+    :param max_instances: most scene instances stepped side by side in one simulator state (bounds memory; a new batch
+        resets the drivers, so random drivers' draws depend on it)
+    :param method: name of the method in results (default: the driver's ``name`` or the model's class name)
+    :param dynamics_config: simulator settings when it is built here (ignored with ``simulator``)
+    :param observation_config: simulator settings when it is built here
+    :param metrics_config: simulator settings when it is built here
+    :return: one row per controlled vehicle per step (columns in the module docstring); ``df.attrs["evaluation"]``
+        holds the configuration, the seed, the data files and the package version
+    """
+    if n_samples < 1:
+        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    if max_instances < 1:
+        raise ValueError(f"max_instances must be >= 1, got {max_instances}")
+    sim = _simulator(scenes, simulator, dynamics_config, observation_config, metrics_config)
+    driver = as_driver(model_or_driver, deterministic=deterministic)
+    seq = np.random.SeedSequence(seed)
+    sample_seq, driver_seq = seq.spawn(2)
+    if instances is None:
+        specs = sample_instances(sim, n_controlled, n_rollouts, horizon, prime_steps, np.random.default_rng(sample_seq))
+    else:
+        specs = list(instances)
+        if not specs:
+            raise ValueError("instances is empty")
+        bad = [i for i, s in enumerate(specs) if s.horizon != horizon]
+        if bad:
+            raise ValueError(f"instance {bad[0]} has horizon {specs[bad[0]].horizon}, expected horizon={horizon} for all")
+    replay = follows_log(driver)
+    per_rollout = 1 if replay else n_samples + 1
+    chunk = max(1, max_instances // per_rollout)
+    batch_starts = range(0, len(specs), chunk)
+    parts = [
+        _run_batch(sim, driver, specs[lo : lo + chunk], lo, n_samples, horizon, np.random.default_rng(child), replay)
+        for lo, child in zip(batch_starts, driver_seq.spawn(len(batch_starts)), strict=True)
+    ]
+    columns = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    df = pd.DataFrame(columns)
+    df.attrs["evaluation"] = {
+        "method": method or driver_name(driver),
+        "n_controlled": n_controlled if instances is None else None,
+        "n_rollouts": len(specs),
+        "n_samples": int(n_samples),
+        "horizon": int(horizon),
+        "prime_steps": int(prime_steps),
+        "seed": seed,
+        "deterministic": bool(deterministic),
+        "explicit_instances": instances is not None,
+        "max_instances": int(max_instances),
+        "dt": float(sim.dt),
+        "offroad_margin": float(sim.metrics_config.offroad_margin),
+        "hard_brake_accel": float(sim.metrics_config.hard_brake_accel),
+        "data_files": sorted({s.source or s.scene_id for s in sim.scenes}),
+        "version": sb3_psgail.__version__,
+    }
+    return df
+
+
+def _simulator(
+    scenes: Sequence[Scene] | None,
+    simulator: Simulator | None,
+    dynamics_config: DynamicsConfig | None,
+    observation_config: ObservationConfig | None,
+    metrics_config: MetricsConfig | None,
+) -> Simulator:
+    if simulator is None:
+        if scenes is None or len(scenes) == 0:
+            raise ValueError("evaluate needs scenes or a simulator")
+        return Simulator(scenes, dynamics_config, observation_config, metrics_config)
+    if scenes is not None and (
+        len(scenes) != len(simulator.scenes) or any(a is not b for a, b in zip(scenes, simulator.scenes, strict=True))
+    ):
+        raise ValueError("simulator must have been built on the same scenes (or pass scenes=None)")
+    return simulator
+
+
+def _record(sim: Simulator, state: SimState, obs: VehicleObservation) -> dict[str, np.ndarray]:
+    """Pose and metric values of the observed vehicles; undefined float values become NaN."""
+    out = {name: np.asarray(getattr(state, name)[obs.vehicles], dtype=np.float64) for name in POSE_COLUMNS}
+    for name, res in compute_step_metrics(sim, state, obs, ROLLOUT_METRICS).items():
+        value = np.asarray(res.value)
+        if not res.valid.all():
+            if value.dtype == np.bool_:
+                raise RuntimeError(f"metric {name} is undefined for a vehicle with a full history")
+            value = np.where(res.valid, value, np.nan)
+        out[name] = value
+    return out
+
+
+def _run_batch(
+    sim: Simulator,
+    driver: Any,
+    specs: list[InstanceSpec],
+    first_rollout: int,
+    n_samples: int,
+    horizon: int,
+    rng: np.random.Generator,
+    replay: bool,
+) -> dict[str, np.ndarray]:
+    """Simulate one batch of instances and return its columns (rows: slot-major, then step)."""
+    empty = np.zeros(0, dtype=np.int64)
+    ref_specs = [s._replace(controlled=empty) for s in specs]  # the log replayed, every vehicle logged
+    sim_specs = [] if replay else [s for s in specs for _ in range(n_samples)]
+    state, res = sim.reset([*sim_specs, *ref_specs])
+    # flat rows of the controlled vehicles in the replay instances (instances are contiguous and ordered)
+    targets = []
+    for j, spec in enumerate(specs):  # once per instance, at reset
+        k = len(sim_specs) + j
+        lo, hi = np.searchsorted(state.inst, [k, k + 1])
+        targets.append(lo + np.searchsorted(state.vid[lo:hi], spec.controlled))
+    target_rows = np.concatenate(targets)
+    sizes = np.array([len(s.controlled) for s in specs])
+    ref_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    # slots: rollout-major, then sample, then the spec's vehicle order; each maps to a row of the log replay
+    slot_rollout = np.repeat(np.arange(len(specs)), sizes * n_samples)
+    slot_sample = np.concatenate([np.repeat(np.arange(n_samples), n) for n in sizes])
+    slot_pos = np.concatenate([np.tile(np.arange(n), n_samples) for n in sizes])
+    slot_ref = ref_offset[slot_rollout] + slot_pos
+    num_slots = len(slot_ref)
+    if not replay:
+        if len(state.controlled) != num_slots:
+            raise RuntimeError("slot layout does not match the simulator's controlled vehicles")
+        driver.reset(num_slots, rng)
+    sim_steps: list[dict[str, np.ndarray]] = []
+    ref_steps: list[dict[str, np.ndarray]] = []
+    for _ in range(horizon):  # the time loop; each step is vectorised over every vehicle of the batch
+        if replay:
+            actions = np.zeros((0, 2))
+        else:
+            actions = np.asarray(driver.act(res.observation, state, sim), dtype=np.float64)
+            if actions.shape != (num_slots, 2):
+                raise ValueError(f"{driver_name(driver)}.act returned shape {actions.shape}, expected ({num_slots}, 2)")
+            if not np.isfinite(actions).all():
+                raise ValueError(f"{driver_name(driver)}.act returned NaN or inf actions")
+        accel, turn = dynamics.denormalize_action(actions, sim.dynamics_config)
+        state, res = sim.step(state, accel, turn)
+        ref_steps.append(_record(sim, state, observe_vehicles(sim, state, target_rows)))
+        if not replay:
+            sim_steps.append(_record(sim, state, VehicleObservation.from_step(state, res)))
+    ref = {name: np.stack([s[name] for s in ref_steps]) for name in ref_steps[0]}  # (horizon, num_targets)
+    simulated = ref if replay else {name: np.stack([s[name] for s in sim_steps]) for name in sim_steps[0]}
+    cols: dict[str, np.ndarray] = {}
+    scene_index = np.array([s.scene for s in specs], dtype=np.int64)[slot_rollout]
+    vehicle_index = np.concatenate([s.controlled for s in specs]).astype(np.int64)[slot_ref]
+    scene_names = np.array([sc.scene_id for sc in sim.scenes], dtype=object)
+    ids = np.concatenate([sc.vehicle_ids for sc in sim.scenes]).astype(np.int64)
+    per_slot = {
+        "scene_id": scene_names[scene_index],
+        "scene_index": scene_index,
+        "rollout": first_rollout + slot_rollout,
+        "sample": slot_sample,
+        "start_frame": np.array([s.start for s in specs], dtype=np.int64)[slot_rollout],
+        "vehicle_id": ids[sim.scene_offset_vehicles[scene_index] + vehicle_index],
+        "vehicle_index": vehicle_index,
+    }
+    for name in ("scene_id", "scene_index", "rollout", "sample", "start_frame", "vehicle_id", "vehicle_index"):
+        cols[name] = np.repeat(per_slot[name], horizon)
+    steps = np.arange(1, horizon + 1)
+    cols["step"] = np.tile(steps, num_slots)
+    cols["time_s"] = cols["step"] * sim.dt
+    cols["n_controlled"] = np.repeat(sizes[slot_rollout], horizon)
+    slot_cols = slot_ref if replay else np.arange(num_slots)
+    for name, values in simulated.items():
+        cols[name] = values[:, slot_cols].T.ravel()  # (horizon, slots) -> (slots, horizon) -> rows
+    for name, values in ref.items():
+        cols[f"logged_{name}"] = values[:, slot_ref].T.ravel()
+    return cols

@@ -1,0 +1,111 @@
+"""Results files, figures and the rollout video."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+import sb3_psgail
+from sb3_psgail.evaluation import (
+    ConstantVelocityDriver,
+    LoggedReplayDriver,
+    evaluate,
+    load_results,
+    load_rollouts,
+    plot_all,
+    render_rollout,
+    render_rollout_video,
+    rmse_vs_n_controlled,
+    save_results,
+    save_rollouts,
+    summarize,
+    write_video,
+)
+from sb3_psgail.evaluation.render import draw_text
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator
+from sb3_psgail.sim.visualization import COLLIDING, CONTROLLED
+
+
+@pytest.fixture(scope="module")
+def results(straight_sim: Simulator) -> list:
+    out = []
+    for driver in (LoggedReplayDriver(), ConstantVelocityDriver()):
+        kwargs = dict(simulator=straight_sim, n_rollouts=3, horizon=30, seed=0)
+        df = evaluate(driver, n_controlled=2, n_samples=2, **kwargs)
+        sweep = rmse_vs_n_controlled(driver, None, [1, 3], **kwargs)
+        out.append(summarize(df, rmse_vs_n_controlled=sweep, extra_config={"note": "test"}))
+    return out
+
+
+def test_results_round_trip(results: list, tmp_path: Path) -> None:
+    paths = save_results(results, tmp_path)
+    assert {"json", "rmse_by_horizon", "rates", "realism", "rmse_vs_n_controlled"} <= set(paths)
+    payload = json.loads(paths["json"].read_text())
+    assert payload["sb3_psgail_version"] == sb3_psgail.__version__
+    cfg = payload["results"][1]["config"]
+    assert cfg["seed"] == 0 and cfg["data_files"] == ["make_straight_road_scene"] and cfg["note"] == "test"
+    assert cfg["horizon"] == 30 and cfg["n_samples"] == 2 and cfg["version"] == sb3_psgail.__version__
+    loaded = load_results(tmp_path)
+    assert [r.method for r in loaded] == ["logged_replay", "constant_velocity"]
+    for a, b in zip(results, loaded, strict=True):
+        np.testing.assert_allclose(a.rmse_by_horizon.to_numpy(dtype=float), b.rmse_by_horizon.to_numpy(dtype=float))
+        assert a.rates == pytest.approx(b.rates) and a.realism == pytest.approx(b.realism)
+        assert b.rmse_vs_n_controlled is not None and b.rmse_vs_n_controlled["n_controlled"].astype(str).tolist() == ["1", "3"]
+    assert loaded[0].mean_rmse["rmse_position"] == 0.0 and loaded[1].seed == 0
+    with pytest.raises(ValueError, match="unique"):
+        save_results([results[0], results[0]], tmp_path)
+
+
+def test_rollouts_round_trip(straight_sim: Simulator, tmp_path: Path) -> None:
+    df = evaluate(ConstantVelocityDriver(), simulator=straight_sim, n_rollouts=2, horizon=10)
+    back = load_rollouts(save_rollouts(df, tmp_path / "rows.csv"))
+    np.testing.assert_allclose(back["x"], df["x"])
+    assert back.attrs["evaluation"]["seed"] == 0 and back["is_colliding"].dtype == bool
+
+
+def test_figures(results: list, tmp_path: Path) -> None:
+    save_results(results, tmp_path)
+    paths = plot_all(tmp_path, tmp_path / "figs")
+    assert set(paths) == {"fig1", "fig2", "fig3"}
+    for p in paths.values():
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = iio.imread(p)
+        assert img.shape[0] > 300 and img.shape[1] > 600 and img.std() > 10  # drawn, not blank
+
+
+def test_render_gif_highlights_the_collision(make_scene, tmp_path: Path) -> None:
+    frames = np.arange(40)
+    x = np.tile(10.0 + 2.0 * frames, (2, 1))
+    y = np.zeros((2, 40))
+    y[1] = 3.7
+    y[1, 15:17] = 0.0  # the logged vehicle jumps onto the controlled one at steps 10 and 11
+    scene = make_scene(x, y)
+    spec = InstanceSpec(scene=0, start=5, controlled=np.array([0]), horizon=20)
+    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=20)
+    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
+    assert video.shape == (21, 160, 400, 3) and video.dtype == np.uint8
+
+    def has(frame: np.ndarray, colour: tuple[int, int, int]) -> bool:
+        return bool((frame == np.array(colour, dtype=np.uint8)).all(axis=-1).any())
+
+    assert has(video[5], CONTROLLED) and not has(video[5], COLLIDING)
+    assert has(video[10], COLLIDING) and not has(video[10], CONTROLLED)
+    path = render_rollout_video(df, [scene], tmp_path / "rollout.gif", width=400, height=160)
+    back = iio.imread(path)
+    assert back.shape[0] == 21 and back.shape[1:3] == (160, 400)
+    with pytest.raises(ValueError, match=r"gif or \.mp4"):
+        write_video(video, tmp_path / "x.avi")
+    with pytest.raises(ValueError, match="no rows"):
+        render_rollout(df, [scene], rollout=3)
+
+
+def test_draw_text() -> None:
+    img = np.zeros((30, 80, 3), dtype=np.uint8)
+    draw_text(img, "t = 1.5 s", 5, 5, scale=2)
+    assert (img == 240).all(axis=-1).sum() > 20
+    with pytest.raises(ValueError, match="cannot draw"):
+        draw_text(img, "hello", 0, 0)
