@@ -63,7 +63,10 @@ class TrainArgs:
 class EvaluateArgs:
     """Evaluate a trained model (or a baseline) against the log: RMSE at each horizon, emergent rates, realism."""
 
-    model: str = _opt("runs/psgail/model.zip", "model zip, or a baseline name: replay, constant_velocity, idm, random")
+    model: str = _opt(
+        "runs/psgail/model.zip",
+        "model zip, or a baseline: logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random",
+    )
     data: str | None = _opt(None, "recordings to evaluate on (default: the embedded synthetic traffic)")
     output: str = _opt("runs/psgail/eval", "output folder for results (CSV + JSON)")
     n_controlled: str = _opt("all", "controlled vehicles per rollout: an integer or 'all'")
@@ -86,7 +89,10 @@ class PlotArgs:
 class RenderArgs:
     """Render a rollout of a model (or baseline) on a recording to GIF or MP4."""
 
-    model: str = _opt("runs/psgail/model.zip", "model zip or baseline name (replay, constant_velocity, idm, random)")
+    model: str = _opt(
+        "runs/psgail/model.zip",
+        "model zip, or a baseline: logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random",
+    )
     data: str | None = _opt(None, "recordings (default: the embedded synthetic traffic)")
     output: str = _opt("runs/psgail/rollout.gif", "output file (.gif or .mp4)")
     n_controlled: str = _opt("all", "controlled vehicles: an integer or 'all'")

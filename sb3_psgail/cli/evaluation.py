@@ -1,0 +1,107 @@
+"""The ``evaluate``, ``plot`` and ``render`` sub-commands: thin glue from CLI arguments to ``sb3_psgail.evaluation``."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sb3_psgail.cli.config import EvaluateArgs, PlotArgs, RenderArgs, dump_args
+from sb3_psgail.evaluation import (
+    BASELINES,
+    evaluate,
+    load_results,
+    plot_all,
+    render_rollout_video,
+    rmse_vs_n_controlled,
+    save_results,
+    summarize,
+)
+
+
+#: short names accepted on the command line for the built-in baselines
+ALIASES = {"replay": "logged_replay", "idm": "idm_mobil", "cv": "constant_velocity"}
+
+
+def load_method(name: str) -> tuple[Any, str]:
+    """A baseline by name, or a saved PSGAIL / GAIL / RecurrentTRPO model.
+
+    :return: ``(model_or_driver, method name)``
+    """
+    name = ALIASES.get(name, name)
+    if name in BASELINES:
+        return BASELINES[name](), name
+    path = Path(name)
+    if not path.exists():
+        raise SystemExit(f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))})")
+    import zipfile
+
+    from sb3_psgail.adversarial import GAIL, PSGAIL
+    from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+    with zipfile.ZipFile(path) as z:
+        data = z.read("data").decode()
+    # the saved class is not recorded by SB3; try ours from the most specific
+    for cls in (PSGAIL, GAIL, RecurrentTRPO):
+        marker = {"PSGAIL": '"curriculum"', "GAIL": '"critic_kwargs"', "RecurrentTRPO": '"cg_max_steps"'}[cls.__name__]
+        if marker in data:
+            return cls.load(path, device="cpu"), path.parent.name or path.stem
+    raise SystemExit(f"{name}: not a model saved by sb3-psgail")
+
+
+def _n_controlled(value: str) -> Any:
+    if value == "all":
+        return value
+    try:
+        n = int(value)
+    except ValueError:
+        raise SystemExit(f"--n-controlled must be an integer or 'all', got {value!r}") from None
+    return n
+
+
+def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print the headline numbers."""
+    method, name = load_method(args.model)
+    out = Path(args.output)
+    dump_args(args, out / "config.json")
+    kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
+    df = evaluate(method, scenes, n_controlled=_n_controlled(args.n_controlled), method=name, **kwargs)
+    sweep = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs) if args.n_controlled == "all" else None
+    if args.realism_rollouts > 0:
+        real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
+        result = summarize(df, name, realism=False, rmse_vs_n_controlled=sweep, extra_config={"model": args.model})
+        result.realism = summarize(real, name).realism
+    else:
+        result = summarize(df, name, realism=False, rmse_vs_n_controlled=sweep, extra_config={"model": args.model})
+    save_results(result, out)
+    print(f"{name}: mean RMSE {result.mean_rmse}; rates {result.rates}; expert rates {result.expert_rates}")
+    if result.realism:
+        print(f"realism meta-metric {result.realism.get('meta_metric')}")
+    print(f"wrote {out / 'results.json'}")
+    return out
+
+
+def plot_command(args: PlotArgs) -> dict[str, Path]:
+    """Figures 1-3 from one or more result folders."""
+    results = [r for folder in args.results for r in load_results(folder)]
+    paths = plot_all(results, args.output)
+    for p in paths.values():
+        print(f"wrote {p}")
+    return paths
+
+
+def render_command(args: RenderArgs, scenes: Sequence[Any]) -> Path:
+    """One rollout of a method, rendered to GIF/MP4."""
+    method, name = load_method(args.model)
+    df = evaluate(
+        method,
+        scenes,
+        n_controlled=_n_controlled(args.n_controlled),
+        n_rollouts=1,
+        horizon=args.horizon,
+        seed=args.seed,
+        method=name,
+    )
+    path = render_rollout_video(df, scenes, args.output, fps=args.fps)
+    print(f"wrote {path}")
+    return path
