@@ -315,21 +315,6 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         failed = [rule for rule, ok in checks.items() if not ok]
         if failed:
             raise ValueError(f"RecurrentTRPO: invalid hyperparameters, expected {failed}; got {values}")
-        # Skipped by load(), which constructs with default arguments (and no setup) before restoring the saved ones
-        if self.env is not None and _init_setup_model:
-            buffer_size = self.env.num_envs * n_steps
-            # The advantage std of a single sample is NaN (https://github.com/pytorch/pytorch/issues/29372)
-            if normalize_advantage and buffer_size < 2:
-                raise ValueError(
-                    f"n_steps * n_envs must be > 1 to normalize advantages, got n_steps={n_steps}, n_envs={self.env.num_envs}"
-                )
-            if buffer_size % batch_size > 0:
-                warnings.warn(
-                    f"batch_size={batch_size} does not divide n_steps * n_envs = {buffer_size}: each value-function "
-                    f"pass ends with a truncated minibatch of {buffer_size % batch_size} steps",
-                    stacklevel=2,
-                )
-
         self.batch_size = batch_size
         self.cg_max_steps = cg_max_steps
         self.cg_damping = cg_damping
@@ -350,6 +335,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         self.set_random_seed(self.seed)
         if isinstance(self.observation_space, spaces.Dict):
             raise ValueError("RecurrentTRPO does not support Dict observation spaces; flatten the observation first")
+        self._check_batch_size()
 
         self.policy = self.policy_class(  # type: ignore[assignment]
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
@@ -376,6 +362,26 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             gae_lambda=self.gae_lambda,
             n_envs=self.n_envs,
         )
+
+    def _check_batch_size(self) -> None:
+        """
+        Check the rollout size against the minibatch size.
+
+        Done here rather than in ``__init__`` because ``load()`` constructs the model with default arguments and
+        restores the saved ones only before calling ``_setup_model``.
+        """
+        buffer_size = self.n_envs * self.n_steps
+        # The advantage std of a single sample is NaN (https://github.com/pytorch/pytorch/issues/29372)
+        if self.normalize_advantage and buffer_size < 2:
+            raise ValueError(
+                f"n_steps * n_envs must be > 1 to normalize advantages, got n_steps={self.n_steps}, n_envs={self.n_envs}"
+            )
+        if buffer_size % self.batch_size > 0:
+            warnings.warn(
+                f"batch_size={self.batch_size} does not divide n_steps * n_envs = {buffer_size}: each value-function "
+                f"pass ends with a truncated minibatch of {buffer_size % self.batch_size} steps",
+                stacklevel=3,
+            )
 
     def collect_rollouts(
         self,
