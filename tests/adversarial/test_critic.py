@@ -12,7 +12,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.logger import Logger
 
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, gradient_penalty
+from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.replay import PolicySampleReplay
 
 OBS_DIM, ACT_DIM = 4, 2
@@ -103,7 +103,7 @@ def test_critic_architecture_defaults() -> None:
     critic = WGANGPCritic(66, 2)
     linears = [m for m in critic.net if isinstance(m, th.nn.Linear)]
     assert [(m.in_features, m.out_features) for m in linears] == [(68, 128), (128, 128), (128, 64), (64, 1)]
-    assert [m.p for m in critic.net if isinstance(m, th.nn.Dropout)] == [0.2, 0.2, 0.2]
+    assert [m.p for m in critic.net if isinstance(m, UniformDropout)] == [0.2, 0.2, 0.2]
     assert critic(th.zeros(5, 68)).shape == (5,)
     custom = WGANGPCritic(3, 1, net_arch=(7,), activation_fn=th.nn.Tanh, dropout=0.0)
     assert isinstance(custom.net[1], th.nn.Tanh) and len(custom.net) == 3
@@ -337,3 +337,13 @@ def test_replay_copies_and_validates() -> None:
     replay.clear()
     with pytest.raises(ValueError, match="empty"):
         replay.arrays()
+
+
+def test_uniform_dropout_keeps_each_element_with_probability_one_minus_p():
+    th.manual_seed(0)
+    drop = UniformDropout(0.2).train()
+    out = drop(th.ones(200_000))
+    kept = out != 0
+    assert abs(kept.float().mean().item() - 0.8) < 0.005
+    assert th.allclose(out[kept], th.full((int(kept.sum()),), 1 / 0.8))
+    assert th.equal(drop.eval()(th.ones(10)), th.ones(10))
