@@ -101,8 +101,8 @@ def main() -> None:
     Path(args.out).write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
     verdict = "meets" if total <= 10.0 else "misses"
-    print(f"{total:.2f} s per iteration of {batch} pairs: {verdict} the 10 s target ({result['hours_for_1200_iterations']:.1f} h "
-          "for the paper's 1 200 iterations)")
+    hours = result["hours_for_1200_iterations"]
+    print(f"{total:.2f} s per iteration of {batch} pairs: {verdict} the 10 s target ({hours:.1f} h for 1 200 iterations)")
 
 
 if __name__ == "__main__":

@@ -136,9 +136,7 @@ def test_bad_inputs_fail_before_training(scene, demos):
         PSGAIL("MlpGruPolicy", DummyVecEnv([lambda: __import__("gymnasium").make("Pendulum-v1")]), (obs, acts), **TINY)
     with pytest.raises(ValueError, match="needs demonstrations"):
         PSGAIL("MlpGruPolicy", make_env(scene), None, **TINY)
-    model = PSGAIL(
-        "MlpGruPolicy", make_env(scene), demos, curriculum={"start": 5, "increment": 50, "max_agents": 500}, **TINY
-    )
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, curriculum={"start": 5, "increment": 50, "max_agents": 500}, **TINY)
     with pytest.raises(ValueError, match="at most"):
         model.learn(100)
 
@@ -158,7 +156,7 @@ def test_nan_in_critic_stops_training_with_a_message(scene, demos, tmp_path):
     model.save(tmp_path / "good")
     with th.no_grad():
         next(model.critic.parameters()).fill_(float("nan"))
-    with pytest.raises((FloatingPointError, ValueError), match="(?i)nan|non-finite"):
+    with pytest.raises((FloatingPointError, ValueError), match=r"(?i)nan|non-finite"):
         model.learn(400)
     reloaded = PSGAIL.load(tmp_path / "good", env=make_env(scene), demonstrations=demos)
     assert all(th.isfinite(p).all() for p in reloaded.critic.parameters())

@@ -1,0 +1,31 @@
+"""Load the real US-101 CommonRoad scenes, print what they hold, and render one replayed scene to a PNG.
+
+Run from the repository root: ``python examples/inspect_us101.py [path/to/ngsim_us101_commonroad]``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import imageio.v3 as iio
+
+from sb3_psgail import DrivingVecEnv
+from sb3_psgail.data import extract_demonstrations, load_scenes
+
+
+def main() -> None:
+    folder = Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/data/ngsim_us101_commonroad")
+    scenes = load_scenes(folder)
+    for s in scenes:
+        print(f"{s.scene_id:24s} {s.num_vehicles:3d} vehicles, {s.num_frames:4d} frames, {s.roadway.num_lanes} lanes")
+    demos = extract_demonstrations(scenes)
+    print(f"{sum(len(d) for d in demos)} expert observation-action pairs from {len(demos)} vehicles")
+    env = DrivingVecEnv(scenes, n_slots=5, agents_per_scene=5, horizon=40, seed=0)
+    env.reset()
+    iio.imwrite("us101_scene.png", env.render())
+    print("wrote us101_scene.png")
+
+
+if __name__ == "__main__":
+    main()
