@@ -21,9 +21,11 @@ from sb3_psgail.sim.operations import wrap_angle
 #: Vertices closer than this to the previous kept vertex are dropped when a lane is packed. Units: m
 MIN_VERTEX_SPACING = 0.5
 #: Side of the square cells of the projection grid. Units: m
-GRID_CELL = 10.0
+GRID_CELL = 5.0
 #: Points farther than this from every centreline segment of a cell's candidates fall back to brute force. Units: m
-GRID_MARGIN = 15.0
+GRID_MARGIN = 10.0
+#: Rows per chunk of the nearest-segment search (bounds the (rows, candidates) temporaries).
+_NEAREST_CHUNK = 8192
 #: Road edges are found once per segment end by probing outwards every EDGE_COARSE_STEP up to EDGE_REACH, then
 #: refining to EDGE_STEP. Units: m
 EDGE_COARSE_STEP = 0.5
@@ -325,7 +327,17 @@ class RoadwayBatch:
     def _nearest(
         self, road: np.ndarray, px: np.ndarray, py: np.ndarray, cand: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest of the candidate segments (n, c) of each point: (segment, fraction along it, distance)."""
+        """Nearest of the candidate segments (n, c) of each point: (segment, fraction along it, distance).
+
+        Large inputs are processed in chunks of rows so that the (rows, candidates) temporaries stay small.
+        """
+        n = len(px)
+        if n > _NEAREST_CHUNK:
+            seg, u, dist = np.empty(n, dtype=np.int64), np.empty(n), np.empty(n)
+            for start in range(0, n, _NEAREST_CHUNK):
+                sl = slice(start, start + _NEAREST_CHUNK)
+                seg[sl], u[sl], dist[sl] = self._nearest(road[sl], px[sl], py[sl], cand[sl])
+            return seg, u, dist
         valid = cand >= 0
         c = np.where(valid, cand, 0)
         vx = px[:, None] - self.seg_p0[c, 0]
@@ -384,8 +396,24 @@ class RoadwayBatch:
         rest = np.clip(w / 2 - dist, 0.0, hi - lo)
         return (start + lo + rest).reshape(len(self.seg_p0), 2, 2)
 
+    def on_road(self, road: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether points lie on the road surface (within half the width of their nearest lane), from the grid alone.
+
+        Cheap for points far from the road (no brute-force fallback: a point with no lane within reach is off the road).
+
+        :param road: (n,) roadway index of each point
+        :param x: (n,) x coordinates. Units: m
+        :param y: (n,) y coordinates. Units: m
+        :return: (n,) bool
+        """
+        return self._on_road(np.asarray(road, dtype=np.int64), np.stack([np.asarray(x, float), np.asarray(y, float)], axis=1))
+
     def _on_road(self, road: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Whether each point lies within half the width of its nearest lane. ``points`` (n, 2), ``road`` (n,)."""
-        seg, u, dist = self._nearest(road, points[:, 0], points[:, 1], self._candidates(road, points[:, 0], points[:, 1]))
+        cand = self._candidates(road, points[:, 0], points[:, 1])
+        out = np.zeros(len(points), dtype=bool)
+        near = np.flatnonzero((cand >= 0).any(axis=1))  # a point with no candidate segment is off the road
+        seg, u, dist = self._nearest(road[near], points[near, 0], points[near, 1], cand[near])
         w = self.seg_w[seg, 0] * (1 - u) + self.seg_w[seg, 1] * u
-        return dist <= w / 2 + 1e-6
+        out[near] = dist <= w / 2 + 1e-6
+        return out

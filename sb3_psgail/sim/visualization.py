@@ -60,11 +60,15 @@ def render_state(
     img = np.empty((height, width, 3), dtype=np.uint8)
     img[:] = BACKGROUND
     road = sim.scene_road[state.specs[instance].scene]
-    fr = sim.roads.project(np.full(wx.shape, road), wx, wy)
-    on_road = (fr.t <= fr.to_left_edge) & (-fr.t <= fr.to_right_edge)
-    img[on_road] = ROAD
-    marking = on_road & (np.abs(np.abs(fr.t) - fr.width / 2) < 0.12 + 0.5 / scale)
-    img[marking] = MARKING
+    # surface from the projection grid alone (cheap off the road), lane markings only for pixels on it
+    px, py = wx.ravel(), wy.ravel()
+    on = sim.roads.on_road(np.full(px.shape, road), px, py)
+    idx = np.flatnonzero(on)
+    fr = sim.roads.project(np.full(idx.shape, road), px[idx], py[idx])
+    flat = img.reshape(-1, 3)
+    flat[idx] = ROAD
+    marking = np.abs(np.abs(fr.t) - fr.width / 2) < 0.12 + 0.5 / scale
+    flat[idx[marking]] = MARKING
     colliding = np.zeros(state.num_vehicles, dtype=bool)
     colliding[state.controlled] = sim.observe(state).is_colliding
     for j in rows:  # drawing: one mask per visible vehicle of one instance
