@@ -3,9 +3,10 @@
 import gymnasium as gym
 
 from sb3_psgail.envs.single_agent import NGSIMEnv
+from sb3_psgail.envs.subproc import SubprocDrivingVecEnv, derive_worker_seeds
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
 if "sb3_psgail/NGSIM-v0" not in gym.registry:
     gym.register(id="sb3_psgail/NGSIM-v0", entry_point="sb3_psgail.envs.single_agent:NGSIMEnv")
 
-__all__ = ["DrivingVecEnv", "NGSIMEnv"]
+__all__ = ["DrivingVecEnv", "NGSIMEnv", "SubprocDrivingVecEnv", "derive_worker_seeds"]

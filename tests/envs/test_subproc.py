@@ -1,0 +1,200 @@
+"""SubprocDrivingVecEnv: equal to in-process envs on the derived seeds, routing of VecEnv methods, clean shutdown."""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing as mp
+import os
+import time
+
+import numpy as np
+import pytest
+from stable_baselines3 import PPO
+
+from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.envs.subproc import SubprocDrivingVecEnv, WorkerError, derive_worker_seeds, split_slots
+from sb3_psgail.envs.vec_env import DrivingVecEnv
+
+HORIZON = 40
+N_SLOTS = 20
+
+
+@pytest.fixture(scope="module")
+def sub_env(real_scenes, real_sim):
+    """Two workers of 10 slots over the real scenes; the simulator is sent along so the workers skip its build."""
+    env = SubprocDrivingVecEnv(
+        real_scenes, N_SLOTS, agents_per_scene=5, n_workers=2, seed=7, simulator=real_sim, horizon=HORIZON
+    )
+    yield env
+    env.close()
+
+
+@pytest.fixture
+def small_scene():
+    """One lane (its frames render fastest) of 6 vehicles."""
+    return make_straight_road_scene(num_vehicles=6, num_frames=40, rng=np.random.default_rng(0), num_lanes=1)
+
+
+def _wait_gone(pids: list[int | None], timeout: float = 10.0) -> bool:
+    """True once no process with these ids exists any more (reaped, so not a zombie either)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        alive = []
+        for pid in pids:
+            assert pid is not None
+            try:
+                os.kill(pid, 0)
+                alive.append(pid)
+            except ProcessLookupError:
+                pass
+        if not alive:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_seeds_and_slot_split() -> None:
+    assert split_slots(20, 2) == [10, 10] and split_slots(7, 3) == [3, 2, 2] and split_slots(5, 5) == [1] * 5
+    seeds = derive_worker_seeds(7, 3)
+    assert seeds == derive_worker_seeds(7, 3) and len(set(seeds)) == 3
+    assert seeds[:2] == derive_worker_seeds(7, 2)  # SeedSequence children do not depend on how many are spawned
+    assert derive_worker_seeds(8, 2) != derive_worker_seeds(7, 2)
+
+
+def test_equals_concatenation_of_in_process_envs(sub_env, real_scenes, real_sim) -> None:
+    """Worker w is exactly a DrivingVecEnv over its 10 slots seeded with derive_worker_seeds(7, 2)[w]."""
+    sub_env.set_agents_per_scene(5)
+    assert sub_env.seed(7) == [derive_worker_seeds(7, 2)[0]] * 10 + [derive_worker_seeds(7, 2)[1]] * 10
+    refs = [
+        DrivingVecEnv(real_scenes, 10, agents_per_scene=5, seed=s, simulator=real_sim, horizon=HORIZON)
+        for s in derive_worker_seeds(7, 2)
+    ]
+    np.testing.assert_array_equal(sub_env.reset(), np.concatenate([r.reset() for r in refs]))
+    assert len(sub_env.reset_infos) == N_SLOTS
+    assert sub_env.controlled_per_instance() == refs[0].controlled_per_instance() + refs[1].controlled_per_instance()
+    rng = np.random.default_rng(0)
+    for _ in range(HORIZON + 5):  # crosses the re-pack at the horizon
+        actions = rng.uniform(-0.5, 0.5, (N_SLOTS, 2)).astype(np.float32)
+        obs, rew, done, infos = sub_env.step(actions)
+        parts = [r.step(actions[10 * w : 10 * (w + 1)]) for w, r in enumerate(refs)]
+        np.testing.assert_array_equal(obs, np.concatenate([p[0] for p in parts]))
+        np.testing.assert_array_equal(rew, np.concatenate([p[1] for p in parts]))
+        np.testing.assert_array_equal(done, np.concatenate([p[2] for p in parts]))
+        # the same infos, with instances numbered across the env: worker 1's come after worker 0's two
+        expected = parts[0][3] + [{**i, "scene_index": i["scene_index"] + 2} for i in parts[1][3]]
+        assert len(infos) == N_SLOTS
+        for got, want in zip(infos, expected, strict=True):
+            assert got.keys() == want.keys()
+            for key, value in want.items():
+                np.testing.assert_array_equal(got[key], value, err_msg=key)
+    got_specs, want_specs = sub_env.current_state(1).specs, refs[1].current_state().specs
+    assert [(s.scene, s.start, s.controlled.tolist()) for s in got_specs] == [
+        (s.scene, s.start, s.controlled.tolist()) for s in want_specs
+    ]
+    assert sub_env.num_instances == 4
+
+
+def test_vec_env_methods_reach_the_workers(sub_env) -> None:
+    assert sub_env.get_attr("num_envs") == [N_SLOTS] * N_SLOTS  # the env's width, not a worker's
+    assert sub_env.get_attr("horizon", [0, 19]) == [HORIZON, HORIZON]
+    assert sub_env.get_attr("_seed", [3, 12]) == sub_env.worker_seeds  # each slot answered by its own worker
+    assert sub_env.has_attr("terminate_on_collision") and not sub_env.has_attr("no_such_attribute")
+    # settings are shared by every slot of a DrivingVecEnv, so they reach every worker whatever the indices
+    sub_env.set_attr("reward_weights", (2.0, 1.0, 1.0), indices=[0])
+    assert set(sub_env.get_attr("reward_weights")) == {(2.0, 1.0, 1.0)}
+    sub_env.set_attr("reward_weights", (1.0, 1.0, 1.0))
+    sub_env.env_method("set_agents_per_scene", 2, indices=[0])  # how the curriculum callback calls it
+    sub_env.reset()
+    assert sub_env.controlled_per_instance() == [2] * 10
+    assert sub_env.env_method("controlled_per_instance", indices=[0]) == [[2] * 10]
+    assert sub_env.env_method("controlled_per_instance", indices=[5, 15]) == [[2] * 10] * 2
+    assert sub_env.env_is_wrapped(object, indices=[1, 2]) == [False, False]  # type: ignore[arg-type]
+    with pytest.raises(IndexError, match=r"slot indices must be in 0\.\.19"):
+        sub_env.get_attr("horizon", [20])
+    # an instance never spans workers: more than a worker's 10 slots is cut down, with a warning
+    with pytest.warns(UserWarning, match="never spans workers.*at most 10 vehicles"):
+        sub_env.set_agents_per_scene(15)
+    sub_env.reset()
+    assert sub_env.controlled_per_instance() == [10, 10] and sub_env.agents_per_scene == 15
+    with pytest.warns(UserWarning, match="'all' asks for up to 45 vehicles"):
+        sub_env.set_agents_per_scene("all")
+    # errors raised in a worker come back as themselves, with the worker's traceback as the cause
+    with pytest.raises(ValueError, match="agents_per_scene=46 but no recording has more than 45") as err:
+        sub_env.set_agents_per_scene(46)
+    assert isinstance(err.value.__cause__, WorkerError) and "in worker 0" in str(err.value.__cause__)
+    sub_env.set_agents_per_scene(5)
+
+
+def test_bad_actions_leave_every_worker_unstepped(sub_env) -> None:
+    sub_env.reset()
+    for actions in (np.zeros((10, 2)), np.zeros((N_SLOTS, 3)), np.zeros(2 * N_SLOTS)):
+        with pytest.raises(ValueError, match=r"actions must have shape \(20, 2\)"):
+            sub_env.step(actions)
+    actions = np.zeros((N_SLOTS, 2))
+    actions[15, 0] = np.nan  # in worker 1's share only
+    with pytest.raises(ValueError, match="NaN or inf"):
+        sub_env.step(actions)
+    _, _, _, infos = sub_env.step(np.zeros((N_SLOTS, 2)))
+    assert {i["step"] for i in infos} == {1}
+    with pytest.raises(RuntimeError, match="step_async"):
+        sub_env.step_wait()
+    # while a step is in flight nothing else may use the pipes (its replies would be read as theirs)
+    sub_env.step_async(np.zeros((N_SLOTS, 2)))
+    with pytest.raises(RuntimeError, match="in flight"):
+        sub_env.get_attr("horizon")
+    with pytest.raises(RuntimeError, match="in flight"):
+        sub_env.step_async(np.zeros((N_SLOTS, 2)))
+    _, _, _, infos = sub_env.step_wait()
+    assert {i["step"] for i in infos} == {2}
+
+
+def test_ppo_learns_on_subproc_env(sub_env) -> None:
+    model = PPO("MlpPolicy", sub_env, n_steps=32, batch_size=160, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=1280)
+    assert model.num_timesteps >= 1280
+
+
+def test_bad_arguments_start_nothing(real_scenes, small_scene) -> None:
+    before = set(mp.active_children())
+    with pytest.raises(ValueError, match="n_slots must be an integer >= 1"):
+        SubprocDrivingVecEnv(real_scenes, 0)
+    with pytest.raises(ValueError, match=r"n_workers must be an integer in 1..n_slots=4"):
+        SubprocDrivingVecEnv(real_scenes, 4, n_workers=5)
+    with pytest.raises(TypeError, match="'horizn'"):
+        SubprocDrivingVecEnv(real_scenes, 4, horizn=40)
+    with pytest.raises(ValueError, match="start_method must be one of"):
+        SubprocDrivingVecEnv(real_scenes, 4, start_method="thread")
+    # an error while the workers build their envs: raised here, and the workers are gone
+    with pytest.raises(ValueError, match="agents_per_scene=7 but no recording has more than 6") as err:
+        SubprocDrivingVecEnv([small_scene], 4, agents_per_scene=7, n_workers=1, horizon=20, start_method="spawn")
+    assert isinstance(err.value.__cause__, WorkerError)
+    assert set(mp.active_children()) <= before
+
+
+def test_render_state_and_shutdown_on_garbage_collection(small_scene) -> None:
+    env = SubprocDrivingVecEnv([small_scene], 6, agents_per_scene=3, n_workers=2, seed=0, horizon=20)
+    pids = env.worker_pids
+    assert len(set(pids)) == 2 and os.getpid() not in pids
+    env.reset()
+    assert env.current_state(worker=1).num_instances == 1
+    frame = env.render()  # worker 0, instance 0
+    assert frame is not None and frame.shape == (300, 800, 3) and frame.dtype == np.uint8
+    with pytest.raises(ValueError, match=r"worker must be in 0\.\.1"):
+        env.render(worker=2)
+    env.step_async(np.zeros((6, 2)))  # a step still in flight when the env is dropped
+    del env
+    gc.collect()
+    assert _wait_gone(pids), f"worker processes {pids} still exist after garbage collection"
+
+
+def test_close_stops_the_workers(sub_env) -> None:
+    """Last in the module: it closes the shared env (the fixture's own close then does nothing)."""
+    pids = sub_env.worker_pids
+    sub_env.close()
+    sub_env.close()  # twice is fine
+    assert sub_env.closed and _wait_gone(pids), f"worker processes {pids} still exist after close()"
+    assert not set(mp.active_children()) & set(sub_env._processes)
+    with pytest.raises(RuntimeError, match="closed"):
+        sub_env.reset()
+    with pytest.raises(RuntimeError, match="closed"):
+        sub_env.step(np.zeros((N_SLOTS, 2)))
