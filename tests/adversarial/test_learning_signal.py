@@ -1,0 +1,42 @@
+"""A short PS-GAIL training on the synthetic default measurably moves the policy toward the experts."""
+
+from __future__ import annotations
+
+from sb3_psgail import PSGAIL, DrivingVecEnv
+from sb3_psgail.data import extract_demonstrations, synthetic_scenes
+from sb3_psgail.data.synthetic import SyntheticConfig
+from sb3_psgail.evaluation import emergent_rates, evaluate, mean_rmse
+
+
+def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes():
+    """20 iterations of 1 000 pairs (5 of a scene's vehicles controlled, 5 s horizon): stochastic rollouts leave the
+    road less often and stay closer to the logged lane offset.
+
+    Measured here (one torch thread), seeds 0 / 1 of the trainer: offroad rate 0.112 / 0.114 untrained, 0.048 / 0.056
+    after 20 iterations, 0.000 / 0.012 after 60; lane-offset RMSE 1.73 / 1.75 m, then 1.28 / 1.41 m, then 0.76 / 0.92 m;
+    collision rate 0.052 / 0.054, then 0.089 / 0.059, then 0.030 / 0.024. Speed RMSE rises meanwhile (1.69 -> 2.0-2.2 m/s
+    after 60 iterations): lane keeping is what the critic teaches first. The assertions keep about half the measured
+    improvement after 20 iterations as margin.
+    """
+    scenes = synthetic_scenes(SyntheticConfig.small())
+    env = DrivingVecEnv(scenes, n_slots=20, agents_per_scene=5, horizon=50, seed=0)
+    demos = extract_demonstrations(scenes, simulator=env.sim)
+    model = PSGAIL(
+        "MlpGruPolicy",
+        env,
+        demos,
+        n_steps=50,
+        batch_size=500,
+        critic_trainer_kwargs={"n_epochs": 5, "batch_size": 500},
+        seed=0,
+    )
+
+    def measure() -> tuple[float, float]:
+        df = evaluate(model, scenes, n_controlled=5, n_rollouts=16, horizon=50, seed=3, deterministic=False)
+        return emergent_rates(df)["offroad_rate"], mean_rmse(df)["rmse_lane_offset"]
+
+    offroad_before, lane_before = measure()
+    model.learn(20 * 20 * 50)
+    offroad_after, lane_after = measure()
+    assert offroad_after < 0.75 * offroad_before, (offroad_before, offroad_after)
+    assert lane_after < lane_before - 0.2, (lane_before, lane_after)
