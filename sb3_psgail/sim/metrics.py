@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, ClassVar, NamedTuple
 import numpy as np
 
 from sb3_psgail.sim.config import MetricsConfig
-from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, boxes_overlap, compute_features
+from sb3_psgail.sim.features import FEATURE_INDEX, boxes_overlap, compute_features
 from sb3_psgail.sim.operations import group_table
 
 if TYPE_CHECKING:
@@ -67,21 +67,7 @@ def observe_vehicles(sim: Simulator, state: SimState, vehicles: np.ndarray) -> V
     vehicles = np.asarray(vehicles, dtype=np.int64)
     if len(vehicles) and not state.present[vehicles].all():
         raise ValueError(f"observe_vehicles: vehicle {int(vehicles[~state.present[vehicles]][0])} is not present")
-    snap = VehicleSnapshot(
-        x=state.x,
-        y=state.y,
-        heading=state.heading,
-        speed=state.speed,
-        length=state.length,
-        width=state.width,
-        present=state.present,
-        group=state.inst,
-        prev_speed=state.prev_speed,
-        prev_heading=state.prev_heading,
-        prev_phi=state.prev_phi,
-        prev_valid=state.prev_valid,
-    )
-    obs = compute_features(snap, state.frenet, vehicles, sim.dt, sim.observation_config)
+    obs = compute_features(state.snapshot(), state.frenet, vehicles, sim.dt, sim.observation_config)
     return VehicleObservation(vehicles=vehicles, observation=obs, accel=obs[:, FEATURE_INDEX["accel"]].copy())
 
 

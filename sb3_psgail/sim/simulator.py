@@ -86,6 +86,23 @@ class SimState:
         starts = np.array([s.start for s in self.specs], dtype=np.int64)
         return (starts + self.t)[self.inst]
 
+    def snapshot(self) -> VehicleSnapshot:
+        """Every vehicle now, as the feature extractor reads it (instances are the interaction groups)."""
+        return VehicleSnapshot(
+            x=self.x,
+            y=self.y,
+            heading=self.heading,
+            speed=self.speed,
+            length=self.length,
+            width=self.width,
+            present=self.present,
+            group=self.inst,
+            prev_speed=self.prev_speed,
+            prev_heading=self.prev_heading,
+            prev_phi=self.prev_phi,
+            prev_valid=self.prev_valid,
+        )
+
     @property
     def done(self) -> np.ndarray:
         """(num_instances,) True where the instance reached its horizon."""
@@ -347,21 +364,7 @@ class Simulator:
         return self._observe(state, np.zeros(len(state.controlled)))
 
     def _observe(self, state: SimState, accel: np.ndarray) -> StepResult:
-        snap = VehicleSnapshot(
-            x=state.x,
-            y=state.y,
-            heading=state.heading,
-            speed=state.speed,
-            length=state.length,
-            width=state.width,
-            present=state.present,
-            group=state.inst,
-            prev_speed=state.prev_speed,
-            prev_heading=state.prev_heading,
-            prev_phi=state.prev_phi,
-            prev_valid=state.prev_valid,
-        )
-        obs = compute_features(snap, state.frenet, state.controlled, self.dt, self.observation_config)
+        obs = compute_features(state.snapshot(), state.frenet, state.controlled, self.dt, self.observation_config)
         margin = self.metrics_config.offroad_margin
         f = FEATURE_INDEX
         offroad = (obs[:, f["distance_road_edge_left"]] < -margin) | (obs[:, f["distance_road_edge_right"]] < -margin)
