@@ -53,7 +53,7 @@ def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int) -> Any:
     if args.ray:
         from sb3_psgail.envs.ray_env import make_ray_vec_env
 
-        return make_ray_vec_env(scenes, num_workers=args.num_workers, address=args.ray_address, **kwargs)
+        return make_ray_vec_env(scenes, n_workers=args.num_workers, address=args.ray_address, **kwargs)
     if args.num_workers > 1:
         from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
 
