@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import math
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -16,20 +15,6 @@ from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPC
 from sb3_psgail.adversarial.replay import PolicySampleReplay
 
 OBS_DIM, ACT_DIM = 4, 2
-
-
-@pytest.fixture(autouse=True, scope="module")
-def torch_single_threaded() -> Iterator[None]:
-    """Small networks run faster on one thread, and the timings do not depend on the machine's load."""
-    n_threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n_threads)
-
-
-@pytest.fixture
-def rng() -> np.random.Generator:
-    return np.random.default_rng(0)
 
 
 def _gaussians(rng: np.random.Generator, n: int, shift: float) -> tuple[np.ndarray, np.ndarray]:

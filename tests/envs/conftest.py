@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
 
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.data.scene import Scene
@@ -20,15 +19,6 @@ DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_u
 #: and 37): enough for 10 agents per instance. Four of the 21 keep the simulator's one-off log projection near 3 s.
 REAL_FILES = ("USA_US101-10_1_T-1.xml", "USA_US101-18_1_T-1.xml", "USA_US101-23_1_T-1.xml", "USA_US101-24_1_T-1.xml")
 ExpertFn = Callable[[SimState, tuple[Scene, ...], dynamics.DynamicsConfig], np.ndarray]
-
-
-@pytest.fixture(autouse=True, scope="session")
-def torch_single_threaded() -> Iterator[None]:
-    """Run torch on one thread: the tests use tiny networks, and threads only add contention on a shared machine."""
-    n_threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n_threads)
 
 
 @pytest.fixture(scope="session")

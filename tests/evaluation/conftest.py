@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
 
 from sb3_psgail.common.envs import make_straight_road_scene, make_straight_roadway
 from sb3_psgail.data.scene import Scene
@@ -16,15 +14,6 @@ from sb3_psgail.sim.simulator import Simulator
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 #: Real scenes used by the tests: the one the issue names and a denser one (22 vehicles, 10 s).
 REAL_FILES = ("USA_US101-1_1_T-1.xml", "USA_US101-4_1_T-1.xml")
-
-
-@pytest.fixture(autouse=True, scope="session")
-def torch_single_threaded() -> Iterator[None]:
-    """Run torch on one thread: the tests use tiny networks, and threads only add contention on a shared machine."""
-    n_threads = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n_threads)
 
 
 @pytest.fixture(scope="session")
