@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -20,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
 from sb3_psgail.data.demonstrations import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
@@ -85,8 +84,8 @@ def main() -> None:
     }
     result = {
         "command": " ".join([sys.executable.split("/")[-1], *sys.argv]),
-        "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip(),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "load_average": os.getloadavg()},
+        "commit": git("rev-parse", "HEAD"),
+        "machine": {**machine_info(torch=th.__version__), "load_average_at_end": os.getloadavg()},
         "torch_threads": args.threads,
         "batch_pairs": batch,
         "layout": f"{args.n_slots // args.agents_per_scene} scenes x {args.agents_per_scene} agents",

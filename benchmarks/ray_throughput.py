@@ -33,11 +33,10 @@ for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ[_var] = "1"  # one thread per process: the comparison is of processes, not of BLAS threads
 
 import argparse
+import importlib.metadata
 import json
 import logging
-import platform
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -45,43 +44,13 @@ from typing import Any
 
 import numpy as np
 
+from provenance import git, machine_info
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "ray_throughput.json"
-
-
-def _git(*args: str) -> str:
-    try:
-        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError) as exc:
-        return f"unavailable ({exc})"
-
-
-def machine_info() -> dict[str, Any]:
-    """CPU, interpreter and library versions, and the load average now."""
-    import ray
-
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "ray": ray.__version__,
-        "threads_env": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    return info
 
 
 def one_run(env: Any, actions: np.ndarray) -> tuple[float, float]:
@@ -220,10 +189,14 @@ def main() -> None:
     sessions = [measure(args, n) for n in args.worker_niceness]
     report = {
         "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
-        "git_commit": _git("rev-parse", "HEAD"),
-        "git_dirty_files": [ln for ln in _git("status", "--porcelain").splitlines() if "sb3_psgail/" in ln],
+        "git_commit": git("rev-parse", "HEAD"),
+        "git_dirty_files": [ln for ln in git("status", "--porcelain").splitlines() if "sb3_psgail/" in ln],
         "started": started,
-        "machine": {**machine_info(), "load_average_at_start": load_start, "load_average_at_end": os.getloadavg()},
+        "machine": {
+            **machine_info(ray=importlib.metadata.version("ray")),
+            "load_average_at_start": load_start,
+            "load_average_at_end": os.getloadavg(),
+        },
         "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "scene": "make_straight_road_scene(150, 400, num_lanes=5), horizon 200, prime_steps 5",
         "sessions": sessions,

@@ -33,7 +33,6 @@ import argparse
 import cProfile
 import io
 import json
-import platform
 import pstats
 import shlex
 import subprocess
@@ -47,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from provenance import git, machine_info
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.data.demonstrations import extract_demonstrations
 from sb3_psgail.data.scene import Scene
@@ -65,36 +65,6 @@ PRIME_STEPS = 2  # frames of history before the start (the temporal features nee
 
 # ----------------------------------------------------------------------------------------------------------------------
 # provenance
-def _git(*args: str) -> str:
-    try:
-        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError) as exc:
-        return f"unavailable ({exc})"
-
-
-def machine_info() -> dict[str, Any]:
-    """CPU, interpreter and library versions, and how loaded the machine is."""
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "threads_env": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    if hasattr(os, "getloadavg"):
-        info["load_average_at_start"] = os.getloadavg()
-    return info
-
-
 # ----------------------------------------------------------------------------------------------------------------------
 # scenes
 def bench_scenes(names: list[str], cache: Path) -> tuple[dict[str, Scene], dict[str, str]]:
@@ -349,8 +319,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     result: dict[str, Any] = {
         "command": shlex.join([sys.executable, *sys.argv]) if argv is None else shlex.join(["sim_throughput", *argv]),
-        "git_commit": _git("rev-parse", "HEAD"),
-        "git_dirty_package_files": _git("status", "--porcelain", "--", "sb3_psgail").splitlines(),
+        "git_commit": git("rev-parse", "HEAD"),
+        "git_dirty_package_files": git("status", "--porcelain", "--", "sb3_psgail").splitlines(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "machine": machine_info(),
         "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},

@@ -36,10 +36,8 @@ import argparse
 import cProfile
 import io
 import json
-import platform
 import pstats
 import shlex
-import subprocess
 import sys
 import time
 import warnings
@@ -49,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+from provenance import git, machine_info
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.data.scene import Scene
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
@@ -70,36 +69,6 @@ ACTION_SCALE = 0.3
 
 # ----------------------------------------------------------------------------------------------------------------------
 # provenance
-def _git(*args: str) -> str:
-    try:
-        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError) as exc:
-        return f"unavailable ({exc})"
-
-
-def machine_info() -> dict[str, Any]:
-    """CPU, interpreter, library versions and the load of the machine."""
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "threads_env": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
-    if hasattr(os, "getloadavg"):
-        info["load_average_at_start"] = os.getloadavg()
-    return info
-
-
 # ----------------------------------------------------------------------------------------------------------------------
 # timing helpers
 def _stats(values: list[float]) -> dict[str, float]:
@@ -326,8 +295,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     report: dict[str, Any] = {
         "command": shlex.join([sys.executable, *sys.argv]),
-        "commit": _git("rev-parse", "HEAD"),
-        "git_dirty_files": _git("status", "--porcelain", "--", "sb3_psgail", "benchmarks/vec_env_throughput.py").splitlines(),
+        "commit": git("rev-parse", "HEAD"),
+        "git_dirty_files": git("status", "--porcelain", "--", "sb3_psgail", "benchmarks/vec_env_throughput.py").splitlines(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "machine": machine_info(),
         "settings": {
