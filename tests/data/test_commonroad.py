@@ -6,6 +6,8 @@ import functools
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -27,12 +29,8 @@ DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_u
 FILES = sorted(DATA.glob("*.xml")) if DATA.is_dir() else []
 NO_DATA = pytest.param(None, id="no-data", marks=pytest.mark.skip(reason=f"real CommonRoad scenes not found at {DATA}"))
 ALL = [pytest.param(p, id=p.stem) for p in FILES] or [NO_DATA]
-# Roadway.batch takes 1-13 s per file here (sim/roadway.py edge search), so the projection check runs on the two
-# cheapest files by default and on all of them with the slow tests
-FAST_PROJECTION = ("USA_US101-8_1_T-1", "USA_US101-4_1_T-1")
-PROJECTION = [pytest.param(p, id=p.stem, marks=() if p.stem in FAST_PROJECTION else (pytest.mark.slow,)) for p in FILES] or [
-    NO_DATA
-]
+# the projection check builds every file's Roadway.batch (0.1-0.6 s each since the edge search was sped up)
+PROJECTION = ALL
 
 
 @functools.cache
@@ -413,3 +411,18 @@ def test_not_a_commonroad_file_raises(tmp_path: Path, text: str, error: type[Dat
 def test_missing_file_raises_data_error(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="cannot read file"):
         load_commonroad(tmp_path / "absent.xml")
+
+
+@pytest.mark.parametrize("path", ALL)
+def test_features_of_every_logged_vehicle_are_finite(path: Path) -> None:
+    """Expert extraction (the env's feature code) on each real file gives finite features and actions in [-1, 1]."""
+    from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
+
+    scene, _ = _loaded(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # short vehicles are reported by a warning; counted below
+        demos, report = extract_demonstrations([scene], return_report=True)
+    obs, acts = stack_demonstrations(demos)
+    assert np.isfinite(obs).all() and np.isfinite(acts).all()
+    assert (np.abs(acts) <= 1).all()
+    assert report.num_kept + report.skipped_short[scene.scene_id] == scene.num_vehicles
