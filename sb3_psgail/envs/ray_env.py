@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_psgail.envs.subproc import derive_worker_seeds, split_slots
+from sb3_psgail.envs.subproc import ShardedSlotsMixin, derive_worker_seeds, split_slots
 from sb3_psgail.envs.vec_env import AgentsPerScene, DrivingVecEnv
 
 if TYPE_CHECKING:
@@ -216,7 +216,7 @@ def _get_ready(ref: Any) -> Any:
 
 
 # ----------------------------------------------------------------------------------------------------------------------
-class RayDrivingVecEnv(VecEnv):
+class RayDrivingVecEnv(ShardedSlotsMixin, VecEnv):
     """A :class:`~sb3_psgail.envs.vec_env.DrivingVecEnv` whose slots are simulated by Ray actors (see the module docstring).
 
     How the VecEnv methods reach the actors is as in :class:`~sb3_psgail.envs.subproc.SubprocDrivingVecEnv`:
@@ -593,21 +593,6 @@ class RayDrivingVecEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------------------------------
     # DrivingVecEnv API
-    def _check_worker(self, worker: int) -> int:
-        if not isinstance(worker, (int, np.integer)) or not 0 <= worker < self.n_workers:
-            raise ValueError(f"worker must be in 0..{self.n_workers - 1}, got {worker!r}")
-        return int(worker)
-
-    def _warn_capped(self, k: AgentsPerScene) -> None:
-        cap = min(self.slots_per_worker)
-        most = self.max_agents_per_scene if k == "all" else int(k)
-        if most > cap:
-            warnings.warn(
-                f"agents_per_scene={k!r} asks for up to {most} vehicles per instance, but an instance never spans "
-                f"workers: with {self.n_workers} workers of {list(self.slots_per_worker)} slots, instances control at "
-                f"most {cap} vehicles",
-                stacklevel=3,
-            )
 
     @property
     def agents_per_scene(self) -> AgentsPerScene:

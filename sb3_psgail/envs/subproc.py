@@ -146,7 +146,34 @@ def _shutdown(remotes: Sequence[Connection], processes: Sequence[Any], timeout: 
         remote.close()
 
 
-class SubprocDrivingVecEnv(VecEnv):
+class ShardedSlotsMixin:
+    """What the multi-worker envs share: every worker owns a contiguous share of the slots and its own instances."""
+
+    n_workers: int
+    slots_per_worker: Sequence[int]
+
+    @property
+    def max_agents_per_scene(self) -> int:
+        raise NotImplementedError
+
+    def _check_worker(self, worker: int) -> int:
+        if not isinstance(worker, (int, np.integer)) or not 0 <= worker < self.n_workers:
+            raise ValueError(f"worker must be in 0..{self.n_workers - 1}, got {worker!r}")
+        return int(worker)
+
+    def _warn_capped(self, k: AgentsPerScene) -> None:
+        cap = min(self.slots_per_worker)
+        most = self.max_agents_per_scene if k == "all" else int(k)
+        if most > cap:
+            warnings.warn(
+                f"agents_per_scene={k!r} asks for up to {most} vehicles per instance, but an instance never spans "
+                f"workers: with {self.n_workers} workers of {list(self.slots_per_worker)} slots, instances control at "
+                f"most {cap} vehicles",
+                stacklevel=3,
+            )
+
+
+class SubprocDrivingVecEnv(ShardedSlotsMixin, VecEnv):
     """A :class:`~sb3_psgail.envs.vec_env.DrivingVecEnv` whose slots run in several worker processes.
 
     Worker ``w`` runs a DrivingVecEnv over ``slots_per_worker[w]`` slots (:func:`split_slots`), seeded with
@@ -403,21 +430,6 @@ class SubprocDrivingVecEnv(VecEnv):
         return self._call("render", (mode, instance), [self._check_worker(worker)])[0]
 
     # ------------------------------------------------------------------------------------------------------------------
-    def _check_worker(self, worker: int) -> int:
-        if not isinstance(worker, (int, np.integer)) or not 0 <= worker < self.n_workers:
-            raise ValueError(f"worker must be in 0..{self.n_workers - 1}, got {worker!r}")
-        return int(worker)
-
-    def _warn_capped(self, k: AgentsPerScene) -> None:
-        cap = min(self.slots_per_worker)
-        most = self.max_agents_per_scene if k == "all" else int(k)
-        if most > cap:
-            warnings.warn(
-                f"agents_per_scene={k!r} asks for up to {most} vehicles per instance, but an instance never spans "
-                f"workers: with {self.n_workers} workers of {list(self.slots_per_worker)} slots, instances control at "
-                f"most {cap} vehicles",
-                stacklevel=3,
-            )
 
     def set_agents_per_scene(self, k: AgentsPerScene) -> None:
         """Change how many vehicles each instance controls, in every worker; takes effect at the next re-pack.
