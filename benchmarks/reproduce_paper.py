@@ -18,7 +18,8 @@ whole episodes.
 
 - ``--scale small`` (default): batch 4 000 pairs (100 slots x 40 steps), 300 phase-1 iterations with the curriculum
   10 -> 30 agents (+10 every 100), then 50 fine-tune iterations (gamma 0.99, batch 8 000, 30 agents), 20 critic
-  epochs; a few hours for 3 seeds x 2 methods on a 2-core machine.
+  epochs. Measured with ``--critic-epochs 10``: 34 min for 3 seeds x 2 methods plus evaluation on a shared 2-core
+  machine (2 workers, load ~2.4); the default 20 epochs take longer, within an hour or two.
 - ``--scale paper``: the paper's settings (REFERENCE section 5, ``PAPER_SCHEDULE``): batch 10 000 (250 x 40), 1000
   iterations at gamma 0.95 with 10 -> 50 agents (+10 every 200), then 200 fine-tune iterations at gamma 0.99 with
   batch 40 000 and 100 agents, 40 critic epochs of batch 2 000. The real scenes cannot serve 50 or 100 agents per
