@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 
 import numpy as np
@@ -27,3 +28,14 @@ def rng() -> np.random.Generator:
 @pytest.fixture
 def custom_logger(tmp_path) -> Logger:
     return configure(str(tmp_path), ["csv"])
+
+
+@pytest.fixture(scope="module")
+def local_ray() -> Iterator[None]:
+    """One local 2-CPU Ray per test module (starting Ray costs seconds); envs there find it and do not own it."""
+    ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'sb3-psgail[ray]')")
+    if ray.is_initialized():
+        ray.shutdown()
+    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR)
+    yield
+    ray.shutdown()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 
 import numpy as np
 import pytest
@@ -17,13 +16,7 @@ TINY_TRAIN = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epo
 TINY_ENV = {"n_slots": 10, "agents_per_scene": 5, "horizon": 30}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def ray_session():
-    if ray.is_initialized():
-        ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR)
-    yield
-    ray.shutdown()
+pytestmark = pytest.mark.usefixtures("local_ray")
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ and no Ray process left behind by close()."""
 from __future__ import annotations
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -31,14 +30,7 @@ ENV_KWARGS = {"agents_per_scene": 3, "horizon": 30, "prime_steps": 5}
 HALF_CPU = {"num_cpus_per_worker": 0.5}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def ray_session():
-    """One local Ray for the whole module (starting Ray costs seconds); the envs here find it and do not own it."""
-    if ray.is_initialized():
-        ray.shutdown()
-    ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR)
-    yield
-    ray.shutdown()
+pytestmark = pytest.mark.usefixtures("local_ray")
 
 
 @pytest.fixture(scope="module")
