@@ -2,7 +2,7 @@
 
 import os
 
-from sb3_psgail.adversarial import GAIL, PSGAIL
+from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.common.callbacks import PAPER_SCHEDULE, CurriculumCallback
 from sb3_psgail.envs import DrivingVecEnv, NGSIMEnv
 from sb3_psgail.sim.features import FEATURE_NAMES
@@ -16,6 +16,7 @@ __all__ = [
     "GAIL",
     "PAPER_SCHEDULE",
     "PSGAIL",
+    "RAIL",
     "CurriculumCallback",
     "DrivingVecEnv",
     "MlpGruPolicy",

@@ -1,19 +1,27 @@
 """Adversarial imitation: the WGAN-GP critic, its reward wrapper, and the GAIL / PS-GAIL trainers."""
 
-from sb3_psgail.adversarial.common import AdversarialTrainer, demonstration_arrays
+from sb3_psgail.adversarial.bc import BCResult, behavior_clone
+from sb3_psgail.adversarial.common import AdversarialTrainer, demonstration_arrays, demonstration_sequences
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.gail import GAIL
+from sb3_psgail.adversarial.presets import PRESETS
 from sb3_psgail.adversarial.psgail import PSGAIL
+from sb3_psgail.adversarial.rail import RAIL
 from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
 
 __all__ = [
     "GAIL",
+    "PRESETS",
     "PSGAIL",
+    "RAIL",
     "AdversarialTrainer",
+    "BCResult",
     "CriticTrainer",
     "VecCriticReward",
     "WGANGPCritic",
     "WrappedRewardCallback",
+    "behavior_clone",
     "demonstration_arrays",
+    "demonstration_sequences",
     "gradient_penalty",
 ]

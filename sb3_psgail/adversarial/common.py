@@ -28,10 +28,14 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
+from sb3_psgail.adversarial.bc import BCResult, behavior_clone
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.diagnostics import action_statistics, critic_action_sensitivity
+from sb3_psgail.adversarial.presets import apply_preset
 from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
 from sb3_psgail.common.callbacks import CurriculumCallback
 from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
+from sb3_psgail.sim.config import DynamicsConfig
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 SelfAdversarialTrainer = TypeVar("SelfAdversarialTrainer", bound="AdversarialTrainer")
@@ -74,6 +78,20 @@ def demonstration_arrays(demonstrations: Any) -> tuple[np.ndarray, np.ndarray]:
     return obs, acts
 
 
+def demonstration_sequences(demonstrations: Any) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The expert pairs as one ``(observations, actions)`` sequence per logged track, in time order.
+
+    :param demonstrations: as for :func:`demonstration_arrays`
+    :return: the sequences, or None for an ``(observations, actions)`` pair of arrays, which has no track structure
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        return None
+    items = list(demonstrations)
+    if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+        return [(np.asarray(d.observations, np.float32), np.asarray(d.actions, np.float32)) for d in items]
+    return [(np.asarray(d.obs, np.float32)[: len(d.acts)], np.asarray(d.acts, np.float32)) for d in items]
+
+
 def unwrap_driving_env(env: VecEnv) -> Any:
     """The driving VecEnv under any VecEnv wrappers, or a ValueError if there is none.
 
@@ -96,17 +114,34 @@ class AdversarialTrainer(RecurrentTRPO):
     Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL); https://arxiv.org/abs/1606.03476 (GAIL)
     Code: the original is sisl/ngsim_env (rllab + TensorFlow); the loop follows imitation's ``AdversarialTrainer``.
 
-    :param policy: the policy (``"MlpGruPolicy"`` or a class)
+    :param policy: the policy (``"MlpGruPolicy"`` or a class); ``policy_kwargs={"squash_actions": True}`` gives a
+        tanh-squashed Gaussian, whose mean cannot leave the action range
     :param env: a :class:`~sb3_psgail.envs.DrivingVecEnv` (or a multi-process one); it is wrapped in ``VecMonitor``
         and :class:`VecCriticReward` here, so pass it unwrapped
     :param demonstrations: expert pairs (see :func:`demonstration_arrays`); may be None only when loading a model
         for prediction (:meth:`set_demonstrations` gives them later)
+    :param preset: a name of :data:`~sb3_psgail.adversarial.presets.PRESETS` (``"original"``: the paper's code); its
+        arguments apply under the ones given here
     :param critic_kwargs: keyword arguments of :class:`WGANGPCritic` (net_arch, dropout, ...)
     :param critic_trainer_kwargs: keyword arguments of :class:`CriticTrainer` (n_epochs, batch_size, gp_weight,
         optimizer_class, optimizer_kwargs, n_replay_iterations, ...)
     :param reward_kwargs: keyword arguments of :class:`VecCriticReward` (normalize_reward, clip_reward,
         env_reward_weight: how much of the env's own penalty reward to add, i.e. reward augmentation)
     :param normalize_observations: z-score the policy's input with the expert statistics (inside the policy)
+    :param critic_action: which action the critic scores and trains on: ``"applied"`` (default), the one the env
+        applies (clipped to the bounds, or squashed), or ``"sampled"``, the raw Gaussian sample as the original code
+        did (the env still clips it); with a clipped Gaussian, ``"applied"`` has a dead zone beyond the bounds where
+        the score, hence the reward, no longer depends on the mean
+    :param critic_obs_normalization: ``"expert"`` (default): the critic z-scores every observation with the expert
+        statistics; ``"policy"``: the policy's observations are z-scored with the statistics of the policy's previous
+        rollout instead (expert ones keep the expert statistics), as the original's normalised env did
+    :param critic_normalize_actions: also z-score the actions in the critic's input (with the expert statistics), so
+        that the two action inputs weigh like the 66 features
+    :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
+        (0: none); see :meth:`pretrain_bc`
+    :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
+    :param log_diagnostics: record the ``diag/`` statistics of :mod:`~sb3_psgail.adversarial.diagnostics` every
+        iteration
     :param kwargs: keyword arguments of :class:`RecurrentTRPO` (n_steps, gamma, target_kl, ...)
     """
 
@@ -119,17 +154,60 @@ class AdversarialTrainer(RecurrentTRPO):
         env: GymEnv | None,
         demonstrations: Any = None,
         *,
+        preset: str | None = None,
         critic_kwargs: dict[str, Any] | None = None,
         critic_trainer_kwargs: dict[str, Any] | None = None,
         reward_kwargs: dict[str, Any] | None = None,
         normalize_observations: bool = True,
+        critic_action: str | None = None,
+        critic_obs_normalization: str | None = None,
+        critic_normalize_actions: bool | None = None,
+        bc_epochs: int = 0,
+        bc_kwargs: dict[str, Any] | None = None,
+        log_diagnostics: bool = True,
         _init_setup_model: bool = True,
         **kwargs: Any,
     ) -> None:
-        self.critic_kwargs = dict(critic_kwargs or {})
-        self.critic_trainer_kwargs = dict(critic_trainer_kwargs or {})
-        self.reward_kwargs = dict(reward_kwargs or {})
-        self.normalize_observations = normalize_observations
+        given = {
+            "critic_kwargs": critic_kwargs,
+            "critic_trainer_kwargs": critic_trainer_kwargs,
+            "reward_kwargs": reward_kwargs,
+            "critic_action": critic_action,
+            "critic_obs_normalization": critic_obs_normalization,
+            "critic_normalize_actions": critic_normalize_actions,
+            **kwargs,
+        }
+        settings = apply_preset(preset, {k: v for k, v in given.items() if v is not None})
+        self.preset = preset
+        self.critic_kwargs = dict(settings.pop("critic_kwargs", None) or {})
+        self.critic_trainer_kwargs = dict(settings.pop("critic_trainer_kwargs", None) or {})
+        self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
+        self.critic_action = settings.pop("critic_action", "applied")
+        self.critic_obs_normalization = settings.pop("critic_obs_normalization", "expert")
+        self.critic_normalize_actions = bool(settings.pop("critic_normalize_actions", False))
+        kwargs = settings
+        if self.critic_action not in ("applied", "sampled"):
+            raise ValueError(f"critic_action must be 'applied' or 'sampled', got {self.critic_action!r}")
+        if self.critic_obs_normalization not in ("expert", "policy"):
+            raise ValueError(f"critic_obs_normalization must be 'expert' or 'policy', got {self.critic_obs_normalization!r}")
+        if self.critic_action == "sampled" and (kwargs.get("policy_kwargs") or {}).get("squash_actions", False):
+            raise ValueError(
+                "critic_action='sampled' with squash_actions=True: the env applies tanh of the sample, so the critic "
+                "would score a different action than the one driven; use critic_action='applied'"
+            )
+        if bc_epochs < 0:
+            raise ValueError(f"bc_epochs must be >= 0, got {bc_epochs}")
+        # the wrapper scores what the env receives: the applied action, or the raw sample (passed on unclipped)
+        self.reward_kwargs.setdefault("clip_actions", self.critic_action == "applied")
+        self.bc_epochs = bc_epochs
+        self.bc_kwargs = dict(bc_kwargs or {})
+        self.log_diagnostics = log_diagnostics
+        self._bc_done = False
+        self._expert_sequences: list[tuple[np.ndarray, np.ndarray]] | None = None
+        #: (mean, std) of the policy's observations of the last rollout, for critic_obs_normalization="policy"
+        self._policy_obs_stats: tuple[np.ndarray, np.ndarray] | None = None
+        self._diag_expert: tuple[np.ndarray, np.ndarray] | None = None
+        self._expert_action_stats: dict[str, float] = {}
         self.n_iterations = 0
         self.agents_per_scene: int | str | None = None
         self._reward_wrapper_state: dict[str, float] | None = None
@@ -139,6 +217,7 @@ class AdversarialTrainer(RecurrentTRPO):
             env = self._wrap_driving_env(env)
         if demonstrations is not None:
             self._expert = demonstration_arrays(demonstrations)
+            self._expert_sequences = demonstration_sequences(demonstrations)
             if env is not None:
                 self._check_expert_shapes(env)
             if normalize_observations:
@@ -204,7 +283,7 @@ class AdversarialTrainer(RecurrentTRPO):
         assert self._expert is not None
         obs, acts = self._expert
         if fit_normalization:
-            self.critic.fit_input_normalization(obs, acts)
+            self.critic.fit_input_normalization(obs, acts, normalize_actions=self.critic_normalize_actions)
         trainer_kwargs = {
             k: v for k, v in self.critic_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
         }
@@ -212,7 +291,10 @@ class AdversarialTrainer(RecurrentTRPO):
             self.critic,
             obs,
             acts,
-            action_space=self.action_space if isinstance(self.action_space, spaces.Box) else None,
+            # with critic_action="sampled" the policy's samples reach the critic unclipped
+            action_space=self.action_space
+            if isinstance(self.action_space, spaces.Box) and self.critic_action == "applied"
+            else None,
             device=self.device,
             seed=self.seed,
             **trainer_kwargs,
@@ -226,13 +308,63 @@ class AdversarialTrainer(RecurrentTRPO):
         :param demonstrations: see :func:`demonstration_arrays`
         """
         self._expert = demonstration_arrays(demonstrations)
+        self._expert_sequences = demonstration_sequences(demonstrations)
+        self._diag_expert = None
         if self.env is not None:
             self._check_expert_shapes(self.env)
         self._build_critic_trainer(fit_normalization=False)
 
+    def pretrain_bc(self, n_epochs: int | None = None, **bc_kwargs: Any) -> BCResult:
+        """Behaviour-clone the policy on the demonstrations' tracks (see :func:`~sb3_psgail.adversarial.bc.behavior_clone`).
+
+        ``learn`` calls it once before the first iteration when ``bc_epochs > 0``; calling it directly gives a BC
+        model (the policy as an evaluated method of its own).
+
+        :param n_epochs: epochs (default ``bc_epochs``, or 10 when that is 0)
+        :param bc_kwargs: overrides of ``bc_kwargs`` (seq_len, batch_size, learning_rate, l2_weight)
+        :return: the losses
+        """
+        if self._expert_sequences is None:
+            raise ValueError(
+                "behaviour cloning needs the demonstrations as tracks (Demonstration or imitation Trajectory objects); "
+                "an (observations, actions) pair of arrays has no time order"
+            )
+        epochs = n_epochs if n_epochs is not None else (self.bc_epochs or 10)
+        options = {"seed": self.seed, **self.bc_kwargs, **bc_kwargs}
+        logger = self._logger if hasattr(self, "_logger") else None
+        result = behavior_clone(self.policy, self._expert_sequences, n_epochs=epochs, logger=logger, **options)
+        self._bc_done = True
+        return result
+
     def _critic_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
-        """Critic scores (expert is high) of observation-action pairs; the reward before normalisation."""
-        return self.critic.predict_scores(obs, acts)
+        """Critic scores (expert is high) of the policy's observation-action pairs; the reward before normalisation."""
+        return self.critic.predict_scores(self._policy_obs_for_critic(obs), acts)
+
+    def _policy_obs_for_critic(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's observations as the critic takes them (see ``critic_obs_normalization``).
+
+        With ``"policy"`` they are z-scored by the policy's own statistics, then mapped back through the expert
+        statistics, so that the critic's fixed expert normalisation turns them into those z-scores.
+        """
+        if self.critic_obs_normalization != "policy" or self._policy_obs_stats is None:
+            return obs
+        mean, std = self._policy_obs_stats
+        dim = self.critic.observation_dim
+        expert_mean = self.critic.input_mean[:dim].cpu().numpy()
+        expert_std = self.critic.input_std[:dim].cpu().numpy()
+        return ((obs - mean) / std * expert_std + expert_mean).astype(np.float32)
+
+    def _update_policy_obs_stats(self, obs: np.ndarray) -> None:
+        """Statistics of this rollout's observations, for the next rollout's scoring (constant features: centred only)."""
+        mean, std = obs.mean(axis=0), obs.std(axis=0)
+        std[std < 1e-6] = 1.0
+        self._policy_obs_stats = (mean.astype(np.float64), std.astype(np.float64))
+
+    def _env_actions(self, actions: np.ndarray) -> np.ndarray:
+        # "sampled": the raw sample goes on, so that the critic reward scores it; the driving env clips it itself
+        if self.critic_action == "sampled":
+            return actions
+        return super()._env_actions(actions)
 
     @property
     def reward_wrapper(self) -> VecCriticReward:
@@ -261,6 +393,8 @@ class AdversarialTrainer(RecurrentTRPO):
             callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
         total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
         self.critic_trainer.set_logger(self.logger)
+        if self.bc_epochs > 0 and not self._bc_done:
+            self.pretrain_bc()
         return total, cb
 
     def _extra_callbacks(self) -> list[BaseCallback]:
@@ -272,14 +406,20 @@ class AdversarialTrainer(RecurrentTRPO):
         assert self.critic_trainer is not None
         buf = self.rollout_buffer
         obs = buf.observations.reshape(-1, buf.observations.shape[-1])  # (n_steps, n_envs, d) -> (n_steps * n_envs, d)
-        acts = buf.actions.reshape(-1, buf.actions.shape[-1])
+        raw_acts = buf.actions.reshape(-1, buf.actions.shape[-1])
+        # the critic learns on the pairs the reward wrapper scored during this rollout
+        acts = raw_acts if self.critic_action == "sampled" else self._env_actions(raw_acts)
         try:
-            self.critic_trainer.train(obs, acts)
+            self.critic_trainer.train(self._policy_obs_for_critic(obs), acts)
         except FloatingPointError as exc:
             raise FloatingPointError(
                 f"{exc} (iteration {self.n_iterations}): training stopped before the policy step; nothing was saved, "
                 "so the last checkpoint on disk is intact"
             ) from exc
+        if self.log_diagnostics:
+            self._record_diagnostics(raw_acts)
+        if self.critic_obs_normalization == "policy":
+            self._update_policy_obs_stats(obs)
         super().train()
         for name in ("train/policy_objective", "train/value_loss"):
             value = self.logger.name_to_value.get(name)
@@ -293,10 +433,41 @@ class AdversarialTrainer(RecurrentTRPO):
         self.n_iterations += 1
         self.logger.record("train/n_iterations", self.n_iterations, exclude="tensorboard")
 
+    def _record_diagnostics(self, raw_acts: np.ndarray) -> None:
+        """Log the saturation, magnitude and critic-sensitivity statistics of this iteration (``diag/``)."""
+        assert self._expert is not None
+        executed = np.clip(super()._env_actions(raw_acts), -1.0, 1.0)  # what the env drove with
+        driving = unwrap_driving_env(self.env) if self.env is not None else None
+        cfg = getattr(getattr(driving, "sim", None), "dynamics_config", None) or DynamicsConfig()
+        accel_bound, turn_bound = float(cfg.accel_bounds[1]), float(cfg.turn_rate_bounds[1])
+        stats = action_statistics(executed, raw_acts, accel_bound, turn_bound)
+        if self._diag_expert is None:
+            rng = np.random.default_rng(0)
+            idx = rng.choice(len(self._expert[0]), size=min(256, len(self._expert[0])), replace=False)
+            self._diag_expert = (self._expert[0][idx], self._expert[1][idx])
+            self._expert_action_stats = action_statistics(self._expert[1], self._expert[1], accel_bound, turn_bound)
+        stats["diag/expert_mean_abs_accel"] = self._expert_action_stats["diag/mean_abs_accel"]
+        stats["diag/expert_mean_abs_turn_rate"] = self._expert_action_stats["diag/mean_abs_turn_rate"]
+        stats["diag/critic_accel_sensitivity"] = critic_action_sensitivity(self.critic.predict_scores, *self._diag_expert)
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, th.Tensor) and log_std.numel() >= 2:
+            std = log_std.detach().exp().cpu().numpy()
+            stats["diag/action_std_accel"], stats["diag/action_std_turn"] = float(std[0]), float(std[1])
+        for key, value in stats.items():
+            self.logger.record(key, value)
+
     # ------------------------------------------------------------------------------------------------------------------
     def _excluded_save_params(self) -> list[str]:
         # expert data and the trainer (which holds it) are never pickled, nor the modules saved as state dicts
-        return [*super()._excluded_save_params(), "_expert", "critic_trainer", "critic", "critic_optimizer"]
+        return [
+            *super()._excluded_save_params(),
+            "_expert",
+            "_expert_sequences",
+            "_diag_expert",
+            "critic_trainer",
+            "critic",
+            "critic_optimizer",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()

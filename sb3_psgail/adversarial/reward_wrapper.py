@@ -67,6 +67,12 @@ class VecCriticReward(VecEnvWrapper):
     :param env_reward_weight: weight ``w`` of the env's own reward added to the critic term
     :param clip_actions: score actions clipped to the action-space bounds (what the env applies)
     :param epsilon: added to the variance before the square root
+    :param center_reward: subtract the running mean of the score (True: z-score; False: divide by the running
+        standard deviation only, as the original code did)
+    :param score_clip: clip the raw score to ``±score_clip`` before normalising (the original: 100; None: no clip)
+    :param stats_momentum: None (default) keeps cumulative statistics over every step (SB3's ``RunningMeanStd``);
+        a value α in (0, 1] keeps exponential moving averages instead, updated once per step batch with weight α
+        (the original: α = 0.01)
     :param stats_window_size: episodes kept for ``rollout/ep_rew_wrapped_mean`` (as SB3's ``ep_info_buffer``)
     :param record_samples: keep every scored (observation, action) pair for :meth:`pop_samples`, so the critic can
         be trained on exactly what it scored
@@ -83,6 +89,9 @@ class VecCriticReward(VecEnvWrapper):
         env_reward_weight: float = 0.0,
         clip_actions: bool = True,
         epsilon: float = 1e-8,
+        center_reward: bool = True,
+        score_clip: float | None = None,
+        stats_momentum: float | None = None,
         stats_window_size: int = 100,
         record_samples: bool = False,
     ) -> None:
@@ -94,6 +103,10 @@ class VecCriticReward(VecEnvWrapper):
             raise ValueError(f"VecCriticReward needs a flat Box action space, got {act_space}")
         if clip_reward <= 0:
             raise ValueError(f"clip_reward must be > 0, got {clip_reward}")
+        if score_clip is not None and not score_clip > 0:
+            raise ValueError(f"score_clip must be > 0 or None, got {score_clip}")
+        if stats_momentum is not None and not 0 < stats_momentum <= 1:
+            raise ValueError(f"stats_momentum must be in (0, 1] or None, got {stats_momentum}")
         if isinstance(reward_fn, WGANGPCritic):
             if (reward_fn.observation_dim, reward_fn.action_dim) != (obs_space.shape[0], act_space.shape[0]):
                 raise ValueError(
@@ -109,6 +122,9 @@ class VecCriticReward(VecEnvWrapper):
         self.env_reward_weight = env_reward_weight
         self.clip_actions = clip_actions
         self.epsilon = epsilon
+        self.center_reward = center_reward
+        self.score_clip = score_clip
+        self.stats_momentum = stats_momentum
         self.record_samples = record_samples
         self.score_rms = RunningMeanStd(shape=())
         self.episode_rewards: deque[float] = deque(maxlen=stats_window_size)
@@ -209,12 +225,29 @@ class VecCriticReward(VecEnvWrapper):
         :param update: first update the running statistics with ``scores``
         :return: (n,) float64 normalised and clipped scores (the raw scores if ``normalize_reward`` is off)
         """
+        if self.score_clip is not None:
+            scores = np.clip(scores, -self.score_clip, self.score_clip)
         if not self.normalize_reward:
             return scores
         if update:
-            self.score_rms.update(scores)
-        normalized = (scores - self.score_rms.mean) / np.sqrt(self.score_rms.var + self.epsilon)
+            self._update_stats(scores)
+        center = self.score_rms.mean if self.center_reward else 0.0
+        normalized = (scores - center) / np.sqrt(self.score_rms.var + self.epsilon)
         return np.clip(normalized, -self.clip_reward, self.clip_reward)
+
+    def _update_stats(self, scores: np.ndarray) -> None:
+        """Update the score statistics: cumulative, or exponential moving averages with ``stats_momentum``."""
+        if self.stats_momentum is None or self.score_rms.count < 1:
+            # the first batch initialises the averages too (an average of nothing has no meaning)
+            self.score_rms.update(scores)
+            return
+        alpha = self.stats_momentum
+        mean = (1 - alpha) * self.score_rms.mean + alpha * float(np.mean(scores))
+        # the original keeps a moving average of the squared score around the moving mean
+        var = (1 - alpha) * self.score_rms.var + alpha * float(np.mean(np.square(scores - mean)))
+        self.score_rms.mean = np.asarray(mean, dtype=np.float64)
+        self.score_rms.var = np.asarray(var, dtype=np.float64)
+        self.score_rms.count += len(scores)
 
     def get_state(self) -> dict[str, float]:
         """State of the score normaliser, to save next to the model.

@@ -417,10 +417,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
                 episode_starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
                 actions, values, log_probs, lstm_states = self.policy(obs_tensor, self._last_lstm_states, episode_starts)
             actions_np = actions.cpu().numpy()
-            clipped_actions = actions_np
-            if isinstance(self.action_space, spaces.Box):
-                # The Gaussian is unbounded; the env only sees in-bounds actions, the buffer keeps the sampled ones.
-                clipped_actions = np.clip(actions_np, self.action_space.low, self.action_space.high)
+            clipped_actions = self._env_actions(actions_np)
 
             new_obs, rewards, dones, infos = env.step(clipped_actions)
             self.num_timesteps += env.num_envs
@@ -457,6 +454,23 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         callback.update_locals(locals())
         callback.on_rollout_end()
         return True
+
+    def _env_actions(self, actions: np.ndarray) -> np.ndarray:
+        """
+        The actions the env receives for the policy's samples; the rollout buffer always keeps the samples.
+
+        Box actions are squashed by ``tanh`` when the policy has ``squash_actions=True`` (a bounded distribution:
+        the mean can never sit in a region where every sample maps to the same action), otherwise clipped to the
+        action space, as SB3 does.
+
+        :param actions: (n_envs, act_dim) samples of the policy's distribution
+        :return: (n_envs, act_dim) actions to step the env with
+        """
+        if not isinstance(self.action_space, spaces.Box):
+            return actions
+        if getattr(self.policy, "squash_actions", False):
+            return np.tanh(actions)
+        return np.clip(actions, self.action_space.low, self.action_space.high)
 
     def _bootstrap_truncated(
         self, rewards: np.ndarray, dones: np.ndarray, infos: list[dict[str, Any]], lstm_states: RNNStates

@@ -237,3 +237,33 @@ def test_wrapped_reward_callback_logs_with_sb3() -> None:
     assert 60.0 - 4 <= min(episodes) and max(episodes) <= 60.0 + 4
     assert {"critic/reward_mean", "critic/reward_std"} <= last.keys()
     assert last["critic/reward_mean"] == pytest.approx(15.0, abs=1.0)
+
+
+def test_original_reward_handling_clips_the_score_and_divides_by_a_moving_std() -> None:
+    """The original: clip the score at ±c, divide by an EMA standard deviation, no centring."""
+    scores = iter([np.array([1.0, 2.0, 300.0]), np.array([4.0, 5.0, 6.0])])
+    venv = VecCriticReward(
+        make_venv(),
+        lambda obs, acts: next(scores),
+        center_reward=False,
+        score_clip=100.0,
+        stats_momentum=0.5,
+        clip_reward=1e9,
+    )
+    venv.reset()
+    venv.step_async(constant_actions(3))
+    _, first, *_ = venv.step_wait()
+    clipped = np.array([1.0, 2.0, 100.0])
+    # the first batch initialises the statistics exactly
+    np.testing.assert_allclose(first, clipped / np.sqrt(clipped.var() + 1e-8), rtol=1e-6)
+    mean0, var0 = clipped.mean(), clipped.var()
+    venv.step_async(constant_actions(3))
+    _, second, *_ = venv.step_wait()
+    batch = np.array([4.0, 5.0, 6.0])
+    mean1 = 0.5 * mean0 + 0.5 * batch.mean()
+    var1 = 0.5 * var0 + 0.5 * np.mean((batch - mean1) ** 2)
+    np.testing.assert_allclose(second, batch / np.sqrt(var1 + 1e-8), rtol=1e-5)  # not centred
+    with pytest.raises(ValueError, match="stats_momentum"):
+        VecCriticReward(make_venv(), stub_reward, stats_momentum=0.0)
+    with pytest.raises(ValueError, match="score_clip"):
+        VecCriticReward(make_venv(), stub_reward, score_clip=-1.0)

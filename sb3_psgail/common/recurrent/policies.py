@@ -15,6 +15,7 @@ stored step and lets every contrib helper work unchanged. The GRU modules live i
 import itertools
 from typing import Any
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
@@ -74,7 +75,12 @@ class GruActorCriticPolicy(RecurrentActorCriticPolicy):
     :param activation_fn: Activation function of the MLP layers (tanh, as in SB3's actor-critic policies)
     :param ortho_init: Whether to use orthogonal initialization for the linear layers (the GRU keeps PyTorch's init)
     :param log_std_init: Initial value of the log standard deviation
-    :param squash_output: Whether to squash the output using a tanh function
+    :param squash_output: Whether to squash the output using a tanh function (SB3's gSDE-only option; see
+        ``squash_actions`` for a bounded Gaussian policy)
+    :param squash_actions: Act with ``tanh`` of the Gaussian sample (a tanh-squashed Gaussian) instead of clipping
+        it to the action space, which must then be [-1, 1]. Log-probabilities, KL and the trust region stay those of
+        the Gaussian sample, which is what the buffer stores; the change of variables cancels in every likelihood
+        ratio, so TRPO's maths is exact. Only ``predict`` and the env see the squashed action
     :param features_extractor_class: Features extractor; the default flattens the observation, so it is fed straight in
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param share_features_extractor: If True, actor and critic read one features extractor. Its parameters then
@@ -109,11 +115,19 @@ class GruActorCriticPolicy(RecurrentActorCriticPolicy):
         n_gru_layers: int = 1,
         enable_critic_gru: bool = False,
         gru_kwargs: dict[str, Any] | None = None,
+        squash_actions: bool = False,
     ):
         if gru_hidden_size < 1 or n_gru_layers < 1:
             raise ValueError(f"gru_hidden_size and n_gru_layers must be >= 1, got {gru_hidden_size} and {n_gru_layers}")
         if net_arch is None:
             net_arch = {"pi": [], "vf": [32, 32]}
+        if squash_actions and not (
+            isinstance(action_space, spaces.Box)
+            and np.allclose(action_space.low, -1.0)
+            and np.allclose(action_space.high, 1.0)
+        ):
+            raise ValueError(f"squash_actions=True needs a Box action space with bounds [-1, 1], got {action_space}")
+        self.squash_actions = squash_actions
         # Read by _build_mlp_extractor, which the parent constructor calls before this constructor resumes.
         self.enable_critic_gru = enable_critic_gru
         self.gru_kwargs = dict(gru_kwargs or {})
@@ -176,8 +190,20 @@ class GruActorCriticPolicy(RecurrentActorCriticPolicy):
             n_gru_layers=self.n_gru_layers,
             enable_critic_gru=self.enable_critic_gru,
             gru_kwargs=self.gru_kwargs,
+            squash_actions=self.squash_actions,
         )
         return data
+
+    def _predict(  # type: ignore[override]
+        self,
+        observation: th.Tensor,
+        lstm_states: tuple[th.Tensor, th.Tensor],
+        episode_starts: th.Tensor,
+        deterministic: bool = False,
+    ) -> tuple[th.Tensor, tuple[th.Tensor, ...]]:
+        """Actions (squashed by ``tanh`` with ``squash_actions``) and the next states; see contrib's ``_predict``."""
+        actions, states = super()._predict(observation, lstm_states, episode_starts, deterministic)
+        return (th.tanh(actions) if self.squash_actions else actions), states
 
     @staticmethod
     def _process_sequence(  # type: ignore[override]  # contrib annotates the returned state pair as one Tensor

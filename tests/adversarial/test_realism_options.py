@@ -1,0 +1,233 @@
+"""The realism options of the adversarial trainers: bounded actions, the action the critic sees, its normalisation,
+presets, behaviour cloning, reward augmentation and the per-iteration diagnostics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+
+from sb3_psgail.adversarial import PRESETS, PSGAIL, RAIL, behavior_clone
+from pathlib import Path
+
+from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.envs import DrivingVecEnv
+
+REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad" / "USA_US101-10_1_T-1.xml"
+TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_straight_road_scene(40, 200, rng=np.random.default_rng(0), num_lanes=4)
+
+
+@pytest.fixture(scope="module")
+def demos(scene):
+    return extract_demonstrations([scene])
+
+
+def make_env(scene, agents=5, seed=0):
+    return DrivingVecEnv([scene], n_slots=10, agents_per_scene=agents, horizon=30, seed=seed)
+
+
+def record_scored(model):
+    """Make the reward wrapper keep every pair it scores."""
+    model.reward_wrapper.record_samples = True
+    return model
+
+
+def test_default_critic_sees_the_clipped_action_and_trains_on_it(scene, demos):
+    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY))
+    model.learn(200)
+    raw = model.rollout_buffer.actions.reshape(-1, 2)
+    assert (np.abs(raw) > 1).any(), "std 1 at init: some samples fall beyond the bounds"
+    _, scored = model.reward_wrapper.pop_samples()
+    np.testing.assert_array_equal(scored, np.clip(raw, -1, 1))
+    _, trained = model.critic_trainer.replay.arrays()
+    np.testing.assert_array_equal(trained, np.clip(raw, -1, 1))
+
+
+def test_sampled_critic_action_scores_and_trains_on_the_raw_sample(scene, demos):
+    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", **TINY))
+    model.learn(200)
+    raw = model.rollout_buffer.actions.reshape(-1, 2)
+    _, scored = model.reward_wrapper.pop_samples()
+    np.testing.assert_array_equal(scored, raw)
+    _, trained = model.critic_trainer.replay.arrays()
+    np.testing.assert_array_equal(trained, raw)
+    # the score depends on the action beyond the bound (no dead zone)
+    obs = np.repeat(demos[0].observations[:1], 3, axis=0)
+    scores = model.critic.predict_scores(obs, np.array([[1.0, 0.0], [1.5, 0.0], [2.0, 0.0]], np.float32))
+    assert len(np.unique(scores)) == 3
+
+
+def test_squashed_policy_drives_tanh_of_its_gaussian_sample(scene, demos):
+    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, policy_kwargs={"squash_actions": True}, **TINY))
+    model.learn(200)
+    raw = model.rollout_buffer.actions.reshape(-1, 2)
+    _, scored = model.reward_wrapper.pop_samples()
+    np.testing.assert_allclose(scored, np.tanh(raw), rtol=1e-6)
+    obs = demos[0].observations[:5]
+    det, _ = model.predict(obs, deterministic=True)
+    with th.no_grad():
+        dist = model.policy.get_distribution(th.as_tensor(obs), (th.zeros(1, 5, 64), th.zeros(1, 5, 64)), th.ones(5))[0]
+    np.testing.assert_allclose(det, np.tanh(dist.distribution.mean.numpy()), rtol=1e-5)
+    assert (np.abs(det) < 1).all()
+
+
+def test_squash_needs_unit_bounds_and_excludes_sampled_critic_action(scene, demos):
+    with pytest.raises(ValueError, match="critic_action='sampled' with squash_actions"):
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", policy_kwargs={"squash_actions": True})
+    with pytest.raises(ValueError, match="critic_action must be"):
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="clipped")
+
+
+def test_policy_self_normalisation_maps_policy_obs_to_their_own_z_scores(scene, demos):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_obs_normalization="policy", **TINY)
+    assert model._policy_obs_stats is None
+    model.learn(200)
+    obs = model.rollout_buffer.observations.reshape(-1, model.critic.observation_dim)
+    mean, std = model._policy_obs_stats
+    np.testing.assert_allclose(mean, obs.mean(axis=0), rtol=1e-5, atol=1e-5)
+    mapped = model._policy_obs_for_critic(obs)
+    z = model.critic.normalize_inputs(th.as_tensor(np.concatenate([mapped, np.zeros((len(obs), 2), np.float32)], 1)))
+    expected = np.clip((obs - mean) / std, -10, 10)
+    np.testing.assert_allclose(z[:, : obs.shape[1]].numpy(), expected, atol=2e-3)
+
+
+def test_critic_action_z_scoring_uses_expert_statistics(scene, demos):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_normalize_actions=True, **TINY)
+    acts = np.concatenate([d.actions for d in demos])
+    std = acts.std(axis=0)
+    expected = np.where(std < 1e-6, 1.0, std)  # the straight road has no turning: a constant input is only centred
+    np.testing.assert_allclose(model.critic.input_std[-2:].numpy(), expected, rtol=1e-4)
+    default = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    np.testing.assert_array_equal(default.critic.input_std[-2:].numpy(), [1.0, 1.0])
+
+
+def test_original_preset_and_explicit_arguments_win(scene, demos):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="original", seed=0)
+    assert isinstance(model.critic_optimizer, th.optim.RMSprop)
+    assert (model.target_kl, model.cg_damping, model.line_search_max_iter) == (0.01, 1e-5, 50)
+    assert model.critic_action == "sampled" and model.critic_obs_normalization == "policy"
+    wrapper = model.reward_wrapper
+    assert (wrapper.center_reward, wrapper.score_clip, wrapper.stats_momentum, wrapper.clip_actions) == (
+        False,
+        100.0,
+        0.01,
+        False,
+    )
+    assert model.critic_trainer.n_epochs == 40 and model.critic_trainer.batch_size == 2000
+    custom = PSGAIL(
+        "MlpGruPolicy", make_env(scene), demos, preset="original", target_kl=0.05, critic_trainer_kwargs={"n_epochs": 3}
+    )
+    assert custom.target_kl == 0.05
+    assert custom.critic_trainer.n_epochs == 3 and custom.critic_trainer.batch_size == 2000  # merged, not replaced
+    with pytest.raises(ValueError, match="unknown preset 'paper'"):
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="paper")
+    assert "original" in PRESETS
+
+
+def _mean_action_mse(model, demos) -> float:
+    errors = []
+    for d in demos:
+        state = None
+        start = np.ones(1, dtype=bool)
+        preds = []
+        for t in range(len(d)):
+            a, state = model.predict(d.observations[t : t + 1], state=state, episode_start=start, deterministic=True)
+            start = np.zeros(1, dtype=bool)
+            preds.append(a[0])
+        errors.append(np.square(np.array(preds) - d.actions).sum(axis=1))
+    return float(np.mean(np.concatenate(errors)))
+
+
+@pytest.mark.skipif(not REAL.exists(), reason=f"real CommonRoad data not found at {REAL}")
+@pytest.mark.parametrize("squash", [False, True])
+def test_behaviour_cloning_fits_the_expert_actions(squash):
+    import warnings
+
+    from sb3_psgail.data import load_scenes
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        real = load_scenes(REAL)
+        env = DrivingVecEnv(real, n_slots=10, agents_per_scene=1, horizon=30, seed=0)
+        subset = extract_demonstrations(real, simulator=env.sim)[:8]
+    model = PSGAIL("MlpGruPolicy", env, subset, policy_kwargs={"squash_actions": squash}, **TINY)
+    before = _mean_action_mse(model, subset)
+    result = model.pretrain_bc(n_epochs=40, seq_len=30, batch_size=8)
+    after = _mean_action_mse(model, subset)
+    assert result.n_pairs == sum(len(d) for d in subset)  # every pair is used, the tails padded and masked
+    assert result.nll[-1] < result.nll[0]
+    assert after < 0.5 * before, (before, after)
+    assert result.action_mse == pytest.approx(after, rel=0.05)  # the windows' zero start matches predict's
+
+
+def test_bc_warm_start_runs_once_before_the_first_iteration(scene, demos, tmp_path):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, bc_epochs=1, **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(200)
+    assert model._bc_done
+    log = pd.read_csv(tmp_path / "progress.csv")
+    assert "bc/nll" in log.columns
+    with pytest.raises(ValueError, match="has no time order"):
+        obs = np.concatenate([d.observations for d in demos])
+        acts = np.concatenate([d.actions for d in demos])
+        PSGAIL("MlpGruPolicy", make_env(scene), (obs, acts), **TINY).pretrain_bc(1)
+    with pytest.raises(ValueError, match="seq_len must be >= 1"):
+        behavior_clone(model.policy, [(demos[0].observations, demos[0].actions)], seq_len=0)
+
+
+def test_rail_adds_the_env_penalties(scene, demos):
+    model = RAIL("MlpGruPolicy", make_env(scene), demos, penalty_weight=2.0, **TINY)
+    assert model.reward_wrapper.env_reward_weight == 2.0
+    with pytest.raises(ValueError, match="contradicts penalty_weight"):
+        RAIL("MlpGruPolicy", make_env(scene), demos, penalty_weight=2.0, reward_kwargs={"env_reward_weight": 1.0})
+
+
+def test_diagnostics_are_logged_every_iteration(scene, demos, tmp_path):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(400)
+    log = pd.read_csv(tmp_path / "progress.csv")
+    for key in (
+        "diag/accel_at_bound",
+        "diag/raw_accel_beyond_bound",
+        "diag/hard_accel_frac",
+        "diag/mean_abs_accel",
+        "diag/expert_mean_abs_accel",
+        "diag/critic_accel_sensitivity",
+        "diag/action_std_accel",
+    ):
+        # SB3 dumps the logs before train() of each iteration: 2 iterations leave 1 dumped row of train-time values
+        assert log[key].notna().sum() == 1, key
+    # std 1 at init: about 32 % of raw samples beyond ±1, all of them executed at the bound
+    row = log.dropna(subset=["diag/accel_at_bound"]).iloc[0]
+    assert 0.15 < row["diag/raw_accel_beyond_bound"] < 0.5
+    assert row["diag/accel_at_bound"] == pytest.approx(row["diag/raw_accel_beyond_bound"], abs=0.01)
+    assert row["diag/action_std_accel"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_new_settings_survive_save_and_load(scene, demos, tmp_path):
+    model = PSGAIL(
+        "MlpGruPolicy",
+        make_env(scene),
+        demos,
+        critic_obs_normalization="policy",
+        critic_normalize_actions=True,
+        policy_kwargs={"squash_actions": True},
+        **TINY,
+    )
+    model.learn(200)
+    model.save(tmp_path / "m.zip")
+    loaded = PSGAIL.load(tmp_path / "m.zip", env=make_env(scene), demonstrations=demos)
+    assert loaded.policy.squash_actions and loaded.critic_obs_normalization == "policy"
+    np.testing.assert_array_equal(loaded._policy_obs_stats[0], model._policy_obs_stats[0])
+    np.testing.assert_array_equal(loaded.critic.input_std.numpy(), model.critic.input_std.numpy())
+    obs = demos[0].observations[:4]
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
