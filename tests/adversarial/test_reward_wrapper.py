@@ -255,7 +255,9 @@ def test_original_reward_handling_clips_the_score_and_divides_by_a_moving_std() 
     _, first, *_ = venv.step_wait()
     clipped = np.array([1.0, 2.0, 100.0])
     # the first batch initialises the statistics exactly
-    np.testing.assert_allclose(first, clipped / np.sqrt(clipped.var() + 1e-8), rtol=1e-6)
+    np.testing.assert_allclose(
+        first, clipped / np.sqrt(clipped.var() + 1e-8), rtol=1e-4
+    )  # RunningMeanStd starts at count 1e-4
     mean0, var0 = clipped.mean(), clipped.var()
     venv.step_async(constant_actions(3))
     _, second, *_ = venv.step_wait()
