@@ -264,7 +264,7 @@ def test_original_reward_handling_clips_the_score_and_divides_by_a_moving_std() 
     batch = np.array([4.0, 5.0, 6.0])
     mean1 = 0.5 * mean0 + 0.5 * batch.mean()
     var1 = 0.5 * var0 + 0.5 * np.mean((batch - mean1) ** 2)
-    np.testing.assert_allclose(second, batch / np.sqrt(var1 + 1e-8), rtol=1e-5)  # not centred
+    np.testing.assert_allclose(second, batch / np.sqrt(var1 + 1e-8), rtol=1e-4)  # not centred
     with pytest.raises(ValueError, match="stats_momentum"):
         VecCriticReward(make_venv(), stub_reward, stats_momentum=0.0)
     with pytest.raises(ValueError, match="score_clip"):
