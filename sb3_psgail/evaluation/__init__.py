@@ -16,6 +16,7 @@ from sb3_psgail.evaluation.baselines import (
     RandomDriver,
     as_driver,
 )
+from sb3_psgail.evaluation.callbacks import ValidationEvalCallback
 from sb3_psgail.evaluation.metrics import (
     METRICS,
     CollisionRateMetric,
@@ -53,6 +54,7 @@ __all__ = [
     "PolicyDriver",
     "RMSEMetric",
     "RandomDriver",
+    "ValidationEvalCallback",
     "RealismConfig",
     "RealismFeature",
     "RealismMetric",

@@ -1,0 +1,143 @@
+"""An SB3 callback that evaluates the model on validation scenes during training, against constant velocity.
+
+A driver model that trains "fine" by its losses can still drive worse than keeping its speed (issue 9): the only
+way to see it during training is to roll it out on held-out scenes. Every ``eval_every`` policy iterations the
+callback runs :func:`~sb3_psgail.evaluation.rollout.evaluate` (deterministic, the same sampled instances every time)
+and records to the model's logger, so to TensorBoard:
+
+- ``eval/rmse_pos_<h>s``, ``eval/rmse_speed_<h>s``, ``eval/rmse_lane_offset_<h>s``, the emergent rates
+  (``eval/collision_rate``, ``eval/offroad_rate``, ``eval/hard_brake_rate``) and ``eval/hard_accel_frac`` (steps with
+  |accel| > 3 m/s²);
+- ``eval/cv_rmse_pos_<h>s``: constant velocity on the same instances (computed once), and
+  ``eval/rmse_pos_vs_cv_<h>s``, the model's position RMSE divided by it (< 1: better than keeping the speed).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_psgail.data.scene import Scene
+from sb3_psgail.evaluation.baselines import ConstantVelocityDriver
+from sb3_psgail.evaluation.metrics import logger_summary
+from sb3_psgail.evaluation.rollout import NControlled, evaluate
+from sb3_psgail.sim.simulator import Simulator
+
+
+class ValidationEvalCallback(BaseCallback):
+    """Evaluate on validation scenes every ``eval_every`` iterations and at the end of training (see module docstring).
+
+    :param scenes: validation recordings (never the training ones)
+    :param eval_every: policy iterations between evaluations (one iteration = one rollout + one update)
+    :param n_rollouts: sampled instances per evaluation (the same instances every time)
+    :param n_controlled: vehicles controlled per instance, or ``"all"``
+    :param horizon: steps per rollout (10 Hz)
+    :param prime_steps: logged frames before each start
+    :param seed: seed of the sampled instances
+    :param horizons_s: RMSE horizons to log. Units: s
+    :param best_model_save_path: if given, the model is saved there (``best_model.zip``, atomically for the
+        adversarial trainers) whenever the position RMSE at the last horizon improves
+    :param verbose: 1 prints one line per evaluation
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Scene],
+        eval_every: int = 10,
+        n_rollouts: int = 20,
+        n_controlled: NControlled = "all",
+        horizon: int = 40,
+        prime_steps: int = 5,
+        seed: int = 0,
+        horizons_s: Sequence[float] = (1, 2, 3, 4),
+        best_model_save_path: str | os.PathLike[str] | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if eval_every < 1 or n_rollouts < 1 or horizon < 1:
+            raise ValueError(
+                f"eval_every, n_rollouts and horizon must be >= 1, got {eval_every}, {n_rollouts} and {horizon}"
+            )
+        if not scenes:
+            raise ValueError("ValidationEvalCallback needs at least one validation scene")
+        self.scenes = list(scenes)
+        self.eval_every = eval_every
+        self.n_rollouts = n_rollouts
+        self.n_controlled = n_controlled
+        self.horizon = horizon
+        self.prime_steps = prime_steps
+        self.seed = seed
+        self.horizons_s = tuple(horizons_s)
+        self.best_model_save_path = best_model_save_path
+        self.history: list[dict[str, float]] = []
+        self.best_rmse = np.inf
+        self._simulator: Simulator | None = None
+        self._baseline: dict[str, float] = {}
+        self._n_rollouts_done = 0
+
+    def _evaluate(self, method: Any) -> dict[str, float]:
+        assert self._simulator is not None
+        df = evaluate(
+            method,
+            None,
+            simulator=self._simulator,
+            n_controlled=self.n_controlled,
+            n_rollouts=self.n_rollouts,
+            horizon=self.horizon,
+            prime_steps=self.prime_steps,
+            seed=self.seed,
+            deterministic=True,
+        )
+        out = logger_summary(df, self.horizons_s)
+        out["eval/hard_accel_frac"] = float(np.mean(np.abs(df["accel"].to_numpy()) > 3.0))
+        return out
+
+    def _init_callback(self) -> None:
+        self._simulator = Simulator(self.scenes)
+        cv = self._evaluate(ConstantVelocityDriver())
+        self._baseline = {k.replace("eval/rmse_pos", "eval/cv_rmse_pos"): v for k, v in cv.items() if "rmse_pos" in k}
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # the policy here is the one the previous update produced
+        if self._n_rollouts_done > 0 and self._n_rollouts_done % self.eval_every == 0:
+            self.evaluate_now()
+
+    def _on_rollout_end(self) -> None:
+        self._n_rollouts_done += 1
+
+    def _on_training_end(self) -> None:
+        self.evaluate_now()
+        self.logger.dump(self.num_timesteps)
+
+    def evaluate_now(self) -> dict[str, float]:
+        """Evaluate the current policy, record it to the logger and the history, and save it if it is the best.
+
+        :return: the recorded ``eval/`` values
+        """
+        values = {**self._evaluate(self.model), **self._baseline}
+        for key, cv in self._baseline.items():
+            model_key = key.replace("eval/cv_rmse_pos", "eval/rmse_pos")
+            if model_key in values and cv > 0:
+                values[key.replace("eval/cv_rmse_pos", "eval/rmse_pos_vs_cv")] = values[model_key] / cv
+        for key, value in values.items():
+            self.logger.record(key, value)
+        self.history.append({"num_timesteps": float(self.num_timesteps), **values})
+        rmse_keys = [k for k in values if k.startswith("eval/rmse_pos_") and k.endswith("s") and "_vs_" not in k]
+        last = max(rmse_keys, key=lambda k: float(k[len("eval/rmse_pos_") : -1])) if rmse_keys else None
+        if last is not None:
+            if self.verbose >= 1:
+                print(f"eval at {self.num_timesteps} steps: {last[5:]} {values[last]:.2f} m (constant velocity "
+                      f"{self._baseline.get(last.replace('rmse_pos', 'cv_rmse_pos'), float('nan')):.2f} m)")
+            if values[last] < self.best_rmse:
+                self.best_rmse = values[last]
+                if self.best_model_save_path is not None:
+                    os.makedirs(self.best_model_save_path, exist_ok=True)
+                    self.model.save(os.path.join(self.best_model_save_path, "best_model"))
+        return values
