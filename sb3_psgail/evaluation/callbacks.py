@@ -59,9 +59,7 @@ class ValidationEvalCallback(BaseCallback):
     ) -> None:
         super().__init__(verbose)
         if eval_every < 1 or n_rollouts < 1 or horizon < 1:
-            raise ValueError(
-                f"eval_every, n_rollouts and horizon must be >= 1, got {eval_every}, {n_rollouts} and {horizon}"
-            )
+            raise ValueError(f"eval_every, n_rollouts and horizon must be >= 1, got {eval_every}, {n_rollouts} and {horizon}")
         if not scenes:
             raise ValueError("ValidationEvalCallback needs at least one validation scene")
         self.scenes = list(scenes)
@@ -133,8 +131,10 @@ class ValidationEvalCallback(BaseCallback):
         last = max(rmse_keys, key=lambda k: float(k[len("eval/rmse_pos_") : -1])) if rmse_keys else None
         if last is not None:
             if self.verbose >= 1:
-                print(f"eval at {self.num_timesteps} steps: {last[5:]} {values[last]:.2f} m (constant velocity "
-                      f"{self._baseline.get(last.replace('rmse_pos', 'cv_rmse_pos'), float('nan')):.2f} m)")
+                print(
+                    f"eval at {self.num_timesteps} steps: {last[5:]} {values[last]:.2f} m (constant velocity "
+                    f"{self._baseline.get(last.replace('rmse_pos', 'cv_rmse_pos'), float('nan')):.2f} m)"
+                )
             if values[last] < self.best_rmse:
                 self.best_rmse = values[last]
                 if self.best_model_save_path is not None:
