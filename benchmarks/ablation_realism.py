@@ -82,6 +82,20 @@ def variant_kwargs(variant: str) -> dict[str, Any]:
     return merged
 
 
+#: Per worker process: (train, validation, simulator over train, simulator over validation) of a data set, built once.
+_DATA_CACHE: dict[str, tuple[list[Any], list[Any], Any, Any]] = {}
+
+
+def cached_data(which: str) -> tuple[list[Any], list[Any], Any, Any]:
+    """Scenes and simulators of a data set, built once per process (building the roadways is most of a run's setup)."""
+    if which not in _DATA_CACHE:
+        from sb3_psgail.sim.simulator import Simulator
+
+        train, val = load_data(which)
+        _DATA_CACHE[which] = (train, val, Simulator(train), Simulator(val))
+    return _DATA_CACHE[which]
+
+
 def load_data(which: str) -> tuple[list[Any], list[Any]]:
     """Training and validation scenes."""
     with warnings.catch_warnings():
@@ -108,10 +122,11 @@ def evaluation_row(df: pd.DataFrame) -> dict[str, float]:
     return row
 
 
-def evaluate_on(args: argparse.Namespace, method: Any, val: list[Any]) -> dict[str, float]:
+def evaluate_on(args: argparse.Namespace, method: Any) -> dict[str, float]:
     from sb3_psgail.evaluation import evaluate
 
-    df = evaluate(method, val, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=args.horizon, seed=1)
+    sim = cached_data(args.data)[3]
+    df = evaluate(method, None, simulator=sim, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=args.horizon, seed=1)
     return evaluation_row(df)
 
 
@@ -127,8 +142,8 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
     th.set_num_threads(1)
     args = argparse.Namespace(**args_dict)
     t0 = time.perf_counter()
-    train, val = load_data(args.data)
-    env = DrivingVecEnv(train, n_slots=args.n_slots, agents_per_scene=1, horizon=args.horizon, seed=seed)
+    train, _, sim, _ = cached_data(args.data)
+    env = DrivingVecEnv(train, n_slots=args.n_slots, agents_per_scene=1, horizon=args.horizon, seed=seed, simulator=sim)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         demos = extract_demonstrations(train, simulator=env.sim)
@@ -166,7 +181,7 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
     else:
         model.learn(args.iterations * args.n_slots * args.n_steps)
     train_s = time.perf_counter() - t0
-    evaluation = evaluate_on(args, model, val)
+    evaluation = evaluate_on(args, model)
     curves: dict[str, list[float]] = {}
     progress = log_dir / "progress.csv"
     if progress.exists() and progress.stat().st_size > 0:
@@ -194,8 +209,7 @@ def baselines(args: argparse.Namespace) -> dict[str, dict[str, float]]:
         return json.loads(path.read_text())
     from sb3_psgail.evaluation import BASELINES
 
-    _, val = load_data(args.data)
-    out = {name: evaluate_on(args, BASELINES[name](), val) for name in ("constant_velocity", "idm_mobil")}
+    out = {name: evaluate_on(args, BASELINES[name]()) for name in ("constant_velocity", "idm_mobil")}
     path.write_text(json.dumps(out, indent=2))
     return out
 
@@ -249,8 +263,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--data", choices=("real", "synthetic"), default="real")
     p.add_argument("--variants", default="default")
     p.add_argument("--seeds", default="0,1,2")
-    p.add_argument("--iterations", type=int, default=80)
-    p.add_argument("--n-slots", type=int, default=100)
+    p.add_argument("--iterations", type=int, default=60)
+    p.add_argument("--n-slots", type=int, default=50)
     p.add_argument("--n-steps", type=int, default=40)
     p.add_argument("--horizon", type=int, default=40)
     p.add_argument("--critic-epochs", type=int, default=10)

@@ -76,6 +76,8 @@ DEFAULT_DATA = REPO / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 #: Baselines evaluated next to the trained methods (the random driver is a test floor, not a paper baseline).
 BASELINE_NAMES = ("logged_replay", "constant_velocity", "idm_mobil")
 ALGOS = ("psgail", "gail")
+#: Every method the script can train: PS-GAIL, GAIL, behaviour cloning alone, and reward-augmented PS-GAIL.
+KNOWN_ALGOS = ("psgail", "gail", "bc", "rail")
 #: Validation gets the scenes whose index in sorted file-name order is ``VAL_OFFSET`` modulo ``VAL_EVERY``.
 VAL_EVERY = 4
 VAL_OFFSET = 3
@@ -178,6 +180,12 @@ class Config:
     """seed of the sampled evaluation instances (the same for every method)"""
     workers: int
     """training/evaluation processes side by side (each single-threaded)"""
+    preset: str | None = None
+    """a name of ``sb3_psgail.adversarial.PRESETS`` applied to every trained method (None: the library defaults)"""
+    bc_epochs: int = 0
+    """behaviour-cloning warm start of PS-GAIL / GAIL / RAIL (epochs; 0: none); the ``bc`` method always clones"""
+    checkpoint_every: int = 25
+    """iterations between checkpoints (``models/<name>.ckpt.zip``): a killed run resumes from the last one"""
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -255,19 +263,38 @@ def _read_progress(folder: Path) -> dict[str, Any]:
     return out
 
 
+def _checkpointer(path: Path, progress: Path, every: int, phase: int) -> Any:
+    """An SB3 callback saving the model (atomically) and its progress every ``every`` iterations."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Checkpoint(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_start(self) -> None:
+            n = int(self.model.n_iterations)  # type: ignore[attr-defined]
+            if n > 0 and n % every == 0:
+                self.model.save(path)
+                tmp = progress.with_suffix(".tmp")
+                tmp.write_text(json.dumps({"phase": phase, "iterations": n}))
+                tmp.replace(progress)
+
+    return Checkpoint()
+
+
 def train_one(cfg_dict: dict[str, Any], algo: str, seed: int) -> dict[str, Any]:
     """Train one model (phase 1, then the fine-tune), save it, and evaluate the saved zip on the validation scenes.
 
     Runs in a worker process.
 
     :param cfg_dict: the :class:`Config` as a dict
-    :param algo: ``"psgail"`` or ``"gail"``
+    :param algo: one of :data:`KNOWN_ALGOS`
     :param seed: training seed
     :return: training record (timings, caps, curves) and the evaluation as dicts
     """
     import torch as th
 
-    from sb3_psgail.adversarial import GAIL, PSGAIL
+    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
     from sb3_psgail.data.demonstrations import extract_demonstrations
     from sb3_psgail.envs import DrivingVecEnv
 
@@ -297,35 +324,64 @@ def train_one(cfg_dict: dict[str, Any], algo: str, seed: int) -> dict[str, Any]:
         "device": "cpu",
         "verbose": 0,
     }
-    cls: Any = PSGAIL if algo == "psgail" else GAIL
-    if algo == "psgail":
+    if cfg.preset is not None:
+        common["preset"] = cfg.preset
+    if algo in ("psgail", "rail", "bc"):
         start_agents = curriculum["start"]
         env.set_agents_per_scene(start_agents)
-        model: Any = PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **common)
-    else:
-        model = GAIL("MlpGruPolicy", env, demos, **common)
+    cls: Any = {"psgail": PSGAIL, "gail": GAIL, "bc": PSGAIL, "rail": RAIL}[algo]
+    ckpt = out / "models" / f"{name}.ckpt.zip"
+    progress_file = out / "models" / f"{name}.progress.json"
+    done = json.loads(progress_file.read_text()) if progress_file.exists() and ckpt.exists() else {"phase": 1, "iterations": 0}
+    resumed_from = dict(done)
+    phase1_s = phase2_s = 0.0
     setup_s = time.perf_counter() - t0
-    model.set_logger(_csv_logger(log_dir / "phase1"))
-    t1 = time.perf_counter()
-    model.learn(cfg.iterations * cfg.n_slots * cfg.n_steps)
-    phase1_s = time.perf_counter() - t1
-    model.save(model_path)
-    phase2_s = 0.0
-    if cfg.finetune_iterations > 0:
-        extra: dict[str, Any] = {
-            "gamma": cfg.finetune_gamma,
-            "n_steps": cfg.finetune_n_steps,
-            "batch_size": min(1000, cfg.finetune_n_steps * cfg.n_slots),
-        }
-        if algo == "psgail":
-            # the fine-tune controls a fixed number of agents: no curriculum, the (capped) paper count
-            extra.update(curriculum=None, agents_per_scene=caps["finetune_agents_used"])
-        model = cls.load(model_path, env=env, demonstrations=demos, device="cpu", **extra)
-        model.set_logger(_csv_logger(log_dir / "finetune"))
-        t2 = time.perf_counter()
-        model.learn(cfg.finetune_iterations * cfg.n_slots * cfg.finetune_n_steps, reset_num_timesteps=False)
-        phase2_s = time.perf_counter() - t2
+    if algo == "bc":
+        model: Any = PSGAIL("MlpGruPolicy", env, demos, **common)
+        t1 = time.perf_counter()
+        model.pretrain_bc(cfg.bc_epochs or 20)
+        phase1_s = time.perf_counter() - t1
         model.save(model_path)
+    else:
+        bc = {"bc_epochs": cfg.bc_epochs}
+        if done["phase"] == 1 and done["iterations"] == 0:
+            kw = {"curriculum": curriculum} if algo != "gail" else {}
+            model = cls("MlpGruPolicy", env, demos, **kw, **bc, **common)
+        else:
+            model = cls.load(ckpt, env=env, demonstrations=demos, device="cpu")
+        if done["phase"] == 1:
+            model.set_logger(_csv_logger(log_dir / f"phase1_from{done['iterations']}"))
+            t1 = time.perf_counter()
+            left = cfg.iterations - int(model.n_iterations)
+            model.learn(
+                left * cfg.n_slots * cfg.n_steps,
+                callback=_checkpointer(ckpt, progress_file, cfg.checkpoint_every, phase=1),
+                reset_num_timesteps=done["iterations"] == 0,
+            )
+            phase1_s = time.perf_counter() - t1
+            model.save(model_path)
+            model.save(ckpt)
+            progress_file.write_text(json.dumps({"phase": 2, "iterations": int(model.n_iterations)}))
+        if cfg.finetune_iterations > 0:
+            extra: dict[str, Any] = {
+                "gamma": cfg.finetune_gamma,
+                "n_steps": cfg.finetune_n_steps,
+                "batch_size": min(1000, cfg.finetune_n_steps * cfg.n_slots),
+            }
+            if algo != "gail":
+                # the fine-tune controls a fixed number of agents: no curriculum, the (capped) paper count
+                extra.update(curriculum=None, agents_per_scene=caps["finetune_agents_used"])
+            model = cls.load(ckpt, env=env, demonstrations=demos, device="cpu", **extra)
+            model.set_logger(_csv_logger(log_dir / f"finetune_from{int(model.n_iterations)}"))
+            t2 = time.perf_counter()
+            left = cfg.iterations + cfg.finetune_iterations - int(model.n_iterations)
+            model.learn(
+                left * cfg.n_slots * cfg.finetune_n_steps,
+                callback=_checkpointer(ckpt, progress_file, cfg.checkpoint_every, phase=2),
+                reset_num_timesteps=False,
+            )
+            phase2_s = time.perf_counter() - t2
+            model.save(model_path)
     n_iter = int(model.n_iterations)
     env.close()
     training = {
@@ -342,12 +398,15 @@ def train_one(cfg_dict: dict[str, Any], algo: str, seed: int) -> dict[str, Any]:
         "phase1_s_per_iteration": phase1_s / max(cfg.iterations, 1),
         "finetune_s_per_iteration": phase2_s / max(cfg.finetune_iterations, 1),
         "start_agents_per_scene": start_agents,
-        "curriculum": curriculum if algo == "psgail" else None,
+        "resumed_from": resumed_from,
+        "preset": cfg.preset,
+        "bc_epochs": cfg.bc_epochs if algo != "bc" else (cfg.bc_epochs or 20),
+        "curriculum": curriculum if algo in ("psgail", "rail") else None,
         "caps": caps,
         "expert_pairs": int(sum(len(d) for d in demos)),
         "demonstrations": report.as_dict(),
-        "curves_phase1": _read_progress(log_dir / "phase1"),
-        "curves_finetune": _read_progress(log_dir / "finetune"),
+        "curves_phase1": _read_progress(log_dir / "phase1_from0"),
+        "curves_finetune": _read_progress(log_dir / f"finetune_from{cfg.iterations}"),
     }
     # evaluate the zip as saved, not the object in memory: this also checks the round trip
     loaded = cls.load(model_path, device="cpu")
@@ -619,6 +678,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[Config, dict[str, Any]]:
     p.add_argument("--target-kl", type=float, default=0.01)
     p.add_argument("--eval-seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes side by side (each single-threaded)")
+    p.add_argument("--preset", default=None, help="a preset of sb3_psgail.adversarial.PRESETS for every trained method")
+    p.add_argument("--bc-epochs", type=int, default=0, help="behaviour-cloning warm start epochs (0: none)")
+    p.add_argument("--checkpoint-every", type=int, default=25, help="iterations between checkpoints")
     ns = p.parse_args(argv)
     base = dict(SCALES[ns.scale])
     given = {k: v for k, v in vars(ns).items() if k in base and v is not None and k != "seeds"}
@@ -630,9 +692,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[Config, dict[str, Any]]:
         seeds = [int(s) for s in ns.seeds.split(",") if s] if "," in ns.seeds else list(range(int(ns.seeds)))
         given["seeds"] = ns.seeds
     algos = [a for a in ns.algos.split(",") if a]
-    bad = [a for a in algos if a not in ALGOS]
+    bad = [a for a in algos if a not in KNOWN_ALGOS]
     if bad:
-        p.error(f"unknown algos {bad}; known: {list(ALGOS)}")
+        p.error(f"unknown algos {bad}; known: {list(KNOWN_ALGOS)}")
     cfg = Config(
         scale=ns.scale,
         data=ns.data,
@@ -647,6 +709,9 @@ def parse_args(argv: list[str] | None = None) -> tuple[Config, dict[str, Any]]:
         eval_seed=ns.eval_seed,
         workers=ns.workers,
         curriculum_every=ns.curriculum_every,
+        preset=ns.preset,
+        bc_epochs=ns.bc_epochs,
+        checkpoint_every=ns.checkpoint_every,
         **{k: int(v) for k, v in values.items()},
     )
     if cfg.n_steps < 1 or cfg.n_slots < 1 or cfg.iterations < 1 or not cfg.seeds:
@@ -670,6 +735,17 @@ def run(cfg: Config, given: dict[str, Any]) -> dict[str, Any]:
     tasks: list[tuple[Any, tuple[Any, ...]]] = [(train_one, (cfg_dict, a, s)) for a in cfg.algos for s in cfg.seeds]
     tasks += [(evaluate_baseline, (cfg_dict, b)) for b in BASELINE_NAMES]
     records: list[dict[str, Any]] = []
+    # a finished model or baseline of an earlier, interrupted run of the same folder is not redone
+    finished = out / "per_model"
+    pending = []
+    for fn, args in tasks:
+        name = f"{args[1]}_seed{args[2]}" if fn is train_one else args[1]
+        if (finished / f"{name}.json").exists():
+            records.append(json.loads((finished / f"{name}.json").read_text()))
+            print(f"kept {name} from an earlier run", flush=True)
+        else:
+            pending.append((fn, args))
+    tasks = pending
     with LoadSampler() as sampler:
         if cfg.workers > 1:
             with ProcessPoolExecutor(
@@ -679,13 +755,15 @@ def run(cfg: Config, given: dict[str, Any]) -> dict[str, Any]:
                 for fut in as_completed(futures):
                     rec = fut.result()
                     records.append(rec)
+                    _save_record(out, rec)
                     print(f"[{time.perf_counter() - t0:7.0f} s] done {rec['name']}", flush=True)
         else:
             for fn, args in tasks:
                 rec = fn(*args)
                 records.append(rec)
+                _save_record(out, rec)
                 print(f"[{time.perf_counter() - t0:7.0f} s] done {rec['name']}", flush=True)
-    order = {name: i for i, name in enumerate([*cfg.algos, *BASELINE_NAMES])}
+    order = {name: i for i, name in enumerate([*KNOWN_ALGOS, *BASELINE_NAMES])}
     records.sort(key=lambda r: (order[r["method"]], -1 if r["seed"] is None else r["seed"]))
     for rec in records:  # tag each result with its training seed before averaging
         for res in rec["evaluation"]["by_n_controlled"].values():
@@ -750,6 +828,15 @@ def run(cfg: Config, given: dict[str, Any]) -> dict[str, Any]:
     (out / "run.json").write_text(json.dumps(run_info, indent=2, default=_json_default))
     print(f"wrote {out} in {wall:.0f} s")
     return run_info
+
+
+def _save_record(out: Path, rec: dict[str, Any]) -> None:
+    """Write one finished model's (or baseline's) record at once, so an interrupted run keeps it."""
+    folder = out / "per_model"
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f"{rec['name']}.json.tmp"
+    tmp.write_text(json.dumps(rec, indent=2, default=_json_default))
+    tmp.replace(folder / f"{rec['name']}.json")
 
 
 def _versions() -> dict[str, str]:
