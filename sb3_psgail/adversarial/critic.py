@@ -536,3 +536,34 @@ class CriticTrainer:
         self.generator.set_state(state["generator"])
         self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
         self._expert_pos = 0
+
+    def training_state(self) -> dict[str, Any]:
+        """What the next :meth:`train` call draws from beyond :meth:`state_dict`: the replay memory, the position in
+        the shuffled expert data and the generator, so that a resumed training continues exactly (on CPU tensors).
+
+        :return: picklable state for :meth:`set_training_state`
+        """
+        return {
+            "replay": self.replay.get_state(),
+            "expert_perm": self._expert_perm.cpu(),
+            "expert_pos": self._expert_pos,
+            "generator": self.generator.get_state(),
+            "n_updates": self._n_updates,
+        }
+
+    def set_training_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`training_state` returned (the expert data must be the same as when it was taken).
+
+        :param state: state dictionary
+        """
+        perm = state["expert_perm"]
+        if len(perm) not in (0, self.num_expert):
+            raise ValueError(
+                f"the saved critic trainer state was taken over {len(perm)} expert pairs, this trainer has {self.num_expert}: "
+                "give the same demonstrations to resume exactly"
+            )
+        self.replay.set_state(state["replay"])
+        self._expert_perm = perm.to(self.device)
+        self._expert_pos = int(state["expert_pos"])
+        self.generator.set_state(state["generator"])
+        self._n_updates = int(state["n_updates"])

@@ -97,3 +97,19 @@ class PolicySampleReplay:
         self._obs.clear()
         self._acts.clear()
         self._union = None
+
+    def get_state(self) -> dict[str, list[np.ndarray]]:
+        """The stored iterations (the arrays themselves: they are never changed in place), for a checkpoint.
+
+        :return: ``{"obs": [...], "acts": [...]}``, oldest first
+        """
+        return {"obs": list(self._obs), "acts": list(self._acts)}
+
+    def set_state(self, state: dict[str, list[np.ndarray]]) -> None:
+        """Replace the memory by what :meth:`get_state` returned.
+
+        :param state: ``{"obs": [...], "acts": [...]}``, oldest first
+        """
+        self.clear()
+        for obs, acts in zip(state["obs"], state["acts"], strict=True):
+            self.add(obs, acts)

@@ -34,8 +34,11 @@ Wrap the raw environment: the critic compares against raw expert features. An ob
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
@@ -236,6 +239,38 @@ class VecCriticReward(VecEnvWrapper):
         self.score_rms.mean = np.asarray(state["mean"], dtype=np.float64)
         self.score_rms.var = np.asarray(state["var"], dtype=np.float64)
         self.score_rms.count = float(state["count"])
+
+    def training_state(self) -> dict[str, Any]:
+        """Everything the next steps depend on (normaliser, the pending observation, episode returns), for an exact
+        resume of training; :meth:`get_state` is the part saved inside the model zip.
+
+        :return: picklable state for :meth:`set_training_state`
+        """
+        return copy.deepcopy(
+            {
+                "score_rms": self.score_rms,
+                "last_obs": self._last_obs,
+                "episode_returns": self._episode_returns,
+                "episode_rewards": list(self.episode_rewards),
+            }
+        )
+
+    def set_training_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`training_state` returned.
+
+        :param state: state dictionary
+        """
+        state = copy.deepcopy(state)
+        if state["episode_returns"].shape != self._episode_returns.shape:
+            raise ValueError(
+                f"reward wrapper state of {len(state['episode_returns'])} slots cannot be restored into {self.num_envs} slots"
+            )
+        self.score_rms = state["score_rms"]
+        self._last_obs = state["last_obs"]
+        self._last_actions = None
+        self._episode_returns = state["episode_returns"]
+        self.episode_rewards.clear()
+        self.episode_rewards.extend(state["episode_rewards"])
 
     # --- statistics and samples -------------------------------------------------------------------------------------
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import inspect
 import multiprocessing as mp
 import pickle
+import signal
 import traceback
 import warnings
 import weakref
@@ -82,6 +83,8 @@ def _portable(exc: BaseException) -> tuple[BaseException, str]:
 
 def _worker(remote: Connection, parent_remote: Connection) -> None:
     """Body of a worker process: build the env from the start message, then serve commands until ``close``."""
+    # Ctrl-C reaches the whole process group: the parent decides (it saves a checkpoint, then closes the workers)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent_remote.close()
     try:
         scenes, simulator = pickle.loads(remote.recv_bytes())

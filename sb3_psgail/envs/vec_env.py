@@ -8,6 +8,7 @@ PS-GAIL curriculum) or 1 scene of 100 agents. This is the only stateful layer: i
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any, Literal
 
@@ -354,6 +355,48 @@ class DrivingVecEnv(VecEnv):
         return render_state(self.sim, self._state, instance)
 
     # ------------------------------------------------------------------------------------------------------------------
+    def get_state(self) -> dict[str, Any]:
+        """Everything that decides the env's next steps, for an exact resume of training (a checkpoint).
+
+        The scenes are not included (they come from the recordings again); the rest is plain numpy data.
+
+        :return: a picklable dict for :meth:`set_state`
+        """
+        return copy.deepcopy(
+            {
+                "rng": self._rng.bit_generator.state,
+                "seed": self._seed,
+                "state": self._state,
+                "last": self._last,
+                "slot_instance": self._slot_instance,
+                "agents_per_scene": self.agents_per_scene,
+                "reset_infos": self.reset_infos,
+                "num_envs": self.num_envs,
+                "scene_ids": [s.scene_id for s in self.scenes],
+            }
+        )
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`get_state` returned (on an env built over the same scenes with the same slots).
+
+        :param state: the dict of :meth:`get_state`
+        """
+        scene_ids = [s.scene_id for s in self.scenes]
+        if state["num_envs"] != self.num_envs or state["scene_ids"] != scene_ids:
+            raise ValueError(
+                f"env state of {state['num_envs']} slots over {len(state['scene_ids'])} scenes cannot be restored into an "
+                f"env of {self.num_envs} slots over {len(scene_ids)} scenes (the recordings or n_slots changed)"
+            )
+        state = copy.deepcopy(state)
+        self._rng = np.random.default_rng()
+        self._rng.bit_generator.state = state["rng"]
+        self._seed = state["seed"]
+        self._state = state["state"]
+        self._last = state["last"]
+        self._slot_instance = state["slot_instance"]
+        self.agents_per_scene = self._check_agents(state["agents_per_scene"])
+        self.reset_infos = state["reset_infos"]
+
     def current_state(self) -> SimState:
         """The whole world now (every vehicle of every instance), for rendering and metrics."""
         if self._state is None:
