@@ -69,8 +69,8 @@ def test_train_evaluate_plot_render_end_to_end(tmp_path):
     assert (run / "r.gif").stat().st_size > 0
 
 
-def test_unknown_config_key_is_an_error(tmp_path):
+def test_unknown_config_key_is_an_error(tmp_path, capsys):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("iterationz = 3\n")
-    with pytest.raises(SystemExit, match="iterationz"):
-        main(["train", "--config", str(cfg)])
+    assert main(["train", "--config", str(cfg)]) == 2
+    assert "iterationz" in capsys.readouterr().err

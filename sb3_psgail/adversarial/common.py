@@ -17,7 +17,6 @@ a separate generator, the trainer *is* the generator algorithm (a :class:`Recurr
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
@@ -319,8 +318,9 @@ class AdversarialTrainer(RecurrentTRPO):
             target += ".zip"
         folder = os.path.dirname(os.path.abspath(target))
         os.makedirs(folder, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".zip", dir=folder)
-        os.close(fd)
+        # named after the target, so that a save killed half-way is overwritten (and removed) by the next one; created
+        # by open(), so the zip gets the umask's mode (mkstemp's was 0600)
+        tmp = os.path.join(folder, f".{os.path.basename(target)}.partial")
         try:
             super().save(tmp, exclude=exclude, include=include)
             os.replace(tmp, target)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
+import os
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -17,7 +19,20 @@ from typing import Any, TypeVar, get_type_hints
 T = TypeVar("T")
 
 
+#: metadata keys of :func:`_opt` that are checks, not argparse keywords
+_CHECKS = ("min", "max", "min_open", "even")
+
+#: train options that may differ from the checkpoint's configuration on ``--resume``
+RESUME_OVERRIDES = ("iterations", "verbose", "progress_bar", "checkpoint_every", "keep_checkpoints")
+
+
+class ConfigError(ValueError):
+    """A bad option value, from the command line or a config file; the CLI prints it as one line and exits 2."""
+
+
 def _opt(default: Any, help: str, **kw: Any) -> Any:
+    """A dataclass field with its help text, argparse keywords (``choices``) and checks (``min``, ``max``,
+    ``min_open``: the minimum itself is excluded, ``even``)."""
     return field(default=default, metadata={"help": help, **kw})
 
 
@@ -33,30 +48,45 @@ class TrainArgs:
     algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail"))
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
-        20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)"
+        20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
     )
-    n_slots: int = _opt(50, "env slots = controlled vehicles in total")
-    n_steps: int = _opt(100, "steps per slot per iteration (batch = n_slots x n_steps)")
-    horizon: int = _opt(100, "steps per episode (200 = 20 s in the paper)")
-    agents_per_scene: int = _opt(10, "controlled vehicles per scene at the start (PS-GAIL; GAIL always uses 1)")
-    curriculum_increment: int = _opt(10, "PS-GAIL curriculum: agents added per stage (0 disables the curriculum)")
-    curriculum_every: int = _opt(10, "PS-GAIL curriculum: iterations per stage (200 in the paper)")
-    curriculum_max: int = _opt(50, "PS-GAIL curriculum: most agents per scene")
-    gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)")
-    target_kl: float = _opt(0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)")
-    critic_epochs: int = _opt(40, "critic epochs per policy iteration")
-    critic_batch_size: int = _opt(2000, "critic batch, half expert half policy")
-    smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)")
+    n_slots: int = _opt(50, "env slots = controlled vehicles in total", min=1)
+    n_steps: int = _opt(100, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
+    horizon: int = _opt(100, "steps per episode (200 = 20 s in the paper)", min=1)
+    agents_per_scene: int = _opt(10, "controlled vehicles per scene at the start (PS-GAIL; GAIL always uses 1)", min=1)
+    curriculum_increment: int = _opt(10, "PS-GAIL curriculum: agents added per stage (0 disables the curriculum)", min=0)
+    curriculum_every: int = _opt(10, "PS-GAIL curriculum: iterations per stage (200 in the paper)", min=1)
+    curriculum_max: int = _opt(50, "PS-GAIL curriculum: most agents per scene", min=1)
+    gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)", min=0.0, max=1.0)
+    target_kl: float = _opt(
+        0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
+    )
+    critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
+    critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
+    smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     seed: int = _opt(0, "random seed")
     device: str = _opt("auto", "torch device (auto, cpu, cuda)")
-    num_workers: int = _opt(1, "worker processes for the env (2 uses both cores); with --ray, Ray actors")
+    num_workers: int = _opt(1, "worker processes for the env (2 uses both cores); with --ray, Ray actors", min=1)
     ray: bool = _opt(False, "simulate in Ray actors (needs the 'ray' extra)")
     ray_address: str | None = _opt(
         None, "address of an existing Ray cluster ('auto' or host:port); default: start a local Ray"
     )
     tensorboard: bool = _opt(True, "write TensorBoard logs under OUTPUT/tb")
     progress_bar: bool = _opt(True, "show a progress bar")
-    verbose: int = _opt(1, "0 quiet, 1 training tables")
+    verbose: int = _opt(1, "0 quiet, 1 training tables", min=0)
+    checkpoint_every: int = _opt(
+        10,
+        "write a checkpoint to OUTPUT/checkpoints every N iterations (0: only at the end and on SIGINT/SIGTERM, "
+        "which always save one)",
+        min=0,
+    )
+    keep_checkpoints: int = _opt(2, "checkpoints kept in OUTPUT/checkpoints (older ones are deleted)", min=1)
+    resume: str | None = _opt(
+        None,
+        "continue the run of this output folder (or checkpoint folder) from its last checkpoint, exactly, with the "
+        f"configuration it was started with; only {', '.join('--' + n.replace('_', '-') for n in RESUME_OVERRIDES)} "
+        "and --output may be given with it",
+    )
 
 
 @dataclass
@@ -70,11 +100,11 @@ class EvaluateArgs:
     data: str | None = _opt(None, "recordings to evaluate on (default: the embedded synthetic traffic)")
     output: str = _opt("runs/psgail/eval", "output folder for results (CSV + JSON)")
     n_controlled: str = _opt("all", "controlled vehicles per rollout: an integer or 'all'")
-    n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)")
-    horizon: int = _opt(100, "steps per rollout")
-    realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)")
+    n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)", min=1)
+    horizon: int = _opt(100, "steps per rollout", min=1)
+    realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
     seed: int = _opt(0, "random seed")
-    smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds")
+    smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
 
 
 @dataclass
@@ -96,9 +126,9 @@ class RenderArgs:
     data: str | None = _opt(None, "recordings (default: the embedded synthetic traffic)")
     output: str = _opt("runs/psgail/rollout.gif", "output file (.gif or .mp4)")
     n_controlled: str = _opt("all", "controlled vehicles: an integer or 'all'")
-    horizon: int = _opt(100, "steps to render")
+    horizon: int = _opt(100, "steps to render", min=1)
     seed: int = _opt(0, "random seed")
-    fps: int = _opt(10, "frames per second")
+    fps: int = _opt(10, "frames per second", min=1)
 
 
 @dataclass
@@ -112,7 +142,7 @@ class DataArgs:
         choices=("inspect", "cache", "demos"),
     )
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
-    smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds")
+    smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
 
 
 def load_config_file(path: str) -> dict[str, Any]:
@@ -122,23 +152,28 @@ def load_config_file(path: str) -> dict[str, Any]:
     """
     p = Path(path)
     if not p.is_file():
-        raise SystemExit(f"config file {path} does not exist")
+        raise ConfigError(f"config file {path} does not exist")
     text = p.read_text()
-    if p.suffix in (".yaml", ".yml"):
-        import yaml
+    try:
+        if p.suffix in (".yaml", ".yml"):
+            import yaml
 
-        data = yaml.safe_load(text) or {}
-    elif p.suffix == ".toml":
-        if sys.version_info >= (3, 11):
-            import tomllib
-        else:  # pragma: no cover
-            import tomli as tomllib
-        data = tomllib.loads(text)
-    else:
-        raise SystemExit(f"config file {path}: expected .yaml, .yml or .toml")
+            data = yaml.safe_load(text) or {}
+        elif p.suffix == ".toml":
+            if sys.version_info >= (3, 11):
+                import tomllib
+            else:  # pragma: no cover
+                import tomli as tomllib
+            data = tomllib.loads(text)
+        else:
+            raise ConfigError(f"config file {path}: expected .yaml, .yml or .toml")
+    except ConfigError:
+        raise
+    except Exception as exc:  # yaml.YAMLError, tomllib.TOMLDecodeError: one line with the parser's own position
+        raise ConfigError(f"config file {path} cannot be parsed: {' '.join(str(exc).split())}") from exc
     if not isinstance(data, dict):
-        raise SystemExit(f"config file {path}: expected a mapping of option names to values")
-    return {k.replace("-", "_"): v for k, v in data.items()}
+        raise ConfigError(f"config file {path}: expected a mapping of option names to values")
+    return {str(k).replace("-", "_"): v for k, v in data.items()}
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
@@ -148,7 +183,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
     for f in fields(cls):
         flag = "--" + f.name.replace("_", "-")
         kind = hints[f.name]
-        meta = dict(f.metadata)
+        meta = {k: v for k, v in f.metadata.items() if k not in _CHECKS}
         help_text = meta.pop("help")
         required = f.default is dataclasses.MISSING
         if kind is bool:
@@ -165,23 +200,97 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             parser.add_argument(flag, help=f"{help_text} (default {f.default})", **kw)
 
 
+def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
+    """A config-file value turned into the field's type the way argparse turns a flag's text, or a ConfigError.
+
+    Strings convert as on the command line (``"2"`` -> 2); a number of the wrong kind does not (1.5 is not an
+    integer), and a bool must be an unquoted true or false (a quoted ``"no"`` would otherwise be truthy).
+    """
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        raise ConfigError(f"{where}: expected true or false (unquoted), got {value!r}")
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, (int, str)):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        try:
+            return int(value)
+        except ValueError:
+            raise ConfigError(f"{where}: expected an integer, got {value!r}") from None
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        try:
+            return float(value)
+        except ValueError:
+            raise ConfigError(f"{where}: expected a number, got {value!r}") from None
+    if kind == list[str]:
+        items = value if isinstance(value, list) else [value]
+        if not all(isinstance(v, str) for v in items):
+            raise ConfigError(f"{where}: expected a list of strings, got {value!r}")
+        return items
+    optional = kind == (str | None)
+    if value is None and optional:
+        return None
+    if isinstance(value, str):
+        return value
+    raise ConfigError(f"{where}: expected a string{' or null' if optional else ''}, got {value!r}")
+
+
+def check_value(f: dataclasses.Field, value: Any, where: str) -> None:
+    """The checks of a field's metadata (choices, min, max, even; floats finite), shared by flags and config files.
+
+    :param f: the dataclass field
+    :param value: its value, already of the field's type
+    :param where: how the user gave it, for the message (``--iterations``, ``'iterations' in run.yaml``)
+    """
+    meta = f.metadata
+    if value is None:
+        return
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(f"{where}: expected one of {', '.join(map(str, meta['choices']))}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where}: expected a finite number, got {value}")
+    if "min" in meta:
+        low = meta["min"]
+        if value < low or (meta.get("min_open") and value == low):
+            raise ConfigError(f"{where}: expected a value {'>' if meta.get('min_open') else '>='} {low}, got {value}")
+    if "max" in meta and value > meta["max"]:
+        raise ConfigError(f"{where}: expected a value <= {meta['max']}, got {value}")
+    if meta.get("even") and value % 2 != 0:
+        raise ConfigError(f"{where}: expected an even number, got {value}")
+
+
 def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
-    """Dataclass from defaults, then the config file, then the flags given."""
+    """Dataclass from defaults, then the config file, then the flags given; every given value is checked the same
+    way, whichever source it came from, and a bad one raises a :class:`ConfigError` naming the flag or the file key.
+    """
+    by_name = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    hints = get_type_hints(cls)
     values: dict[str, Any] = {}
-    if getattr(namespace, "config", None):
-        values.update(load_config_file(namespace.config))
-    known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(values) - known)
-    if unknown:
-        raise SystemExit(f"unknown option(s) in {namespace.config}: {', '.join(unknown)}; known: {', '.join(sorted(known))}")
-    for name in known:
+    where: dict[str, str] = {}
+    config = getattr(namespace, "config", None)
+    if config:
+        from_file = load_config_file(config)
+        unknown = sorted(set(from_file) - set(by_name))
+        if unknown:
+            raise ConfigError(f"unknown option(s) in {config}: {', '.join(unknown)}; known: {', '.join(sorted(by_name))}")
+        for name, v in from_file.items():
+            where[name] = f"{name!r} in {config}"
+            values[name] = _coerce_file_value(hints[name], v, where[name])
+    for name in by_name:
         v = getattr(namespace, name, None)
         if v is not None:
             values[name] = v
+            where[name] = "--" + name.replace("_", "-")
+    for name, v in values.items():
+        check_value(by_name[name], v, where[name])
     return cls(**values)
 
 
 def dump_args(args: Any, path: Path) -> None:
-    """Write the whole configuration next to the results, as JSON."""
+    """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
+    os.replace(tmp, path)

@@ -299,6 +299,9 @@ class CheckpointCallback(BaseCallback):
         self._boundary: dict[str, Any] | None = None
         self._last_saved: int | None = None
 
+    def _iteration(self) -> int:
+        return int(getattr(self.model, "n_iterations", 0))
+
     def request_stop(self) -> None:
         """Stop the training at the next env step (safe to call from a signal handler)."""
         self.stop_requested = True
@@ -306,7 +309,7 @@ class CheckpointCallback(BaseCallback):
     def _on_rollout_start(self) -> None:
         # Between iterations: the state the next iteration starts from, exactly as a checkpoint would hold it.
         self._boundary = get_training_state(self.model)
-        n = self.model.n_iterations
+        n = self._iteration()
         if self.save_freq > 0 and n > 0 and n % self.save_freq == 0 and n != self._last_saved:
             self.save(self._boundary)
 
@@ -315,18 +318,20 @@ class CheckpointCallback(BaseCallback):
 
     def _on_training_end(self) -> None:
         # learn() ended after a whole iteration (unless stopped mid-rollout): that is a boundary too
-        n = self.model.n_iterations
+        n = self._iteration()
         if not self.stop_requested and self.save_freq > 0 and n > 0 and n % self.save_freq == 0 and n != self._last_saved:
             self.save()
 
     def restore_last_boundary(self) -> bool:
         """After a stopped rollout, put the model back at that rollout's start (the env included).
 
-        :return: False when no rollout had started (the model is already between iterations)
+        :return: False when the model is already between iterations (no rollout started, or the last one was
+            trained on before learn() ended)
         """
-        if self._boundary is None or self._boundary["num_timesteps"] == self.model.num_timesteps:
+        b = self._boundary
+        if b is None or b["n_iterations"] != self._iteration() or b["num_timesteps"] == self.model.num_timesteps:
             return False
-        set_training_state(self.model, self._boundary)
+        set_training_state(self.model, b)
         return True
 
     def save(self, state: dict[str, Any] | None = None) -> Path:
@@ -335,7 +340,7 @@ class CheckpointCallback(BaseCallback):
         :param state: the training state to write (default: taken now)
         :return: the checkpoint folder
         """
-        n = self.model.n_iterations
+        n = self._iteration()
         path = save_checkpoint(self.model, self.save_path / checkpoint_name(n), self.config, state)
         self._last_saved = n
         if self.keep is not None:
