@@ -15,6 +15,7 @@ Not read: the planning problem (its ego vehicle is not among the obstacles), sta
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 import xml.etree.ElementTree as ET
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
 from sb3_psgail.data.scene import Scene
 from sb3_psgail.data.smoothing import DEFAULT_SMOOTHING_TIME, smooth_trajectories
 from sb3_psgail.sim.roadway import Lane, Roadway
@@ -562,7 +564,9 @@ def build_roadway(lanelets: Sequence[Lanelet], path: str = "") -> tuple[Roadway,
         raise GeometryError(str(e), path) from None
 
 
-def load_commonroad(path: str | os.PathLike, smoothing_time: float = DEFAULT_SMOOTHING_TIME) -> Scene:
+def load_commonroad(
+    path: str | os.PathLike, smoothing_time: float = DEFAULT_SMOOTHING_TIME, *, implausible: OnImplausible = "error"
+) -> Scene:
     """Load one CommonRoad 2020a XML scenario as a :class:`~sb3_psgail.data.scene.Scene`.
 
     Every dynamic obstacle with a rectangle shape becomes a vehicle; frame ``k`` is time step ``first_frame + k``.
@@ -577,20 +581,32 @@ def load_commonroad(path: str | os.PathLike, smoothing_time: float = DEFAULT_SMO
 
     :param path: the ``.xml`` file
     :param smoothing_time: time constant of the position smoothing; 0 keeps raw positions. Units: s
+    :param implausible: ``"error"`` raises on a vehicle moving beyond physical limits (a corrupt state), ``"drop"``
+        drops and counts it (see :func:`~sb3_psgail.data.plausibility.check_plausibility`)
     :return: the validated scene
     :raises DataError: (or a subclass) naming the file, the obstacle or lanelet, and what was expected
     """
-    return scene_from_recording(read_commonroad(path), smoothing_time)
+    _check_smoothing_time(smoothing_time)  # before parsing the file
+    return scene_from_recording(read_commonroad(path), smoothing_time, implausible=implausible)
 
 
-def scene_from_recording(rec: CommonRoadRecording, smoothing_time: float = DEFAULT_SMOOTHING_TIME) -> Scene:
+def _check_smoothing_time(smoothing_time: float) -> None:
+    if not (math.isfinite(smoothing_time) and smoothing_time >= 0):
+        raise ValueError(f"smoothing_time must be a finite number >= 0 s, got {smoothing_time}")
+
+
+def scene_from_recording(
+    rec: CommonRoadRecording, smoothing_time: float = DEFAULT_SMOOTHING_TIME, *, implausible: OnImplausible = "error"
+) -> Scene:
     """Build the lanes, smooth the trajectories and assemble the scene of a file already read.
 
     :param rec: the output of :func:`read_commonroad`
     :param smoothing_time: time constant of the position smoothing; 0 keeps raw positions. Units: s
+    :param implausible: ``"error"`` or ``"drop"`` vehicles moving beyond physical limits (see :func:`load_commonroad`)
     :return: the validated scene, as :func:`load_commonroad` returns it
     :raises GeometryError: the lanelets cannot form lanes
     """
+    _check_smoothing_time(smoothing_time)
     roadway, notes = build_roadway(rec.lanelets, rec.source)
     x, y, heading, speed = smooth_trajectories(
         rec.x, rec.y, rec.present, rec.dt, source_heading=rec.orientation, smoothing_time=smoothing_time
@@ -599,6 +615,7 @@ def scene_from_recording(rec: CommonRoadRecording, smoothing_time: float = DEFAU
         "loader": "commonroad",
         "version": rec.version,
         "smoothing_time": smoothing_time,
+        "implausible": implausible,
         "num_lanelets": len(rec.lanelets),
         "num_lanes": roadway.num_lanes,
         "num_obstacles": rec.num_obstacles,
@@ -609,7 +626,7 @@ def scene_from_recording(rec: CommonRoadRecording, smoothing_time: float = DEFAU
         "neighbour_conflicts": notes,
         "obstacle_types": rec.obstacle_types,
     }
-    return Scene(
+    scene = Scene(
         scene_id=rec.scene_id,
         dt=rec.dt,
         roadway=roadway,
@@ -625,3 +642,4 @@ def scene_from_recording(rec: CommonRoadRecording, smoothing_time: float = DEFAU
         source=rec.source,
         meta=meta,
     ).validate()
+    return check_plausibility(scene, implausible, raw_xy=(rec.x, rec.y))

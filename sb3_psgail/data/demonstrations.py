@@ -66,6 +66,10 @@ class ExtractionReport:
     :param skipped_short: vehicles skipped because they had fewer than ``min_length`` usable frames, per scene
     :param num_pairs: observation-action pairs kept
     :param num_clipped: actions outside the bounds, clipped to [-1, 1] (counted per component)
+    :param num_clipped_accel: of those, acceleration components
+    :param num_clipped_turn: of those, turn-rate components
+    :param num_pairs_clipped: pairs with at least one clipped component
+    :param clipped_per_scene: clipped components per scene id (scenes with none are left out)
     """
 
     num_vehicles: int = 0
@@ -73,6 +77,10 @@ class ExtractionReport:
     skipped_short: dict[str, int] = field(default_factory=dict)
     num_pairs: int = 0
     num_clipped: int = 0
+    num_clipped_accel: int = 0
+    num_clipped_turn: int = 0
+    num_pairs_clipped: int = 0
+    clipped_per_scene: dict[str, int] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -81,6 +89,10 @@ class ExtractionReport:
             "skipped_short": dict(self.skipped_short),
             "num_pairs": self.num_pairs,
             "num_clipped": self.num_clipped,
+            "num_clipped_accel": self.num_clipped_accel,
+            "num_clipped_turn": self.num_clipped_turn,
+            "num_pairs_clipped": self.num_pairs_clipped,
+            "clipped_per_scene": dict(self.clipped_per_scene),
         }
 
 
@@ -150,6 +162,17 @@ def extract_demonstrations(
         )
         warnings.warn(msg, stacklevel=2)
         logger.info(msg)
+    if report.num_clipped:
+        # other code relies on |actions| <= 1, so they stay clipped; but an expert action beyond the bounds is a sign
+        # of implausible motion in the recording (or of bounds too tight for it), so say how many
+        msg = (
+            f"extract_demonstrations clipped {report.num_clipped} expert action component(s) to [-1, 1] "
+            f"(acceleration: {report.num_clipped_accel}, turn rate: {report.num_clipped_turn}; in "
+            f"{report.num_pairs_clipped} of {report.num_pairs} pairs; per scene: {report.clipped_per_scene}): "
+            f"the logged motion exceeds the action bounds {cfg.accel_bounds} m/s² and {cfg.turn_rate_bounds} rad/s"
+        )
+        warnings.warn(msg, stacklevel=2)
+        logger.info(msg)
     return (demos, report) if return_report else demos
 
 
@@ -209,7 +232,13 @@ def _extract_scene(
     for v in np.flatnonzero(keep):  # assembling per-vehicle records; the features above were one call per chunk
         frames = np.flatnonzero(usable[v])
         a = act[v, frames]
-        report.num_clipped += int((np.abs(a) > 1).sum())
+        out = np.abs(a) > 1  # (num_frames, 2) components beyond the bounds
+        if out.any():
+            report.num_clipped += int(out.sum())
+            report.num_clipped_accel += int(out[:, 0].sum())
+            report.num_clipped_turn += int(out[:, 1].sum())
+            report.num_pairs_clipped += int(out.any(axis=1).sum())
+            report.clipped_per_scene[scene.scene_id] = report.clipped_per_scene.get(scene.scene_id, 0) + int(out.sum())
         demos.append(
             Demonstration(
                 scene_id=scene.scene_id,

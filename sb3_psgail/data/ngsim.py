@@ -64,6 +64,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
 from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import DEFAULT_LANE_WIDTH, FEET, estimate_roadway, lateral_offsets, read_ngsim_geometry
 from sb3_psgail.data.scene import DEFAULT_DT, Scene
@@ -224,6 +225,10 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ColumnError(f"line {first + i}: {name} is missing (empty or too few fields; expected a number)", path)
+        bad = np.isinf(values)
+        if bad.any():  # named here: further on it would look like a position jump or a short track
+            i = int(np.flatnonzero(bad)[0])
+            raise ColumnError(f"line {first + i}: {name} is {values[i]} (expected a finite number)", path)
     if layout == "csv" and loc_col:
         loc = df[loc_col]
         if loc.isna().any():
@@ -377,6 +382,13 @@ def _make_tracks(
         )
     stats["short_tracks_dropped"] = int(short.sum())
     stats["short_track_rows_dropped"] = int(count[short].sum())
+    if short.all():
+        raise FrameError(
+            f"no track is left after dropping {int(short.sum())} track(s) shorter than {min_track_frames} frames "
+            f"({stats['jump_splits']} cut where a vehicle moves more than {MAX_STEP:g} m in one frame: are the "
+            "positions in feet?)",
+            path,
+        )
     if short.any():
         keep_rows = np.repeat(~short, count)
         order = order[keep_rows]
@@ -535,6 +547,7 @@ def load_ngsim(
     lane_bin_length: float | None = 25.0,
     lane_width: float = DEFAULT_LANE_WIDTH,
     sort_rows: bool | None = None,
+    implausible: OnImplausible = "error",
 ) -> list[Scene]:
     """Load a raw NGSIM file (txt or portal csv) into scenes; the module docstring lists every decision.
 
@@ -551,11 +564,15 @@ def load_ngsim(
     :param lane_width: width where nothing else tells it (estimate and geometry files). Units: m
     :param sort_rows: sort each vehicle's rows by frame (default: True for the csv layout, whose rows are unordered;
         False for txt, whose frames must then increase in file order)
+    :param implausible: ``"error"`` raises on a vehicle moving beyond physical limits (speed, step or acceleration;
+        see :func:`~sb3_psgail.data.plausibility.check_plausibility`), ``"drop"`` drops and counts it
     :return: the scenes, in recording then time order
     :raises DataError: (ColumnError, FrameError, GeometryError) naming the file, line or vehicle
     """
     src = str(path)
     _check_options(gaps, short_tracks, min_track_frames, max_frames_per_scene, smoothing_time)
+    if implausible not in ("error", "drop"):
+        raise ValueError(f"implausible must be 'error' or 'drop', got {implausible!r}")
     if not Path(src).is_file():
         raise DataError("no such file", src)
     layout = sniff_ngsim_layout(src)
@@ -612,6 +629,7 @@ def load_ngsim(
         "max_frames_per_scene": max_frames_per_scene,
         "gaps": gaps,
         "short_tracks": short_tracks,
+        "implausible": implausible,
         "min_track_frames": min_track_frames,
         "shift_to_center": shift_to_center,
         "lane_bin_length": lane_bin_length,
@@ -665,7 +683,7 @@ def load_ngsim(
         scenes += _window_scenes(
             base, src, roadway, rec_meta, max_frames_per_scene, frame[rsl], track_of_row[rsl] - ts[0],
             tracks.track_id[ts], length[tracks.start[ts]], width[tracks.start[ts]],
-            (sx[rsl], sy[rsl], heading[rsl], speed[rsl]),
+            (sx[rsl], sy[rsl], heading[rsl], speed[rsl], px[o][rsl], py[o][rsl]), implausible,
         )  # fmt: skip
     return scenes
 
@@ -681,14 +699,17 @@ def _window_scenes(
     ids: np.ndarray,
     length: np.ndarray,
     width: np.ndarray,
-    values: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    values: tuple[np.ndarray, ...],
+    implausible: OnImplausible = "error",
 ) -> list[Scene]:
     """Cut one recording's rows into scenes of at most ``max_frames`` frames.
 
     :param frame: (num_rows,) source frame of each row
     :param track: (num_rows,) index into ``ids`` of each row (0-based within the recording)
     :param ids: (num_tracks,) vehicle ids; ``length``/``width`` (num_tracks,) in m
-    :param values: per-row ``(x, y, heading, speed)``
+    :param values: per-row ``(x, y, heading, speed, raw x, raw y)`` (raw: before smoothing and the shift to the
+        centre, for the plausibility check)
+    :param implausible: what :func:`~sb3_psgail.data.plausibility.check_plausibility` does with implausible vehicles
     """
     f0, f1 = int(frame.min()), int(frame.max()) + 1
     span = max_frames or (f1 - f0)
@@ -730,7 +751,7 @@ def _window_scenes(
             source=src,
             meta=json.loads(json.dumps(window_meta)),  # JSON-canonical, so a cache round trip is exact
         )
-        scenes.append(scene.validate())
+        scenes.append(check_plausibility(scene.validate(), implausible, raw_xy=(arrays[4], arrays[5])))
     if empty:
         warnings.warn(f"{src}: {empty} window(s) of {span} frames hold no vehicle and were skipped", stacklevel=3)
     return scenes
