@@ -5,7 +5,8 @@ An entry is two files in the cache folder, named by the entry's key:
 * ``<key>.npz`` (uncompressed) with every array: per scene ``s<i>/<field>`` for ``vehicle_ids, length, width, x, y,
   heading, speed, present``; per distinct roadway ``r<j>/l<k>/centerline`` and ``.../width``;
 * ``<key>.json`` with everything else: format version, source path, per scene ``scene_id, dt, first_frame, source,
-  meta`` and its roadway index, per roadway its name and each lane's ``left, right, lane_id``.
+  meta`` and its roadway index, per roadway its name and each lane's ``left, right, lane_id``; the ``.npz`` holds its
+  BLAKE2b hash (``meta_digest``), so an edited JSON is caught (the arrays themselves are CRC-checked by the zip).
 
 Both are written to a temporary file in the same folder and moved into place with :func:`os.replace` (atomic), the
 JSON last: an entry without its JSON is incomplete and ignored. A damaged entry is reported with a warning and
@@ -44,7 +45,9 @@ from sb3_psgail.sim.roadway import Lane, Roadway
 logger = logging.getLogger(__name__)
 
 #: Bump when the stored layout or a loader's output changes.
-CACHE_FORMAT_VERSION = 1
+CACHE_FORMAT_VERSION = 2
+#: Array of the ``.npz`` that holds the BLAKE2b hash of the ``.json`` (format 2).
+_META_DIGEST = "meta_digest"
 #: Environment variable naming the cache folder.
 CACHE_ENV_VAR = "SB3_PSGAIL_CACHE"
 #: Read size for hashing. Units: bytes
@@ -153,6 +156,11 @@ def _atomic_write(target: Path, write: Callable[[Any], None]) -> None:
         raise
 
 
+def _digest(text: bytes) -> np.ndarray:
+    """(20,) uint8 BLAKE2b hash of the JSON half of an entry."""
+    return np.frombuffer(hashlib.blake2b(text, digest_size=20).digest(), dtype=np.uint8)
+
+
 def canonical_meta(scene: Scene) -> Scene:
     """The scene with its meta in JSON form (what the cache stores and returns).
 
@@ -199,6 +207,8 @@ def save_scenes(scenes: list[Scene], cache_dir: str | os.PathLike, key: str, sou
         road_entries.append({"name": r.name, "lanes": [[ln.left, ln.right, ln.lane_id] for ln in r.lanes]})
     doc = {"format_version": CACHE_FORMAT_VERSION, "source": source, "roadways": road_entries, "scenes": entries}
     text = json.dumps(doc).encode()  # before writing anything: fails on non-JSON meta
+    # the arrays file holds the JSON's hash: an edited JSON (dt 0.1 -> 0.7) no longer matches and is rebuilt
+    arrays[_META_DIGEST] = _digest(text)
     _atomic_write(folder / f"{key}.npz", lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]
     _atomic_write(folder / f"{key}.json", lambda f: f.write(text))
 
@@ -215,10 +225,13 @@ def load_cached(cache_dir: str | os.PathLike, key: str, source: str | None = Non
     if not (jpath.is_file() and npath.is_file()):
         return None
     try:
-        doc = json.loads(jpath.read_text())
+        text = jpath.read_bytes()
+        doc = json.loads(text)
         if doc.get("format_version") != CACHE_FORMAT_VERSION:
             return None
         with np.load(npath, allow_pickle=False) as z:
+            if _META_DIGEST not in z.files or not np.array_equal(z[_META_DIGEST], _digest(text)):
+                raise ValueError(f"{jpath.name} does not match the hash stored with its arrays (edited or mixed up)")
             roads = [
                 Roadway(
                     tuple(

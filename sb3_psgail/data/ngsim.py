@@ -112,6 +112,12 @@ CSV_REQUIRED = (
 Layout = Literal["txt", "csv"]
 #: Offset added per extra track of a Vehicle_ID (NGSIM ids are below 10 000).
 TRACK_ID_STRIDE = 1_000_000
+#: Plausible ranges of the median vehicle (length, width), as ((low length, low width), (high length, high width)):
+#: NGSIM's median car is 4.6 m by 1.8 m (15 ft by 6 ft); a metric file read as feet gives about 1.4 m by 0.55 m.
+#: Units: m
+PLAUSIBLE_MEDIAN_SIZE_M = ((2.5, 1.2), (12.0, 3.0))
+#: Ids (Vehicle_ID, Frame_ID, Lane_ID) must be below this: integers are exact in float64 up to 2^53.
+MAX_ID = 2.0**53
 #: A step between consecutive frames longer than this is not one vehicle's motion (150 m/s). Units: m
 MAX_STEP = 15.0
 #: Gaps longer than this are counted as Vehicle_ID reuse rather than tracking dropouts (meta only). Units: frames
@@ -250,6 +256,11 @@ def _check_values(rows: _Rows, path: str) -> None:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ColumnError(f"line {rows.line[i]}: {name} must be an integer, got {c[name][i]}", path)
+        # ids become int64 further on; above 2^53 they are not even exact in the float64 they are read as
+        bad = np.abs(c[name]) >= MAX_ID
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ColumnError(f"line {rows.line[i]}: {name} is {c[name][i]:.0f}, expected an integer below 2^53", path)
     for name in ("v_Length", "v_Width"):
         bad = ~(c[name] > 0)
         if bad.any():
@@ -258,6 +269,26 @@ def _check_values(rows: _Rows, path: str) -> None:
     if (c["Vehicle_ID"] < 0).any():
         i = int(np.flatnonzero(c["Vehicle_ID"] < 0)[0])
         raise ColumnError(f"line {rows.line[i]}: Vehicle_ID must be >= 0, got {c['Vehicle_ID'][i]}", path)
+
+
+def _check_units(rows: _Rows, units: str, path: str) -> float:
+    """The factor to metres, after checking that the median vehicle size is plausible in ``units``.
+
+    :return: metres per file unit
+    """
+    scale = FEET if units == "ft" else 1.0
+    length = float(np.median(rows.columns["v_Length"])) * scale
+    width = float(np.median(rows.columns["v_Width"])) * scale
+    low, high = PLAUSIBLE_MEDIAN_SIZE_M
+    if not (low[0] <= length <= high[0] and low[1] <= width <= high[1]):
+        other = "m" if units == "ft" else "ft"
+        raise ColumnError(
+            f"median v_Length {length / scale:.3g} {units} and v_Width {width / scale:.3g} {units} are {length:.2g} m by "
+            f"{width:.2g} m, not the size of road vehicles ({low[0]:g}-{high[0]:g} m by {low[1]:g}-{high[1]:g} m): "
+            f"is the file in {'metres' if units == 'ft' else 'feet'}? pass units={other!r} to load it so",
+            path,
+        )
+    return scale
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -548,6 +579,7 @@ def load_ngsim(
     lane_width: float = DEFAULT_LANE_WIDTH,
     sort_rows: bool | None = None,
     implausible: OnImplausible = "error",
+    units: Literal["ft", "m"] = "ft",
 ) -> list[Scene]:
     """Load a raw NGSIM file (txt or portal csv) into scenes; the module docstring lists every decision.
 
@@ -566,6 +598,8 @@ def load_ngsim(
         False for txt, whose frames must then increase in file order)
     :param implausible: ``"error"`` raises on a vehicle moving beyond physical limits (speed, step or acceleration;
         see :func:`~sb3_psgail.data.plausibility.check_plausibility`), ``"drop"`` drops and counts it
+    :param units: ``"ft"`` (NGSIM's unit) or ``"m"`` for a file already in metres; the median vehicle length and
+        width must be plausible in that unit, so a metric file is not loaded as feet by mistake (or the reverse)
     :return: the scenes, in recording then time order
     :raises DataError: (ColumnError, FrameError, GeometryError) naming the file, line or vehicle
     """
@@ -573,6 +607,8 @@ def load_ngsim(
     _check_options(gaps, short_tracks, min_track_frames, max_frames_per_scene, smoothing_time)
     if implausible not in ("error", "drop"):
         raise ValueError(f"implausible must be 'error' or 'drop', got {implausible!r}")
+    if units not in ("ft", "m"):
+        raise ValueError(f"units must be 'ft' or 'm', got {units!r}")
     if not Path(src).is_file():
         raise DataError("no such file", src)
     layout = sniff_ngsim_layout(src)
@@ -586,15 +622,16 @@ def load_ngsim(
     given, geo_info = _resolve_geometry(geometry, lane_width) if geometry is not None else (None, {})
     rows = _read_rows(src, layout)
     _check_values(rows, src)
+    scale = _check_units(rows, units, src)
     c = rows.columns
     period, gt_info = _global_time(rows, src)
     n_periods = int(period.max()) + 1
     group = rows.location * n_periods + period  # recording index, dense below
     _, group = np.unique(group, return_inverse=True)
     if geometry is not None:
-        px, py = c["Global_X"] * FEET, c["Global_Y"] * FEET
+        px, py = c["Global_X"] * scale, c["Global_Y"] * scale
     else:
-        px, py = c["Local_Y"] * FEET, -c["Local_X"] * FEET
+        px, py = c["Local_Y"] * scale, -c["Local_X"] * scale
     tracks = _make_tracks(
         rows, group, px, py, src,
         sort_frames=layout == "csv" if sort_rows is None else sort_rows,
@@ -603,9 +640,9 @@ def load_ngsim(
     if len(tracks.start) == 0:
         raise FrameError("no track is left after dropping short tracks", src)
     o = tracks.order
-    length, width = c["v_Length"][o] * FEET, c["v_Width"][o] * FEET
+    length, width = c["v_Length"][o] * scale, c["v_Width"][o] * scale
     sx, sy, heading, speed = _smooth_tracks(px[o], py[o], length, tracks, smoothing_time, shift_to_center)
-    diff = np.abs(speed - c["v_Vel"][o] * FEET)
+    diff = np.abs(speed - c["v_Vel"][o] * scale)
     speed_check = {"mean_abs_diff_mps": float(diff.mean()), "rows": len(diff)}
     if speed_check["mean_abs_diff_mps"] > SPEED_DISAGREEMENT_WARN:
         warnings.warn(
@@ -630,6 +667,7 @@ def load_ngsim(
         "gaps": gaps,
         "short_tracks": short_tracks,
         "implausible": implausible,
+        "units": units,
         "min_track_frames": min_track_frames,
         "shift_to_center": shift_to_center,
         "lane_bin_length": lane_bin_length,
@@ -701,6 +739,7 @@ def _window_scenes(
     width: np.ndarray,
     values: tuple[np.ndarray, ...],
     implausible: OnImplausible = "error",
+    units: Literal["ft", "m"] = "ft",
 ) -> list[Scene]:
     """Cut one recording's rows into scenes of at most ``max_frames`` frames.
 

@@ -97,8 +97,10 @@ class DrivingVecEnv(VecEnv):
         self.terminate_on_collision = terminate_on_collision
         self.terminate_on_offroad = terminate_on_offroad
         self.reward_weights = tuple(float(w) for w in reward_weights)
-        if len(self.reward_weights) != 3:
-            raise ValueError(f"reward_weights must be (collision, offroad, hard_brake), got {reward_weights!r}")
+        if len(self.reward_weights) != 3 or not np.isfinite(self.reward_weights).all():
+            raise ValueError(
+                f"reward_weights must be three finite (collision, offroad, hard_brake) weights, got {reward_weights!r}"
+            )
         self.render_mode = render_mode
         self._candidate_counts = self._count_candidates()
         self.agents_per_scene: AgentsPerScene = self._check_agents(agents_per_scene)

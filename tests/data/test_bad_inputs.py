@@ -125,3 +125,52 @@ def test_clipped_expert_actions_are_reported_with_counts():
     assert (report.num_clipped, report.num_clipped_accel, report.num_clipped_turn, report.num_pairs_clipped) == (1, 1, 0, 1)
     assert report.clipped_per_scene == {scene.scene_id: 1} and report.as_dict()["num_clipped_accel"] == 1
     assert max(np.abs(d.actions).max() for d in demos) <= 1.0  # other code relies on |acts| <= 1
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# ids, units, the cache, env options
+def test_ngsim_vehicle_id_beyond_2_to_the_53_names_its_line_and_value(tmp_path):
+    df = traffic(10, 60, np.random.default_rng(0))
+    df["Vehicle_ID"] = df["Vehicle_ID"].astype(object)
+    df.loc[500, "Vehicle_ID"] = 2**63 + 5  # wrapped to INT64_MIN with a numpy cast warning before
+    path = write_txt(df, tmp_path / "ids.txt")
+    with pytest.raises(ColumnError, match=r"ids\.txt: line 501: Vehicle_ID is 9223372036854775808, expected an integer"):
+        load_ngsim(path)
+
+
+def test_ngsim_file_in_metres_is_refused_unless_units_m(tmp_path):
+    df = traffic(4, 60, np.random.default_rng(0))
+    ft = 0.3048
+    for col in ("Local_X", "Local_Y", "Global_X", "Global_Y", "v_Length", "v_Width", "v_Vel"):
+        df[col] = df[col] * ft  # the same traffic, already in metres
+    path = write_txt(df, tmp_path / "metric.txt")
+    with pytest.raises(ColumnError, match=r"metric\.txt: median v_Length 4\.57 ft .* is the file in metres\? pass units='m'"):
+        load_ngsim(path)
+    (scene,) = load_ngsim(path, units="m")
+    (feet,) = load_ngsim(write_txt(traffic(4, 60, np.random.default_rng(0)), tmp_path / "feet.txt"))
+    np.testing.assert_allclose(scene.length, feet.length, rtol=1e-3)
+    np.testing.assert_allclose(scene.x[scene.present], feet.x[feet.present], atol=2e-3)
+    with pytest.raises(ColumnError, match="is the file in feet"):
+        load_ngsim(tmp_path / "feet.txt", units="m")
+
+
+def test_an_edited_cache_json_is_not_served(tmp_path):
+    from sb3_psgail.data.loading import load_scenes
+
+    path = write_txt(traffic(4, 60, np.random.default_rng(0)), tmp_path / "rec.txt")
+    cache = tmp_path / "cache"
+    (first,) = load_scenes(path, cache_dir=cache)
+    (jpath,) = cache.glob("*.json")
+    jpath.write_text(jpath.read_text().replace('"dt": 0.1', '"dt": 0.7'))
+    with pytest.warns(UserWarning, match="does not match the hash stored with its arrays"):
+        (again,) = load_scenes(path, cache_dir=cache)
+    assert again.dt == first.dt == 0.1
+    (served,) = load_scenes(path, cache_dir=cache)  # rebuilt entry: served, and right
+    assert served.dt == 0.1
+
+
+def test_nan_reward_weights_are_rejected():
+    from sb3_psgail.envs import DrivingVecEnv
+
+    with pytest.raises(ValueError, match=r"reward_weights must be three finite .* got \(1\.0, nan, 1\.0\)"):
+        DrivingVecEnv([make_straight_road_scene(5, 60)], n_slots=2, horizon=10, reward_weights=(1.0, float("nan"), 1.0))
