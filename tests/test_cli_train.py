@@ -152,3 +152,9 @@ def test_non_positive_counts_and_out_of_range_flags_are_rejected(argv, tmp_path,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and argv[1] in err and "expected" in err, err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_missing_data_path_is_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path / "nonexistent"), "--output", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"sb3-psgail train: error: {tmp_path / 'nonexistent'}: no such file or folder"

@@ -16,7 +16,9 @@ a separate generator, the trainer *is* the generator algorithm (a :class:`Recurr
 
 from __future__ import annotations
 
+import json
 import os
+import zipfile
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
@@ -313,6 +315,7 @@ class AdversarialTrainer(RecurrentTRPO):
         """
         if self.env is not None:
             self._reward_wrapper_state = self.reward_wrapper.get_state()
+        self._saved_class = type(self).__name__  # checked by load(): a GAIL zip is not loaded as PSGAIL
         target = os.fspath(path)
         if not target.endswith(".zip"):
             target += ".zip"
@@ -345,7 +348,10 @@ class AdversarialTrainer(RecurrentTRPO):
         :param path: the saved zip
         :param env: a DrivingVecEnv to continue on (same number of slots)
         :param demonstrations: the expert data (not stored in the zip)
+        :raises FileNotFoundError: there is no such file
+        :raises ValueError: the file is not a readable model zip, or holds another algorithm's model
         """
+        _check_model_zip(os.fspath(path), cls)
         model = super().load(
             os.fspath(path),
             env=env,
@@ -364,6 +370,29 @@ class AdversarialTrainer(RecurrentTRPO):
         if demonstrations is not None:
             model.set_demonstrations(demonstrations)
         return model
+
+
+def _check_model_zip(path: str, cls: type) -> None:
+    """Name the file in every way a load can fail before SB3's own messages (parameter names, an AssertionError)."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            data = json.loads(z.read("data")) if "data" in names else {}
+            if "data" not in names or z.testzip() is not None:
+                raise zipfile.BadZipFile("a member is missing or damaged")
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable model zip ({exc}); was the save interrupted?") from None
+    saved = data.get("_saved_class")
+    if "critic.pth" not in names:
+        policy = data.get("policy_class", {}).get("__module__", "?") if isinstance(data.get("policy_class"), dict) else "?"
+        raise ValueError(
+            f"{path}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
+            f"{policy}); load it with its own class"
+        )
+    if isinstance(saved, str) and saved != cls.__name__:
+        raise ValueError(f"{path}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
 
 
 def _has_monitor(env: VecEnv) -> bool:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_psgail.data.errors import DataError
 from sb3_psgail.cli.config import (
     RESUME_OVERRIDES,
     ConfigError,
@@ -362,7 +363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         args: Any = build_args(COMMANDS[ns.command], ns)
         RUNNERS[ns.command](args)  # type: ignore[operator]
-    except ConfigError as exc:
+    except (ConfigError, DataError) as exc:
         print(f"sb3-psgail {ns.command}: error: {exc}", file=sys.stderr)
         return 2
     except TrainingInterrupted as exc:

@@ -158,12 +158,13 @@ def sniff_ngsim_layout(path: str | os.PathLike) -> Layout | None:
 
     :param path: a file
     :return: ``"txt"`` for 18 whitespace-separated numbers, ``"csv"`` for a comma-separated header naming at least
-        Vehicle_ID, Frame_ID, Local_X and Local_Y, None otherwise (empty files included)
+        Vehicle_ID and Frame_ID (the loader then names any other required column that is missing), None otherwise
+        (empty files included)
     """
     line = _first_line(str(path))
     if "," in line:
         names = {c.strip().lower() for c in line.split(",")}
-        return "csv" if {"vehicle_id", "frame_id", "local_x", "local_y"} <= names else None
+        return "csv" if {"vehicle_id", "frame_id"} <= names else None
     parts = line.split()
     if len(parts) != len(TXT_COLUMNS):
         return None

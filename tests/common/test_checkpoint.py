@@ -148,5 +148,41 @@ def test_a_half_written_checkpoint_is_ignored_and_cleaned_up(scene, demos, tmp_p
 def test_checkpoint_of_another_class_is_refused(scene, demos, tmp_path):
     model = make_model(GAIL, scene, demos)
     save_checkpoint(model, tmp_path / "c")
-    with pytest.raises(ValueError, match="GAIL run, the model is a PSGAIL"):
+    with pytest.raises(ValueError, match="is a GAIL model, not a PSGAIL one"):
         load_checkpoint(tmp_path / "c", make_env(scene), demos, cls=PSGAIL)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# the model zip itself
+def test_load_names_the_file_and_checks_the_class(scene, demos, tmp_path):
+    from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+    gail = make_model(GAIL, scene, demos)
+    gail.save(tmp_path / "gail.zip")
+    with pytest.raises(ValueError, match=r"gail\.zip: is a GAIL model, not a PSGAIL one: load it with GAIL\.load"):
+        PSGAIL.load(tmp_path / "gail.zip")
+    assert type(GAIL.load(tmp_path / "gail.zip")) is GAIL
+    RecurrentTRPO("MlpGruPolicy", make_env(scene), n_steps=20, batch_size=100).save(tmp_path / "trpo.zip")
+    with pytest.raises(ValueError, match=r"trpo\.zip: not a PSGAIL model \(it has no critic"):
+        PSGAIL.load(tmp_path / "trpo.zip")
+    with pytest.raises(FileNotFoundError, match=r"nope\.zip: no such model file"):
+        PSGAIL.load(tmp_path / "nope.zip")  # not "nope.zip.zip"
+    data = (tmp_path / "gail.zip").read_bytes()
+    (tmp_path / "cut.zip").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"cut\.zip: not a readable model zip"):
+        GAIL.load(tmp_path / "cut.zip")
+
+
+def test_save_leaves_no_stray_temporary_and_uses_the_umask(scene, demos, tmp_path):
+    import os
+
+    model = make_model(PSGAIL, scene, demos)
+    stale = tmp_path / ".model.zip.partial"  # left by a save that was killed
+    stale.write_bytes(b"half a zip")
+    old = os.umask(0o022)
+    try:
+        model.save(tmp_path / "model.zip")
+    finally:
+        os.umask(old)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.zip"]
+    assert (tmp_path / "model.zip").stat().st_mode & 0o777 == 0o644  # was 0600 (mkstemp)

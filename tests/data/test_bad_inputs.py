@@ -174,3 +174,13 @@ def test_nan_reward_weights_are_rejected():
 
     with pytest.raises(ValueError, match=r"reward_weights must be three finite .* got \(1\.0, nan, 1\.0\)"):
         DrivingVecEnv([make_straight_road_scene(5, 60)], n_slots=2, horizon=10, reward_weights=(1.0, float("nan"), 1.0))
+
+
+def test_csv_missing_local_y_names_the_column(tmp_path):
+    from sb3_psgail.data.loading import load_scenes
+
+    df = traffic(3, 30, np.random.default_rng(0)).drop(columns=["Local_Y"])
+    path = tmp_path / "portal.csv"
+    df.to_csv(path, index=False)
+    with pytest.raises(ColumnError, match=r"portal\.csv: missing column\(s\) Local_Y in the header"):
+        load_scenes(path, cache_dir=None)
