@@ -375,7 +375,9 @@ class AdversarialTrainer(RecurrentTRPO):
 def _check_model_zip(path: str, cls: type) -> None:
     """Name the file in every way a load can fail before SB3's own messages (parameter names, an AssertionError)."""
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: no such model file")
+        if not os.path.isfile(path + ".zip"):  # SB3 tries the name with ".zip" added too
+            raise FileNotFoundError(f"{path}: no such model file")
+        path += ".zip"
     try:
         with zipfile.ZipFile(path) as z:
             names = set(z.namelist())
