@@ -64,6 +64,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
 from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import DEFAULT_LANE_WIDTH, FEET, estimate_roadway, lateral_offsets, read_ngsim_geometry
 from sb3_psgail.data.scene import DEFAULT_DT, Scene
@@ -111,6 +112,12 @@ CSV_REQUIRED = (
 Layout = Literal["txt", "csv"]
 #: Offset added per extra track of a Vehicle_ID (NGSIM ids are below 10 000).
 TRACK_ID_STRIDE = 1_000_000
+#: Plausible ranges of the median vehicle (length, width), as ((low length, low width), (high length, high width)):
+#: NGSIM's median car is 4.6 m by 1.8 m (15 ft by 6 ft); a metric file read as feet gives about 1.4 m by 0.55 m.
+#: Units: m
+PLAUSIBLE_MEDIAN_SIZE_M = ((2.5, 1.2), (12.0, 3.0))
+#: Ids (Vehicle_ID, Frame_ID, Lane_ID) must be below this: integers are exact in float64 up to 2^53.
+MAX_ID = 2.0**53
 #: A step between consecutive frames longer than this is not one vehicle's motion (150 m/s). Units: m
 MAX_STEP = 15.0
 #: Gaps longer than this are counted as Vehicle_ID reuse rather than tracking dropouts (meta only). Units: frames
@@ -151,12 +158,13 @@ def sniff_ngsim_layout(path: str | os.PathLike) -> Layout | None:
 
     :param path: a file
     :return: ``"txt"`` for 18 whitespace-separated numbers, ``"csv"`` for a comma-separated header naming at least
-        Vehicle_ID, Frame_ID, Local_X and Local_Y, None otherwise (empty files included)
+        Vehicle_ID and Frame_ID (the loader then names any other required column that is missing), None otherwise
+        (empty files included)
     """
     line = _first_line(str(path))
     if "," in line:
         names = {c.strip().lower() for c in line.split(",")}
-        return "csv" if {"vehicle_id", "frame_id", "local_x", "local_y"} <= names else None
+        return "csv" if {"vehicle_id", "frame_id"} <= names else None
     parts = line.split()
     if len(parts) != len(TXT_COLUMNS):
         return None
@@ -224,6 +232,10 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ColumnError(f"line {first + i}: {name} is missing (empty or too few fields; expected a number)", path)
+        bad = np.isinf(values)
+        if bad.any():  # named here: further on it would look like a position jump or a short track
+            i = int(np.flatnonzero(bad)[0])
+            raise ColumnError(f"line {first + i}: {name} is {values[i]} (expected a finite number)", path)
     if layout == "csv" and loc_col:
         loc = df[loc_col]
         if loc.isna().any():
@@ -245,6 +257,11 @@ def _check_values(rows: _Rows, path: str) -> None:
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ColumnError(f"line {rows.line[i]}: {name} must be an integer, got {c[name][i]}", path)
+        # ids become int64 further on; above 2^53 they are not even exact in the float64 they are read as
+        bad = np.abs(c[name]) >= MAX_ID
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ColumnError(f"line {rows.line[i]}: {name} is {c[name][i]:.0f}, expected an integer below 2^53", path)
     for name in ("v_Length", "v_Width"):
         bad = ~(c[name] > 0)
         if bad.any():
@@ -253,6 +270,26 @@ def _check_values(rows: _Rows, path: str) -> None:
     if (c["Vehicle_ID"] < 0).any():
         i = int(np.flatnonzero(c["Vehicle_ID"] < 0)[0])
         raise ColumnError(f"line {rows.line[i]}: Vehicle_ID must be >= 0, got {c['Vehicle_ID'][i]}", path)
+
+
+def _check_units(rows: _Rows, units: str, path: str) -> float:
+    """The factor to metres, after checking that the median vehicle size is plausible in ``units``.
+
+    :return: metres per file unit
+    """
+    scale = FEET if units == "ft" else 1.0
+    length = float(np.median(rows.columns["v_Length"])) * scale
+    width = float(np.median(rows.columns["v_Width"])) * scale
+    low, high = PLAUSIBLE_MEDIAN_SIZE_M
+    if not (low[0] <= length <= high[0] and low[1] <= width <= high[1]):
+        other = "m" if units == "ft" else "ft"
+        raise ColumnError(
+            f"median v_Length {length / scale:.3g} {units} and v_Width {width / scale:.3g} {units} are {length:.2g} m by "
+            f"{width:.2g} m, not the size of road vehicles ({low[0]:g}-{high[0]:g} m by {low[1]:g}-{high[1]:g} m): "
+            f"is the file in {'metres' if units == 'ft' else 'feet'}? pass units={other!r} to load it so",
+            path,
+        )
+    return scale
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -377,6 +414,13 @@ def _make_tracks(
         )
     stats["short_tracks_dropped"] = int(short.sum())
     stats["short_track_rows_dropped"] = int(count[short].sum())
+    if short.all():
+        raise FrameError(
+            f"no track is left after dropping {int(short.sum())} track(s) shorter than {min_track_frames} frames "
+            f"({stats['jump_splits']} cut where a vehicle moves more than {MAX_STEP:g} m in one frame: are the "
+            "positions in feet?)",
+            path,
+        )
     if short.any():
         keep_rows = np.repeat(~short, count)
         order = order[keep_rows]
@@ -535,6 +579,8 @@ def load_ngsim(
     lane_bin_length: float | None = 25.0,
     lane_width: float = DEFAULT_LANE_WIDTH,
     sort_rows: bool | None = None,
+    implausible: OnImplausible = "error",
+    units: Literal["ft", "m"] = "ft",
 ) -> list[Scene]:
     """Load a raw NGSIM file (txt or portal csv) into scenes; the module docstring lists every decision.
 
@@ -551,11 +597,19 @@ def load_ngsim(
     :param lane_width: width where nothing else tells it (estimate and geometry files). Units: m
     :param sort_rows: sort each vehicle's rows by frame (default: True for the csv layout, whose rows are unordered;
         False for txt, whose frames must then increase in file order)
+    :param implausible: ``"error"`` raises on a vehicle moving beyond physical limits (speed, step or acceleration;
+        see :func:`~sb3_psgail.data.plausibility.check_plausibility`), ``"drop"`` drops and counts it
+    :param units: ``"ft"`` (NGSIM's unit) or ``"m"`` for a file already in metres; the median vehicle length and
+        width must be plausible in that unit, so a metric file is not loaded as feet by mistake (or the reverse)
     :return: the scenes, in recording then time order
     :raises DataError: (ColumnError, FrameError, GeometryError) naming the file, line or vehicle
     """
     src = str(path)
     _check_options(gaps, short_tracks, min_track_frames, max_frames_per_scene, smoothing_time)
+    if implausible not in ("error", "drop"):
+        raise ValueError(f"implausible must be 'error' or 'drop', got {implausible!r}")
+    if units not in ("ft", "m"):
+        raise ValueError(f"units must be 'ft' or 'm', got {units!r}")
     if not Path(src).is_file():
         raise DataError("no such file", src)
     layout = sniff_ngsim_layout(src)
@@ -569,15 +623,16 @@ def load_ngsim(
     given, geo_info = _resolve_geometry(geometry, lane_width) if geometry is not None else (None, {})
     rows = _read_rows(src, layout)
     _check_values(rows, src)
+    scale = _check_units(rows, units, src)
     c = rows.columns
     period, gt_info = _global_time(rows, src)
     n_periods = int(period.max()) + 1
     group = rows.location * n_periods + period  # recording index, dense below
     _, group = np.unique(group, return_inverse=True)
     if geometry is not None:
-        px, py = c["Global_X"] * FEET, c["Global_Y"] * FEET
+        px, py = c["Global_X"] * scale, c["Global_Y"] * scale
     else:
-        px, py = c["Local_Y"] * FEET, -c["Local_X"] * FEET
+        px, py = c["Local_Y"] * scale, -c["Local_X"] * scale
     tracks = _make_tracks(
         rows, group, px, py, src,
         sort_frames=layout == "csv" if sort_rows is None else sort_rows,
@@ -586,9 +641,9 @@ def load_ngsim(
     if len(tracks.start) == 0:
         raise FrameError("no track is left after dropping short tracks", src)
     o = tracks.order
-    length, width = c["v_Length"][o] * FEET, c["v_Width"][o] * FEET
+    length, width = c["v_Length"][o] * scale, c["v_Width"][o] * scale
     sx, sy, heading, speed = _smooth_tracks(px[o], py[o], length, tracks, smoothing_time, shift_to_center)
-    diff = np.abs(speed - c["v_Vel"][o] * FEET)
+    diff = np.abs(speed - c["v_Vel"][o] * scale)
     speed_check = {"mean_abs_diff_mps": float(diff.mean()), "rows": len(diff)}
     if speed_check["mean_abs_diff_mps"] > SPEED_DISAGREEMENT_WARN:
         warnings.warn(
@@ -612,6 +667,8 @@ def load_ngsim(
         "max_frames_per_scene": max_frames_per_scene,
         "gaps": gaps,
         "short_tracks": short_tracks,
+        "implausible": implausible,
+        "units": units,
         "min_track_frames": min_track_frames,
         "shift_to_center": shift_to_center,
         "lane_bin_length": lane_bin_length,
@@ -665,7 +722,7 @@ def load_ngsim(
         scenes += _window_scenes(
             base, src, roadway, rec_meta, max_frames_per_scene, frame[rsl], track_of_row[rsl] - ts[0],
             tracks.track_id[ts], length[tracks.start[ts]], width[tracks.start[ts]],
-            (sx[rsl], sy[rsl], heading[rsl], speed[rsl]),
+            (sx[rsl], sy[rsl], heading[rsl], speed[rsl], px[o][rsl], py[o][rsl]), implausible,
         )  # fmt: skip
     return scenes
 
@@ -681,14 +738,18 @@ def _window_scenes(
     ids: np.ndarray,
     length: np.ndarray,
     width: np.ndarray,
-    values: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    values: tuple[np.ndarray, ...],
+    implausible: OnImplausible = "error",
+    units: Literal["ft", "m"] = "ft",
 ) -> list[Scene]:
     """Cut one recording's rows into scenes of at most ``max_frames`` frames.
 
     :param frame: (num_rows,) source frame of each row
     :param track: (num_rows,) index into ``ids`` of each row (0-based within the recording)
     :param ids: (num_tracks,) vehicle ids; ``length``/``width`` (num_tracks,) in m
-    :param values: per-row ``(x, y, heading, speed)``
+    :param values: per-row ``(x, y, heading, speed, raw x, raw y)`` (raw: before smoothing and the shift to the
+        centre, for the plausibility check)
+    :param implausible: what :func:`~sb3_psgail.data.plausibility.check_plausibility` does with implausible vehicles
     """
     f0, f1 = int(frame.min()), int(frame.max()) + 1
     span = max_frames or (f1 - f0)
@@ -730,7 +791,7 @@ def _window_scenes(
             source=src,
             meta=json.loads(json.dumps(window_meta)),  # JSON-canonical, so a cache round trip is exact
         )
-        scenes.append(scene.validate())
+        scenes.append(check_plausibility(scene.validate(), implausible, raw_xy=(arrays[4], arrays[5])))
     if empty:
         warnings.warn(f"{src}: {empty} window(s) of {span} frames hold no vehicle and were skipped", stacklevel=3)
     return scenes
