@@ -219,7 +219,8 @@ class WGANGPCritic(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            with th.no_grad():
+            # inference_mode: no autograd bookkeeping at all (cheaper than no_grad); the scores are plain numbers.
+            with th.inference_mode():
                 inputs = th.as_tensor(np.concatenate([obs, acts], axis=1), dtype=self.input_mean.dtype, device=self.device)
                 scores = self(inputs)
         finally:
@@ -269,6 +270,139 @@ def gradient_penalty(
     # The tiny offset keeps the backward pass finite where the gradient vanishes (sqrt'(0) is infinite).
     slopes = th.sqrt(grads.pow(2).sum(dim=1) + 1e-12)
     return (slopes - 1.0).pow(2).mean()
+
+
+def _relu_mlp_layers(critic: WGANGPCritic) -> tuple[list[tuple[nn.Linear, float]], nn.Linear] | None:
+    """The critic's layers if its network is ``(Linear, ReLU[, UniformDropout]) * k, Linear``, else None.
+
+    That structure is what :func:`_relu_mlp_update_grads` differentiates by hand; any other network (another
+    activation, a subclass with its own ``score_normalized``) is trained through autograd.
+
+    :param critic: the critic
+    :return: ([(hidden linear, dropout probability), ...], output linear), or None
+    """
+    if type(critic).score_normalized is not WGANGPCritic.score_normalized:
+        return None
+    modules = list(critic.net)
+    hidden: list[tuple[nn.Linear, float]] = []
+    i = 0
+    while i < len(modules) - 1:
+        linear = modules[i]
+        if not (isinstance(linear, nn.Linear) and linear.bias is not None) or type(modules[i + 1]) is not nn.ReLU:
+            return None
+        i += 2
+        p = 0.0
+        dropout = modules[i] if i < len(modules) else None
+        if isinstance(dropout, UniformDropout):
+            p = dropout.p
+            i += 1
+        hidden.append((linear, p))
+    if i != len(modules) - 1:
+        return None
+    output = modules[-1]
+    if not (isinstance(output, nn.Linear) and output.out_features == 1 and output.bias is not None):
+        return None
+    return hidden, output
+
+
+def _relu_mlp_update_grads(
+    hidden: list[tuple[nn.Linear, float]],
+    output: nn.Linear,
+    z: th.Tensor,
+    alpha: th.Tensor,
+    gp_weight: float,
+    training: bool,
+) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
+    """Parameter gradients of one WGAN-GP critic update, by hand, for a ReLU MLP (no autograd, no double backward).
+
+    Computes what ``loss.backward()`` computes in :meth:`CriticTrainer._autograd_update` for
+    ``loss = mean(D(z_gen)) - mean(D(z_expert)) + gp_weight * gradient_penalty`` and returns the same gradients up
+    to floating-point rounding. Exact because a ReLU network is piecewise linear: with ``c_l`` the combined
+    ReLU-and-dropout mask of hidden layer ``l`` (``1 / (1 - p)`` where kept and active, else 0), the input gradient
+    is ``g = δ_0 W_0`` with ``δ_l = c_l ⊙ (δ_{l+1} W_{l+1})``, ``δ_out = 1``; it is linear in each weight matrix and
+    does not depend on the biases (the derivative of the masks is 0 almost everywhere, which is also what autograd
+    uses for ReLU), so the penalty's gradient is a second, linear back-propagation of ``∂GP/∂g`` through the same
+    chain. That needs 6 matrix products per hidden layer instead of autograd's double backward through the graph of
+    the first backward, which also back-propagates zeros through the forward pass.
+
+    The dropout masks are drawn from torch's global generator in the order the autograd path draws them (every
+    hidden layer of the 2·half scoring pass, then every hidden layer of the half interpolated pass), from one
+    ``th.rand`` call, which yields the same numbers as the separate calls; the keep test ``u >= p`` is done as
+    ``floor(u - p) + 1``, which is exactly 1 or 0 (the sign of a float difference is exact) and avoids slow bool
+    tensors on CPU.
+
+    :param hidden: [(hidden linear, dropout probability), ...] from :func:`_relu_mlp_layers`
+    :param output: the output linear (one unit)
+    :param z: (2 * half, input_dim) normalised inputs, expert half first
+    :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+    :param gp_weight: λ
+    :param training: whether dropout is on (the critic's mode)
+    :return: gradients in the order of [hidden weights and biases..., output weight, output bias], the (2 * half,)
+        scores and the penalty (without λ)
+    """
+    n = z.shape[0]
+    half = n // 2
+    z_hat = alpha * z[:half] + (1 - alpha) * z[half:]
+    n_uniforms = 3 * half * sum(linear.out_features for linear, p in hidden if p > 0)
+    uniforms = th.rand(n_uniforms, device=z.device, dtype=z.dtype) if training and n_uniforms > 0 else None
+
+    def forward(x: th.Tensor, offset: int) -> tuple[list[th.Tensor], list[th.Tensor], int]:
+        inputs, masks = [], []
+        for linear, p in hidden:
+            inputs.append(x)
+            a = th.addmm(linear.bias, x, linear.weight.t())
+            if uniforms is not None and p > 0:
+                u = uniforms[offset : offset + a.numel()].view_as(a)
+                offset += a.numel()
+                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, then its scale.
+                keep = th.sub(u, p).floor_().add_(1.0).mul_(1.0 / (1.0 - p))
+            else:
+                keep = th.ones_like(a)
+            mask = th.ops.aten.threshold_backward(keep, a, 0.0)  # keep where a > 0, else 0
+            masks.append(mask)
+            x = a * mask
+        inputs.append(x)
+        return inputs, masks, offset
+
+    # Scoring pass on expert ⊕ policy, then its backward for mean(D(gen)) - mean(D(expert)).
+    h, c, offset = forward(z, 0)
+    scores = th.addmm(output.bias, h[-1], output.weight.t()).squeeze(-1)
+    weights = [linear.weight for linear, _ in hidden] + [output.weight]
+    r = th.full((n, 1), 1.0 / half, device=z.device, dtype=z.dtype)
+    r[:half] = -1.0 / half
+    grad_w: list[th.Tensor] = [th.empty(0)] * len(weights)
+    grad_b: list[th.Tensor] = [th.empty(0)] * len(weights)
+    d_a = r
+    for layer in range(len(weights) - 1, -1, -1):
+        grad_w[layer] = d_a.t() @ h[layer]
+        grad_b[layer] = d_a.sum(dim=0)
+        if layer > 0:
+            # The output layer's (n, 1) @ (1, width) product is a broadcast multiplication.
+            d_a = (d_a * weights[layer] if layer == len(weights) - 1 else d_a @ weights[layer]).mul_(c[layer - 1])
+
+    # Gradient penalty on the interpolates: input gradient g, then ∂GP/∂W through the linear chain that made g.
+    _, c_hat, _ = forward(z_hat, offset)
+    deltas = [th.empty(0)] * len(weights)
+    delta = th.ones(half, 1, device=z.device, dtype=z.dtype)
+    deltas[-1] = delta
+    for layer in range(len(weights) - 1, 0, -1):
+        delta = (
+            c_hat[layer - 1] * weights[layer] if layer == len(weights) - 1 else (delta @ weights[layer]).mul_(c_hat[layer - 1])
+        )
+        deltas[layer - 1] = delta
+    g = weights[0].expand(half, -1) if len(weights) == 1 else delta @ weights[0]  # (half, input_dim)
+    # The tiny offset keeps sqrt finite where the gradient vanishes, as in gradient_penalty().
+    slopes = th.sqrt(g.pow(2).sum(dim=1) + 1e-12)
+    penalty = (slopes - 1.0).pow(2).mean()
+    d_g = g * ((slopes - 1.0) / slopes * (2.0 * gp_weight / half)).unsqueeze(1)
+    for layer in range(len(weights)):
+        grad_w[layer] = grad_w[layer].add_(deltas[layer].t() @ d_g)
+        if layer < len(weights) - 1:
+            d_g = (d_g @ weights[layer].t()).mul_(c_hat[layer])
+    grads = []
+    for w, b in zip(grad_w, grad_b, strict=True):
+        grads += [w, b]
+    return grads, scores, penalty
 
 
 def compute_critic_stats(
@@ -441,6 +575,56 @@ class CriticTrainer:
             n -= take
         return th.cat(pieces)
 
+    #: Train a ReLU-MLP critic with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
+    #: about 2x faster on CPU); False: autograd and the double backward, the reference formulation.
+    fused_relu_gradients: bool = True
+
+    def _autograd_update(
+        self, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Set the parameter gradients of one update through autograd (the reference formulation).
+
+        :param x_expert: (half, input_dim) raw expert inputs
+        :param x_gen: (half, input_dim) raw policy inputs
+        :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
+        """
+        half = x_expert.shape[0]
+        # One forward pass for both halves; dropout masks stay independent per row.
+        scores = self.critic(th.cat([x_expert, x_gen]))
+        penalty = gradient_penalty(self.critic, x_expert, x_gen, alpha=alpha)
+        loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
+        loss.backward()
+        return scores, penalty, loss
+
+    def _relu_mlp_update(
+        self,
+        layers: tuple[list[tuple[nn.Linear, float]], nn.Linear],
+        x_expert: th.Tensor,
+        x_gen: th.Tensor,
+        alpha: th.Tensor,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
+
+        :param layers: what :func:`_relu_mlp_layers` returned for the critic
+        :param x_expert: (half, input_dim) raw expert inputs
+        :param x_gen: (half, input_dim) raw policy inputs
+        :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
+        """
+        hidden, output = layers
+        half = x_expert.shape[0]
+        with th.no_grad():
+            z = self.critic.normalize_inputs(th.cat([x_expert, x_gen]))
+            grads, scores, penalty = _relu_mlp_update_grads(
+                hidden, output, z, alpha, self.gp_weight, training=self.critic.training
+            )
+            params = [p for linear, _ in hidden for p in (linear.weight, linear.bias)] + [output.weight, output.bias]
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad
+            loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
+        return scores, penalty, loss
+
     def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
         """Add one iteration of policy samples to the replay memory and train the critic for ``n_epochs`` epochs.
 
@@ -469,6 +653,8 @@ class CriticTrainer:
         alphas = th.rand(n_updates, half, 1, generator=self.generator, device=self.device, dtype=self._dtype)
         dropout_seed = int(th.randint(0, 2**62, (1,), generator=self.generator, device=self.device).item())
 
+        # A ReLU MLP (the default critic) is differentiated by hand, without autograd's double backward.
+        relu_mlp = _relu_mlp_layers(self.critic) if self.fused_relu_gradients else None
         fork_devices = [self.device] if self.device.type == "cuda" else []
         stats: list[dict[str, th.Tensor]] = []
         self.critic.train()
@@ -479,16 +665,15 @@ class CriticTrainer:
                 with th.cuda.device(self.device):
                     th.cuda.manual_seed(dropout_seed)
             for update in range(n_updates):
-                x_expert = self._expert_inputs[expert_idx[update]]  # (half, input_dim)
-                x_gen = gen_inputs[gen_idx[update]]  # (half, input_dim)
-                # One forward pass for both halves; dropout masks stay independent per row.
-                scores = self.critic(th.cat([x_expert, x_gen]))
-                scores_expert, scores_gen = scores[:half], scores[half:]
-                penalty = gradient_penalty(self.critic, x_expert, x_gen, alpha=alphas[update])
-                loss = scores_gen.mean() - scores_expert.mean() + self.gp_weight * penalty
-
+                # index_select: the same rows as x[idx], about 4x faster on CPU.
+                x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
+                x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                if relu_mlp is not None:
+                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update])
+                else:
+                    scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
+                scores_expert, scores_gen = scores[:half], scores[half:]
                 grad_norm = th.nn.utils.clip_grad_norm_(
                     self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
                 )

@@ -10,7 +10,9 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.logger import Logger
+from torch import nn
 
+from sb3_psgail.adversarial import critic as critic_module
 from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.replay import PolicySampleReplay
 
@@ -281,6 +283,90 @@ def test_trainer_on_cuda(rng: np.random.Generator) -> None:
     stats = trainer.train(*_gaussians(rng, 512, -1.0))
     assert trainer.critic.device.type == "cuda" and np.isfinite(list(stats.values())).all()
     assert trainer.critic.predict_scores(*_gaussians(rng, 10, 0.0)).shape == (10,)
+
+
+# --- hand-written gradients of a ReLU critic ---------------------------------------------------------------------------
+
+
+def _reference_update_grads(
+    critic: WGANGPCritic, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor, gp_weight: float
+) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
+    """The critic update as it was written before the hand-written path: autograd with the double backward."""
+    half = len(x_expert)
+    critic.zero_grad(set_to_none=True)
+    scores = critic(th.cat([x_expert, x_gen]))
+    penalty = gradient_penalty(critic, x_expert, x_gen, alpha=alpha)
+    loss = scores[half:].mean() - scores[:half].mean() + gp_weight * penalty
+    loss.backward()
+    return [p.grad.clone() for p in critic.parameters()], scores.detach(), penalty.detach()
+
+
+@pytest.mark.parametrize("net_arch", [(16, 8, 4), (8,), ()], ids=["3_hidden", "1_hidden", "linear"])
+@pytest.mark.parametrize("dropout", [0.0, 0.3])
+@pytest.mark.parametrize("training", [True, False], ids=["train_mode", "eval_mode"])
+def test_relu_mlp_gradients_match_autograd(
+    rng: np.random.Generator, net_arch: tuple[int, ...], dropout: float, training: bool
+) -> None:
+    half, gp_weight = 64, 2.0
+    th.manual_seed(0)
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).double().train(training)
+    fit_obs, fit_acts = _gaussians(rng, 500, 3.0)
+    critic.fit_input_normalization(fit_obs * 2.0, fit_acts)
+    x_expert = th.as_tensor(np.concatenate(_gaussians(rng, half, 1.0), axis=1), dtype=th.float64)
+    x_gen = th.as_tensor(np.concatenate(_gaussians(rng, half, -1.0), axis=1), dtype=th.float64)
+    alpha = th.as_tensor(rng.uniform(size=(half, 1)))
+    layers = critic_module._relu_mlp_layers(critic)
+    assert layers is not None
+
+    th.manual_seed(7)  # the same dropout masks for both paths
+    expected, expected_scores, expected_penalty = _reference_update_grads(critic, x_expert, x_gen, alpha, gp_weight)
+    th.manual_seed(7)
+    with th.no_grad():
+        z = critic.normalize_inputs(th.cat([x_expert, x_gen]))
+        grads, scores, penalty = critic_module._relu_mlp_update_grads(*layers, z, alpha, gp_weight, training)
+
+    assert expected_penalty.item() > 1e-3  # the penalty's gradient is really exercised
+    th.testing.assert_close(scores, expected_scores, rtol=1e-12, atol=1e-12)
+    th.testing.assert_close(penalty, expected_penalty, rtol=1e-12, atol=1e-12)
+    assert len(grads) == len(expected)
+    for grad, ref in zip(grads, expected, strict=True):
+        th.testing.assert_close(grad, ref, rtol=1e-10, atol=1e-12)
+
+
+def test_relu_mlp_layers_recognises_only_relu_mlps() -> None:
+    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1)) is not None
+    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
+    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.LeakyReLU)) is None
+
+
+@pytest.mark.parametrize("activation_fn", [nn.ReLU, nn.Tanh])
+def test_trainer_hand_written_path_matches_autograd_path(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch, activation_fn: type[nn.Module]
+) -> None:
+    expert = _gaussians(rng, 600, 1.0)
+    batches = [_gaussians(rng, 400, -1.0), _gaussians(rng, 300, -0.5)]
+    calls = []
+    real = critic_module._relu_mlp_update_grads
+    monkeypatch.setattr(
+        critic_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
+    )
+    results = {}
+    for fused in (True, False):
+        th.manual_seed(1234)
+        critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32), activation_fn=activation_fn)
+        critic.fit_input_normalization(*expert)
+        trainer = CriticTrainer(critic, *expert, n_epochs=3, batch_size=256, device="cpu", seed=0)
+        trainer.fused_relu_gradients = fused
+        stats = [trainer.train(*batch) for batch in batches]
+        results[fused] = stats, th.cat([p.detach().flatten() for p in trainer.critic.parameters()])
+    # Only the ReLU critic with fused_relu_gradients takes the hand-written path: 3 epochs x (4 + 3) updates.
+    assert len(calls) == (21 if activation_fn is nn.ReLU else 0)
+    (stats_fused, params_fused), (stats_ref, params_ref) = results[True], results[False]
+    th.testing.assert_close(params_fused, params_ref, rtol=1e-5, atol=1e-6)
+    for fused_call, ref_call in zip(stats_fused, stats_ref, strict=True):
+        assert fused_call.keys() == ref_call.keys()
+        for key, value in ref_call.items():
+            assert fused_call[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
 
 
 # --- replay memory -----------------------------------------------------------------------------------------------------
