@@ -1,16 +1,21 @@
 """Seconds per PS-GAIL iteration at the paper's batch (10 000 pairs: rollout + 40 critic epochs + TRPO), with breakdown.
 
-Target (issue 4): at most 10 s per iteration on this 2-core machine, so the paper's 1 200 iterations fit in under
-4 hours (the original took 1-2 days).
+Targets: at most 10 s per iteration on this 2-core machine (issue 4); at most 3 s on one torch thread (issue 10).
+``--critic-path both`` alternates iterations between the critic's hand-written ReLU gradients (``fused``, the
+default) and the autograd reference with the double backward (``autograd``) in one process, so that both are timed
+under the same load; the JSON then has one breakdown per path and their ratio. ``peak_rss_mib`` is the process's
+peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair fine-tune iteration).
 
-Run: ``python benchmarks/psgail_iteration.py [--iterations 3] [--threads 2] [--out benchmarks/results/psgail_iteration.json]``
+Run: ``python benchmarks/psgail_iteration.py [--iterations 3] [--threads 1] [--critic-path both] [--out ...json]``
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -45,14 +50,16 @@ class Timer:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--iterations", type=int, default=3, help="timed iterations (after one warm-up)")
+    parser.add_argument("--iterations", type=int, default=3, help="timed iterations per critic path (after one warm-up)")
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--n-slots", type=int, default=100)
     parser.add_argument("--n-steps", type=int, default=100)
     parser.add_argument("--agents-per-scene", type=int, default=10)
+    parser.add_argument("--critic-path", choices=["fused", "autograd", "both"], default="fused")
     parser.add_argument("--out", default="benchmarks/results/psgail_iteration.json")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
+    machine = machine_info(torch=th.__version__)
 
     scenes = synthetic_scenes(SyntheticConfig.large())
     env = DrivingVecEnv(scenes, n_slots=args.n_slots, agents_per_scene=args.agents_per_scene, horizon=200, seed=0)
@@ -61,47 +68,65 @@ def main() -> None:
     timer = Timer()
     model.collect_rollouts = timer.wrap("rollout", model.collect_rollouts)  # type: ignore[method-assign]
     assert model.critic_trainer is not None
-    model.critic_trainer.train = timer.wrap("critic_40_epochs", model.critic_trainer.train)  # type: ignore[method-assign]
+    trainer = model.critic_trainer
+    trainer.train = timer.wrap("critic_40_epochs", trainer.train)  # type: ignore[method-assign]
     model.train = timer.wrap("train_total", model.train)  # type: ignore[method-assign]
     batch = args.n_slots * args.n_steps
+    paths = ["fused", "autograd"] if args.critic_path == "both" else [args.critic_path]
     model.learn(batch)  # warm-up iteration (lazy torch init, first projections)
-    timer.wall.clear()
-    timer.cpu.clear()
-    t0 = time.perf_counter()
-    model.learn(batch * args.iterations, reset_num_timesteps=False)
-    total = (time.perf_counter() - t0) / args.iterations
+    per_path: dict[str, dict[str, list[float]]] = {path: {} for path in paths}
+    for _ in range(args.iterations):
+        for path in paths:  # alternate, so that both paths see the same load
+            trainer.fused_relu_gradients = path == "fused"
+            timer.wall.clear()
+            timer.cpu.clear()
+            w, c = time.perf_counter(), time.process_time()
+            model.learn(batch, reset_num_timesteps=False)
+            record = per_path[path]
+            record.setdefault("iteration_s", []).append(time.perf_counter() - w)
+            record.setdefault("iteration_cpu_s", []).append(time.process_time() - c)
+            for key, values in (("rollout_s", timer.wall["rollout"]), ("critic_s", timer.wall["critic_40_epochs"])):
+                record.setdefault(key, []).append(values[0])
+            record.setdefault("critic_cpu_s", []).append(timer.cpu["critic_40_epochs"][0])
+            record.setdefault("trpo_and_value_fit_s", []).append(
+                timer.wall["train_total"][0] - timer.wall["critic_40_epochs"][0]
+            )
 
-    def best(d: dict[str, list[float]], k: str) -> float:
-        return float(np.min(d[k]))
-
-    def mean(d: dict[str, list[float]], k: str) -> float:
-        return float(np.mean(d[k]))
-
-    breakdown = {
-        "rollout_s": mean(timer.wall, "rollout"),
-        "critic_s": mean(timer.wall, "critic_40_epochs"),
-        "trpo_and_value_fit_s": mean(timer.wall, "train_total") - mean(timer.wall, "critic_40_epochs"),
+    results = {
+        path: {
+            "seconds_per_iteration": float(np.mean(record["iteration_s"])),
+            "breakdown_mean_s": {k: float(np.mean(v)) for k, v in record.items()},
+            "best_s": {k: float(np.min(v)) for k, v in record.items()},
+            "hours_for_1200_iterations": float(np.mean(record["iteration_s"])) * 1200 / 3600,
+        }
+        for path, record in per_path.items()
     }
     result = {
         "command": " ".join([sys.executable.split("/")[-1], *sys.argv]),
         "commit": git("rev-parse", "HEAD"),
-        "machine": {**machine_info(torch=th.__version__), "load_average_at_end": os.getloadavg()},
+        "machine": {**machine, "load_average_at_end": os.getloadavg()},
         "torch_threads": args.threads,
         "batch_pairs": batch,
         "layout": f"{args.n_slots // args.agents_per_scene} scenes x {args.agents_per_scene} agents",
-        "seconds_per_iteration": total,
-        "breakdown_mean_s": breakdown,
-        "best_s": {k: best(timer.wall, k) for k in timer.wall},
-        "cpu_s_mean": {k: mean(timer.cpu, k) for k in timer.cpu},
-        "target_s": 10.0,
-        "hours_for_1200_iterations": total * 1200 / 3600,
+        "critic_updates_per_iteration": trainer.n_epochs * math.ceil(batch / (trainer.batch_size // 2)),
+        "paths": results,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "target_s": 3.0,
     }
+    if len(paths) == 2:
+        fused, ref = per_path["fused"], per_path["autograd"]
+        result["autograd_over_fused"] = {
+            "critic_cpu_s_median": float(np.median(ref["critic_cpu_s"]) / np.median(fused["critic_cpu_s"])),
+            "critic_s_median": float(np.median(ref["critic_s"]) / np.median(fused["critic_s"])),
+            "iteration_s_median": float(np.median(ref["iteration_s"]) / np.median(fused["iteration_s"])),
+        }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))
-    verdict = "meets" if total <= 10.0 else "misses"
-    hours = result["hours_for_1200_iterations"]
-    print(f"{total:.2f} s per iteration of {batch} pairs: {verdict} the 10 s target ({hours:.1f} h for 1 200 iterations)")
+    for path, res in results.items():
+        total = res["seconds_per_iteration"]
+        verdict = "meets" if total <= 3.0 else "misses"
+        print(f"{path}: {total:.2f} s per iteration of {batch} pairs: {verdict} the 3 s target")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,11 @@ class PolicySampleReplay:
     Each :meth:`add` stores one iteration; when the memory is full the oldest iteration is dropped whole.
     The arrays are copied on :meth:`add`, so later changes to a rollout buffer do not leak into the memory.
 
+    Storage is one preallocated float32 block per field holding the union oldest first, so :meth:`arrays` is a view,
+    not a concatenation; dropping the oldest iteration moves the others to the front in place. The block grows
+    (to 1.5x what is needed) only when the union outgrows it, e.g. when the curriculum raises the batch; with a
+    constant batch it is allocated once, at the first :meth:`add`, for ``n_iterations`` such batches.
+
     :param n_iterations: how many iterations to keep (3 in the original code)
     """
 
@@ -25,24 +30,29 @@ class PolicySampleReplay:
         if n_iterations < 1:
             raise ValueError(f"n_iterations must be >= 1, got {n_iterations}")
         self.n_iterations = n_iterations
-        self._obs: deque[np.ndarray] = deque(maxlen=n_iterations)
-        self._acts: deque[np.ndarray] = deque(maxlen=n_iterations)
-        self._union: tuple[np.ndarray, np.ndarray] | None = None
+        self._sizes: deque[int] = deque()
+        self._obs = np.empty((0, 0), dtype=np.float32)
+        self._acts = np.empty((0, 0), dtype=np.float32)
 
     @property
     def num_iterations(self) -> int:
         """Number of iterations stored now (at most ``n_iterations``)."""
-        return len(self._obs)
+        return len(self._sizes)
 
     @property
     def num_samples(self) -> int:
         """Number of (observation, action) pairs in the union of the stored iterations."""
-        return sum(len(obs) for obs in self._obs)
+        return sum(self._sizes)
 
     @property
     def iteration_sizes(self) -> list[int]:
         """Samples per stored iteration, oldest first."""
-        return [len(obs) for obs in self._obs]
+        return list(self._sizes)
+
+    @property
+    def capacity(self) -> int:
+        """Rows allocated per field (at least :attr:`num_samples`)."""
+        return len(self._obs)
 
     def add(self, obs: np.ndarray, acts: np.ndarray) -> None:
         """Store the samples of one policy iteration, dropping the oldest iteration when full.
@@ -57,29 +67,57 @@ class PolicySampleReplay:
                 "expected obs (num_samples, obs_dim) and acts (num_samples, act_dim) with the same num_samples > 0, "
                 f"got obs {obs.shape} and acts {acts.shape}"
             )
-        if self._obs and (obs.shape[1] != self._obs[-1].shape[1] or acts.shape[1] != self._acts[-1].shape[1]):
+        if self._sizes and (obs.shape[1] != self._obs.shape[1] or acts.shape[1] != self._acts.shape[1]):
             raise ValueError(
-                f"sample dims changed: memory holds obs_dim={self._obs[-1].shape[1]}, act_dim={self._acts[-1].shape[1]}, "
+                f"sample dims changed: memory holds obs_dim={self._obs.shape[1]}, act_dim={self._acts.shape[1]}, "
                 f"got obs {obs.shape} and acts {acts.shape}"
             )
         for name, array in (("obs", obs), ("acts", acts)):
             if not np.all(np.isfinite(array)):
                 rows = np.flatnonzero(~np.isfinite(array).all(axis=1))
                 raise ValueError(f"non-finite values in policy {name} at rows {rows[:10].tolist()} (of {len(array)})")
-        self._obs.append(np.array(obs, dtype=np.float32))
-        self._acts.append(np.array(acts, dtype=np.float32))
-        self._union = None
+        if len(self._sizes) == self.n_iterations:
+            self._drop_oldest()
+        used, n_new = self.num_samples, len(obs)
+        if used + n_new > self.capacity or self._obs.shape[1] != obs.shape[1] or self._acts.shape[1] != acts.shape[1]:
+            # Room for the union now and for a later one as big: no regrowth while the batch stays the same.
+            capacity = max(used + n_new, int(1.5 * (used + n_new)) if self._sizes else n_new * self.n_iterations)
+            self._obs = self._grow(self._obs, capacity, obs.shape[1], used)
+            self._acts = self._grow(self._acts, capacity, acts.shape[1], used)
+        self._obs[used : used + n_new] = obs
+        self._acts[used : used + n_new] = acts
+        self._sizes.append(n_new)
+
+    @staticmethod
+    def _grow(block: np.ndarray, capacity: int, dim: int, used: int) -> np.ndarray:
+        """A (capacity, dim) float32 block holding the first ``used`` rows of ``block``."""
+        grown = np.empty((capacity, dim), dtype=np.float32)
+        if used:
+            grown[:used] = block[:used]
+        return grown
+
+    def _drop_oldest(self) -> None:
+        """Forget the oldest iteration and move the others to the front of the blocks, without a temporary copy."""
+        dropped, used = self._sizes.popleft(), self.num_samples
+        # Chunks no longer than the shift never overlap their source, so no hidden temporary is made.
+        for start in range(0, used, dropped):
+            stop = min(start + dropped, used)
+            self._obs[start:stop] = self._obs[start + dropped : stop + dropped]
+            self._acts[start:stop] = self._acts[start + dropped : stop + dropped]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """The union of the stored iterations, oldest first.
 
-        :return: obs (num_samples, obs_dim) and acts (num_samples, act_dim), float32
+        :return: obs (num_samples, obs_dim) and acts (num_samples, act_dim), float32 read-only views of the memory,
+            valid until the next :meth:`add` or :meth:`clear` (copy them to keep them longer)
         """
-        if not self._obs:
+        if not self._sizes:
             raise ValueError("the replay memory is empty; add() some policy samples first")
-        if self._union is None:
-            self._union = (np.concatenate(self._obs, axis=0), np.concatenate(self._acts, axis=0))
-        return self._union
+        used = self.num_samples
+        obs, acts = self._obs[:used], self._acts[:used]
+        obs.flags.writeable = False
+        acts.flags.writeable = False
+        return obs, acts
 
     def sample(self, n_samples: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw samples uniformly, with replacement, from the union of the stored iterations.
@@ -93,7 +131,5 @@ class PolicySampleReplay:
         return obs[idx], acts[idx]
 
     def clear(self) -> None:
-        """Forget every stored iteration."""
-        self._obs.clear()
-        self._acts.clear()
-        self._union = None
+        """Forget every stored iteration (the blocks stay allocated for the next ones)."""
+        self._sizes.clear()

@@ -410,6 +410,31 @@ def test_replay_copies_and_validates() -> None:
         replay.arrays()
 
 
+def test_replay_is_preallocated_and_equals_the_concatenated_iterations(rng: np.random.Generator) -> None:
+    replay = PolicySampleReplay(n_iterations=3)
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
+    # Growing, shrinking and tiny batches (a drop of 3 rows moves the others in many chunks).
+    for size in [50, 80, 3, 200, 120, 7, 7, 300]:
+        obs, acts = rng.normal(size=(size, OBS_DIM)), rng.normal(size=(size, ACT_DIM))
+        replay.add(obs, acts)
+        kept = [*kept, (obs, acts)][-3:]
+        union_obs, union_acts = replay.arrays()
+        np.testing.assert_array_equal(union_obs, np.concatenate([o for o, _ in kept]).astype(np.float32))
+        np.testing.assert_array_equal(union_acts, np.concatenate([a for _, a in kept]).astype(np.float32))
+        assert replay.capacity >= replay.num_samples
+    assert not union_obs.flags.writeable  # a view of the memory: writing to it would corrupt later iterations
+
+    constant = PolicySampleReplay(n_iterations=3)
+    constant.add(rng.normal(size=(100, OBS_DIM)), rng.normal(size=(100, ACT_DIM)))
+    block = constant.arrays()[0].base
+    for _ in range(6):
+        constant.add(rng.normal(size=(100, OBS_DIM)), rng.normal(size=(100, ACT_DIM)))
+    assert constant.arrays()[0].base is block and constant.capacity == 300  # allocated once, never regrown
+    constant.clear()
+    constant.add(np.zeros((4, OBS_DIM + 1)), np.zeros((4, ACT_DIM)))  # after clear() the dims may change
+    assert constant.arrays()[0].shape == (4, OBS_DIM + 1)
+
+
 def test_uniform_dropout_keeps_each_element_with_probability_one_minus_p():
     th.manual_seed(0)
     drop = UniformDropout(0.2).train()

@@ -197,3 +197,23 @@ def test_learn_starts_each_slot_with_a_reset_and_then_follows_episode_ends() -> 
     starts = np.stack(recorder.starts)  # (n_steps_total, n_envs)
     np.testing.assert_array_equal(np.flatnonzero(starts[:, 0]), np.arange(0, 16, 4))
     np.testing.assert_array_equal(np.flatnonzero(starts[:, 1]), np.arange(0, 16, 6))
+
+
+def test_rollout_buffer_storage_is_allocated_once_and_zeroed_on_reset() -> None:
+    model = make_model()
+    buffer = model.rollout_buffer
+    first = {name: getattr(buffer, name) for name in buffer._STORAGE}
+    collect(model, first=True)
+    for _ in buffer.get(batch_size=9):  # contrib's get() replaces the arrays with flattened copies
+        pass
+    assert buffer.observations is not first["observations"]
+    collect(model, first=False)  # reset() puts the first arrays back, zeroed, and the rollout fills them again
+    for name, array in first.items():
+        # SB3's compute_returns_and_advantage() assigns returns = advantages + values, a new (small) array.
+        assert getattr(buffer, name) is array or name == "returns", name
+    sequences = buffer.get_env_sequences()
+    assert sequences.observations.shape == (36, OBS_DIM) and sequences.lstm_states.pi[0].shape == (1, 3, 8)
+    np.testing.assert_array_equal(buffer.rewards, 1.0)  # every step written again (FixedLengthEnv pays 1 a step)
+    buffer.reset()
+    assert not buffer.full and buffer.pos == 0 and not buffer.generator_ready
+    assert all(not getattr(buffer, name).any() for name in buffer._STORAGE)

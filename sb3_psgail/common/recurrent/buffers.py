@@ -23,6 +23,43 @@ class RecurrentSequenceRolloutBuffer(RecurrentRolloutBuffer):
     ``(n_steps, n_layers, n_envs, hidden_size)``.
     """
 
+    #: The arrays SB3 and contrib allocate afresh in every ``reset()``; here they are allocated once and zeroed.
+    _STORAGE = (
+        "observations",
+        "actions",
+        "rewards",
+        "returns",
+        "episode_starts",
+        "values",
+        "log_probs",
+        "advantages",
+        "hidden_states_pi",
+        "cell_states_pi",
+        "hidden_states_vf",
+        "cell_states_vf",
+    )
+
+    def reset(self) -> None:
+        """Empty the buffer; the storage is allocated by the first call and zeroed in place by the later ones.
+
+        SB3's ``reset()`` allocates every array again for each rollout (and ``get(batch_size)`` replaces them with
+        flattened copies); at the paper's 40 000-pair fine-tune batch that is ~50 MB of fresh pages per iteration.
+        Here the first arrays are kept and put back, zeroed, so the buffer's memory is allocated once (except
+        ``returns``, which SB3's ``compute_returns_and_advantage`` assigns as ``advantages + values``: one scalar
+        per step).
+        """
+        storage: dict[str, np.ndarray] | None = getattr(self, "_storage", None)
+        if storage is None:
+            super().reset()
+            self._storage = {name: getattr(self, name) for name in self._STORAGE}
+            return
+        for name, array in storage.items():
+            array.fill(0)
+            setattr(self, name, array)
+        self.generator_ready = False
+        self.pos = 0
+        self.full = False
+
     def get(self, batch_size: int | None = None) -> Generator[RecurrentRolloutBufferSamples, None, None]:  # type: ignore[override]
         """
         Yield samples from the full buffer.
