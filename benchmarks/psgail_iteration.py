@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch as th
 
+import sb3_psgail
 from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
 from sb3_psgail.data.demonstrations import extract_demonstrations
@@ -104,6 +105,7 @@ def main() -> None:
     result = {
         "command": " ".join([sys.executable.split("/")[-1], *sys.argv]),
         "commit": git("rev-parse", "HEAD"),
+        "sb3_psgail": str(Path(sb3_psgail.__file__).parent),
         "machine": {**machine, "load_average_at_end": os.getloadavg()},
         "torch_threads": args.threads,
         "batch_pairs": batch,

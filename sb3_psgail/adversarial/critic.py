@@ -18,8 +18,9 @@ policy's reward is in :mod:`sb3_psgail.adversarial.reward_wrapper`.
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -405,6 +406,25 @@ def _relu_mlp_update_grads(
     return grads, scores, penalty
 
 
+@contextlib.contextmanager
+def _float32_matmul_precision(precision: str | None) -> Iterator[None]:
+    """Set ``th.set_float32_matmul_precision(precision)`` inside the block and restore the previous value (None: no-op).
+
+    :param precision: "highest", "high" or "medium", or None
+    """
+    if precision is None:
+        yield
+        return
+    if precision not in ("highest", "high", "medium"):
+        raise ValueError(f"matmul_precision must be 'highest', 'high', 'medium' or None, got {precision!r}")
+    previous = th.get_float32_matmul_precision()
+    th.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        th.set_float32_matmul_precision(previous)
+
+
 def compute_critic_stats(
     scores_expert: th.Tensor, scores_gen: th.Tensor, penalty: th.Tensor, loss: th.Tensor, grad_norm: th.Tensor
 ) -> dict[str, th.Tensor]:
@@ -576,8 +596,14 @@ class CriticTrainer:
         return th.cat(pieces)
 
     #: Train a ReLU-MLP critic with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
-    #: about 2x faster on CPU); False: autograd and the double backward, the reference formulation.
+    #: 1.3-1.4x faster on CPU, see ``benchmarks/critic_update.py``); False: autograd and the double backward, the
+    #: reference formulation.
     fused_relu_gradients: bool = True
+    #: ``th.set_float32_matmul_precision`` during the updates, restored afterwards; None (default) leaves torch's
+    #: setting ("highest" unless changed). "medium" lets float32 matrix products run on bfloat16 units (AMX on recent
+    #: Xeons, about 3x faster products; ~1e-2 relative error): this CHANGES THE MATHS, an opt-in whose measured
+    #: effect on the critic is in ``benchmarks/results/critic_options.json``.
+    matmul_precision: str | None = None
 
     def _autograd_update(
         self, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor
@@ -658,7 +684,10 @@ class CriticTrainer:
         fork_devices = [self.device] if self.device.type == "cuda" else []
         stats: list[dict[str, th.Tensor]] = []
         self.critic.train()
-        with th.random.fork_rng(devices=fork_devices, device_type=self.device.type):
+        with (
+            th.random.fork_rng(devices=fork_devices, device_type=self.device.type),
+            _float32_matmul_precision(self.matmul_precision),
+        ):
             # Seed only the generator(s) that were forked, so that no other device's stream changes.
             th.random.default_generator.manual_seed(dropout_seed)
             if self.device.type == "cuda":
