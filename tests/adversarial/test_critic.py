@@ -369,6 +369,28 @@ def test_trainer_hand_written_path_matches_autograd_path(
             assert fused_call[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
 
 
+def test_matmul_precision_is_scoped_to_the_updates(rng: np.random.Generator) -> None:
+    trainer = _small_trainer(_gaussians(rng, 300, 1.0))
+    trainer.matmul_precision = "medium"
+    seen = []
+    real = critic_module._relu_mlp_update_grads
+
+    def spy(*args: object, **kwargs: object) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
+        seen.append(th.get_float32_matmul_precision())
+        return real(*args, **kwargs)  # type: ignore[arg-type]
+
+    before = th.get_float32_matmul_precision()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(critic_module, "_relu_mlp_update_grads", spy)
+        stats = trainer.train(*_gaussians(rng, 300, -1.0))
+    assert seen and set(seen) == {"medium"}
+    assert th.get_float32_matmul_precision() == before and np.isfinite(list(stats.values())).all()
+    trainer.matmul_precision = "bf16"
+    with pytest.raises(ValueError, match="matmul_precision must be"):
+        trainer.train(*_gaussians(rng, 300, -1.0))
+    assert th.get_float32_matmul_precision() == before
+
+
 # --- replay memory -----------------------------------------------------------------------------------------------------
 
 
