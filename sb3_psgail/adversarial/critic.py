@@ -462,9 +462,11 @@ class CriticTrainer:
     of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The critic is in ``train()`` mode (dropout on)
     during the updates and is left in ``eval()`` mode afterwards, ready to score rewards.
 
-    Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes about 30 ms of CPU time on one core of
-    the shared Xeon it was measured on, dropout's random masks being ~40% of it, so the default 400 updates take
-    ~10 s on CPU; ``n_batches_per_epoch=1`` takes ~1 s.
+    Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
+    shared Xeon it was measured on under heavy load with the default hand-written gradients, against 24-28 ms through
+    autograd and the double backward (``benchmarks/results/critic_update.json``); the rest is matrix products and
+    the dropout masks' random numbers (~2.6 ms). ``n_batches_per_epoch`` and ``matmul_precision`` trade fidelity for
+    speed (``benchmarks/results/critic_options.json``).
 
     Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
     ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
