@@ -57,7 +57,8 @@ class UniformDropout(nn.Module):
     """Inverted dropout whose mask is ``uniform >= p``: the same Bernoulli(1 - p) keep mask as ``nn.Dropout``.
 
     Drawing uniforms and comparing is faster on CPU than ``bernoulli_`` (about 15 % of a critic update measured
-    here), and the mask is exact, not an approximation of p.
+    here), and the mask is exact, not an approximation of p. The default ReLU critic's training does not call this
+    module: :func:`_relu_mlp_update_grads` draws the same masks itself.
 
     :param p: probability of zeroing an element
     """
@@ -71,7 +72,10 @@ class UniformDropout(nn.Module):
     def forward(self, x: th.Tensor) -> th.Tensor:
         if not self.training or self.p == 0:
             return x
-        return x * ((th.rand_like(x) >= self.p).to(x.dtype) * (1.0 / (1.0 - self.p)))
+        # floor(u - p) + 1 is exactly 1.0 where u >= p and 0.0 elsewhere (the sign of a float difference is exact):
+        # the same mask as (u >= p).to(dtype), without bool tensors, which are slow on CPU.
+        keep = th.sub(th.rand_like(x), self.p).floor_().add_(1.0).mul_(1.0 / (1.0 - self.p))
+        return x * keep
 
     def extra_repr(self) -> str:
         return f"p={self.p}"

@@ -465,3 +465,9 @@ def test_uniform_dropout_keeps_each_element_with_probability_one_minus_p():
     assert abs(kept.float().mean().item() - 0.8) < 0.005
     assert th.allclose(out[kept], th.full((int(kept.sum()),), 1 / 0.8))
     assert th.equal(drop.eval()(th.ones(10)), th.ones(10))
+    # Bitwise the mask of the comparison it replaces, on the same uniforms.
+    x = th.randn(1000, 64)
+    state = th.get_rng_state()
+    out = drop.train()(x)
+    th.set_rng_state(state)
+    assert th.equal(out, x * ((th.rand_like(x) >= 0.2).to(x.dtype) * (1.0 / 0.8)))
