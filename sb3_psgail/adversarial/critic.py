@@ -607,8 +607,9 @@ class CriticTrainer:
     fused_relu_gradients: bool = True
     #: ``th.set_float32_matmul_precision`` during the updates, restored afterwards; None (default) leaves torch's
     #: setting ("highest" unless changed). "medium" lets float32 matrix products run on bfloat16 units (AMX on recent
-    #: Xeons, about 3x faster products; ~1e-2 relative error): this CHANGES THE MATHS, an opt-in whose measured
-    #: effect on the critic is in ``benchmarks/results/critic_options.json``.
+    #: Xeons: 2-3x faster products alone, ~1e-2 relative error, but only ~2 % less CPU per train call measured on the
+    #: loaded 2-core machine, held-out separation unchanged): this CHANGES THE MATHS, an opt-in; measured in
+    #: ``benchmarks/results/critic_options.json``.
     matmul_precision: str | None = None
 
     def _autograd_update(
