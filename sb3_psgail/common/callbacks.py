@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 
 class CurriculumCallback(BaseCallback):
     """Grow the number of vehicles each scene controls as training goes (the PS-GAIL curriculum).
 
-    At policy iteration ``i`` (counted over the model's whole life, so a loaded model resumes its stage) the env
-    controls ``min(start + increment * (i // every_n_iterations), max_agents)`` vehicles per scene. The change is sent
-    with ``env_method("set_agents_per_scene", k)`` after a rollout and takes effect when the scenes are next re-packed.
-    The paper: 10 agents, +10 every 200 iterations, up to 50, then a fine-tune stage with 100.
+    Every step of the rollout of policy iteration ``i`` runs at
+    ``min(start + increment * (i // every_n_iterations), max_agents)`` vehicles per scene, iteration 0 included.
+    ``i`` is the model's ``n_iterations`` (counted over its whole life, so a loaded model resumes its stage), or, for
+    an algorithm without one, the rollouts this callback has seen. A driving env re-packs its instances only when all
+    of them end together, which a rollout shorter than an episode never waits for; so when the stage changes (and at
+    the first rollout, when the env's packing is not the stage's) the callback re-packs at the rollout's start: it
+    calls ``env_method("set_agents_per_scene", k)``, resets the env, and marks every slot as an episode start, which
+    also resets the recurrent states. The episodes cut short were already bootstrapped as truncated by the previous
+    rollout. The paper: 10 agents, +10 every 200 iterations, up to 50, then a fine-tune stage with 100.
 
     :param start: agents per scene at iteration 0
     :param increment: agents added at each stage
@@ -41,7 +48,9 @@ class CurriculumCallback(BaseCallback):
         self.increment = increment
         self.every_n_iterations = every_n_iterations
         self.max_agents = max_agents
+        #: agents per scene the env's current packing was made at (None: not known)
         self._current: int | None = None
+        self._n_rollouts = 0
 
     def agents_at(self, iteration: int) -> int:
         """Agents per scene at a policy iteration.
@@ -70,28 +79,45 @@ class CurriculumCallback(BaseCallback):
                     f"the curriculum asks for up to {top} agents per scene but the recordings have at most {most} "
                     "vehicles present over a whole window"
                 )
-        self._apply(self._iteration())
+        # SB3 reset the env in _setup_learn before this runs, at whatever the env was set to: check it at the rollout
+        self._current = None
 
     def _iteration(self) -> int:
-        return int(getattr(self.model, "n_iterations", 0))
+        return int(getattr(self.model, "n_iterations", self._n_rollouts))
 
-    def _apply(self, iteration: int) -> None:
+    def _packing(self, k: int) -> list[int]:
+        """Instance sizes of a fresh packing at ``k``: per worker, full instances then the rest (see ``_pack``)."""
+        base = self.training_env
+        while isinstance(base, VecEnvWrapper):
+            base = base.venv
+        packing: list[int] = []
+        for n in getattr(base, "slots_per_worker", (base.num_envs,)):
+            packing += [k] * (n // k) + ([n % k] if n % k else [])
+        return packing
+
+    def _on_rollout_start(self) -> None:
+        iteration = self._iteration()
         k = self.agents_at(iteration)
         if k != self._current:
-            self.training_env.env_method("set_agents_per_scene", k, indices=[0])
-            if self.verbose >= 1 and self._current is not None:
+            env = self.training_env
+            env.env_method("set_agents_per_scene", k, indices=[0])
+            if env.env_method("controlled_per_instance", indices=[0])[0] != self._packing(k):
+                # re-pack now, or the rollout would run at the old stage until every episode ended (issue 14)
+                self.model._last_obs = env.reset()  # type: ignore[assignment]
+                self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+            if self.verbose >= 1:
                 print(f"Curriculum: iteration {iteration}, {k} agents per scene")
             self._current = k
             if hasattr(self.model, "agents_per_scene"):
                 self.model.agents_per_scene = k
+        # recorded now, the values are dumped with the rollout they describe
         self.logger.record("curriculum/agents_per_scene", k)
         self.logger.record("curriculum/stage", self.stage_at(iteration))
-        n_scenes = self.training_env.env_method("controlled_per_instance", indices=[0])[0]
-        self.logger.record("curriculum/n_scenes", len(n_scenes))
+        counts = self.training_env.env_method("controlled_per_instance", indices=[0])[0]
+        self.logger.record("curriculum/n_scenes", len(counts))
 
     def _on_rollout_end(self) -> None:
-        # the rollout just collected belongs to iteration n_iterations; the next one may be a new stage
-        self._apply(self._iteration() + 1)
+        self._n_rollouts += 1
 
     def _on_step(self) -> bool:
         return True

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -73,15 +74,70 @@ def test_curriculum_grows_agents_and_resumes_after_load(scene, demos, tmp_path):
     curriculum = {"start": 2, "increment": 2, "every_n_iterations": 1, "max_agents": 6}
     model = PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **TINY)
     model.learn(600)  # 3 iterations of 10 slots x 20 steps
-    # stage after 3 iterations: 2 + 2 * 3 = 8, capped at 6; the env re-packs at its next horizon
+    # iteration 2 ran at 2 + 2 * 2 = 6 agents per scene (the cap), and the env is still packed that way
     assert model.agents_per_scene == 6
-    for _ in range(30):
-        env.step(np.zeros((10, 2), dtype=np.float32))
-    assert max(env.controlled_per_instance()) == 6
+    assert env.controlled_per_instance() == [6, 4]
     model.save(tmp_path / "psgail")
     loaded = PSGAIL.load(tmp_path / "psgail", env=make_env(scene, agents=1, seed=3), demonstrations=demos)
     assert loaded.n_iterations == 3 and loaded.agents_per_scene == 6
     assert loaded.get_env().get_attr("agents_per_scene")[0] == 6
+
+
+class PackingRecorder(BaseCallback):
+    """Records, for every rollout step, the policy iteration and the agents per instance of the packing that stepped."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.steps: list[tuple[int, tuple[int, ...]]] = []
+        self.logged: list[tuple[int, float]] = []
+        self._packing: tuple[int, ...] = ()
+
+    def _counts(self) -> tuple[int, ...]:
+        return tuple(self.training_env.env_method("controlled_per_instance", indices=[0])[0])
+
+    def _on_rollout_start(self) -> None:
+        # the curriculum callback runs before this one, so any re-pack it makes for this iteration is already done
+        self._packing = self._counts()
+
+    def _on_step(self) -> bool:
+        # the packing read now is the one after the step (an ended episode is re-packed inside step)
+        self.steps.append((self.model.n_iterations, self._packing))
+        self._packing = self._counts()
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.logged.append((self.model.n_iterations, self.logger.name_to_value["curriculum/agents_per_scene"]))
+
+
+def packing_at(k: int, n_slots: int = 10) -> tuple[int, ...]:
+    """The instance sizes of a fresh packing of ``n_slots`` at ``k`` agents per scene: full instances, then the rest."""
+    return (k,) * (n_slots // k) + ((n_slots % k,) if n_slots % k else ())
+
+
+@pytest.mark.parametrize(
+    ("n_steps", "every", "via"),
+    [(20, 1, "constructor"), (45, 2, "constructor"), (20, 1, "learn")],
+    ids=["n_steps<horizon", "n_steps>horizon-every-2", "callback-passed-to-learn"],
+)
+def test_curriculum_every_rollout_step_runs_at_its_iterations_stage(scene, demos, n_steps, every, via):
+    """Iteration i runs at ``agents_at(i)`` from its first step to its last, including iteration 0 (issue 14)."""
+    env = make_env(scene, agents=1)  # the env's own value differs from every stage of the schedule
+    schedule = {"start": 2, "increment": 2, "every_n_iterations": every, "max_agents": 6}
+    kwargs = {**TINY, "n_steps": n_steps, "batch_size": 10 * n_steps // 2}
+    recorder = PackingRecorder()
+    if via == "constructor":
+        model = PSGAIL("MlpGruPolicy", env, demos, curriculum=schedule, **kwargs)
+        model.learn(10 * n_steps * 5, callback=recorder)
+    else:
+        model = PSGAIL("MlpGruPolicy", env, demos, **kwargs)
+        model.learn(10 * n_steps * 5, callback=[CurriculumCallback(**schedule), recorder])
+    cb = CurriculumCallback(**schedule)
+    assert model.n_iterations == 5
+    assert len(recorder.steps) == 5 * n_steps
+    wrong = [(i, packing) for i, packing in recorder.steps if packing != packing_at(cb.agents_at(i))]
+    assert not wrong, f"{len(wrong)} of {len(recorder.steps)} steps off the schedule, first: {wrong[:3]}"
+    assert recorder.logged == [(i, cb.agents_at(i)) for i in range(5)]
+    assert model.agents_per_scene == cb.agents_at(4)
 
 
 @pytest.mark.parametrize("algo", [PSGAIL, GAIL])
