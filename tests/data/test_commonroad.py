@@ -413,9 +413,16 @@ def test_missing_file_raises_data_error(tmp_path: Path) -> None:
         load_commonroad(tmp_path / "absent.xml")
 
 
+#: action components outside the dynamics bounds per file (of 2 per pair), with the loader's smoothing of today; a
+#: change in the loader or the smoothing that moves these moves the expert data, so it should be seen and re-pinned
+KNOWN_CLIPPED = {"USA_US101-10_1_T-1": 23, "USA_US101-15_1_T-1": 1, "USA_US101-18_1_T-1": 21, "USA_US101-26_1_T-1": 2}
+KNOWN_CLIPPED |= {"USA_US101-4_1_T-1": 3}
+
+
 @pytest.mark.parametrize("path", ALL)
-def test_features_of_every_logged_vehicle_are_finite(path: Path) -> None:
-    """Expert extraction (the env's feature code) on each real file gives finite features and actions in [-1, 1]."""
+def test_features_of_every_logged_vehicle_are_finite(path: Path, expert_action_reference) -> None:
+    """Expert extraction (the env's feature code) on each real file gives finite features, and the logged actions,
+    with exactly the known number of components clipped to the bounds (counted again here from the log)."""
     from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
 
     scene, _ = _loaded(path)
@@ -424,5 +431,7 @@ def test_features_of_every_logged_vehicle_are_finite(path: Path) -> None:
         demos, report = extract_demonstrations([scene], return_report=True)
     obs, acts = stack_demonstrations(demos)
     assert np.isfinite(obs).all() and np.isfinite(acts).all()
-    assert (np.abs(acts) <= 1).all()
+    clipped, expected = expert_action_reference(scene, demos)
+    assert report.num_clipped == clipped == KNOWN_CLIPPED.get(path.stem, 0)
+    np.testing.assert_allclose(acts, np.concatenate(expected), atol=1e-5)
     assert report.num_kept + report.skipped_short[scene.scene_id] == scene.num_vehicles

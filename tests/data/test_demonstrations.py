@@ -57,8 +57,8 @@ def extracted(scene: Scene):
         return extract_demonstrations([scene], return_report=True)
 
 
-def test_shapes_and_dtypes(scene: Scene, extracted):
-    demos, _ = extracted
+def test_shapes_and_dtypes(scene: Scene, extracted, expert_action_reference):
+    demos, report = extracted
     assert [d.vehicle_id for d in demos] == scene.vehicle_ids[:SHORT].tolist()
     for d in demos:
         # usable frames need two frames of history and one after: 2 .. num_frames - 2
@@ -67,8 +67,9 @@ def test_shapes_and_dtypes(scene: Scene, extracted):
         assert d.observations.shape == (NUM_FRAMES - 3, 66) and d.observations.dtype == np.float32
         assert d.actions.shape == (NUM_FRAMES - 3, 2) and d.actions.dtype == np.float32
         assert np.isfinite(d.observations).all()
-        assert (np.abs(d.actions) <= 1).all()
         assert len(d) == NUM_FRAMES - 3
+    # cruising vehicles never leave the action bounds: nothing clipped, by the report and by a recount from the log
+    assert report.num_clipped == expert_action_reference(scene, demos)[0] == 0
     obs, act = stack_demonstrations(demos)
     assert obs.shape == (6 * (NUM_FRAMES - 3), 66) and act.shape == (6 * (NUM_FRAMES - 3), 2)
     assert obs.dtype == act.dtype == np.float32
@@ -172,13 +173,10 @@ def test_constant_speed_log_gives_zero_expert_accel():
 
 
 @pytest.mark.skipif(not DATA.is_dir(), reason="shared CommonRoad data not found at ../shared/data")
-def test_real_scene():
-    try:
-        from sb3_psgail.data.commonroad import load_commonroad
+def test_real_scene(expert_action_reference):
+    from sb3_psgail.data.commonroad import load_commonroad
 
-        scene = load_commonroad(DATA / "USA_US101-8_1_T-1.xml")
-    except Exception as exc:
-        pytest.skip(f"commonroad loader unavailable ({type(exc).__name__}: {exc})")
+    scene = load_commonroad(DATA / "USA_US101-8_1_T-1.xml")  # a loader error fails the test (it used to skip it)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         demos, report = extract_demonstrations([scene], return_report=True)
@@ -187,4 +185,6 @@ def test_real_scene():
     assert report.num_kept > 0
     obs, act = stack_demonstrations(demos)
     assert len(obs) == report.num_pairs and np.isfinite(obs).all()
-    assert (np.abs(act) <= 1).all()
+    clipped, expected = expert_action_reference(scene, demos)
+    assert report.num_clipped == clipped == 0  # this file's smoothed log stays within the bounds
+    np.testing.assert_allclose(act, np.concatenate(expected), atol=1e-5)
