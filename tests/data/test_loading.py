@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import functools
-import time
 import warnings
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -153,11 +153,17 @@ def test_unknown_options_are_named(tmp_path, monkeypatch):
 
 
 def test_load_real_commonroad_scene():
+    """``load_scenes`` sends a .xml to the CommonRoad loader: the same scene as ``load_commonroad``, every obstacle."""
     if not COMMONROAD.is_dir():
         pytest.skip(f"shared data not present under {COMMONROAD}")
-    pytest.importorskip("sb3_psgail.data.commonroad")
-    (scene,) = load_scenes(COMMONROAD / "USA_US101-1_1_T-1.xml", cache_dir=None)
-    assert scene.num_vehicles > 0 and scene.dt == pytest.approx(0.1)
+    from sb3_psgail.data.commonroad import load_commonroad  # an import error fails the test (it used to skip it)
+
+    path = COMMONROAD / "USA_US101-1_1_T-1.xml"
+    (scene,) = load_scenes(path, cache_dir=None)
+    assert_scenes_equal([scene], [load_commonroad(path)])
+    root = ET.parse(path).getroot()
+    assert scene.num_vehicles == len(root.findall("dynamicObstacle")) and scene.scene_id == root.get("benchmarkID")
+    assert scene.dt == pytest.approx(float(root.get("timeStepSize")))
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -176,23 +182,19 @@ def count_ngsim_loads(monkeypatch):
     return calls
 
 
-def test_cache_hit_is_fast_and_exact(tmp_path, count_ngsim_loads):
-    path = write_ngsim(tmp_path / "big.txt", n_vehicles=400, frames=400)  # 160 000 rows
-    assert path.stat().st_size > 10 * 2**20
+def test_cache_hit_is_exact_and_rebuilds_nothing(tmp_path, count_ngsim_loads):
+    """A hit returns the same scenes without parsing the file or rewriting the cache (timings: benchmarks/data_loading.py)."""
+    path = write_ngsim(tmp_path / "big.txt", n_vehicles=60, frames=200)
     store = tmp_path / "cache"
-    t0 = time.perf_counter()
-    first = load_scenes(path, cache_dir=store, max_frames_per_scene=600)
-    t_miss = time.perf_counter() - t0
+    first = load_scenes(path, cache_dir=store, max_frames_per_scene=300)
     assert len(count_ngsim_loads) == 1 and len(first) > 1
     assert sorted(p.suffix for p in store.iterdir()) == [".json", ".npz"]  # no temporaries left
-    t0 = time.perf_counter()
-    second = load_scenes(path, cache_dir=store, max_frames_per_scene=600)
-    t_hit = time.perf_counter() - t0
+    written = {p.name: p.stat().st_mtime_ns for p in store.iterdir()}
+    second = load_scenes(path, cache_dir=store, max_frames_per_scene=300)
     assert len(count_ngsim_loads) == 1  # served from the cache
+    assert {p.name: p.stat().st_mtime_ns for p in store.iterdir()} == written  # and the cache was not rebuilt
     assert_scenes_equal(first, second)
     assert all(s.roadway is second[0].roadway for s in second)  # windows still share one roadway
-    assert t_hit < 5.0 and t_hit < t_miss
-    print(f"miss {t_miss:.2f} s, hit {t_hit:.3f} s for {path.stat().st_size / 2**20:.0f} MiB")
 
 
 def test_cache_misses_on_changes(tmp_path, count_ngsim_loads):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +38,9 @@ def ramp_df(ramp_config: SyntheticConfig) -> pd.DataFrame:
 
 
 @pytest.fixture(scope="module")
-def large_run() -> tuple[SyntheticConfig, pd.DataFrame, float]:
+def large_run() -> tuple[SyntheticConfig, pd.DataFrame]:
     config = SyntheticConfig.large()
-    t0 = time.perf_counter()
-    df = simulate_traffic(config)
-    return config, df, time.perf_counter() - t0
+    return config, simulate_traffic(config)
 
 
 def by_vehicle(df: pd.DataFrame) -> pd.DataFrame:
@@ -213,18 +210,15 @@ def test_on_ramp_vehicles_merge_before_the_end(ramp_config: SyntheticConfig, ram
     assert (stuck.Frame_ID == d.Frame_ID.max()).all()
 
 
-def test_large_preset_has_100_vehicles_present_through_20_s(large_run: tuple[SyntheticConfig, pd.DataFrame, float]) -> None:
-    _, df, seconds = large_run
+def test_large_preset_has_100_vehicles_present_through_20_s(large_run: tuple[SyntheticConfig, pd.DataFrame]) -> None:
+    # how long the presets take is measured by benchmarks/data_loading.py, not asserted here
+    _, df = large_run
     assert max_present_throughout(df, WINDOW_FRAMES) >= 100
     assert df.groupby("Frame_ID").size().min() >= 100
-    print(f"large preset: {seconds:.2f} s to simulate, {len(df)} rows, {df.Vehicle_ID.nunique()} vehicles")
-    assert seconds < 30.0
 
 
-def test_small_preset_is_fast() -> None:
-    t0 = time.perf_counter()
+def test_small_preset_has_20_vehicles() -> None:
     df = simulate_traffic(SyntheticConfig.small())
-    assert time.perf_counter() - t0 < 2.0
     assert df.Vehicle_ID.nunique() >= 20
 
 

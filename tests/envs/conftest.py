@@ -32,16 +32,12 @@ def real_files() -> list[Path]:
 
 @pytest.fixture(scope="session")
 def real_scenes(real_files: list[Path]) -> tuple[Scene, ...]:
-    """Four real US-101 scenes (skipped when the data or the CommonRoad loader is unavailable)."""
-    paths = real_files
-    try:
-        from sb3_psgail.data.commonroad import load_commonroad
+    """Four real US-101 scenes (skipped only when the data is absent: a loader error fails every test using them)."""
+    from sb3_psgail.data.commonroad import load_commonroad
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # what the loader skipped is tested with the loader
-            return tuple(load_commonroad(p) for p in paths)
-    except Exception as exc:  # the loader is written in parallel: a failure skips, it is tested on its own
-        pytest.skip(f"CommonRoad loader unavailable ({type(exc).__name__}: {exc})")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # what the loader skipped is tested with the loader
+        return tuple(load_commonroad(p) for p in real_files)
 
 
 @pytest.fixture(scope="session")

@@ -26,15 +26,19 @@ def straight_sim(straight_scene: Scene) -> Simulator:
     return Simulator([straight_scene])
 
 
-@pytest.fixture(scope="session")
-def real_scenes() -> list[Scene]:
+#: whether the real scenes are there; when not, the tests of ``real_scenes`` run on a synthetic road and say so in
+#: their id (``[synthetic-no-real-data]`` instead of ``[real-us101]``)
+HAVE_REAL = all((DATA / name).is_file() for name in REAL_FILES)
+
+
+@pytest.fixture(scope="session", params=["real-us101" if HAVE_REAL else "synthetic-no-real-data"])
+def real_scenes(request: pytest.FixtureRequest) -> list[Scene]:
     """Real US-101 scenes through the CommonRoad loader, or the synthetic straight road when the data is absent."""
-    paths = [DATA / name for name in REAL_FILES]
-    if not all(p.is_file() for p in paths):
+    if request.param != "real-us101":
         return [make_straight_road_scene(num_vehicles=12, num_frames=80, rng=np.random.default_rng(0))]
     from sb3_psgail.data.commonroad import load_commonroad
 
-    return [load_commonroad(p) for p in paths]
+    return [load_commonroad(DATA / name) for name in REAL_FILES]
 
 
 @pytest.fixture(scope="session")

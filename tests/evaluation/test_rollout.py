@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3 import PPO
 
 import sb3_psgail
@@ -125,19 +126,55 @@ def test_psgail_model(straight_scene) -> None:
     assert PolicyDriver(model).name == "PSGAIL"
 
 
-def test_sb3_ppo_model(straight_scene) -> None:
+class ConstantActionDriver(ConstantVelocityDriver):
+    """The same normalised action for every controlled vehicle at every step."""
+
+    name = "constant_action"
+
+    def __init__(self, action: tuple[float, float]) -> None:
+        self.action = np.asarray(action, dtype=np.float64)
+
+    def act(self, observations, state, simulator) -> np.ndarray:
+        return np.tile(self.action, (len(state.controlled), 1))
+
+
+@pytest.mark.parametrize("action", [(0.0, 0.0), (0.25, -0.5)], ids=["zero", "accel-and-turn"])
+def test_sb3_ppo_model_drives_the_vehicles_with_its_actions(straight_scene, action) -> None:
+    """A PPO model whose deterministic action is a known constant gives the rollouts of a driver taking that action."""
     env = DrivingVecEnv([straight_scene], n_slots=4, agents_per_scene=2, horizon=20)
     model = PPO("MlpPolicy", env, n_steps=8, batch_size=16, seed=0, device="cpu")
-    df = evaluate(model, [straight_scene], n_controlled=2, n_rollouts=3, horizon=20)
+    with th.no_grad():  # the Gaussian's mean is action_net's bias alone
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.copy_(th.as_tensor(action))
+    kwargs = dict(n_controlled=2, n_rollouts=3, horizon=20)
+    df = evaluate(model, [straight_scene], **kwargs)
+    reference = evaluate(ConstantActionDriver(action), [straight_scene], **kwargs)
     assert len(df) == 3 * 2 * 20 and df.attrs["evaluation"]["method"] == "PPO"
-    assert 0.0 <= emergent_rates(df)["collision_rate"] <= 1.0
+    for name in ("x", "y", "heading", "speed", *ROLLOUT_METRICS):
+        np.testing.assert_allclose(df[name].to_numpy(dtype=float), reference[name].to_numpy(dtype=float), atol=1e-5)
+    assert emergent_rates(df) == emergent_rates(reference)
+    if action == (0.0, 0.0):  # and, taking no action, keeps every vehicle's speed
+        first = df.groupby(["rollout", "vehicle_index"])["speed"].transform("first")
+        np.testing.assert_allclose(df["speed"], first, atol=1e-9)
 
 
-def test_rmse_vs_n_controlled(straight_scene) -> None:
-    sweep = rmse_vs_n_controlled(ConstantVelocityDriver(), [straight_scene], [1, 4, "all"], n_rollouts=3, horizon=20)
+def test_rmse_vs_n_controlled_known_answer(make_scene) -> None:
+    """Constant velocity against vehicles that accelerate at ±a: the errors at step k are a (k dt)² / 2 in position
+    and a k dt in speed whichever vehicles are controlled, so every count of the sweep has the same known RMSE."""
+    n, num_frames, dt, a, horizon = 12, 80, 0.1, 0.5, 20
+    t = np.arange(num_frames) * dt
+    accel = np.where(np.arange(n) % 2 == 0, a, -a)[:, None]  # (n, 1) Units: m/s²
+    x0 = 20.0 + 50.0 * (np.arange(n) // 3)[:, None]  # 4 vehicles per lane, 50 m apart
+    x = x0 + 20.0 * t + 0.5 * accel * t**2
+    y = np.repeat((np.arange(n) % 3)[:, None] * 3.7, num_frames, axis=1)  # lane centres
+    scene = make_scene(x, y, speed=20.0 + accel * t, num_lanes=3)
+    sweep = rmse_vs_n_controlled(ConstantVelocityDriver(), [scene], [1, 4, "all"], n_rollouts=3, horizon=horizon)
     assert sweep["n_controlled"].tolist() == ["1", "4", "all"]
     assert sweep["mean_n_controlled"].tolist() == [1.0, 4.0, 12.0]
-    assert (sweep["rmse_position"] > 0).all()
+    k = np.arange(1, horizon + 1)
+    np.testing.assert_allclose(sweep["rmse_position"], np.mean(0.5 * a * (k * dt) ** 2), rtol=1e-6)
+    np.testing.assert_allclose(sweep["rmse_speed"], np.mean(a * k * dt), rtol=1e-6)
+    np.testing.assert_allclose(sweep["rmse_lane_offset"], 0.0, atol=1e-9)
 
 
 def test_sample_instances(straight_sim: Simulator) -> None:

@@ -22,15 +22,12 @@ F = FEATURE_INDEX
 
 
 def load_real(path: Path = REAL) -> Scene:
-    """A real CommonRoad scene, or a skip when the data or the loader is unavailable."""
+    """A real CommonRoad scene, or a skip when the data is absent (a loader error fails the test)."""
     if not path.is_file():
-        pytest.skip("shared CommonRoad data not found at ../shared/data")
-    try:
-        from sb3_psgail.data.commonroad import load_commonroad
+        pytest.skip(f"shared CommonRoad data not found at {path}")
+    from sb3_psgail.data.commonroad import load_commonroad
 
-        return load_commonroad(path)
-    except Exception as exc:  # the loader is written in parallel: a failure skips, it is tested on its own
-        pytest.skip(f"commonroad loader unavailable ({type(exc).__name__}: {exc})")
+    return load_commonroad(path)
 
 
 @pytest.fixture(scope="module")
