@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import torch as th
 
 from sb3_psgail.adversarial import PSGAIL, demonstration_arrays
 from sb3_psgail.common.envs import make_straight_road_scene
@@ -33,14 +34,22 @@ def test_trajectories_hold_the_demonstrations(demos):
 
 
 def test_psgail_accepts_imitation_trajectories(demos):
+    """Trajectories train PS-GAIL exactly as the pairs they hold would: same expert data, same critic and policy after
+    an iteration (the last action of each demonstration has no place in a Trajectory, so those pairs are not in it)."""
     trajs = to_imitation_trajectories(demos)
     obs, acts = demonstration_arrays(trajs)
-    assert obs.shape == (sum(len(d) - 1 for d in demos), 66) and acts.shape == (len(obs), 2)
-    env = DrivingVecEnv(
-        [make_straight_road_scene(12, 60, rng=np.random.default_rng(0))], n_slots=4, agents_per_scene=2, horizon=20
-    )
-    model = PSGAIL(
-        "MlpGruPolicy", env, trajs, n_steps=10, batch_size=40, critic_trainer_kwargs={"n_epochs": 1, "batch_size": 20}
-    )
-    model.learn(40)
-    assert model.n_iterations == 1
+    pairs = (np.concatenate([d.observations[:-1] for d in demos]), np.concatenate([d.actions[:-1] for d in demos]))
+    np.testing.assert_array_equal(obs, pairs[0])
+    np.testing.assert_array_equal(acts, pairs[1])
+    scene = make_straight_road_scene(12, 60, rng=np.random.default_rng(0))
+    models = []
+    for expert in (trajs, pairs):  # one after the other: each seeds the global torch generator
+        env = DrivingVecEnv([scene], n_slots=4, agents_per_scene=2, horizon=20, seed=0)
+        kwargs = {"n_steps": 10, "batch_size": 40, "critic_trainer_kwargs": {"n_epochs": 1, "batch_size": 20}}
+        models.append(PSGAIL("MlpGruPolicy", env, expert, seed=0, **kwargs))
+        models[-1].learn(40)
+        assert models[-1].n_iterations == 1
+    for name in ("critic", "policy"):
+        a, b = (getattr(m, name).state_dict() for m in models)
+        for key in a:
+            assert th.equal(a[key], b[key]), f"{name}.{key}"

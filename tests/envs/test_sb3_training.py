@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch as th
 from sb3_contrib import TRPO, RecurrentPPO
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
@@ -38,12 +39,16 @@ class CountEpisodeEnds(BaseCallback):
     ],
     ids=["PPO", "TRPO", "RecurrentPPO"],
 )
-def test_stock_algorithm_learns_on_real_scenes(real_scenes, real_sim, algo, policy, kwargs) -> None:
+def test_stock_algorithm_trains_on_real_scenes_through_truncations(real_scenes, real_sim, algo, policy, kwargs) -> None:
+    """A stock SB3/contrib algorithm runs the env through its horizons and updates its policy (whether it gets better
+    is not checked: 3000 steps of these penalties are too few to show it)."""
     env = DrivingVecEnv(real_scenes, n_slots=N_SLOTS, agents_per_scene=4, horizon=HORIZON, seed=0, simulator=real_sim)
     model = algo(policy, env, seed=0, device="cpu", **kwargs)
+    before = [p.detach().clone() for p in model.policy.parameters()]
     callback = CountEpisodeEnds()
     model.learn(total_timesteps=3000, callback=callback)
     assert model.num_timesteps >= 3000
+    assert any(not th.equal(p, q) for p, q in zip(before, model.policy.parameters(), strict=True))
     # 3000 steps over 16 slots is about 190 steps per slot: 4 horizons, every slot ending each time
     assert callback.n_ends >= 4 * N_SLOTS
     obs = env.reset()

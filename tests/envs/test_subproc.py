@@ -9,7 +9,9 @@ import time
 
 import numpy as np
 import pytest
+import torch as th
 from stable_baselines3 import PPO
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv, WorkerError, derive_worker_seeds, split_slots
@@ -148,10 +150,59 @@ def test_bad_actions_leave_every_worker_unstepped(sub_env) -> None:
     assert {i["step"] for i in infos} == {2}
 
 
-def test_ppo_learns_on_subproc_env(sub_env) -> None:
-    model = PPO("MlpPolicy", sub_env, n_steps=32, batch_size=160, n_epochs=1, seed=0, device="cpu")
-    model.learn(total_timesteps=1280)
-    assert model.num_timesteps >= 1280
+class ConcatVecEnv(VecEnv):
+    """The in-process equivalent of a SubprocDrivingVecEnv: its workers' DrivingVecEnvs side by side, seeded alike."""
+
+    def __init__(self, envs: list[DrivingVecEnv]) -> None:
+        self.envs = envs
+        self.sizes = [e.num_envs for e in envs]
+        super().__init__(sum(self.sizes), envs[0].observation_space, envs[0].action_space)
+
+    def seed(self, seed=None):
+        # what SubprocDrivingVecEnv.seed does: worker w gets the w-th derived seed
+        return [s for e, ws in zip(self.envs, derive_worker_seeds(seed, len(self.envs)), strict=True) for s in e.seed(ws)]
+
+    def reset(self):
+        return np.concatenate([e.reset() for e in self.envs])
+
+    def step_async(self, actions) -> None:
+        self._actions = np.split(actions, np.cumsum(self.sizes)[:-1])
+
+    def step_wait(self):
+        parts = [e.step(a) for e, a in zip(self.envs, self._actions, strict=True)]
+        obs, rew, done = (np.concatenate([p[i] for p in parts]) for i in range(3))
+        return obs, rew, done, [info for p in parts for info in p[3]]
+
+    def close(self) -> None:
+        pass
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(e, attr_name) for e, n in zip(self.envs, self.sizes, strict=True) for _ in range(n)]
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        raise NotImplementedError
+
+    def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        raise NotImplementedError
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * self.num_envs
+
+
+def test_ppo_on_subproc_env_trains_exactly_as_in_process(sub_env, real_scenes, real_sim) -> None:
+    """The same seed gives the same PPO parameters whether the slots run in worker processes or in this one."""
+    ppo = dict(n_steps=32, batch_size=160, n_epochs=1, seed=0, device="cpu")
+    refs = [DrivingVecEnv(real_scenes, 10, agents_per_scene=5, simulator=real_sim, horizon=HORIZON) for _ in range(2)]
+    models = []
+    for env in (sub_env, ConcatVecEnv(refs)):  # one after the other: each seeds the global torch generator
+        models.append(PPO("MlpPolicy", env, **ppo))
+        if len(models) == 1:
+            before = [p.detach().clone() for p in models[0].policy.parameters()]
+        models[-1].learn(total_timesteps=1280)
+        assert models[-1].num_timesteps == 1280
+    assert any(not th.equal(p, q) for p, q in zip(before, models[0].policy.parameters(), strict=True))
+    for p, q in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
+        assert th.equal(p, q)
 
 
 def test_bad_arguments_start_nothing(real_scenes, small_scene) -> None:

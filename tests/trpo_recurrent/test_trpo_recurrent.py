@@ -82,6 +82,20 @@ def test_rejected_step_restores_the_policy() -> None:
     assert model.logger.name_to_value["train/surrogate_gain"] == 0.0
 
 
+def assert_each_step_moved_its_parameters(model: RecurrentTRPO, before: dict[str, th.Tensor]) -> None:
+    """The actor and critic parameter lists split the policy's parameters, the value step moved every critic one, and
+    an accepted trust-region step moved the actor's RNN and action head."""
+    names = {id(p): name for name, p in model.policy.named_parameters()}
+    actor = [names[id(p)] for p in actor_parameters(model.policy)]
+    critic = [names[id(p)] for p in critic_parameters(model.policy)]
+    assert not set(actor) & set(critic) and set(actor) | set(critic) == set(names.values())
+    moved = {name for name, p in model.policy.named_parameters() if not th.equal(before[name], p)}
+    assert set(critic) <= moved, f"critic parameters the value step left alone: {set(critic) - moved}"
+    if model.logger.name_to_value["train/is_line_search_success"] > 0:
+        for prefix in ("lstm_actor.", "action_net."):
+            assert any(name.startswith(prefix) for name in moved), prefix
+
+
 @pytest.mark.parametrize(
     ("env_fn", "policy_kwargs"),
     [
@@ -94,8 +108,10 @@ def test_rejected_step_restores_the_policy() -> None:
 )
 def test_learn_smoke(env_fn: Any, policy_kwargs: dict[str, Any]) -> None:
     model = RecurrentTRPO("MlpGruPolicy", env_fn(), policy_kwargs=policy_kwargs, **SMALL)
+    before = {name: p.detach().clone() for name, p in model.policy.named_parameters()}
     model.learn(96)
     assert model.num_timesteps == 96
+    assert_each_step_moved_its_parameters(model, before)
     logged = model.logger.name_to_value
     for key in (
         "train/policy_objective",
@@ -115,8 +131,11 @@ def test_learn_smoke(env_fn: Any, policy_kwargs: dict[str, Any]) -> None:
 def test_learn_with_contrib_lstm_policy() -> None:
     """Any contrib RecurrentActorCriticPolicy works, not only the GRU one."""
     model = RecurrentTRPO(RecurrentActorCriticPolicy, pendulum(), policy_kwargs={"lstm_hidden_size": 8}, **SMALL)
+    assert isinstance(model.policy.lstm_actor, th.nn.LSTM)
+    before = {name: p.detach().clone() for name, p in model.policy.named_parameters()}
     model.learn(64)
     assert model.logger.name_to_value["train/n_updates"] == 2
+    assert_each_step_moved_its_parameters(model, before)
 
 
 class ConstantEnv(gym.Env):
