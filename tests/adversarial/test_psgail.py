@@ -162,10 +162,31 @@ def test_save_load_identical_then_continue(algo, scene, demos, tmp_path):
     assert any(not th.equal(p, q) for p, q in zip(before, loaded.policy.parameters(), strict=True))
 
 
-def test_save_is_atomic_and_leaves_no_temp_files(scene, demos, tmp_path):
+def test_save_is_atomic_and_leaves_no_temp_files(scene, demos, tmp_path, monkeypatch):
+    """A save that fails half-way (here: the disk fills after half the zip) leaves the previous model loadable and
+    unchanged, and no temporary file behind."""
+    import stable_baselines3.common.base_class as base_class
+
     model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
     model.save(tmp_path / "m")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"]
+    saved = (tmp_path / "m.zip").read_bytes()
+    real_save = base_class.save_to_zip_file
+
+    def disk_full(save_path, *args, **kwargs):
+        real_save(save_path, *args, **kwargs)
+        with open(save_path, "r+b") as f:  # what a crash mid-write leaves: a truncated zip
+            f.truncate(len(saved) // 2)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(base_class, "save_to_zip_file", disk_full)
+    with th.no_grad():
+        next(model.policy.parameters()).add_(1.0)  # so a completed save would have changed the file
+    with pytest.raises(OSError, match="No space left"):
+        model.save(tmp_path / "m")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.zip"]
+    assert (tmp_path / "m.zip").read_bytes() == saved
+    PSGAIL.load(tmp_path / "m", env=make_env(scene))
 
 
 def test_load_without_demonstrations_predicts_but_refuses_to_learn(scene, demos, tmp_path):
