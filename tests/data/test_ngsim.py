@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import estimate_roadway, read_ngsim_centerlines, read_ngsim_geometry
@@ -381,3 +383,44 @@ def test_empty_windows_are_skipped_and_counted(tmp_path):
     assert [s.scene_id for s in scenes] == ["sparse_w0", "sparse_w4"]
     assert [(s.first_frame, s.num_frames) for s in scenes] == [(1, 50), (201, 30)]
     assert scenes[0].meta["window"] == {"index": 0, "count": 5, "frames": [1, 50], "empty_windows_skipped": 3}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# properties (hypothesis)
+_track = st.tuples(
+    st.integers(1, 40),  # first frame
+    st.integers(2, 25),  # frames
+    st.integers(1, 5),  # lane
+    st.floats(0.0, 1000.0),  # first Local_Y. Units: ft
+    st.floats(5.0, 80.0),  # speed. Units: ft/s
+    st.floats(-2.0, 2.0),  # lateral offset in the lane. Units: ft
+    st.floats(10.0, 40.0),  # length. Units: ft
+    st.floats(5.0, 8.5),  # width. Units: ft
+)
+
+
+@settings(max_examples=30, deadline=None)
+@given(tracks=st.lists(_track, min_size=1, max_size=6))
+def test_property_ngsim_writer_and_loader_round_trip(tmp_path_factory, tracks):
+    """Any set of tracks written by the NGSIM writer of the synthetic generator loads back, unsmoothed and unshifted,
+    as the same vehicles at the same frames and positions (to the writer's 0.001 ft), lengths and widths (0.01 ft)."""
+    from sb3_psgail.data.synthetic import NGSIM_COLUMNS, write_ngsim_txt
+
+    parts = []
+    for vid, (first, n, lane, y0, speed, offset, length, width) in enumerate(tracks, start=1):
+        k = np.arange(n)
+        df = rows_of(vid, first + k, 6.0 + 12.0 * (lane - 1) + offset, y0 + speed * 0.1 * k, lane=lane, vel=speed,
+                     length=length, width=width)  # fmt: skip
+        parts.append(df)
+    table = pd.concat(parts, ignore_index=True)
+    assert set(NGSIM_COLUMNS) <= set(table.columns)
+    path = write_ngsim_txt(table, tmp_path_factory.mktemp("ngsim") / "trajectories-property.txt")
+    (scene,) = load_ngsim(path, smoothing_time=0.0, shift_to_center=False)
+    assert scene.vehicle_ids.tolist() == list(range(1, len(tracks) + 1))
+    for v, (first, n, lane, y0, speed, offset, length, width) in enumerate(tracks):
+        frames = first + np.arange(n) - scene.first_frame
+        assert scene.present[v].sum() == n and scene.present[v, frames].all()
+        np.testing.assert_allclose(scene.x[v, frames], (y0 + speed * 0.1 * np.arange(n)) * FT, atol=0.0006 * FT)
+        np.testing.assert_allclose(scene.y[v, frames], -(6.0 + 12.0 * (lane - 1) + offset) * FT, atol=0.0006 * FT)
+        assert scene.length[v] == pytest.approx(length * FT, abs=0.006 * FT)
+        assert scene.width[v] == pytest.approx(width * FT, abs=0.006 * FT)

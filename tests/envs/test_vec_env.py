@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.data.scene import Scene
@@ -351,3 +353,34 @@ def test_terminate_on_collision_ends_only_the_colliding_instance(real_scenes, re
         assert (state.t[ended] == 0).all()
         assert np.all(rew[colliding] <= -1.0)
     assert n_partial >= 2 and n_compared >= 2
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# properties (hypothesis)
+PACK_SCENE = make_straight_road_scene(num_vehicles=24, num_frames=60, rng=np.random.default_rng(1), num_lanes=3)
+PACK_SIM = Simulator([PACK_SCENE])
+
+
+@settings(max_examples=40, deadline=None)
+@given(n_slots=st.integers(1, 40), agents=st.one_of(st.integers(1, 24), st.just("all")), seed=st.integers(0, 2**16))
+def test_property_slot_packing_covers_every_slot_once(n_slots, agents, seed):
+    """For any slot count, agents per scene and seed, every slot drives exactly one vehicle, and each instance's slots
+    are one contiguous run of at most ``agents_per_scene`` distinct vehicles, full instances first; this holds after
+    instances that end alone (random actions, offroad ends an instance) and after the full re-pack at the horizon."""
+    env = DrivingVecEnv(
+        [PACK_SCENE], n_slots=n_slots, agents_per_scene=agents, horizon=12, seed=seed, simulator=PACK_SIM,
+        terminate_on_offroad=True, terminate_on_collision=True,
+    )  # fmt: skip
+    env.reset()
+    k = 24 if agents == "all" else agents
+    rng = np.random.default_rng(seed)
+    for _ in range(14):  # past the horizon
+        state = env.current_state()
+        counts = env.controlled_per_instance()
+        assert sum(counts) == n_slots == len(state.controlled) and all(1 <= c <= k for c in counts)
+        slot_inst = state.inst[state.controlled]
+        assert (np.diff(slot_inst) >= 0).all() and np.bincount(slot_inst).tolist() == counts  # contiguous runs
+        assert len(np.unique(state.controlled)) == n_slots  # no vehicle is driven by two slots
+        if agents != "all":
+            assert counts[:-1] == [k] * (len(counts) - 1)
+        env.step(rng.uniform(-1, 1, (n_slots, 2)).astype(np.float32))

@@ -6,6 +6,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig
@@ -134,3 +137,30 @@ def test_config_validation():
         DynamicsConfig(n_substeps=0)
     with pytest.raises(ValueError, match="accel_bounds"):
         DynamicsConfig(accel_bounds=(1.0, -1.0))
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# properties (hypothesis)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    start=st.tuples(
+        st.floats(-1e3, 1e3), st.floats(-1e3, 1e3), st.floats(-np.pi, np.pi, exclude_max=True), st.floats(0.0, 40.0)
+    ),
+    accel=arrays(np.float64, st.integers(1, 30), elements=st.floats(*CFG.accel_bounds)),
+    turn_seed=st.integers(0, 2**32 - 1),
+)
+def test_property_inverse_recovers_the_actions_forward_took(start, accel, turn_seed):
+    """Any in-bounds action sequence rolled forward from any state is read back by ``inverse`` from the headings
+    and speeds it produced (heading wrapping at ±π included)."""
+    turn = np.random.default_rng(turn_seed).uniform(*CFG.turn_rate_bounds, len(accel))
+    x, y, h, v = (np.float64(s) for s in start)
+    headings, speeds = [h], [v]
+    for a, w in zip(accel, turn, strict=True):
+        x, y, h, v = dynamics.forward(x, y, h, v, a, w, CFG)
+        headings.append(h)
+        speeds.append(v)
+    got_accel, got_turn = dynamics.inverse(np.array(headings), np.array(speeds), CFG.dt)
+    np.testing.assert_allclose(got_accel, accel, atol=1e-9)
+    np.testing.assert_allclose(got_turn, turn, atol=1e-9)

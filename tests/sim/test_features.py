@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sb3_psgail.common.envs import make_straight_roadway
 from sb3_psgail.sim.config import ObservationConfig
@@ -413,3 +415,43 @@ def test_frenet_fields_are_read_for_egos_only():
     bent.curvature[:] = 0.01
     obs = compute_features(snap, bent, np.array([0]), DT)
     assert obs[0, F["lane_curvature"]] == 0.01
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# properties (hypothesis)
+def _inside_any(px: np.ndarray, py: np.ndarray, snap: VehicleSnapshot, others: np.ndarray, shrink: float) -> np.ndarray:
+    """Whether each point lies inside some box of ``others``, each box shrunk by ``shrink`` m on every side."""
+    inside = np.zeros(px.shape, dtype=bool)
+    for o in others:
+        c, s = math.cos(snap.heading[o]), math.sin(snap.heading[o])
+        lx = (px - snap.x[o]) * c + (py - snap.y[o]) * s
+        ly = -(px - snap.x[o]) * s + (py - snap.y[o]) * c
+        inside |= (np.abs(lx) < snap.length[o] / 2 - shrink) & (np.abs(ly) < snap.width[o] / 2 - shrink)
+    return inside
+
+
+_box = st.tuples(
+    st.floats(-60.0, 60.0), st.floats(-60.0, 60.0), st.floats(-math.pi, math.pi), st.floats(3.0, 15.0), st.floats(1.5, 3.0)
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(boxes=st.lists(_box, min_size=1, max_size=6), ego_heading=st.floats(-math.pi, math.pi))
+def test_property_lidar_reads_the_nearest_box_along_each_beam(boxes, ego_heading):
+    """For any boxes around the ego: no box is crossed before a beam's range, and a beam that reads less than the
+    maximum ends on a box (reference-free: points sampled along the beam, boxes tested in their own frame)."""
+    xs, ys, hs, ls, ws = (np.array(v) for v in zip(*boxes, strict=True))
+    snap = snapshot(np.r_[0.0, xs], np.r_[0.0, ys], heading=np.r_[ego_heading, hs], length=np.r_[4.5, ls],
+                    width=np.r_[1.9, ws])  # fmt: skip
+    cfg = ObservationConfig()
+    ranges = features(snap)[0, LIDAR]
+    others = np.arange(1, len(snap.x))
+    for k in range(1, cfg.lidar_beams + 1):
+        ang = ego_heading - math.pi + k * 2 * math.pi / cfg.lidar_beams
+        r = ranges[k - 1]
+        assert 0.0 <= r <= cfg.lidar_range
+        before = np.linspace(0.0, r - 1e-6, 400) if r > 1e-6 else np.zeros(0)  # r = 0: the ego is inside a box
+        assert not _inside_any(before * math.cos(ang), before * math.sin(ang), snap, others, shrink=1e-7).any(), k
+        if r < cfg.lidar_range:  # the end of the beam is on a box: inside it once grown by a hair
+            end = np.array([r])
+            assert _inside_any(end * math.cos(ang), end * math.sin(ang), snap, others, shrink=-1e-6).any(), k

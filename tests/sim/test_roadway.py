@@ -6,6 +6,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sb3_psgail.common.envs import make_straight_roadway
 from sb3_psgail.sim.roadway import EDGE_STEP, GRID_MARGIN, Lane, Roadway, RoadwayBatch
@@ -191,3 +193,37 @@ class TestValidation:
             Roadway((lane,))
         with pytest.raises(ValueError, match="at least one lane"):
             Roadway(())
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# properties (hypothesis)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    angle=st.floats(-np.pi, np.pi),
+    origin=st.tuples(st.floats(-500.0, 500.0), st.floats(-500.0, 500.0)),
+    length=st.floats(20.0, 400.0),
+    width=st.floats(2.5, 5.0),
+    n_lanes=st.integers(1, 4),
+    lane=st.integers(0, 3),
+    s_frac=st.floats(0.01, 0.99),
+    t_frac=st.floats(-0.49, 0.49),
+)
+def test_property_projection_inverts_the_frenet_to_xy_map(angle, origin, length, width, n_lanes, lane, s_frac, t_frac):
+    """Parallel straight lanes at any angle and position: the point at (s, t) of lane j projects back to lane j, s, t
+    and the lane's heading."""
+    lane = lane % n_lanes
+    u = np.array([np.cos(angle), np.sin(angle)])  # driving direction
+    n = np.array([-u[1], u[0]])  # left normal
+    lanes = tuple(
+        Lane(np.stack([np.asarray(origin) + j * width * n, np.asarray(origin) + j * width * n + length * u]), width,
+             left=j + 1 if j + 1 < n_lanes else -1, right=j - 1)
+        for j in range(n_lanes)
+    )  # fmt: skip
+    s, t = s_frac * length, t_frac * width
+    p = np.asarray(origin) + lane * width * n + s * u + t * n
+    fr = Roadway(lanes).project(np.array([p[0]]), np.array([p[1]]))
+    assert int(fr.lane[0]) == lane
+    np.testing.assert_allclose([fr.s[0], fr.t[0]], [s, t], atol=1e-6)
+    assert abs(np.angle(np.exp(1j * (fr.lane_heading[0] - angle)))) < 1e-9
