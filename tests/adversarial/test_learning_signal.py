@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+import pytest
+
 from sb3_psgail import PSGAIL, DrivingVecEnv
 from sb3_psgail.data import extract_demonstrations, synthetic_scenes
 from sb3_psgail.data.synthetic import SyntheticConfig
 from sb3_psgail.evaluation import emergent_rates, evaluate, mean_rmse
 
 
-def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes():
+@pytest.mark.parametrize("seed", [0, 1])
+def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes(seed: int):
     """20 iterations of 1 000 pairs (5 of a scene's vehicles controlled, 5 s horizon): stochastic rollouts leave the
-    road less often and stay closer to the logged lane offset.
+    road less often and stay closer to the logged lane offset, for both trainer seeds.
+
+    Not covered: deterministic rollouts (the Gaussian's mean). They do not improve at this budget: measured with the
+    same settings, seeds 0 / 1, their lane-offset RMSE goes from 0.605 / 0.610 m to 0.894 / 0.973 m after 20
+    iterations while their offroad rate stays near 0.01 (0.013 -> 0.009 / 0.012). What this test shows is that the
+    critic's signal reaches the policy, not that the policy's mean drives better.
 
     Measured here (one torch thread), seeds 0 / 1 of the trainer: offroad rate 0.112 / 0.114 untrained, 0.048 / 0.056
     after 20 iterations, 0.000 / 0.012 after 60; lane-offset RMSE 1.73 / 1.75 m, then 1.28 / 1.41 m, then 0.76 / 0.92 m;
@@ -28,7 +36,7 @@ def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes():
         n_steps=50,
         batch_size=500,
         critic_trainer_kwargs={"n_epochs": 5, "batch_size": 500},
-        seed=0,
+        seed=seed,
     )
 
     def measure() -> tuple[float, float]:
