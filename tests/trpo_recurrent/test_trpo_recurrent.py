@@ -293,3 +293,22 @@ def test_fisher_sub_sampling_keeps_whole_sequences() -> None:
     th.testing.assert_close(kept.observations, data.observations.reshape(5, 16, 3)[::2].reshape(-1, 3))
     th.testing.assert_close(kept.lstm_states.pi[0], data.lstm_states.pi[0][:, ::2])
     th.testing.assert_close(kept.episode_starts, data.episode_starts.reshape(5, 16)[::2].flatten())
+
+
+def test_learning_improves_the_return_on_masked_cartpole() -> None:
+    """6 144 steps on CartPole with the velocities hidden (the benchmark's task, 1/25 of its budget) lift the mean
+    deterministic return of 10 episodes from the untrained policy's ~9 (it pushes one way until the pole falls).
+
+    Measured here (one torch thread), seeds 0-4 of this setup: 9.2-9.6 before, 24.1-29.3 after (train episodes of the
+    last iterations 30.7-34.1). The assertion keeps about half that gain as margin.
+    """
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    hyper = {"n_steps": 32, "batch_size": 128, "learning_rate": 1e-3, "cg_max_steps": 10, "n_critic_updates": 10}
+    env = make_vec_env(make_cartpole_no_velocity_continuous, n_envs=8, seed=0)
+    model = RecurrentTRPO("MlpGruPolicy", env, seed=0, **hyper)
+    evaluation = make_vec_env(make_cartpole_no_velocity_continuous, n_envs=1, seed=100)
+    before, _ = evaluate_policy(model, evaluation, n_eval_episodes=10, deterministic=True)
+    model.learn(6144)
+    after, _ = evaluate_policy(model, evaluation, n_eval_episodes=10, deterministic=True)
+    assert before < 12.0 and after > before + 8.0, (before, after)
