@@ -293,7 +293,6 @@ def test_synthetic_roadway_matches_the_lanes() -> None:
 
 
 def test_round_trip_through_the_ngsim_loader(tmp_path: Path) -> None:
-    pytest.importorskip("sb3_psgail.data.ngsim", reason="the NGSIM loader is not available")
     config = SyntheticConfig.small()
     df = simulate_traffic(config)
     scenes = synthetic_scenes(config, cache_dir=tmp_path, loader_kwargs={"smoothing_time": 0.0})
@@ -326,7 +325,6 @@ def test_round_trip_through_the_ngsim_loader(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_large_preset_scene_has_100_agents_through_20_s() -> None:
-    pytest.importorskip("sb3_psgail.data.ngsim", reason="the NGSIM loader is not available")
     (scene,) = synthetic_scenes(SyntheticConfig.large())
     p = scene.present.astype(np.int64)
     run = np.cumsum(p, axis=1)
