@@ -131,6 +131,7 @@ def test_unknown_options_are_named(tmp_path, monkeypatch):
     with pytest.raises(TypeError, match=r"'smoothing', 'windows' do not apply to ngsim file .*a\.txt"):
         load_scenes(path, cache_dir=None, smoothing=0.5, windows=3)
     from sb3_psgail.data import commonroad  # an import error fails the test
+
     calls = []
 
     def fake(p, smoothing_time=0.5):
