@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
+import pandas as pd
 import pytest
+import torch as th
 
 from sb3_psgail.cli.main import COMMANDS, main
+from sb3_psgail.cli.report import comparison_rows, verdict_lines
+from sb3_psgail.evaluation import EvaluationResult
+
+SHORT_TRACK_CSV = Path("../shared/data/ngsim_raw_format/NGSIM_peachtree_5000rows.csv")
 
 CLI = [sys.executable, "-m", "sb3_psgail.cli.main"]
 
@@ -37,28 +45,41 @@ def test_train_evaluate_plot_render_end_to_end(tmp_path):
     run = tmp_path / "run"
     cfg = tmp_path / "train.yaml"
     cfg.write_text("iterations: 1\nn_slots: 10\nn_steps: 20\nhorizon: 30\nagents_per_scene: 5\ncritic_epochs: 1\n")
-    subprocess.run(
-        [*CLI, "train", "--config", str(cfg), "--output", str(run), "--no-progress-bar", "--no-tensorboard", "--verbose", "0"],
+    train = subprocess.run(
+        [*CLI, "train", "--config", str(cfg), "--output", str(run), "--no-progress-bar", "--no-tensorboard", "--verbose", "0",
+         "--eval-rollouts", "2"],
         check=True,
         timeout=300,
-    )
+        capture_output=True,
+        text=True,
+    ).stdout  # fmt: skip
     assert (run / "model.zip").is_file()
+    # the verdict: a table of the model and both baselines, with units, then whether it beats each
+    for text in ("RMSE @1 s [m]", "collision [%]", "offroad [%]", "hard brake [%]", "constant velocity", "IDM + MOBIL"):
+        assert text in train, f"{text!r} missing from the verdict:\n{train}"
+    assert "beat constant velocity" in train or "beats constant velocity" in train
+    assert "sb3-psgail evaluate --model" in train  # the next command to run
     config = json.loads((run / "config.json").read_text())
     assert config["n_slots"] == 10 and config["iterations"] == 1  # the YAML reached the run
-    subprocess.run(
+    evaluated = subprocess.run(
         [*CLI, "evaluate", "--model", str(run / "model.zip"), "--output", str(run / "eval"), "--n-rollouts", "2",
          "--horizon", "20", "--n-controlled", "5"],
         check=True,
         timeout=300,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    ).stdout  # fmt: skip
+    assert "RMSE @2 s [m]" in evaluated and "constant velocity" in evaluated and "{" not in evaluated  # a table, no dict
     subprocess.run(
         [*CLI, "evaluate", "--model", "constant_velocity", "--output", str(run / "cv"), "--n-rollouts", "2", "--horizon", "20",
-         "--n-controlled", "5"],
+         "--n-controlled", "5", "--no-baselines"],
         check=True,
         timeout=300,
     )  # fmt: skip
     results = json.loads((run / "eval" / "results.json").read_text())
-    assert results
+    assert [r["method"] for r in results["results"]] == ["run", "constant_velocity", "idm_mobil"]
+    cv = json.loads((run / "cv" / "results.json").read_text())
+    assert [r["method"] for r in cv["results"]] == ["constant_velocity"]  # --no-baselines
     subprocess.run([*CLI, "plot", str(run / "eval"), str(run / "cv"), "--output", str(run / "fig")], check=True, timeout=300)
     assert len(list((run / "fig").glob("*.png"))) >= 2
     subprocess.run(
@@ -74,3 +95,93 @@ def test_unknown_config_key_is_an_error(tmp_path):
     cfg.write_text("iterationz = 3\n")
     with pytest.raises(SystemExit, match="iterationz"):
         main(["train", "--config", str(cfg)])
+
+
+def _result(method: str, rmse: list[float], collision: float = 0.0) -> EvaluationResult:
+    table = pd.DataFrame({"rmse_position": rmse}, index=pd.Index([float(i + 1) for i in range(len(rmse))], name="horizon_s"))
+    rates = {"collision_rate": collision, "offroad_rate": 0.0, "hard_brake_rate": 0.5}
+    return EvaluationResult(method, table, rates, dict(rates), {"rmse_position": sum(rmse) / len(rmse)})
+
+
+def test_verdict_table_columns_units_and_lines():
+    results = [_result("psgail", [1.0, 3.0], 0.01), _result("constant_velocity", [0.5, 2.0]), _result("idm_mobil", [1, 4.0])]
+    header, rows = comparison_rows(results)
+    assert header == ["method", "RMSE @1 s [m]", "RMSE @2 s [m]", "collision [%]", "offroad [%]", "hard brake [%]"]
+    assert rows[0] == ["psgail", "1.00", "3.00", "1.0", "0.0", "50.0"]
+    assert [r[0] for r in rows] == ["psgail", "constant velocity", "IDM + MOBIL"]
+    lines = verdict_lines(results)
+    assert lines[0].startswith("psgail does not beat constant velocity: position RMSE @2 s 3.00 m vs 2.00 m")
+    assert lines[1].startswith("psgail beats IDM + MOBIL")
+
+
+def test_long_rollouts_show_the_first_five_seconds_and_the_last():
+    header, _ = comparison_rows([_result("m", [1.0] * 10)])
+    assert [h for h in header if h.startswith("RMSE")] == [f"RMSE @{h} s [m]" for h in (1, 2, 3, 4, 5, 10)]
+
+
+def _error_line(capsys, argv: list[str]) -> str:
+    """Run the CLI in-process; it must exit with 2 and say one line on stderr, without a traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+@pytest.mark.skipif(not SHORT_TRACK_CSV.is_file(), reason=f"real NGSIM data not found at {SHORT_TRACK_CSV}")
+def test_short_tracks_error_names_the_flag_and_the_flag_fixes_it(capsys):
+    err = _error_line(capsys, ["data", "--data", str(SHORT_TRACK_CSV)])
+    assert err.startswith("sb3-psgail data: error:") and "--short-tracks drop" in err and "vehicle 104" in err
+    assert main(["data", "--data", str(SHORT_TRACK_CSV), "--short-tracks", "drop"]) == 0
+    assert "peachtree" in capsys.readouterr().out
+
+
+def test_unknown_entries_error_names_the_flag(tmp_path, capsys):
+    (tmp_path / "notes.md").write_text("not a recording")
+    err = _error_line(capsys, ["data", "--data", str(tmp_path)])
+    assert "notes.md" in err and "--ignore-unknown" in err
+    # skipping them leaves nothing: still one clear line
+    assert "holds no recognised recording" in _error_line(capsys, ["data", "--data", str(tmp_path), "--ignore-unknown"])
+
+
+def test_missing_data_path_and_model_are_one_line(tmp_path, capsys):
+    assert "no such file or folder" in _error_line(capsys, ["data", "--data", str(tmp_path / "nope")])
+    assert "nope.zip" in _error_line(capsys, ["evaluate", "--model", str(tmp_path / "nope.zip")])
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    with pytest.raises(ValueError, match="no such file or folder"):
+        main(["data", "--data", str(tmp_path / "nope"), "--debug"])
+
+
+@pytest.fixture(scope="module")
+def small_recording(tmp_path_factory) -> Path:
+    from sb3_psgail.data.synthetic import SyntheticConfig, generate_ngsim_file
+
+    return generate_ngsim_file(tmp_path_factory.mktemp("rec") / "trajectories-small.txt", SyntheticConfig.small())
+
+
+def test_data_accepts_data_and_the_deprecated_path(small_recording, capsys):
+    assert main(["data", "--data", str(small_recording)]) == 0
+    assert "trajectories-small" in capsys.readouterr().out
+    assert main(["data", "--path", str(small_recording)]) == 0
+    out, err = capsys.readouterr()
+    assert "trajectories-small" in out and "deprecated" in err
+
+
+def test_threads_option_sets_torch_threads(small_recording, capsys, monkeypatch):
+    from sb3_psgail.cli.main import THREAD_VARIABLES
+
+    for var in THREAD_VARIABLES:  # main() sets them for its worker processes; restore them afterwards
+        monkeypatch.setenv(var, "1")
+    before = th.get_num_threads()
+    try:
+        th.set_num_threads(2)
+        assert main(["data", "--data", str(small_recording)]) == 0
+        assert th.get_num_threads() == 1  # the default: one thread per process
+        assert main(["data", "--data", str(small_recording), "--threads", "2"]) == 0
+        assert th.get_num_threads() == 2
+        assert all(int(os.environ[v]) == 2 for v in THREAD_VARIABLES)
+        assert "--threads must be >= 1" in _error_line(capsys, ["data", "--data", str(small_recording), "--threads", "0"])
+    finally:
+        th.set_num_threads(before)

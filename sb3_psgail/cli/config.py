@@ -21,6 +21,14 @@ def _opt(default: Any, help: str, **kw: Any) -> Any:
     return field(default=default, metadata={"help": help, **kw})
 
 
+THREADS_HELP = (
+    "torch threads of this process (and numpy/BLAS threads of its worker processes); 1 keeps a busy 2-core machine "
+    "from thrashing"
+)
+SHORT_TRACKS_HELP = "NGSIM: a track shorter than the loader's minimum is an error, or is dropped and counted (default error)"
+IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
+
+
 @dataclass
 class TrainArgs:
     """Train PS-GAIL (or GAIL) on recordings; with no --data, on the embedded synthetic traffic."""
@@ -47,8 +55,14 @@ class TrainArgs:
     critic_epochs: int = _opt(40, "critic epochs per policy iteration")
     critic_batch_size: int = _opt(2000, "critic batch, half expert half policy")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)")
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    eval_rollouts: int = _opt(
+        10, "rollouts of the verdict printed at the end: the saved model against constant velocity and IDM (0: skip)"
+    )
     seed: int = _opt(0, "random seed")
     device: str = _opt("auto", "torch device (auto, cpu, cuda)")
+    threads: int = _opt(1, THREADS_HELP)
     num_workers: int = _opt(1, "worker processes for the env (2 uses both cores); with --ray, Ray actors")
     ray: bool = _opt(False, "simulate in Ray actors (needs the 'ray' extra)")
     ray_address: str | None = _opt(
@@ -73,8 +87,12 @@ class EvaluateArgs:
     n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)")
     horizon: int = _opt(100, "steps per rollout")
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)")
+    baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
     seed: int = _opt(0, "random seed")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds")
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP)
 
 
 @dataclass
@@ -99,13 +117,21 @@ class RenderArgs:
     horizon: int = _opt(100, "steps to render")
     seed: int = _opt(0, "random seed")
     fps: int = _opt(10, "frames per second")
+    smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds")
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP)
 
 
 @dataclass
 class DataArgs:
     """Inspect a recording, convert it to the cached scene format, or extract expert demonstrations."""
 
-    path: str | None = _opt(None, "file or folder of recordings (default: the embedded synthetic traffic)")
+    data: str | None = _opt(
+        None,
+        "file or folder of recordings (default: the embedded synthetic traffic); --path is a deprecated alias",
+        aliases=("--path",),
+    )
     action: str = _opt(
         "inspect",
         "inspect: summary table; cache: load and cache; demos: extract and save demonstrations",
@@ -113,6 +139,9 @@ class DataArgs:
     )
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds")
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP)
 
 
 def load_config_file(path: str) -> dict[str, Any]:
@@ -150,6 +179,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         kind = hints[f.name]
         meta = dict(f.metadata)
         help_text = meta.pop("help")
+        aliases = meta.pop("aliases", ())  # old spellings kept working (``data --path`` is ``--data``)
         required = f.default is dataclasses.MISSING
         if kind is bool:
             parser.add_argument(
@@ -162,7 +192,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         if required:
             parser.add_argument(f.name, help=help_text, **{k: v for k, v in kw.items() if k != "default"})
         else:
-            parser.add_argument(flag, help=f"{help_text} (default {f.default})", **kw)
+            parser.add_argument(flag, *aliases, dest=f.name, help=f"{help_text} (default {f.default})", **kw)
 
 
 def build_args(cls: type[T], namespace: argparse.Namespace) -> T:

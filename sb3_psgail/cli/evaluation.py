@@ -6,9 +6,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+
 from sb3_psgail.cli.config import EvaluateArgs, PlotArgs, RenderArgs, dump_args
+from sb3_psgail.cli.report import COMPARISON_BASELINES, print_comparison
 from sb3_psgail.evaluation import (
     BASELINES,
+    EvaluationResult,
     evaluate,
     load_results,
     plot_all,
@@ -59,24 +63,57 @@ def _n_controlled(value: str) -> Any:
     return n
 
 
+def compare_with_baselines(
+    method: Any,
+    name: str,
+    scenes: Sequence[Any],
+    *,
+    baselines: bool = True,
+    n_controlled: Any = "all",
+    **kwargs: Any,
+) -> tuple[list[EvaluationResult], list[pd.DataFrame]]:
+    """Evaluate a method and (optionally) constant velocity and IDM + MOBIL on the same sampled instances.
+
+    :param method: a model or a driver
+    :param name: its name in the results
+    :param scenes: the recordings to evaluate on
+    :param baselines: also evaluate the baselines of :data:`~sb3_psgail.cli.report.COMPARISON_BASELINES`
+    :param n_controlled: controlled vehicles per rollout, or ``"all"``
+    :param kwargs: passed on to :func:`~sb3_psgail.evaluation.evaluate` (``n_rollouts``, ``horizon``, ``seed``)
+    :return: the summaries (the method first) and their rollout rows
+    """
+    from sb3_psgail.sim.simulator import Simulator
+
+    sim = Simulator(list(scenes))  # built once: every method sees the same instances (same seed, same simulator)
+    methods: list[tuple[Any, str]] = [(method, name)]
+    if baselines:
+        methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]
+    results, frames = [], []
+    for m, label in methods:
+        df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
+        results.append(summarize(df, label, realism=False))
+        frames.append(df)
+    return results, frames
+
+
 def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
-    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print the headline numbers."""
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines."""
     method, name = load_method(args.model)
     out = Path(args.output)
     dump_args(args, out / "config.json")
     kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
-    df = evaluate(method, scenes, n_controlled=_n_controlled(args.n_controlled), method=name, **kwargs)
-    sweep = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs) if args.n_controlled == "all" else None
+    n_controlled = _n_controlled(args.n_controlled)
+    results, _ = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
+    result = results[0]
+    result.config["model"] = args.model
+    if args.n_controlled == "all":
+        result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs)
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
-        result = summarize(df, name, realism=False, rmse_vs_n_controlled=sweep, extra_config={"model": args.model})
         result.realism = summarize(real, name).realism
-    else:
-        result = summarize(df, name, realism=False, rmse_vs_n_controlled=sweep, extra_config={"model": args.model})
-    save_results(result, out)
-    print(f"{name}: mean RMSE {result.mean_rmse}; rates {result.rates}; expert rates {result.expert_rates}")
-    if result.realism:
-        print(f"realism meta-metric {result.realism.get('meta_metric')}")
+    save_results(results, out)
+    data = "the embedded synthetic traffic" if args.data is None else args.data
+    print_comparison(results, f"{name} on {data}: {args.n_rollouts} rollouts of {args.horizon} steps")
     print(f"wrote {out / 'results.json'}")
     return out
 

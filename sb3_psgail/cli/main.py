@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,15 +39,82 @@ COMMANDS: dict[str, type] = {
 }
 
 
-def load_data(path: str | None, smoothing_time: float = 0.5) -> list[Any]:
-    """Scenes of a path, or the embedded synthetic traffic when ``path`` is None."""
+#: variables that size the thread pools of numpy's BLAS and OpenMP in the processes this one starts
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+#: every 4th scene (sorted index i with i % 4 == 3) is held back from training for the verdict, as in
+#: benchmarks/reproduce_paper.py
+HOLD_OUT_EVERY = 4
+
+
+def set_threads(n: int) -> None:
+    """Use ``n`` torch threads in this process and ``n`` BLAS/OpenMP threads in the worker processes it starts.
+
+    torch's default of one thread per core thrashes a 2-core machine that runs anything else (issue 11: 95 s against
+    19.6 s for 3 iterations), so the CLI uses 1 unless told otherwise. In Python, call ``torch.set_num_threads(1)``.
+
+    :param n: threads, >= 1
+    """
+    if n < 1:
+        raise ValueError(f"--threads must be >= 1, got {n}")
+    import torch
+
+    torch.set_num_threads(n)
+    for var in THREAD_VARIABLES:  # inherited by SubprocDrivingVecEnv / Ray workers started later
+        os.environ[var] = str(n)
+
+
+def load_data(
+    path: str | None, smoothing_time: float = 0.5, *, short_tracks: str | None = None, ignore_unknown: bool = False
+) -> list[Any]:
+    """Scenes of a path, or the embedded synthetic traffic when ``path`` is None.
+
+    :param path: file or folder of recordings, or None
+    :param smoothing_time: trajectory smoothing of the loaders. Units: s
+    :param short_tracks: NGSIM ``short_tracks`` option (None: the loader's default)
+    :param ignore_unknown: skip entries of a folder that are not recordings
+    :return: the scenes
+    """
     if path is None:
         from sb3_psgail.data.synthetic import synthetic_scenes
 
         return list(synthetic_scenes())
     from sb3_psgail.data.loading import load_scenes
 
-    return list(load_scenes(path, smoothing_time=smoothing_time))
+    options: dict[str, Any] = {"smoothing_time": smoothing_time}
+    if short_tracks is not None:
+        options["short_tracks"] = short_tracks
+    try:
+        return list(load_scenes(path, ignore_unknown=ignore_unknown, **options))
+    except TypeError as err:  # an option the loader of one of the files does not take: bad input, not a bug
+        if str(err).startswith("option(s)"):
+            raise ValueError(str(err)) from err
+        raise
+
+
+def _load(args: Any) -> list[Any]:
+    """The scenes named by a command's ``--data`` and loader options."""
+    return load_data(args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown)
+
+
+def held_out_scenes(scenes: Sequence[Any], synthetic: bool) -> tuple[list[Any], list[Any], str]:
+    """Split the scenes into training and held-out ones for the verdict at the end of ``train``.
+
+    Several scenes: every 4th in load order (at least one) is held out. One synthetic scene: the held-out one is a
+    fresh synthetic recording of the next seed. One real scene: nothing can be held out; it is used for both.
+
+    :param scenes: the loaded scenes
+    :param synthetic: whether they are the embedded synthetic traffic
+    :return: ``(train, held_out, description of the held-out scenes)``
+    """
+    if len(scenes) >= 2:
+        held = [s for i, s in enumerate(scenes) if i % HOLD_OUT_EVERY == HOLD_OUT_EVERY - 1] or [scenes[-1]]
+        train = [s for s in scenes if all(s is not h for h in held)]
+        return train, held, f"{len(held)} held-out scene(s) of {len(scenes)}"
+    if synthetic:
+        from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
+
+        return list(scenes), list(synthetic_scenes(seed=SyntheticConfig().seed + 1)), "a held-out synthetic recording"
+    return list(scenes), list(scenes), "the training scene (the data has only one, so none is held out)"
 
 
 def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int) -> Any:
@@ -74,7 +144,10 @@ def run_train(args: TrainArgs) -> Path:
     if args.verbose:
         print(f"sb3-psgail train: {json.dumps(_asdict(args))}")
     t0 = time.perf_counter()
-    scenes = load_data(args.data, args.smoothing_time)
+    scenes = _load(args)
+    held: list[Any] = []
+    if args.eval_rollouts > 0:  # hold scenes back before anything (demonstrations included) sees them
+        scenes, held, held_what = held_out_scenes(scenes, synthetic=args.data is None)
     probe = DrivingVecEnv(scenes, n_slots=1, horizon=args.horizon)  # what the recordings can serve
     most = probe.max_agents_per_scene
     agents = min(args.agents_per_scene, most)
@@ -124,14 +197,43 @@ def run_train(args: TrainArgs) -> Path:
     env.close()
     if args.verbose:
         print(f"saved {path} after {time.perf_counter() - t0:.0f} s")
+    if held:
+        _print_verdict(model, args, held, held_what)
+    if args.verbose:
+        print(f"done after {time.perf_counter() - t0:.0f} s")
     return path
+
+
+#: longest rollout of the verdict at the end of ``train`` (5 s keeps it short). Units: steps
+VERDICT_HORIZON = 50
+
+
+def _print_verdict(model: Any, args: TrainArgs, held: list[Any], held_what: str) -> None:
+    """Evaluate the trained model and the baselines on the held-out scenes; print the table and the next commands."""
+    from sb3_psgail.cli.evaluation import compare_with_baselines
+    from sb3_psgail.cli.report import print_comparison
+
+    horizon = min(args.horizon, VERDICT_HORIZON)
+    results, _ = compare_with_baselines(
+        model, args.algo, held, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=horizon, seed=args.seed
+    )
+    seconds = horizon * held[0].dt
+    title = f"{args.algo} on {held_what}: {args.eval_rollouts} rollouts of {seconds:g} s, all vehicles controlled"
+    print_comparison(results, title)
+    out = Path(args.output)
+    data = f" --data {args.data}" if args.data is not None else ""
+    print("next:")
+    print(f"  sb3-psgail evaluate --model {out / 'model.zip'}{data} --output {out / 'eval'}   # full evaluation, saved")
+    print(f"  sb3-psgail render --model {out / 'model.zip'}{data} --output {out / 'rollout.gif'}")
+    if args.tensorboard:
+        print(f"  tensorboard --logdir {out / 'tb'}")
 
 
 def run_data(args: DataArgs) -> None:
     """Inspect, cache or extract demonstrations from recordings."""
     from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
 
-    scenes = load_data(args.path, args.smoothing_time)
+    scenes = _load(args)
     if args.action == "inspect":
         print(f"{'scene':40s} {'vehicles':>8s} {'frames':>7s} {'seconds':>8s} {'lanes':>6s} {'max present':>11s}")
         for s in scenes:
@@ -152,7 +254,7 @@ def run_data(args: DataArgs) -> None:
 def run_evaluate(args: EvaluateArgs) -> None:
     from sb3_psgail.cli.evaluation import evaluate_command
 
-    evaluate_command(args, load_data(args.data, args.smoothing_time))
+    evaluate_command(args, _load(args))
 
 
 def run_plot(args: PlotArgs) -> None:
@@ -164,7 +266,7 @@ def run_plot(args: PlotArgs) -> None:
 def run_render(args: RenderArgs) -> None:
     from sb3_psgail.cli.evaluation import render_command
 
-    render_command(args, load_data(args.data))
+    render_command(args, _load(args))
 
 
 RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "render": run_render, "data": run_data}
@@ -196,15 +298,64 @@ def build_parser() -> argparse.ArgumentParser:
     for name, cls in COMMANDS.items():
         p = sub.add_parser(name, help=(cls.__doc__ or "").strip().splitlines()[0], description=cls.__doc__)
         add_arguments(p, cls)
+        p.add_argument("--debug", action="store_true", help="show tracebacks of errors, warnings in full, debug logging")
     return parser
 
 
+def _one_line_warnings(message: Any, category: Any, filename: str, lineno: int, line: str | None = None) -> str:
+    """Warnings of the CLI as one line each, without the source line Python shows by default."""
+    return f"warning: {message}\n"
+
+
+def _hint(message: str) -> str:
+    """The flag that does what a library error message suggests in Python terms."""
+    hints = {"short_tracks='drop'": "--short-tracks drop", "ignore_unknown=True": "--ignore-unknown"}
+    found = [flag for text, flag in hints.items() if text in message]
+    return f" (on the command line: {', '.join(found)})" if found else ""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``sb3-psgail`` console script."""
+    """Entry point of the ``sb3-psgail`` console script.
+
+    Bad input (a :class:`~sb3_psgail.data.errors.DataError`, ``ValueError`` or missing file) is reported as one line
+    on stderr with exit code 2; ``--debug`` shows the traceback instead.
+    """
     parser = build_parser()
     ns = parser.parse_args(argv)
-    args: Any = build_args(COMMANDS[ns.command], ns)
-    RUNNERS[ns.command](args)  # type: ignore[operator]
+    debug = bool(ns.debug)
+    logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    previous_format = warnings.formatwarning
+    if not debug:
+        warnings.formatwarning = _one_line_warnings  # type: ignore[assignment]
+    try:
+        return _run(ns, argv, debug)
+    finally:
+        warnings.formatwarning = previous_format  # main() may be called in-process (tests, notebooks)
+
+
+def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int:
+    """Build the command's arguments and run it, turning bad input into one line on stderr and exit code 2."""
+    from sb3_psgail.data.errors import DataError
+
+    given = sys.argv[1:] if argv is None else list(argv)
+    if ns.command == "data" and "--path" in given:
+        print("note: 'data --path' is deprecated; use --data (as every other command does)", file=sys.stderr)
+    try:
+        args: Any = build_args(COMMANDS[ns.command], ns)
+        if hasattr(args, "threads"):
+            set_threads(args.threads)  # before any torch work
+        RUNNERS[ns.command](args)  # type: ignore[operator]
+    except (DataError, ValueError, FileNotFoundError) as err:
+        if debug:
+            raise
+        message = str(err)
+        print(f"sb3-psgail {ns.command}: error: {message}{_hint(message)}", file=sys.stderr)
+        return 2
+    except SystemExit as err:  # the CLI's own checks (config file, model path) exit with their message
+        if debug or not isinstance(err.code, str):
+            raise
+        print(f"sb3-psgail {ns.command}: error: {err.code}", file=sys.stderr)
+        return 2
     return 0
 
 

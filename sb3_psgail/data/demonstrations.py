@@ -143,13 +143,17 @@ def extract_demonstrations(
     demos: list[Demonstration] = []
     for s, scene in enumerate(scenes):  # once per recording
         demos.extend(_extract_scene(sim, s, scene, min_length, cfg, max_chunk, report))
-    if sum(report.skipped_short.values()):
-        msg = (
-            f"extract_demonstrations skipped {sum(report.skipped_short.values())} of {report.num_vehicles} vehicles "
-            f"with fewer than {min_length} usable frames (per scene: {report.skipped_short})"
+    skipped = sum(report.skipped_short.values())
+    if skipped:
+        # one short line (issue 11: the per-scene list ran to ~900 characters on real data); the detail is in the
+        # report and at debug level
+        scenes_hit = sum(1 for v in report.skipped_short.values() if v)
+        warnings.warn(
+            f"extract_demonstrations skipped {skipped} of {report.num_vehicles} vehicles with fewer than {min_length} "
+            f"usable frames, in {scenes_hit} of {len(scenes)} scenes (they stay as obstacles)",
+            stacklevel=2,
         )
-        warnings.warn(msg, stacklevel=2)
-        logger.info(msg)
+        logger.debug("vehicles skipped per scene: %s", report.skipped_short)
     return (demos, report) if return_report else demos
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -188,3 +189,14 @@ def test_real_scene():
     obs, act = stack_demonstrations(demos)
     assert len(obs) == report.num_pairs and np.isfinite(obs).all()
     assert (np.abs(act) <= 1).all()
+
+
+def test_skipped_vehicles_warning_is_one_short_line_with_the_count(scene: Scene):
+    # 30 scenes with one short vehicle each: the old warning listed every scene and ran to ~900 characters on real data
+    scenes = [dataclasses.replace(scene, scene_id=f"recording-{i:02d}") for i in range(30)]
+    with pytest.warns(UserWarning) as caught:
+        extract_demonstrations(scenes)
+    (warning,) = [w for w in caught if "skipped" in str(w.message)]
+    text = str(warning.message)
+    assert "skipped 30 of 210 vehicles" in text and "30 of 30 scenes" in text
+    assert "\n" not in text and len(text) < 160 and "recording-" not in text
