@@ -33,6 +33,36 @@ _QUANTITY_LABELS = {
 }
 _RATE_LABELS = {"collision_rate": "collision", "offroad_rate": "offroad", "hard_brake_rate": "hard brake"}
 EXPERT_METHOD = "logged_replay"
+#: One colour per known method in every figure (matched case-insensitively); other methods take the unused colours of
+#: :data:`_FREE_COLOURS` in the order they first appear.
+METHOD_COLOURS: dict[str, str] = {
+    "psgail": "#1f77b4",
+    "gail": "#ff7f0e",
+    "constant_velocity": "#2ca02c",
+    "idm_mobil": "#9467bd",
+    "random": "#8c564b",
+    EXPERT_METHOD: "#444444",
+}
+_FREE_COLOURS = ("#d62728", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f", "#aec7e8", "#ffbb78", "#98df8a")
+
+
+def method_colours(methods: Sequence[str]) -> dict[str, str]:
+    """The colour of each method: fixed for the known ones, the next free one for the others.
+
+    Every figure of :func:`plot_all` draws from one such mapping, so a method keeps its colour across the figures even
+    when one figure skips a method (Fig. 3 without a sweep) or adds a series (Fig. 2's expert).
+
+    :param methods: method names in order of appearance (duplicates are ignored)
+    :return: name -> matplotlib colour
+    """
+    colours: dict[str, str] = {}
+    free = list(_FREE_COLOURS)
+    for m in methods:
+        if m in colours:
+            continue
+        known = METHOD_COLOURS.get(m.lower())
+        colours[m] = known if known is not None else free.pop(0) if free else "#000000"
+    return colours
 
 
 def _results(results: Results) -> list[EvaluationResult]:
@@ -66,19 +96,24 @@ def _save(fig: Figure, path: str | os.PathLike) -> Path:
     return target
 
 
-def plot_rmse_vs_horizon(results: Results, path: str | os.PathLike) -> Path:
+def plot_rmse_vs_horizon(results: Results, path: str | os.PathLike, colours: dict[str, str] | None = None) -> Path:
     """Fig. 1: RMSE against the horizon, one panel per quantity, one line per method.
 
     :param results: summaries or a results folder
     :param path: PNG to write
+    :param colours: method -> colour (default :func:`method_colours` of the results)
     :return: the path
     """
     items = _results(results)
+    colours = method_colours([r.method for r in items]) if colours is None else colours
     fig, axes = _figure(3, 12.0, 3.6)
     for ax, q in zip(axes, _QUANTITY_LABELS, strict=True):
         for r in items:
             t = r.rmse_by_horizon
-            ax.plot(t.index.to_numpy(dtype=float), t[f"rmse_{q}"].to_numpy(), marker="o", markersize=3, label=r.method)
+            ax.plot(
+                t.index.to_numpy(dtype=float), t[f"rmse_{q}"].to_numpy(), marker="o", markersize=3, label=r.method,
+                color=colours.get(r.method),
+            )  # fmt: skip
         ax.set_xlabel("horizon [s]")
         ax.set_ylabel(_QUANTITY_LABELS[q])
         ax.set_ylim(bottom=0)
@@ -88,7 +123,9 @@ def plot_rmse_vs_horizon(results: Results, path: str | os.PathLike) -> Path:
     return _save(fig, path)
 
 
-def plot_emergent_rates(results: Results, path: str | os.PathLike, include_expert: bool = True) -> Path:
+def plot_emergent_rates(
+    results: Results, path: str | os.PathLike, include_expert: bool = True, colours: dict[str, str] | None = None
+) -> Path:
     """Fig. 2: emergent rates per method, grouped by metric, with the expert.
 
     The expert is the method named ``"logged_replay"`` when present, else the log's rates on the first result's
@@ -97,23 +134,27 @@ def plot_emergent_rates(results: Results, path: str | os.PathLike, include_exper
     :param results: summaries or a results folder
     :param path: PNG to write
     :param include_expert: add the expert's bars
+    :param colours: method -> colour (default :func:`method_colours` of the results)
     :return: the path
     """
     items = _results(results)
-    series: list[tuple[str, dict[str, float]]] = []
+    colours = method_colours([r.method for r in items]) if colours is None else colours
+    expert_colour = METHOD_COLOURS[EXPERT_METHOD]
+    series: list[tuple[str, dict[str, float], str | None]] = []
     has_replay = any(r.method == EXPERT_METHOD for r in items)
     if include_expert and not has_replay:
-        series.append(("expert (log)", items[0].expert_rates))
+        series.append(("expert (log)", items[0].expert_rates, expert_colour))
     for r in items:
-        series.append(("expert (logged replay)" if r.method == EXPERT_METHOD else r.method, r.rates))
+        label = "expert (logged replay)" if r.method == EXPERT_METHOD else r.method
+        series.append((label, r.rates, colours.get(r.method)))
     fig, axes = _figure(1, 7.5, 3.8)
     ax = axes[0]
     metrics = list(_RATE_LABELS)
     x = np.arange(len(metrics))
     width = 0.8 / len(series)
-    for i, (label, rates) in enumerate(series):
+    for i, (label, rates, colour) in enumerate(series):
         values = [rates.get(m, np.nan) for m in metrics]
-        bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label)
+        bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label, color=colour)
         ax.bar_label(bars, fmt="%.3f", fontsize=6, padding=1)
     ax.set_xticks(x, [_RATE_LABELS[m] for m in metrics])
     ax.set_ylabel("fraction of vehicle steps")
@@ -123,15 +164,18 @@ def plot_emergent_rates(results: Results, path: str | os.PathLike, include_exper
     return _save(fig, path)
 
 
-def plot_rmse_vs_n_controlled(results: Results, path: str | os.PathLike) -> Path:
+def plot_rmse_vs_n_controlled(results: Results, path: str | os.PathLike, colours: dict[str, str] | None = None) -> Path:
     """Fig. 3: mean RMSE over the episode against the number of controlled vehicles, one line per method.
 
     :param results: summaries (those without a sweep are skipped) or a results folder
     :param path: PNG to write
+    :param colours: method -> colour (default :func:`method_colours` of all the results, skipped ones included)
     :return: the path
     :raises ValueError: when no result holds a sweep
     """
-    items = [r for r in _results(results) if r.rmse_vs_n_controlled is not None]
+    every = _results(results)
+    colours = method_colours([r.method for r in every]) if colours is None else colours
+    items = [r for r in every if r.rmse_vs_n_controlled is not None]
     if not items:
         raise ValueError("no result holds an rmse_vs_n_controlled sweep")
     fig, axes = _figure(3, 12.0, 3.6)
@@ -147,7 +191,7 @@ def plot_rmse_vs_n_controlled(results: Results, path: str | os.PathLike) -> Path
             sweep = r.rmse_vs_n_controlled
             assert sweep is not None
             xs = [pos[n] for n in sweep["n_controlled"].astype(str)]
-            ax.plot(xs, sweep[f"rmse_{q}"].to_numpy(), marker="o", markersize=4, label=r.method)
+            ax.plot(xs, sweep[f"rmse_{q}"].to_numpy(), marker="o", markersize=4, label=r.method, color=colours.get(r.method))
         ax.set_xticks(range(len(labels)), labels)
         ax.set_xlabel("controlled vehicles per scene")
         ax.set_ylabel("mean " + _QUANTITY_LABELS[q])
@@ -164,11 +208,12 @@ def plot_all(results: Results, folder: str | os.PathLike) -> dict[str, Path]:
     :return: figure name -> path
     """
     items = _results(results)
+    colours = method_colours([r.method for r in items])  # one mapping: a method has one colour in all figures
     out = Path(folder)
     paths = {
-        "fig1": plot_rmse_vs_horizon(items, out / "fig1_rmse_vs_horizon.png"),
-        "fig2": plot_emergent_rates(items, out / "fig2_emergent_rates.png"),
+        "fig1": plot_rmse_vs_horizon(items, out / "fig1_rmse_vs_horizon.png", colours),
+        "fig2": plot_emergent_rates(items, out / "fig2_emergent_rates.png", colours=colours),
     }
     if any(r.rmse_vs_n_controlled is not None for r in items):
-        paths["fig3"] = plot_rmse_vs_n_controlled(items, out / "fig3_rmse_vs_n_controlled.png")
+        paths["fig3"] = plot_rmse_vs_n_controlled(items, out / "fig3_rmse_vs_n_controlled.png", colours)
     return paths

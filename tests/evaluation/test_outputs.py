@@ -77,6 +77,28 @@ def test_figures(results: list, tmp_path: Path) -> None:
         assert img.shape[0] > 300 and img.shape[1] > 600 and img.std() > 10  # drawn, not blank
 
 
+def test_a_method_keeps_its_colour_in_every_figure(results: list, tmp_path: Path, monkeypatch) -> None:
+    import dataclasses
+
+    from matplotlib.colors import to_hex
+
+    from sb3_psgail.evaluation import plots
+
+    # a method without a sweep first: Fig. 3 skips it, and Fig. 2 adds the expert's bars first; neither may shift colours
+    no_sweep = dataclasses.replace(results[1], method="my_model", rmse_vs_n_controlled=None)
+    items = [no_sweep, dataclasses.replace(results[1], method="constant_velocity"), results[0]]
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or Path(path))
+    plots.plot_all(items, tmp_path)
+    fig1, fig2, fig3 = figures
+    lines1 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig1.axes[0].get_lines()}
+    lines3 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig3.axes[0].get_lines()}
+    bars2 = {c.get_label(): to_hex(c.patches[0].get_facecolor()) for c in fig2.axes[0].containers}
+    assert lines3["constant_velocity"] == lines1["constant_velocity"] == bars2["constant_velocity"]
+    assert lines1["my_model"] == bars2["my_model"] != lines1["constant_velocity"]
+    assert plots.method_colours(["CV?", "constant_velocity"])["constant_velocity"] == lines1["constant_velocity"]
+
+
 def test_render_gif_highlights_the_collision(make_scene, tmp_path: Path) -> None:
     frames = np.arange(40)
     x = np.tile(10.0 + 2.0 * frames, (2, 1))
