@@ -1,4 +1,4 @@
-"""Load the real US-101 CommonRoad scenes, print what they hold, and render one replayed scene to a PNG.
+"""Load the real US-101 CommonRoad scenes, print what they hold, and render one replayed scene to a PNG under runs/.
 
 Run from the repository root: ``python examples/inspect_us101.py [path/to/ngsim_us101_commonroad]``.
 """
@@ -23,8 +23,10 @@ def main() -> None:
     print(f"{sum(len(d) for d in demos)} expert observation-action pairs from {len(demos)} vehicles")
     env = DrivingVecEnv(scenes, n_slots=5, agents_per_scene=5, horizon=40, seed=0)
     env.reset()
-    iio.imwrite("us101_scene.png", env.render())
-    print("wrote us101_scene.png")
+    out = Path("runs/examples/us101_scene.png")  # under runs/ (git-ignored), not the repository root
+    out.parent.mkdir(parents=True, exist_ok=True)
+    iio.imwrite(out, env.render())
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

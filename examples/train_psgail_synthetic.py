@@ -5,12 +5,15 @@ Run: ``python examples/train_psgail_synthetic.py`` (a few minutes on 2 CPU cores
 
 from __future__ import annotations
 
+import torch as th
+
 from sb3_psgail import PSGAIL, DrivingVecEnv
 from sb3_psgail.data import extract_demonstrations, synthetic_scenes
 from sb3_psgail.evaluation import BASELINES, evaluate, summarize
 
 
 def main() -> None:
+    th.set_num_threads(1)  # one thread per process: torch's one per core thrashes a busy 2-core machine
     scenes = synthetic_scenes()  # seeded IDM + MOBIL traffic, written in NGSIM format and loaded back
     env = DrivingVecEnv(scenes, n_slots=50, agents_per_scene=10, horizon=100, seed=0)
     demos = extract_demonstrations(scenes, simulator=env.sim)
