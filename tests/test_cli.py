@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 import torch as th
 
-from sb3_psgail.cli.main import COMMANDS, main
+from sb3_psgail.cli.main import COMMANDS, main, value_batch_size
 from sb3_psgail.cli.report import comparison_rows, verdict_lines
 from sb3_psgail.evaluation import EvaluationResult
 
@@ -185,3 +185,8 @@ def test_threads_option_sets_torch_threads(small_recording, capsys, monkeypatch)
         assert "--threads must be >= 1" in _error_line(capsys, ["data", "--data", str(small_recording), "--threads", "0"])
     finally:
         th.set_num_threads(before)
+
+
+@pytest.mark.parametrize(("buffer", "batch"), [(5000, 1000), (1500, 750), (200, 200), (1009, 1000)])
+def test_default_value_batch_divides_the_rollout(buffer, batch):
+    assert value_batch_size(buffer) == batch  # min(1000, buffer) warned "does not divide" for 1500

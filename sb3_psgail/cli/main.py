@@ -46,6 +46,18 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"
 HOLD_OUT_EVERY = 4
 
 
+def value_batch_size(buffer_size: int, most: int = 1000) -> int:
+    """The largest value-function batch of at most ``most`` that divides the rollout, so RecurrentTRPO does not warn.
+
+    :param buffer_size: ``n_steps * n_slots``
+    :param most: the largest batch wanted
+    :return: a divisor of ``buffer_size`` above ``most / 4``, else ``min(most, buffer_size)`` (tiny batches would make
+        the value fit slow; RecurrentTRPO then warns about the uneven last batch)
+    """
+    top = min(most, buffer_size)
+    return next((b for b in range(top, top // 4, -1) if buffer_size % b == 0), top)
+
+
 def set_threads(n: int) -> None:
     """Use ``n`` torch threads in this process and ``n`` BLAS/OpenMP threads in the worker processes it starts.
 
@@ -163,7 +175,7 @@ def run_train(args: TrainArgs) -> Path:
         "n_steps": args.n_steps,
         "gamma": args.gamma,
         "target_kl": args.target_kl,
-        "batch_size": min(1000, args.n_steps * args.n_slots),
+        "batch_size": value_batch_size(args.n_steps * args.n_slots),
         "critic_trainer_kwargs": {"n_epochs": args.critic_epochs, "batch_size": args.critic_batch_size},
         "tensorboard_log": str(out / "tb") if args.tensorboard else None,
         "seed": args.seed,
