@@ -25,7 +25,7 @@ THREADS_HELP = (
     "torch threads of this process (and numpy/BLAS threads of its worker processes); 1 keeps a busy 2-core machine "
     "from thrashing"
 )
-SHORT_TRACKS_HELP = "NGSIM: a track shorter than the loader's minimum is an error, or is dropped and counted (default error)"
+SHORT_TRACKS_HELP = "NGSIM: a track shorter than the minimum stops the load (unset, error) or is dropped and counted (drop)"
 IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
 
 
@@ -201,6 +201,11 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
     if getattr(namespace, "config", None):
         values.update(load_config_file(namespace.config))
     known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+    for f in fields(cls):  # type: ignore[arg-type]
+        for alias in f.metadata.get("aliases", ()):  # a config file may use the old spelling too (``path:``)
+            old = alias.lstrip("-").replace("-", "_")
+            if old in values and f.name not in values:
+                values[f.name] = values.pop(old)
     unknown = sorted(set(values) - known)
     if unknown:
         raise SystemExit(f"unknown option(s) in {namespace.config}: {', '.join(unknown)}; known: {', '.join(sorted(known))}")
