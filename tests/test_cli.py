@@ -90,11 +90,11 @@ def test_train_evaluate_plot_render_end_to_end(tmp_path):
     assert (run / "r.gif").stat().st_size > 0
 
 
-def test_unknown_config_key_is_an_error(tmp_path):
+def test_unknown_config_key_is_an_error(tmp_path, capsys):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("iterationz = 3\n")
-    with pytest.raises(SystemExit, match="iterationz"):
-        main(["train", "--config", str(cfg)])
+    err = _error_line(capsys, ["train", "--config", str(cfg)])
+    assert "unknown option(s)" in err and "iterationz" in err
 
 
 def _result(method: str, rmse: list[float], collision: float = 0.0) -> EvaluationResult:
