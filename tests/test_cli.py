@@ -182,7 +182,8 @@ def test_threads_option_sets_torch_threads(small_recording, capsys, monkeypatch)
         assert main(["data", "--data", str(small_recording), "--threads", "2"]) == 0
         assert th.get_num_threads() == 2
         assert all(int(os.environ[v]) == 2 for v in THREAD_VARIABLES)
-        assert "--threads must be >= 1" in _error_line(capsys, ["data", "--data", str(small_recording), "--threads", "0"])
+        err = _error_line(capsys, ["data", "--data", str(small_recording), "--threads", "0"])
+        assert "--threads: expected a value >= 1" in err
     finally:
         th.set_num_threads(before)
 

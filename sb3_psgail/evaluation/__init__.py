@@ -16,6 +16,7 @@ from sb3_psgail.evaluation.baselines import (
     RandomDriver,
     as_driver,
 )
+from sb3_psgail.evaluation.callbacks import ValidationEvalCallback
 from sb3_psgail.evaluation.metrics import (
     METRICS,
     CollisionRateMetric,
@@ -56,6 +57,7 @@ __all__ = [
     "RealismConfig",
     "RealismFeature",
     "RealismMetric",
+    "ValidationEvalCallback",
     "as_driver",
     "emergent_rates",
     "evaluate",
