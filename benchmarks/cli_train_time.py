@@ -35,6 +35,7 @@ def main() -> None:
     parser.add_argument("--out", default="benchmarks/results/cli_train_time.json")
     parser.add_argument("train_args", nargs="*", help="extra flags for 'sb3-psgail train' (after --)")
     args = parser.parse_args()
+    commit = git("rev-parse", "--short", "HEAD")  # at the start: the code the child imports
     busy = [mp.Process(target=_spin, daemon=True) for _ in range(args.busy)]
     for p in busy:
         p.start()
@@ -57,7 +58,7 @@ def main() -> None:
     verdict = [line for line in proc.stdout.splitlines() if "beat" in line]
     row = {
         "command": " ".join(["sb3-psgail", *cmd[3:]]),
-        "commit": git("rev-parse", "--short", "HEAD"),
+        "commit": commit,
         "wall_s": round(wall, 1),
         "child_user_s": round(usage.ru_utime, 1),
         "child_system_s": round(usage.ru_stime, 1),
