@@ -7,6 +7,7 @@ rollout alone, which keeps it from over-fitting to the current policy (the origi
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 
 import numpy as np
@@ -141,8 +142,8 @@ class PolicySampleReplay:
         """
         bounds = np.cumsum([0, *self._sizes])
         return {
-            "obs": [self._obs[lo:hi].copy() for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)],
-            "acts": [self._acts[lo:hi].copy() for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)],
+            "obs": [self._obs[lo:hi].copy() for lo, hi in itertools.pairwise(bounds)],
+            "acts": [self._acts[lo:hi].copy() for lo, hi in itertools.pairwise(bounds)],
         }
 
     def set_state(self, state: dict[str, list[np.ndarray]]) -> None:

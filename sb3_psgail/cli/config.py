@@ -23,7 +23,7 @@ T = TypeVar("T")
 _CHECKS = ("min", "max", "min_open", "even")
 
 #: train options that may differ from the checkpoint's configuration on ``--resume``
-RESUME_OVERRIDES = ("iterations", "verbose", "progress_bar", "checkpoint_every", "keep_checkpoints")
+RESUME_OVERRIDES = ("iterations", "verbose", "progress_bar", "checkpoint_every", "keep_checkpoints", "threads")
 
 
 class ConfigError(ValueError):
@@ -34,6 +34,14 @@ def _opt(default: Any, help: str, **kw: Any) -> Any:
     """A dataclass field with its help text, argparse keywords (``choices``) and checks (``min``, ``max``,
     ``min_open``: the minimum itself is excluded, ``even``)."""
     return field(default=default, metadata={"help": help, **kw})
+
+
+THREADS_HELP = (
+    "torch threads of this process (and numpy/BLAS threads of its worker processes); 1 keeps a busy 2-core machine "
+    "from thrashing"
+)
+SHORT_TRACKS_HELP = "NGSIM: a track shorter than the minimum stops the load (unset, error) or is dropped and counted (drop)"
+IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
 
 
 @dataclass
@@ -64,8 +72,16 @@ class TrainArgs:
     critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
     critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    eval_rollouts: int = _opt(
+        10,
+        "rollouts of the verdict printed at the end: the saved model against constant velocity and IDM (0: skip)",
+        min=0,
+    )
     seed: int = _opt(0, "random seed")
     device: str = _opt("auto", "torch device (auto, cpu, cuda)")
+    threads: int = _opt(1, THREADS_HELP, min=1)
     num_workers: int = _opt(1, "worker processes for the env (2 uses both cores); with --ray, Ray actors", min=1)
     ray: bool = _opt(False, "simulate in Ray actors (needs the 'ray' extra)")
     ray_address: str | None = _opt(
@@ -103,8 +119,12 @@ class EvaluateArgs:
     n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)", min=1)
     horizon: int = _opt(100, "steps per rollout", min=1)
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
+    baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
     seed: int = _opt(0, "random seed")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP, min=1)
 
 
 @dataclass
@@ -129,13 +149,21 @@ class RenderArgs:
     horizon: int = _opt(100, "steps to render", min=1)
     seed: int = _opt(0, "random seed")
     fps: int = _opt(10, "frames per second", min=1)
+    smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP, min=1)
 
 
 @dataclass
 class DataArgs:
     """Inspect a recording, convert it to the cached scene format, or extract expert demonstrations."""
 
-    path: str | None = _opt(None, "file or folder of recordings (default: the embedded synthetic traffic)")
+    data: str | None = _opt(
+        None,
+        "file or folder of recordings (default: the embedded synthetic traffic); --path is a deprecated alias",
+        aliases=("--path",),
+    )
     action: str = _opt(
         "inspect",
         "inspect: summary table; cache: load and cache; demos: extract and save demonstrations",
@@ -143,6 +171,9 @@ class DataArgs:
     )
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP, min=1)
 
 
 def load_config_file(path: str) -> dict[str, Any]:
@@ -185,6 +216,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         kind = hints[f.name]
         meta = {k: v for k, v in f.metadata.items() if k not in _CHECKS}
         help_text = meta.pop("help")
+        aliases = meta.pop("aliases", ())  # old spellings kept working (``data --path`` is ``--data``)
         required = f.default is dataclasses.MISSING
         if kind is bool:
             parser.add_argument(
@@ -197,7 +229,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         if required:
             parser.add_argument(f.name, help=help_text, **{k: v for k, v in kw.items() if k != "default"})
         else:
-            parser.add_argument(flag, help=f"{help_text} (default {f.default})", **kw)
+            parser.add_argument(flag, *aliases, dest=f.name, help=f"{help_text} (default {f.default})", **kw)
 
 
 def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
@@ -272,6 +304,11 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
     config = getattr(namespace, "config", None)
     if config:
         from_file = load_config_file(config)
+        for f in fields(cls):  # type: ignore[arg-type]
+            for alias in f.metadata.get("aliases", ()):  # a config file may use the old spelling too (``path:``)
+                old = alias.lstrip("-").replace("-", "_")
+                if old in from_file and f.name not in from_file:
+                    from_file[f.name] = from_file.pop(old)
         unknown = sorted(set(from_file) - set(by_name))
         if unknown:
             raise ConfigError(f"unknown option(s) in {config}: {', '.join(unknown)}; known: {', '.join(sorted(by_name))}")

@@ -155,24 +155,29 @@ def extract_demonstrations(
     demos: list[Demonstration] = []
     for s, scene in enumerate(scenes):  # once per recording
         demos.extend(_extract_scene(sim, s, scene, min_length, cfg, max_chunk, report))
-    if sum(report.skipped_short.values()):
-        msg = (
-            f"extract_demonstrations skipped {sum(report.skipped_short.values())} of {report.num_vehicles} vehicles "
-            f"with fewer than {min_length} usable frames (per scene: {report.skipped_short})"
+    skipped = sum(report.skipped_short.values())
+    if skipped:
+        # one short line (issue 11: the per-scene list ran to ~900 characters on real data); the detail is in the
+        # report and at debug level
+        scenes_hit = sum(1 for v in report.skipped_short.values() if v)
+        warnings.warn(
+            f"extract_demonstrations skipped {skipped} of {report.num_vehicles} vehicles with fewer than {min_length} "
+            f"usable frames, in {scenes_hit} of {len(scenes)} scenes (they stay as obstacles)",
+            stacklevel=2,
         )
-        warnings.warn(msg, stacklevel=2)
-        logger.info(msg)
+        logger.debug("vehicles skipped per scene: %s", report.skipped_short)
     if report.num_clipped:
         # other code relies on |actions| <= 1, so they stay clipped; but an expert action beyond the bounds is a sign
-        # of implausible motion in the recording (or of bounds too tight for it), so say how many
-        msg = (
+        # of implausible motion in the recording (or of bounds too tight for it), so say how many (one line: the
+        # per-scene counts are in the report and at debug level)
+        warnings.warn(
             f"extract_demonstrations clipped {report.num_clipped} expert action component(s) to [-1, 1] "
             f"(acceleration: {report.num_clipped_accel}, turn rate: {report.num_clipped_turn}; in "
-            f"{report.num_pairs_clipped} of {report.num_pairs} pairs; per scene: {report.clipped_per_scene}): "
-            f"the logged motion exceeds the action bounds {cfg.accel_bounds} m/s² and {cfg.turn_rate_bounds} rad/s"
+            f"{report.num_pairs_clipped} of {report.num_pairs} pairs): the logged motion exceeds the action bounds "
+            f"{cfg.accel_bounds} m/s² and {cfg.turn_rate_bounds} rad/s",
+            stacklevel=2,
         )
-        warnings.warn(msg, stacklevel=2)
-        logger.info(msg)
+        logger.debug("expert action components clipped per scene: %s", report.clipped_per_scene)
     return (demos, report) if return_report else demos
 
 

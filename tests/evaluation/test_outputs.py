@@ -27,7 +27,7 @@ from sb3_psgail.evaluation import (
 )
 from sb3_psgail.evaluation.render import draw_text
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
-from sb3_psgail.sim.visualization import COLLIDING, CONTROLLED
+from sb3_psgail.sim.visualization import COLLIDING, CONTROLLED, LEGEND, OFFROAD, TEXT, render_state
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +77,32 @@ def test_figures(results: list, tmp_path: Path) -> None:
         assert img.shape[0] > 300 and img.shape[1] > 600 and img.std() > 10  # drawn, not blank
 
 
+def test_a_method_keeps_its_colour_in_every_figure(results: list, tmp_path: Path, monkeypatch) -> None:
+    import dataclasses
+
+    from matplotlib.colors import to_hex
+
+    from sb3_psgail.evaluation import plots
+
+    # a method without a sweep first: Fig. 3 skips it, and Fig. 2 adds the expert's bars first; neither may shift colours
+    no_sweep = dataclasses.replace(results[1], method="my_model", rmse_vs_n_controlled=None)
+    items = [no_sweep, dataclasses.replace(results[1], method="constant_velocity"), results[0]]
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or Path(path))
+    plots.plot_all(items, tmp_path)
+    fig1, fig2, fig3 = figures
+    lines1 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig1.axes[0].get_lines()}
+    lines3 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig3.axes[0].get_lines()}
+    bars2 = {c.get_label(): to_hex(c.patches[0].get_facecolor()) for c in fig2.axes[0].containers}
+    assert lines3["constant_velocity"] == lines1["constant_velocity"] == bars2["constant_velocity"]
+    assert lines1["my_model"] == bars2["my_model"] != lines1["constant_velocity"]
+    assert plots.method_colours(["CV?", "constant_velocity"])["constant_velocity"] == lines1["constant_velocity"]
+
+
+def has(frame: np.ndarray, colour: tuple[int, int, int]) -> bool:
+    return bool((frame == np.array(colour, dtype=np.uint8)).all(axis=-1).any())
+
+
 def test_render_gif_highlights_the_collision(make_scene, tmp_path: Path) -> None:
     frames = np.arange(40)
     x = np.tile(10.0 + 2.0 * frames, (2, 1))
@@ -86,12 +112,8 @@ def test_render_gif_highlights_the_collision(make_scene, tmp_path: Path) -> None
     scene = make_scene(x, y)
     spec = InstanceSpec(scene=0, start=5, controlled=np.array([0]), horizon=20)
     df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=20)
-    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
+    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0, legend=False)
     assert video.shape == (21, 160, 400, 3) and video.dtype == np.uint8
-
-    def has(frame: np.ndarray, colour: tuple[int, int, int]) -> bool:
-        return bool((frame == np.array(colour, dtype=np.uint8)).all(axis=-1).any())
-
     assert has(video[5], CONTROLLED) and not has(video[5], COLLIDING)
     assert has(video[10], COLLIDING) and not has(video[10], CONTROLLED)
     path = render_rollout_video(df, [scene], tmp_path / "rollout.gif", width=400, height=160)
@@ -108,4 +130,36 @@ def test_draw_text() -> None:
     draw_text(img, "t = 1.5 s", 5, 5, scale=2)
     assert (img == 240).all(axis=-1).sum() > 20
     with pytest.raises(ValueError, match="cannot draw"):
-        draw_text(img, "hello", 0, 0)
+        draw_text(img, "HELLO", 0, 0)
+
+
+def _two_car_instance(make_scene) -> tuple:
+    frames = np.arange(40)
+    x = np.tile(10.0 + 2.0 * frames, (2, 1))
+    y = np.zeros((2, 40))
+    y[1] = 3.7
+    scene = make_scene(x, y)
+    return scene, InstanceSpec(scene=0, start=5, controlled=np.array([0]), horizon=10)
+
+
+def test_every_video_frame_has_the_legend(make_scene) -> None:
+    scene, spec = _two_car_instance(make_scene)
+    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=10)
+    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
+    bare = render_rollout(df, [scene], width=400, height=160, view_length=60.0, legend=False)
+    for frame in video[[0, 5, 10]]:
+        bottom = frame[-40:]  # the legend wraps to two rows at this width
+        for _, colour, _ in LEGEND:  # collision and offroad swatches too, though nothing collides or leaves the road
+            assert has(bottom, colour), colour
+        assert (bottom == np.array(TEXT, dtype=np.uint8)).all(axis=-1).sum() > 100  # the labels
+    assert not has(bare[5], COLLIDING) and not has(bare[5], OFFROAD)
+
+
+def test_env_render_and_the_video_draw_the_same_frame(make_scene) -> None:
+    scene, spec = _two_car_instance(make_scene)
+    sim = Simulator([scene])
+    state, _ = sim.reset([spec])
+    env_frame = render_state(sim, state, 0, width=400, height=160, view_length=60.0)
+    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=10)
+    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
+    np.testing.assert_array_equal(env_frame, video[0])  # step 0: the logged start, drawn by the same renderer
