@@ -54,7 +54,10 @@ class TrainArgs:
     ray_address: str | None = _opt(
         None, "address of an existing Ray cluster ('auto' or host:port); default: start a local Ray"
     )
-    tensorboard: bool = _opt(True, "write TensorBoard logs under OUTPUT/tb")
+    tensorboard: bool | None = _opt(
+        None,
+        "write TensorBoard logs under OUTPUT/tb (needs the 'tensorboard' extra); default: when tensorboard is installed",
+    )
     progress_bar: bool = _opt(True, "show a progress bar")
     verbose: int = _opt(1, "0 quiet, 1 training tables")
 
@@ -151,10 +154,10 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         meta = dict(f.metadata)
         help_text = meta.pop("help")
         required = f.default is dataclasses.MISSING
-        if kind is bool:
-            parser.add_argument(
-                flag, action=argparse.BooleanOptionalAction, default=None, help=f"{help_text} (default {f.default})"
-            )
+        if kind is bool or kind == (bool | None):
+            # a None default means "decided at run time", which the help text itself explains
+            shown = "" if f.default is None else f" (default {f.default})"
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f"{help_text}{shown}")
             continue
         base = {int: int, float: float}.get(kind, str)  # type: ignore[call-overload]
         kw: dict[str, Any] = {"type": base, "default": None}

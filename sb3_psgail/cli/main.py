@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -16,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_psgail.common.extras import MissingExtraError, is_available
 from sb3_psgail.cli.config import (
     DataArgs,
     EvaluateArgs,
@@ -70,6 +72,7 @@ def run_train(args: TrainArgs) -> Path:
     from sb3_psgail.envs import DrivingVecEnv
 
     out = Path(args.output)
+    args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
     dump_args(args, out / "config.json")
     if args.verbose:
         print(f"sb3-psgail train: {json.dumps(_asdict(args))}")
@@ -171,9 +174,24 @@ RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "rend
 
 
 def _asdict(args: Any) -> dict[str, Any]:
-    import dataclasses
-
     return dataclasses.asdict(args)
+
+
+def _use_tensorboard(asked: bool | None) -> bool:
+    """Whether to write TensorBoard logs: as asked, or (None) when the ``tensorboard`` extra is installed.
+
+    :param asked: ``--tensorboard`` (True), ``--no-tensorboard`` (False) or neither (None)
+    :return: True to pass a ``tensorboard_log`` folder to the trainer
+    """
+    if asked is False:
+        return False
+    if is_available("tensorboard"):
+        return True
+    if asked:
+        raise MissingExtraError("--tensorboard", "tensorboard")
+    # the default: a core install trains all the same, and says how to get the logs
+    print('note: no TensorBoard logs; pip install "sb3-psgail[tensorboard]" for them', file=sys.stderr)
+    return False
 
 
 def _has_progress_bar() -> bool:
@@ -204,7 +222,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     ns = parser.parse_args(argv)
     args: Any = build_args(COMMANDS[ns.command], ns)
-    RUNNERS[ns.command](args)  # type: ignore[operator]
+    try:
+        RUNNERS[ns.command](args)  # type: ignore[operator]
+    except MissingExtraError as err:
+        # one line naming the extra, not a traceback: the user's install, not the code, is what needs changing
+        raise SystemExit(f"sb3-psgail {ns.command}: {err}") from err
     return 0
 
 

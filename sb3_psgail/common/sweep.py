@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from sb3_psgail.common.extras import require
+
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
@@ -203,6 +205,7 @@ def run_seed_sweep(
     :return: one row per (method, seed), in the order given: ``method``, ``seed``, ``model_path``, ``n_iterations``,
         ``num_timesteps``, ``train_time_s``, ``error`` (None for a run that finished), then the metrics
     """
+    require("ray", "run_seed_sweep")
     import ray
 
     from sb3_psgail.envs.ray_env import ensure_ray

@@ -15,6 +15,7 @@ from typing import Any, Literal, overload
 
 import numpy as np
 
+from sb3_psgail.common.extras import require
 from sb3_psgail.data.scene import Scene
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, ObservationConfig
@@ -242,12 +243,9 @@ def to_imitation_trajectories(demos: Sequence[Demonstration]) -> list[Any]:
 
     :return: one Trajectory per demonstration with at least two pairs
     """
-    try:
-        from imitation.data.types import Trajectory
-    except ImportError as exc:  # pragma: no cover - depends on the extra
-        raise ImportError(
-            "to_imitation_trajectories needs the 'imitation' extra: pip install 'sb3-psgail[imitation]'"
-        ) from exc
+    require("imitation", "to_imitation_trajectories")
+    from imitation.data.types import Trajectory
+
     return [Trajectory(obs=d.observations, acts=d.actions[:-1], infos=None, terminal=True) for d in demos if len(d) >= 2]
 
 

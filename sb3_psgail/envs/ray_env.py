@@ -38,6 +38,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
+from sb3_psgail.common.extras import require
 from sb3_psgail.envs.subproc import ShardedSlotsMixin, derive_worker_seeds, split_slots
 from sb3_psgail.envs.vec_env import AgentsPerScene, DrivingVecEnv
 
@@ -89,6 +90,7 @@ def ensure_ray(num_cpus: int | None = None, address: str | None = None) -> bool:
     :param address: ``"auto"`` or ``"host:port"`` of a running cluster; None starts a local Ray
     :return: True if this call started (or connected) Ray, so that the caller owns the ``ray.shutdown()``
     """
+    require("ray", "running the env in Ray actors")
     import ray
 
     if ray.is_initialized():

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from sb3_psgail.common.extras import require
 from sb3_psgail.evaluation.results import EvaluationResult, load_results
 
 if TYPE_CHECKING:
@@ -47,6 +48,7 @@ def _results(results: Results) -> list[EvaluationResult]:
 
 
 def _figure(ncols: int, width: float, height: float) -> tuple[Figure, list[Axes]]:
+    require("matplotlib", "plotting figures")
     # the object-oriented API with an explicit Agg canvas: safe in threads and headless runs
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

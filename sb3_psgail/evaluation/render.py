@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
+from sb3_psgail.common.extras import require
 from sb3_psgail.sim.features import boxes_overlap
 from sb3_psgail.sim.visualization import BACKGROUND, COLLIDING, CONTROLLED, LOGGED, MARKING, ROAD
 
@@ -328,33 +329,33 @@ def _draw_segment(img: np.ndarray, a: np.ndarray, b: np.ndarray, thickness: floa
 
 
 def write_video(frames: np.ndarray, path: str | os.PathLike, fps: float = 10.0) -> Path:
-    """Write frames as an animated GIF (``.gif``, via Pillow) or an MP4 (``.mp4``, needs ``imageio-ffmpeg``).
+    """Write frames as an animated GIF (``.gif``; the ``viz`` extra) or an MP4 (``.mp4``; the ``video`` extra).
 
     :param frames: (num_frames, H, W, 3) uint8
     :param path: output file; the suffix picks the format
     :param fps: frames per second (10 = real time at 10 Hz)
     :return: the path
     """
-    import imageio.v3 as iio
-
     target = Path(path)
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames must be (num_frames, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
-    target.parent.mkdir(parents=True, exist_ok=True)
     suffix = target.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"unsupported video format {target.suffix!r}: use .gif or .mp4")
+    if suffix == ".mp4":
+        # first, so that a user with neither package is sent to the extra that brings both
+        require("imageio_ffmpeg", "writing MP4")
+    require("imageio", "writing videos")
+    import imageio.v3 as iio
+
+    target.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         iio.imwrite(target, frames, extension=".gif", duration=1000.0 / fps, loop=0)
-    elif suffix == ".mp4":
-        try:
-            import imageio_ffmpeg  # noqa: F401
-        except ImportError as err:
-            raise ImportError("writing MP4 needs imageio-ffmpeg (pip install imageio-ffmpeg); GIF works without it") from err
-        iio.imwrite(target, frames, extension=".mp4", fps=fps)
     else:
-        raise ValueError(f"unsupported video format {target.suffix!r}: use .gif or .mp4")
+        iio.imwrite(target, frames, extension=".mp4", fps=fps)
     return target
 
 
