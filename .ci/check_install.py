@@ -125,6 +125,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ns = parser.parse_args(argv)
     report = check(ns.block, ns.installed)
     print(json.dumps(report, indent=2))
+    named = sum('pip install "sb3-psgail[' in v for v in report["features"].values())
+    verdict = "ok" if report["ok"] else f"{len(report['failures'])} FAILED: " + "; ".join(report["failures"])
+    summary = f"{report['modules']} modules import; {named} optional features name their extra; {verdict}"
+    print(f"check_install: {summary}", file=sys.stderr)
     return 0 if report["ok"] else 1
 
 

@@ -136,3 +136,48 @@ def test_train_tensorboard_default_follows_the_install(monkeypatch, capsys):
         cli_main._use_tensorboard(True)
     monkeypatch.setattr(cli_main, "is_available", lambda module: True)
     assert cli_main._use_tensorboard(None) is True
+
+
+def test_lower_bounds_are_the_versions_ci_installs(project):
+    pins = {}
+    for line in (ROOT / ".ci" / "minimum.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            pins[_normalise(name)] = version.strip()
+    extras = [r for extra, reqs in project["optional-dependencies"].items() if extra != "dev" for r in reqs]
+    bounds = {}
+    for req in project["dependencies"] + extras:
+        if ";" in req:  # a marker that CI's Python does not meet (tomli, Python 3.10)
+            continue
+        match = re.search(r">=\s*([^,\s]+)", req)
+        assert match, f"pyproject.toml: {req!r} has no lower bound"
+        bounds.setdefault(_requirement_name(req), set()).add(match.group(1))
+    # imitation's only release at or above its bound is 1.0.0, which the README's install runs
+    untested = {"imitation"}
+    for name, versions in bounds.items():
+        assert len(versions) == 1, f"{name} has different lower bounds in different extras: {sorted(versions)}"
+        if name not in untested:
+            assert pins.get(name) == next(iter(versions)), f"{name}>={next(iter(versions))} is not pinned in .ci/minimum.txt"
+    assert set(pins) <= set(bounds), f".ci/minimum.txt pins packages without a bound: {sorted(set(pins) - set(bounds))}"
+
+
+def test_mp4_with_the_video_extra(tmp_path):
+    pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra is not installed")
+    import numpy as np
+
+    from sb3_psgail.evaluation import write_video
+
+    frames = np.zeros((3, 16, 16, 3), dtype=np.uint8)
+    frames[1:, 4:12, 4:12] = 255
+    path = write_video(frames, tmp_path / "clip.mp4", fps=10)
+    assert path.read_bytes()[4:8] == b"ftyp"  # an MP4 container, not an empty or GIF file
+
+
+def test_train_writes_tensorboard_logs_by_default_when_installed(tmp_path):
+    pytest.importorskip("tensorboard", reason="the 'tensorboard' extra is not installed")
+    out = tmp_path / "run"
+    tiny = ["--iterations", "1", "--n-slots", "4", "--n-steps", "16", "--horizon", "16", "--agents-per-scene", "2"]
+    tiny += ["--curriculum-max", "4", "--critic-epochs", "1", "--critic-batch-size", "64"]
+    assert cli_main.main(["train", "--output", str(out), *tiny, "--no-progress-bar", "--verbose", "0"]) == 0
+    assert json.loads((out / "config.json").read_text())["tensorboard"] is True
+    assert list(out.glob("tb/**/events.out.tfevents.*")), "no TensorBoard event file under OUTPUT/tb"
