@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_psgail.common.extras import MissingExtraError, is_available
 from sb3_psgail.data.errors import DataError
 from sb3_psgail.cli.config import (
     RESUME_OVERRIDES,
@@ -275,6 +276,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     out = Path(args.output)
     if checkpoint is None:
         _check_fresh_output(out)
+    args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
     if args.verbose:
         print(f"sb3-psgail train: {json.dumps(_asdict(args))}")
     t0 = time.perf_counter()
@@ -437,9 +439,24 @@ RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "rend
 
 
 def _asdict(args: Any) -> dict[str, Any]:
-    import dataclasses
-
     return dataclasses.asdict(args)
+
+
+def _use_tensorboard(asked: bool | None) -> bool:
+    """Whether to write TensorBoard logs: as asked, or (None) when the ``tensorboard`` extra is installed.
+
+    :param asked: ``--tensorboard`` (True), ``--no-tensorboard`` (False) or neither (None)
+    :return: True to pass a ``tensorboard_log`` folder to the trainer
+    """
+    if asked is False:
+        return False
+    if is_available("tensorboard"):
+        return True
+    if asked:
+        raise MissingExtraError("--tensorboard", "tensorboard")
+    # the default: a core install trains all the same, and says how to get the logs
+    print('note: no TensorBoard logs; pip install "sb3-psgail[tensorboard]" for them', file=sys.stderr)
+    return False
 
 
 def _has_progress_bar() -> bool:
@@ -512,6 +529,11 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
         if hasattr(args, "threads"):
             set_threads(args.threads)  # before any torch work
         RUNNERS[ns.command](args)  # type: ignore[operator]
+    except MissingExtraError as err:
+        if debug:
+            raise
+        # one line naming the extra, not a traceback: the user's install, not the code, is what needs changing
+        raise SystemExit(f"sb3-psgail {ns.command}: {err}") from err
     except (ConfigError, DataError, ValueError, FileNotFoundError) as exc:
         if debug:
             raise
