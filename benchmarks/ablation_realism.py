@@ -4,7 +4,8 @@ Every cell trains PS-GAIL on the same budget and seeds and evaluates the determi
 instances, every vehicle controlled. A variant is a ``+``-joined list of components:
 
 ==================  ===================================================================================================
-``default``         today's defaults (clipped Gaussian, the critic scores the clipped action, expert statistics)
+``default``         the defaults before issue 9 (clipped Gaussian, the critic scores the clipped action, expert
+                    statistics); every variant starts from these, spelled out (``BASE``)
 ``sampled``         the critic scores and trains on the raw Gaussian sample (``critic_action="sampled"``)
 ``squash``          a tanh-squashed Gaussian policy (``policy_kwargs={"squash_actions": True}``)
 ``zscore``          z-scored actions in the critic's input (``critic_normalize_actions=True``)
@@ -55,13 +56,23 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 REAL_DATA = REPO / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 HORIZONS = (1, 2, 3, 4)
 
+#: The settings every variant starts from: the library's defaults before issue 9 (clipped Gaussian, the critic on the
+#: clipped action, expert statistics, raw actions), spelled out so that the table keeps its meaning as defaults move.
+BASE: dict[str, Any] = {
+    "critic_action": "applied",
+    "critic_obs_normalization": "expert",
+    "critic_normalize_actions": False,
+    "policy_kwargs": {"squash_actions": False},
+}
+
 COMPONENTS: dict[str, dict[str, Any]] = {
     "default": {},
     "sampled": {"critic_action": "sampled"},
     "squash": {"policy_kwargs": {"squash_actions": True}},
     "zscore": {"critic_normalize_actions": True},
     "selfnorm": {"critic_obs_normalization": "policy"},
-    "original": {"preset": "original"},
+    # the preset's own values of the keys BASE spells out (explicit arguments win over a preset)
+    "original": {"preset": "original", "critic_action": "sampled", "critic_obs_normalization": "policy"},
     "bc": {"bc": True},
     "bconly": {"bconly": True},
     "rail": {"rail": True},
@@ -70,7 +81,7 @@ COMPONENTS: dict[str, dict[str, Any]] = {
 
 def variant_kwargs(variant: str) -> dict[str, Any]:
     """Merge the components of a ``+``-joined variant name into constructor settings (plus bc/bconly/rail flags)."""
-    merged: dict[str, Any] = {}
+    merged: dict[str, Any] = {k: dict(v) if isinstance(v, dict) else v for k, v in BASE.items()}
     for part in variant.split("+"):
         if part not in COMPONENTS:
             raise SystemExit(f"unknown variant component {part!r} in {variant!r}; known: {sorted(COMPONENTS)}")

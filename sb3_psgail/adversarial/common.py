@@ -93,6 +93,14 @@ def demonstration_sequences(demonstrations: Any) -> list[tuple[np.ndarray, np.nd
     return [(np.asarray(d.obs, np.float32)[: len(d.acts)], np.asarray(d.acts, np.float32)) for d in items]
 
 
+def _accepts_squash(policy: str | type) -> bool:
+    """Whether the policy (an alias of RecurrentTRPO or a class) is the GRU policy, which has ``squash_actions``."""
+    from sb3_psgail.common.recurrent.policies import GruActorCriticPolicy
+
+    cls = RecurrentTRPO.policy_aliases.get(policy) if isinstance(policy, str) else policy
+    return isinstance(cls, type) and issubclass(cls, GruActorCriticPolicy)
+
+
 def unwrap_driving_env(env: VecEnv) -> Any:
     """The driving VecEnv under any VecEnv wrappers, or a ValueError if there is none.
 
@@ -130,14 +138,15 @@ class AdversarialTrainer(RecurrentTRPO):
         env_reward_weight: how much of the env's own penalty reward to add, i.e. reward augmentation)
     :param normalize_observations: z-score the policy's input with the expert statistics (inside the policy)
     :param critic_action: which action the critic scores and trains on: ``"applied"`` (default), the one the env
-        applies (clipped to the bounds, or squashed), or ``"sampled"``, the raw Gaussian sample as the original code
-        did (the env still clips it); with a clipped Gaussian, ``"applied"`` has a dead zone beyond the bounds where
-        the score, hence the reward, no longer depends on the mean
-    :param critic_obs_normalization: ``"expert"`` (default): the critic z-scores every observation with the expert
-        statistics; ``"policy"``: the policy's observations are z-scored with the statistics of the policy's previous
-        rollout instead (expert ones keep the expert statistics), as the original's normalised env did
-    :param critic_normalize_actions: also z-score the actions in the critic's input (with the expert statistics), so
-        that the two action inputs weigh like the 66 features
+        applies (squashed, or clipped to the bounds), or ``"sampled"``, the raw Gaussian sample as the original code
+        did (the env still clips it; the GRU policy then defaults to ``squash_actions=False``); with a clipped
+        Gaussian, ``"applied"`` has a dead zone beyond the bounds where the score, hence the reward, no longer
+        depends on the mean. With the GRU policy, ``policy_kwargs["squash_actions"]`` defaults to True here
+    :param critic_obs_normalization: ``"policy"`` (default): the policy's observations are z-scored for the critic
+        with the statistics of the policy's previous rollout (expert ones keep the expert statistics), as the
+        original's normalised env did; ``"expert"``: every observation is z-scored with the expert statistics
+    :param critic_normalize_actions: z-score the actions in the critic's input with the expert statistics (default
+        True), so that the two action inputs weigh like the 66 features
     :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
         (0: none); see :meth:`pretrain_bc`
     :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
@@ -183,10 +192,17 @@ class AdversarialTrainer(RecurrentTRPO):
         self.critic_kwargs = dict(settings.pop("critic_kwargs", None) or {})
         self.critic_trainer_kwargs = dict(settings.pop("critic_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
+        # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
+        # critic actions and self-normalised policy observations end the saturation together, none of them alone.
         self.critic_action = settings.pop("critic_action", "applied")
-        self.critic_obs_normalization = settings.pop("critic_obs_normalization", "expert")
-        self.critic_normalize_actions = bool(settings.pop("critic_normalize_actions", False))
+        self.critic_obs_normalization = settings.pop("critic_obs_normalization", "policy")
+        self.critic_normalize_actions = bool(settings.pop("critic_normalize_actions", True))
         kwargs = settings
+        if _accepts_squash(policy):
+            policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+            # the raw sample is what "sampled" scores, so its policy clips (the original's Gaussian) unless told otherwise
+            policy_kwargs.setdefault("squash_actions", self.critic_action == "applied")
+            kwargs["policy_kwargs"] = policy_kwargs
         if self.critic_action not in ("applied", "sampled"):
             raise ValueError(f"critic_action must be 'applied' or 'sampled', got {self.critic_action!r}")
         if self.critic_obs_normalization not in ("expert", "policy"):

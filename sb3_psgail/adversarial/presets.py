@@ -10,7 +10,9 @@ the dict-valued ones (``critic_trainer_kwargs``, ``reward_kwargs``, ``policy_kwa
   the score clipped to ±100 and divided by a running standard deviation (α = 0.01) without centring; RMSprop critic
   (lr 4e-4, 40 epochs, batches of 1 000 + 1 000, replay of 3 iterations); TRPO with KL 0.01, CG damping 1e-5 and up
   to 50 backtracking steps.
-- ``"realism"``: the combination the ablation in ``benchmarks/results/ablation_realism/`` chose (see its SUMMARY).
+- ``"legacy"``: this library's defaults before the realism ablation (issue 9): a clipped Gaussian policy, the critic
+  on the clipped action, expert statistics for every observation, raw actions. Its models drove bang-bang
+  (``benchmarks/results/ablation_realism/``, row ``default``).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "original": {
         "critic_action": "sampled",
         "critic_obs_normalization": "policy",
+        "critic_normalize_actions": False,
+        "policy_kwargs": {"squash_actions": False},
         "critic_trainer_kwargs": {
             "optimizer_class": th.optim.RMSprop,
             "optimizer_kwargs": {"lr": 4e-4},
@@ -35,9 +39,11 @@ PRESETS: dict[str, dict[str, Any]] = {
         "cg_damping": 1e-5,
         "line_search_max_iter": 50,
     },
-    "realism": {
-        "critic_action": "sampled",
-        "critic_normalize_actions": True,
+    "legacy": {
+        "critic_action": "applied",
+        "critic_obs_normalization": "expert",
+        "critic_normalize_actions": False,
+        "policy_kwargs": {"squash_actions": False},
     },
 }
 

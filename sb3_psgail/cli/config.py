@@ -241,8 +241,8 @@ def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
     Strings convert as on the command line (``"2"`` -> 2); a number of the wrong kind does not (1.5 is not an
     integer), and a bool must be an unquoted true or false (a quoted ``"no"`` would otherwise be truthy).
     """
-    if kind is bool:
-        if isinstance(value, bool):
+    if kind is bool or kind == (bool | None):
+        if isinstance(value, bool) or (value is None and kind is not bool):
             return value
         raise ConfigError(f"{where}: expected true or false (unquoted), got {value!r}")
     if kind is int:

@@ -40,8 +40,19 @@ def record_scored(model):
     return model
 
 
-def test_default_critic_sees_the_clipped_action_and_trains_on_it(scene, demos):
-    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY))
+def test_defaults_are_the_ablations_choice(scene, demos):
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    assert model.policy.squash_actions and model.critic_action == "applied"
+    assert model.critic_normalize_actions and model.critic_obs_normalization == "policy"
+    original = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", **TINY)
+    assert not original.policy.squash_actions  # the raw sample is scored: a clipped Gaussian, as the original
+    legacy = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="legacy", **TINY)
+    assert not legacy.policy.squash_actions and legacy.critic_obs_normalization == "expert"
+    assert not legacy.critic_normalize_actions
+
+
+def test_clipped_policy_critic_sees_the_clipped_action_and_trains_on_it(scene, demos):
+    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="legacy", **TINY))
     model.learn(200)
     raw = model.rollout_buffer.actions.reshape(-1, 2)
     assert (np.abs(raw) > 1).any(), "std 1 at init: some samples fall beyond the bounds"
@@ -87,7 +98,9 @@ def test_squash_needs_unit_bounds_and_excludes_sampled_critic_action(scene, demo
 
 
 def test_policy_self_normalisation_maps_policy_obs_to_their_own_z_scores(scene, demos):
-    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_obs_normalization="policy", **TINY)
+    model = PSGAIL(
+        "MlpGruPolicy", make_env(scene), demos, critic_obs_normalization="policy", critic_normalize_actions=False, **TINY
+    )
     assert model._policy_obs_stats is None
     model.learn(200)
     obs = model.rollout_buffer.observations.reshape(-1, model.critic.observation_dim)
@@ -105,8 +118,8 @@ def test_critic_action_z_scoring_uses_expert_statistics(scene, demos):
     std = acts.std(axis=0)
     expected = np.where(std < 1e-6, 1.0, std)  # the straight road has no turning: a constant input is only centred
     np.testing.assert_allclose(model.critic.input_std[-2:].numpy(), expected, rtol=1e-4)
-    default = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
-    np.testing.assert_array_equal(default.critic.input_std[-2:].numpy(), [1.0, 1.0])
+    legacy = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_normalize_actions=False, **TINY)
+    np.testing.assert_array_equal(legacy.critic.input_std[-2:].numpy(), [1.0, 1.0])
 
 
 def test_original_preset_and_explicit_arguments_win(scene, demos):
@@ -191,7 +204,7 @@ def test_rail_adds_the_env_penalties(scene, demos):
 
 
 def test_diagnostics_are_logged_every_iteration(scene, demos, tmp_path):
-    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="legacy", **TINY)
     model.set_logger(configure(str(tmp_path), ["csv"]))
     model.learn(400)
     log = pd.read_csv(tmp_path / "progress.csv")
