@@ -57,6 +57,7 @@ def main() -> None:
     parser.add_argument("--n-steps", type=int, default=100)
     parser.add_argument("--agents-per-scene", type=int, default=10)
     parser.add_argument("--critic-path", choices=["fused", "autograd", "both"], default="fused")
+    parser.add_argument("--device", default="cpu", help="torch device of the policy and the critic (cpu, cuda)")
     parser.add_argument("--out", default="benchmarks/results/psgail_iteration.json")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -65,7 +66,7 @@ def main() -> None:
     scenes = synthetic_scenes(SyntheticConfig.large())
     env = DrivingVecEnv(scenes, n_slots=args.n_slots, agents_per_scene=args.agents_per_scene, horizon=200, seed=0)
     demos = extract_demonstrations(scenes, simulator=env.sim)
-    model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=1000, seed=0, device="cpu")
+    model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=1000, seed=0, device=args.device)
     timer = Timer()
     model.collect_rollouts = timer.wrap("rollout", model.collect_rollouts)  # type: ignore[method-assign]
     assert model.critic_trainer is not None
