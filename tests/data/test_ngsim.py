@@ -394,7 +394,7 @@ _track = st.tuples(
     st.floats(0.0, 1000.0),  # first Local_Y. Units: ft
     st.floats(5.0, 80.0),  # speed. Units: ft/s
     st.floats(-2.0, 2.0),  # lateral offset in the lane. Units: ft
-    st.floats(10.0, 40.0),  # length. Units: ft
+    st.floats(10.0, 39.0),  # length. Units: ft (the loader rejects a median vehicle over 12 m as a units mistake)
     st.floats(5.0, 8.5),  # width. Units: ft
 )
 

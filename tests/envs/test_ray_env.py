@@ -260,11 +260,12 @@ def test_hung_actor_times_out_and_is_replaced(env1):
     env.reset()
     env.timeout_s = 2.0
     # make the actor's next step block (straight through its handle, so that its replacement is not affected)
-    ray.get(env.actors[0].set_attr.remote("step_wait", lambda: time.sleep(60)))
+    # the hang is long enough that a restart (slow on a loaded machine: 90 s seen in CI) still ends well before it
+    ray.get(env.actors[0].set_attr.remote("step_wait", lambda: time.sleep(600)))
     start = time.monotonic()
     with pytest.warns(RuntimeWarning, match=r"worker 0 \(slots 0-5\) did not answer step within 2 s"):
         _, _, dones, infos = env.step(np.zeros((6, 2), dtype=np.float32))
-    assert time.monotonic() - start < 30
+    assert time.monotonic() - start < 400
     assert dones.all() and infos[5]["actor_restarted"]
     env.step(np.zeros((6, 2), dtype=np.float32))  # the replacement steps normally
 
