@@ -244,3 +244,20 @@ def test_new_settings_survive_save_and_load(scene, demos, tmp_path):
     np.testing.assert_array_equal(loaded.critic.input_std.numpy(), model.critic.input_std.numpy())
     obs = demos[0].observations[:4]
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+
+
+def test_the_policy_already_observes_its_previous_action(scene):
+    """Why there is no separate previous-action input (the original's ``state_include_action``): the ``accel`` and
+    ``turn_rate_global`` features of a controlled vehicle are exactly the action it applied at the previous step."""
+    from sb3_psgail import FEATURE_NAMES
+
+    env = make_env(scene)
+    env.reset()
+    rng = np.random.default_rng(0)
+    ia, it = FEATURE_NAMES.index("accel"), FEATURE_NAMES.index("turn_rate_global")
+    low, high = env.sim.dynamics_config.accel_bounds[1], env.sim.dynamics_config.turn_rate_bounds[1]
+    for _ in range(10):
+        act = rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32)
+        obs, _, dones, _ = env.step(act)
+        np.testing.assert_allclose(obs[~dones, ia], act[~dones, 0] * low, atol=1e-5)
+        np.testing.assert_allclose(obs[~dones, it], act[~dones, 1] * high, atol=1e-6)
