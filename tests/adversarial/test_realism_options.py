@@ -63,7 +63,10 @@ def test_clipped_policy_critic_sees_the_clipped_action_and_trains_on_it(scene, d
 
 
 def test_sampled_critic_action_scores_and_trains_on_the_raw_sample(scene, demos):
-    model = record_scored(PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", **TINY))
+    # raw critic actions: z-scored ones are clipped at 10 expert std, 0.05 on this straight road's tiny accelerations
+    model = record_scored(
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", critic_normalize_actions=False, **TINY)
+    )
     model.learn(200)
     raw = model.rollout_buffer.actions.reshape(-1, 2)
     _, scored = model.reward_wrapper.pop_samples()
