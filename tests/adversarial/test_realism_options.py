@@ -12,22 +12,11 @@ from stable_baselines3.common.logger import configure
 from sb3_psgail.adversarial import PRESETS, PSGAIL, RAIL, behavior_clone
 from pathlib import Path
 
-from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.data.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad" / "USA_US101-10_1_T-1.xml"
 TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
-
-
-@pytest.fixture(scope="module")
-def scene():
-    return make_straight_road_scene(40, 200, rng=np.random.default_rng(0), num_lanes=4)
-
-
-@pytest.fixture(scope="module")
-def demos(scene):
-    return extract_demonstrations([scene])
 
 
 def make_env(scene, agents=5, seed=0):
