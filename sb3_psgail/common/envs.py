@@ -1,8 +1,11 @@
-"""Small hand-built scenes for tests and documentation (no data files needed)."""
+"""Small hand-built scenes and NGSIM files for tests, benchmarks and documentation (no data files needed)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pandas as pd
 
 from sb3_psgail.data.scene import DEFAULT_DT, Scene
 from sb3_psgail.sim.roadway import Lane, Roadway
@@ -68,3 +71,33 @@ def make_straight_road_scene(
         present=np.ones((num_vehicles, num_frames), dtype=bool),
         source="make_straight_road_scene",
     ).validate()
+
+
+def write_random_ngsim_txt(path: Path, n_vehicles: int = 10, frames: int = 30, seed: int = 0) -> Path:
+    """Write an 18-column NGSIM ``trajectories-*.txt`` (feet): vehicles in 5 lanes at 30-60 ft/s, entering at random
+    frames, each track straight with 0.3 ft of position noise (for loader and cache tests and benchmarks).
+
+    :param path: the file to write
+    :param n_vehicles: vehicles
+    :param frames: frames per vehicle (10 Hz)
+    :param seed: seed of the draws
+    :return: ``path``
+    """
+    rng = np.random.default_rng(seed)
+    veh = np.repeat(np.arange(n_vehicles), frames)
+    k = np.tile(np.arange(frames), n_vehicles)
+    frame = rng.integers(1, 3 * frames, n_vehicles)[veh] + k
+    speed = rng.uniform(30, 60, n_vehicles)[veh]
+    lane = rng.integers(1, 6, n_vehicles)[veh]
+    local_x = 6 + 12 * (lane - 1) + rng.normal(0, 0.3, len(k))
+    local_y = speed * k * 0.1 + rng.normal(0, 0.3, len(k))
+    z = np.zeros(len(k))
+    df = pd.DataFrame(
+        {
+            "id": veh + 1, "frame": frame, "total": frames, "time": 1_118_846_980_000 + 100 * frame,
+            "lx": local_x, "ly": local_y, "gx": local_y, "gy": local_x, "len": 15.0, "wid": 6.0, "cls": 2,
+            "vel": speed, "acc": z, "lane": lane, "pre": 0, "fol": 0, "sh": z, "th": z,
+        }
+    )  # fmt: skip
+    df.to_csv(path, sep=" ", header=False, index=False, float_format="%.3f")
+    return path

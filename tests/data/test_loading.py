@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sb3_psgail.common.envs import write_random_ngsim_txt as write_ngsim
 from sb3_psgail.data import cache, ngsim
 from sb3_psgail.data.errors import DataError
 from sb3_psgail.data.loading import detect_format, load_scenes
@@ -21,28 +22,6 @@ DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 COMMONROAD = DATA / "ngsim_us101_commonroad"
 PEACHTREE = DATA / "ngsim_raw_format" / "NGSIM_peachtree_5000rows.csv"
 MINI_XML = '<?xml version="1.0" encoding="UTF-8"?>\n<commonRoad commonRoadVersion="2020a" benchmarkID="X"></commonRoad>\n'
-
-
-def write_ngsim(path: Path, n_vehicles: int = 10, frames: int = 30, seed: int = 0) -> Path:
-    """An 18-column NGSIM txt (feet): vehicles in 5 lanes at 30-60 ft/s, entering at random frames."""
-    rng = np.random.default_rng(seed)
-    veh = np.repeat(np.arange(n_vehicles), frames)
-    k = np.tile(np.arange(frames), n_vehicles)
-    frame = rng.integers(1, 3 * frames, n_vehicles)[veh] + k
-    speed = rng.uniform(30, 60, n_vehicles)[veh]
-    lane = rng.integers(1, 6, n_vehicles)[veh]
-    local_x = 6 + 12 * (lane - 1) + rng.normal(0, 0.3, len(k))
-    local_y = speed * k * 0.1 + rng.normal(0, 0.3, len(k))
-    z = np.zeros(len(k))
-    df = pd.DataFrame(
-        {
-            "id": veh + 1, "frame": frame, "total": frames, "time": 1_118_846_980_000 + 100 * frame,
-            "lx": local_x, "ly": local_y, "gx": local_y, "gy": local_x, "len": 15.0, "wid": 6.0, "cls": 2,
-            "vel": speed, "acc": z, "lane": lane, "pre": 0, "fol": 0, "sh": z, "th": z,
-        }
-    )  # fmt: skip
-    df.to_csv(path, sep=" ", header=False, index=False, float_format="%.3f")
-    return path
 
 
 def assert_scenes_equal(a: list[Scene], b: list[Scene]) -> None:
