@@ -21,6 +21,7 @@ from typing import Any
 
 import torch as th
 
+#: The presets by name: each maps constructor arguments to their values.
 PRESETS: dict[str, dict[str, Any]] = {
     "original": {
         "critic_action": "sampled",

@@ -66,6 +66,12 @@ class NGSIMEnv(gym.Env):
         return obs[0], {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Drive the controlled vehicle one step; the others replay the log.
+
+        :param action: (acceleration, turn rate) of the controlled vehicle
+        :return: observation, reward, terminated (a collision or offroad ended the episode, where the env was built to
+            end on them), truncated (the horizon ended), info
+        """
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (the episode ended)")
         vobs, rewards, dones, infos = self.venv.step(np.asarray(action, dtype=np.float32).reshape(1, 2))
