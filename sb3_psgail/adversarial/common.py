@@ -434,7 +434,7 @@ class AdversarialTrainer(RecurrentTRPO):
                 "so the last checkpoint on disk is intact"
             ) from exc
         if self.log_diagnostics:
-            self._record_diagnostics(raw_acts)
+            self._record_diagnostics(acts, raw_acts)
         if self.critic_obs_normalization == "policy":
             self._update_policy_obs_stats(obs)
         super().train()
@@ -450,14 +450,18 @@ class AdversarialTrainer(RecurrentTRPO):
         self.n_iterations += 1
         self.logger.record("train/n_iterations", self.n_iterations, exclude="tensorboard")
 
-    def _record_diagnostics(self, raw_acts: np.ndarray) -> None:
-        """Log the saturation, magnitude and critic-sensitivity statistics of this iteration (``diag/``)."""
+    def _record_diagnostics(self, scored: np.ndarray, raw_acts: np.ndarray) -> None:
+        """Log the saturation, magnitude and critic-sensitivity statistics of this iteration (``diag/``).
+
+        :param scored: the actions the critic scored (squashed or clipped; raw with ``critic_action="sampled"``):
+            ``action_statistics`` clips them to [-1, 1], which is what the env drove with in every case
+        :param raw_acts: the policy's samples
+        """
         assert self._expert is not None
-        executed = np.clip(super()._env_actions(raw_acts), -1.0, 1.0)  # what the env drove with
         driving = unwrap_driving_env(self.env) if self.env is not None else None
         cfg = getattr(getattr(driving, "sim", None), "dynamics_config", None) or DynamicsConfig()
         accel_bound, turn_bound = float(cfg.accel_bounds[1]), float(cfg.turn_rate_bounds[1])
-        stats = action_statistics(executed, raw_acts, accel_bound, turn_bound)
+        stats = action_statistics(scored, raw_acts, accel_bound, turn_bound)
         if self._diag_expert is None:
             rng = np.random.default_rng(0)
             idx = rng.choice(len(self._expert[0]), size=min(256, len(self._expert[0])), replace=False)
