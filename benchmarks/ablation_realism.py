@@ -147,7 +147,7 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
     from stable_baselines3.common.logger import configure
 
     from sb3_psgail.adversarial import PSGAIL, RAIL
-    from sb3_psgail.data.demonstrations import extract_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.envs import DrivingVecEnv
 
     th.set_num_threads(1)

@@ -32,8 +32,8 @@ import torch as th
 import sb3_psgail
 from provenance import git, machine_info
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
-from sb3_psgail.adversarial.common import demonstration_arrays
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.adversarial.trainer import demonstration_arrays
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 
 CONFIGS: dict[str, dict[str, Any]] = {

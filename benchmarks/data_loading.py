@@ -28,7 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 
-from sb3_psgail.common.envs import write_random_ngsim_txt as write_ngsim
+from sb3_psgail.testing.scenes import write_random_ngsim_txt as write_ngsim
 from sb3_psgail.data.loading import load_scenes
 from sb3_psgail.data.synthetic import SyntheticConfig, simulate_traffic
 

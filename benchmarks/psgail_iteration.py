@@ -26,7 +26,7 @@ import torch as th
 import sb3_psgail
 from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 from sb3_psgail.envs import DrivingVecEnv
 

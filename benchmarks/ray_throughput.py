@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from provenance import git, machine_info
-from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 

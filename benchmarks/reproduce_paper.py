@@ -295,7 +295,7 @@ def train_one(cfg_dict: dict[str, Any], algo: str, seed: int) -> dict[str, Any]:
     import torch as th
 
     from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
-    from sb3_psgail.data.demonstrations import extract_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.envs import DrivingVecEnv
 
     th.set_num_threads(1)
@@ -650,7 +650,7 @@ def _worker_init() -> None:
     import torch as th
 
     import sb3_psgail.adversarial
-    import sb3_psgail.data.demonstrations
+    import sb3_psgail.experts.demonstrations
     import sb3_psgail.envs
     import sb3_psgail.evaluation
     import sb3_psgail.sim.simulator  # noqa: F401

@@ -47,9 +47,9 @@ from typing import Any
 import numpy as np
 
 from provenance import git, machine_info
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import extract_demonstrations
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import extract_demonstrations
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 

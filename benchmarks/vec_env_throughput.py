@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 
 from provenance import git, machine_info
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 from sb3_psgail.sim import dynamics

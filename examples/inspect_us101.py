@@ -11,7 +11,8 @@ from pathlib import Path
 import imageio.v3 as iio
 
 from sb3_psgail import DrivingVecEnv
-from sb3_psgail.data import extract_demonstrations, load_scenes
+from sb3_psgail.data import load_scenes
+from sb3_psgail.experts import extract_demonstrations
 
 
 def main() -> None:

@@ -8,7 +8,8 @@ from __future__ import annotations
 import torch as th
 
 from sb3_psgail import PSGAIL, DrivingVecEnv
-from sb3_psgail.data import extract_demonstrations, synthetic_scenes
+from sb3_psgail.data import synthetic_scenes
+from sb3_psgail.experts import extract_demonstrations
 from sb3_psgail.evaluation import BASELINES, evaluate, summarize
 
 

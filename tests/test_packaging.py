@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from sb3_psgail.cli import main as cli_main
-from sb3_psgail.common.extras import EXTRAS, MissingExtraError
+from sb3_psgail.extras import EXTRAS, MissingExtraError
 
 if sys.version_info >= (3, 11):
     import tomllib

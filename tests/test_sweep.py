@@ -9,8 +9,8 @@ import pytest
 ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'sb3-psgail[ray]'); sweeps on Ray are optional")
 
 from sb3_psgail.adversarial import GAIL, PSGAIL  # noqa: E402
-from sb3_psgail.common.envs import make_straight_road_scene  # noqa: E402
-from sb3_psgail.common.sweep import run_seed_sweep, train_one  # noqa: E402
+from sb3_psgail.testing.scenes import make_straight_road_scene  # noqa: E402
+from sb3_psgail.experiments.sweep import run_seed_sweep, train_one  # noqa: E402
 
 TINY_TRAIN = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 1}}
 TINY_ENV = {"n_slots": 10, "agents_per_scene": 5, "horizon": 30}

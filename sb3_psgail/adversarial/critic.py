@@ -30,7 +30,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import get_device
 from torch import nn
 
-from sb3_psgail.adversarial.replay import PolicySampleReplay
+from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
 #: Features whose expert standard deviation is below this are only centred, not scaled (see ``fit_input_normalization``).
 _MIN_STD = 1e-6

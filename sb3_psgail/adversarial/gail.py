@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from sb3_psgail.adversarial.common import AdversarialTrainer
+from sb3_psgail.adversarial.trainer import AdversarialTrainer
 
 
 class GAIL(AdversarialTrainer):
@@ -18,7 +18,7 @@ class GAIL(AdversarialTrainer):
     Paper: https://arxiv.org/abs/1606.03476 (GAIL); the single-agent driving baseline of https://arxiv.org/abs/1803.01044
     Code: sisl/ngsim_env (single-agent configuration)
 
-    See :class:`~sb3_psgail.adversarial.common.AdversarialTrainer` for the parameters.
+    See :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer` for the parameters.
     """
 
     fixed_agents_per_scene: ClassVar[int | None] = 1

@@ -7,7 +7,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_psgail.adversarial.common import AdversarialTrainer
+from sb3_psgail.adversarial.trainer import AdversarialTrainer
 from sb3_psgail.common.callbacks import CurriculumCallback
 
 
@@ -23,7 +23,7 @@ class PSGAIL(AdversarialTrainer):
     :class:`CurriculumCallback` may also be passed to ``learn`` directly instead.
 
     :param curriculum: a :class:`CurriculumCallback`, or its keyword arguments as a dict, or None
-    :param kwargs: see :class:`~sb3_psgail.adversarial.common.AdversarialTrainer`
+    :param kwargs: see :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer`
     """
 
     def __init__(

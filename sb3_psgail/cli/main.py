@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_psgail.common.extras import MissingExtraError, is_available
-from sb3_psgail.data.errors import DataError
+from sb3_psgail.extras import MissingExtraError, is_available
+from sb3_psgail.datatypes.errors import DataError
 from sb3_psgail.cli.config import (
     RESUME_OVERRIDES,
     ConfigError,
@@ -194,7 +194,7 @@ class _SignalGuard:
 
 def _check_fresh_output(out: Path) -> None:
     """Refuse to start over the checkpoints of an unfinished run; clear those of a finished one."""
-    from sb3_psgail.common.checkpoint import CONFIG_FILE, find_checkpoints
+    from sb3_psgail.adversarial.checkpoint import CONFIG_FILE, find_checkpoints
 
     found = find_checkpoints(out / "checkpoints")
     if not found:
@@ -217,7 +217,7 @@ def _check_fresh_output(out: Path) -> None:
 def resume_args(ns: argparse.Namespace) -> tuple[TrainArgs, Path]:
     """The configuration and checkpoint of ``train --resume DIR``: the saved configuration, with only
     :data:`RESUME_OVERRIDES` and ``--output`` taken from the command line (anything else must agree with it)."""
-    from sb3_psgail.common.checkpoint import CONFIG_FILE, STATE_FILE, find_checkpoints
+    from sb3_psgail.adversarial.checkpoint import CONFIG_FILE, STATE_FILE, find_checkpoints
 
     given = build_args(TrainArgs, ns)
     where = Path(ns.resume)
@@ -269,8 +269,8 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     """
     from sb3_psgail.adversarial import GAIL, PSGAIL
-    from sb3_psgail.common.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
-    from sb3_psgail.data.demonstrations import extract_demonstrations
+    from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
+    from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.envs import DrivingVecEnv
 
     out = Path(args.output)
@@ -376,7 +376,7 @@ VERDICT_HORIZON = 50
 
 def _print_verdict(model: Any, args: TrainArgs, held: list[Any], held_what: str) -> None:
     """Evaluate the trained model and the baselines on the held-out scenes; print the table and the next commands."""
-    from sb3_psgail.cli.evaluation import compare_with_baselines
+    from sb3_psgail.cli.evaluation_commands import compare_with_baselines
     from sb3_psgail.cli.report import print_comparison
 
     horizon = min(args.horizon, VERDICT_HORIZON)
@@ -397,7 +397,7 @@ def _print_verdict(model: Any, args: TrainArgs, held: list[Any], held_what: str)
 
 def run_data(args: DataArgs) -> None:
     """Inspect, cache or extract demonstrations from recordings."""
-    from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations, stack_demonstrations
 
     scenes = _load(args)
     if args.action == "inspect":
@@ -418,19 +418,19 @@ def run_data(args: DataArgs) -> None:
 
 
 def run_evaluate(args: EvaluateArgs) -> None:
-    from sb3_psgail.cli.evaluation import evaluate_command
+    from sb3_psgail.cli.evaluation_commands import evaluate_command
 
     evaluate_command(args, _load(args))
 
 
 def run_plot(args: PlotArgs) -> None:
-    from sb3_psgail.cli.evaluation import plot_command
+    from sb3_psgail.cli.evaluation_commands import plot_command
 
     plot_command(args)
 
 
 def run_render(args: RenderArgs) -> None:
-    from sb3_psgail.cli.evaluation import render_command
+    from sb3_psgail.cli.evaluation_commands import render_command
 
     render_command(args, _load(args))
 
@@ -498,7 +498,7 @@ def _hint(message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sb3-psgail`` console script.
 
-    Bad input (a :class:`~sb3_psgail.data.errors.DataError`, ``ValueError`` or missing file) is reported as one line
+    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError`` or missing file) is reported as one line
     on stderr with exit code 2; ``--debug`` shows the traceback instead.
     """
     parser = build_parser()

@@ -1,24 +1,18 @@
-"""Real-data loaders (NGSIM raw, CommonRoad XML, synthetic) producing :class:`Scene` objects, and expert extraction."""
+"""Real-data loaders (NGSIM raw, CommonRoad XML, synthetic) producing :class:`~sb3_psgail.datatypes.Scene` objects."""
 
 from sb3_psgail.data.cache import clear_cache, default_cache_dir
 from sb3_psgail.data.commonroad import load_commonroad
-from sb3_psgail.data.demonstrations import (
-    Demonstration,
-    extract_demonstrations,
-    stack_demonstrations,
-    to_imitation_trajectories,
-)
-from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail._deprecation import moved_module
+from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import estimate_roadway, read_ngsim_geometry
 from sb3_psgail.data.loading import detect_format, load_scenes
 from sb3_psgail.data.ngsim import load_ngsim
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.synthetic import SyntheticConfig, generate_ngsim_file, synthetic_scenes
 
 __all__ = [
     "ColumnError",
     "DataError",
-    "Demonstration",
     "FrameError",
     "GeometryError",
     "Scene",
@@ -27,13 +21,20 @@ __all__ = [
     "default_cache_dir",
     "detect_format",
     "estimate_roadway",
-    "extract_demonstrations",
     "generate_ngsim_file",
     "load_commonroad",
     "load_ngsim",
     "load_scenes",
     "read_ngsim_geometry",
-    "stack_demonstrations",
     "synthetic_scenes",
-    "to_imitation_trajectories",
 ]
+
+# expert extraction moved to sb3_psgail.experts (it stands on the simulator, which loaders must not import)
+_MOVED_TO_EXPERTS = frozenset({"Demonstration", "extract_demonstrations", "stack_demonstrations", "to_imitation_trajectories"})
+_experts_alias, _ = moved_module("sb3_psgail.data", "sb3_psgail.experts")
+
+
+def __getattr__(name: str) -> object:
+    if name in _MOVED_TO_EXPERTS:
+        return _experts_alias(name)
+    raise AttributeError(f"module 'sb3_psgail.data' has no attribute {name!r}")

@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-import sb3_psgail
-from sb3_psgail.data.scene import Scene
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail._version import __version__
+from sb3_psgail.datatypes.scene import Scene
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 logger = logging.getLogger(__name__)
 
@@ -134,7 +134,7 @@ def cache_key(
     """
     payload = {
         "format_version": CACHE_FORMAT_VERSION,
-        "package_version": sb3_psgail.__version__,
+        "package_version": __version__,
         "loader": loader,
         "path": str(Path(path).resolve()),
         "content": file_digest(path),

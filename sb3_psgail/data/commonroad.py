@@ -1,4 +1,4 @@
-"""Loader for CommonRoad 2020a XML scenarios (one file = one :class:`~sb3_psgail.data.scene.Scene`).
+"""Loader for CommonRoad 2020a XML scenarios (one file = one :class:`~sb3_psgail.datatypes.scene.Scene`).
 
 A CommonRoad scenario holds a lane network of *lanelets* (a left and a right boundary polyline each, linked by
 ``successor``/``predecessor`` and ``adjacentLeft``/``adjacentRight``) and *dynamic obstacles*, each with a rectangle
@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.smoothing import DEFAULT_SMOOTHING_TIME, smooth_trajectories
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 #: CommonRoad format versions this loader reads (2020a is the version of the XML schema it was written against).
 SUPPORTED_VERSIONS = ("2020a",)
@@ -506,7 +506,7 @@ def lanelet_chains(lanelets: Sequence[Lanelet], path: str = "") -> list[tuple[in
 def build_roadway(lanelets: Sequence[Lanelet], path: str = "") -> tuple[Roadway, list[str]]:
     """Build the lanes of a roadway from lanelets.
 
-    Each chain of :func:`lanelet_chains` is one :class:`~sb3_psgail.sim.roadway.Lane`: its centreline and widths are
+    Each chain of :func:`lanelet_chains` is one :class:`~sb3_psgail.datatypes.roadway.Lane`: its centreline and widths are
     those of its lanelets end to end (the shared end point counted once), and its ``lane_id`` is the lanelet ids
     joined by ``"-"`` (``"18-16"``).
 
@@ -567,7 +567,7 @@ def build_roadway(lanelets: Sequence[Lanelet], path: str = "") -> tuple[Roadway,
 def load_commonroad(
     path: str | os.PathLike, smoothing_time: float = DEFAULT_SMOOTHING_TIME, *, implausible: OnImplausible = "error"
 ) -> Scene:
-    """Load one CommonRoad 2020a XML scenario as a :class:`~sb3_psgail.data.scene.Scene`.
+    """Load one CommonRoad 2020a XML scenario as a :class:`~sb3_psgail.datatypes.scene.Scene`.
 
     Every dynamic obstacle with a rectangle shape becomes a vehicle; frame ``k`` is time step ``first_frame + k``.
     Obstacles with a circle or polygon shape, or predicted only as an occupancy set, are skipped with a warning and

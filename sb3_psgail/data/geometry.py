@@ -41,8 +41,8 @@ import pandas as pd
 from scipy.ndimage import median_filter
 from scipy.spatial import cKDTree
 
-from sb3_psgail.data.errors import GeometryError
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail.datatypes.errors import GeometryError
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 logger = logging.getLogger(__name__)
 

@@ -25,8 +25,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from sb3_psgail.data.cache import DEFAULT_CACHE, CacheDir, cached_load
-from sb3_psgail.data.errors import DataError
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.errors import DataError
+from sb3_psgail.datatypes.scene import Scene
 
 logger = logging.getLogger(__name__)
 

@@ -65,11 +65,11 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
-from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import DEFAULT_LANE_WIDTH, FEET, estimate_roadway, lateral_offsets, read_ngsim_geometry
-from sb3_psgail.data.scene import DEFAULT_DT, Scene
+from sb3_psgail.datatypes.scene import DEFAULT_DT, Scene
 from sb3_psgail.data.smoothing import DEFAULT_SMOOTHING_TIME, smooth_trajectories
-from sb3_psgail.sim.roadway import Roadway
+from sb3_psgail.datatypes.roadway import Roadway
 
 logger = logging.getLogger(__name__)
 

@@ -14,8 +14,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from sb3_psgail.data.errors import DataError
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.errors import DataError
+from sb3_psgail.datatypes.scene import Scene
 
 #: Fastest plausible speed, from the speed column or from the step between two frames (216 km/h). Units: m/s
 MAX_SPEED = 60.0

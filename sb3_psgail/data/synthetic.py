@@ -50,10 +50,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 if TYPE_CHECKING:
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
 
 #: Feet to metres (NGSIM files are in feet). Units: m/ft
 FT = 0.3048

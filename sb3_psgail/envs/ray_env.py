@@ -38,12 +38,12 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_psgail.common.extras import require
+from sb3_psgail.extras import require
 from sb3_psgail.envs.subproc import ShardedSlotsMixin, derive_worker_seeds, split_slots
 from sb3_psgail.envs.vec_env import AgentsPerScene, DrivingVecEnv
 
 if TYPE_CHECKING:
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
     from sb3_psgail.sim.simulator import SimState
 
 logger = logging.getLogger(__name__)

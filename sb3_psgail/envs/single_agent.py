@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
 

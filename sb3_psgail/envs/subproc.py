@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.vec_env import AgentsPerScene, DrivingVecEnv
 from sb3_psgail.sim.simulator import Simulator, SimState
 

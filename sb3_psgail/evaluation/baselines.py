@@ -25,7 +25,7 @@ import numpy as np
 
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.features import NUM_FEATURES
-from sb3_psgail.sim.operations import group_table, wrap_angle
+from sb3_psgail.datatypes.operations import group_table, wrap_angle
 
 if TYPE_CHECKING:
     from sb3_psgail.sim.simulator import Simulator, SimState

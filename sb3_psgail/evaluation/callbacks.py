@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.evaluation.baselines import ConstantVelocityDriver
 from sb3_psgail.evaluation.metrics import logger_summary
 from sb3_psgail.evaluation.rollout import NControlled, evaluate

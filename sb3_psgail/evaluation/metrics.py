@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 if TYPE_CHECKING:
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
     from sb3_psgail.evaluation.rollout import NControlled
 
 #: Quantities compared with the log, and their (simulated, logged) column pairs.

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sb3_psgail.common.extras import require
+from sb3_psgail.extras import require
 from sb3_psgail.evaluation.results import EvaluationResult, load_results
 
 if TYPE_CHECKING:

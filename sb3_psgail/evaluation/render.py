@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from sb3_psgail.common.extras import require
+from sb3_psgail.extras import require
 from sb3_psgail.sim.features import boxes_overlap
 from sb3_psgail.sim.visualization import (
     COLLIDING,
@@ -34,7 +34,7 @@ from sb3_psgail.sim.visualization import (
 )
 
 if TYPE_CHECKING:
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
 
 __all__ = ["GHOST", "TEXT", "draw_text", "render_rollout", "render_rollout_video", "write_video"]
 

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-import sb3_psgail
+from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.metrics import emergent_rates, mean_rmse, rmse_by_horizon
 from sb3_psgail.evaluation.realism import RealismConfig, realism_scores
 
@@ -124,7 +124,7 @@ def summarize(
     :return: the summary
     """
     config = dict(df.attrs.get("evaluation") or {})
-    config.setdefault("version", sb3_psgail.__version__)
+    config.setdefault("version", __version__)
     if extra_config:
         config.update(extra_config)
     name = method or str(config.get("method") or "method")
@@ -179,7 +179,7 @@ def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
-    payload = {"sb3_psgail_version": sb3_psgail.__version__, "results": [r.to_dict() for r in items]}
+    payload = {"sb3_psgail_version": __version__, "results": [r.to_dict() for r in items]}
     paths["json"] = out / RESULTS_FILE
     paths["json"].write_text(json.dumps(payload, indent=2, allow_nan=False))
     rmse = pd.concat([r.rmse_by_horizon.reset_index().assign(method=r.method) for r in items], ignore_index=True)

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import pandas as pd
 
-import sb3_psgail
+from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.baselines import as_driver, driver_name, follows_log
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
@@ -44,7 +44,7 @@ from sb3_psgail.sim.metrics import VehicleObservation, compute_step_metrics, obs
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
 
 if TYPE_CHECKING:
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
 
 NControlled = int | Literal["all"]
 
@@ -237,7 +237,7 @@ def evaluate(
         "offroad_margin": float(sim.metrics_config.offroad_margin),
         "hard_brake_accel": float(sim.metrics_config.hard_brake_accel),
         "data_files": sorted({s.source or s.scene_id for s in sim.scenes}),
-        "version": sb3_psgail.__version__,
+        "version": __version__,
     }
     return df
 

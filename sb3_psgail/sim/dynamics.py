@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sb3_psgail.sim.config import DynamicsConfig
-from sb3_psgail.sim.operations import wrap_angle
+from sb3_psgail.datatypes.operations import wrap_angle
 
 
 def forward(

@@ -13,8 +13,8 @@ from typing import NamedTuple
 import numpy as np
 
 from sb3_psgail.sim.config import ObservationConfig
-from sb3_psgail.sim.operations import group_table, wrap_angle
-from sb3_psgail.sim.roadway import Frenet
+from sb3_psgail.datatypes.operations import group_table, wrap_angle
+from sb3_psgail.datatypes.roadway import Frenet
 
 FEATURE_NAMES: tuple[str, ...] = (
     "relative_offset",

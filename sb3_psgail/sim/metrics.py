@@ -18,7 +18,7 @@ import numpy as np
 
 from sb3_psgail.sim.config import MetricsConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, boxes_overlap, compute_features
-from sb3_psgail.sim.operations import group_table
+from sb3_psgail.datatypes.operations import group_table
 
 if TYPE_CHECKING:
     from sb3_psgail.sim.simulator import Simulator, SimState, StepResult

@@ -17,11 +17,11 @@ import numpy as np
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, compute_features
-from sb3_psgail.sim.operations import wrap_angle
-from sb3_psgail.sim.roadway import Frenet, Roadway, RoadwayBatch
+from sb3_psgail.datatypes.operations import wrap_angle
+from sb3_psgail.datatypes.roadway import Frenet, Roadway, RoadwayBatch
 
 if TYPE_CHECKING:  # the simulator reads Scenes but must not import the data package at run time
-    from sb3_psgail.data.scene import Scene
+    from sb3_psgail.datatypes.scene import Scene
 
 
 class InstanceSpec(NamedTuple):

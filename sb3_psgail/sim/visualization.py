@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 if TYPE_CHECKING:
-    from sb3_psgail.sim.roadway import Roadway
+    from sb3_psgail.datatypes.roadway import Roadway
     from sb3_psgail.sim.simulator import Simulator, SimState
 
 #: Colours (RGB) of the drawing.

@@ -14,7 +14,7 @@ from torch import nn
 
 from sb3_psgail.adversarial import critic as critic_module
 from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
-from sb3_psgail.adversarial.replay import PolicySampleReplay
+from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
 OBS_DIM, ACT_DIM = 4, 2
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 
 from sb3_psgail import PSGAIL, DrivingVecEnv
-from sb3_psgail.data import extract_demonstrations, synthetic_scenes
+from sb3_psgail.data import synthetic_scenes
+from sb3_psgail.experts import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig
 from sb3_psgail.evaluation import emergent_rates, evaluate, mean_rmse
 

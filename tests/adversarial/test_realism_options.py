@@ -12,7 +12,7 @@ from stable_baselines3.common.logger import configure
 from sb3_psgail.adversarial import PRESETS, PSGAIL, RAIL, behavior_clone
 from pathlib import Path
 
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad" / "USA_US101-10_1_T-1.xml"

@@ -8,15 +8,15 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_psgail.adversarial import GAIL, PSGAIL
-from sb3_psgail.common.checkpoint import (
+from sb3_psgail.adversarial.checkpoint import (
     CheckpointCallback,
     find_checkpoints,
     load_checkpoint,
     save_checkpoint,
     write_folder_atomically,
 )
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 
 # horizon 30 against rollouts of 20 steps: every checkpoint falls in the middle of episodes
@@ -62,7 +62,7 @@ def assert_same_training(a, b):
     assert a.critic_trainer.n_updates == b.critic_trainer.n_updates
     ea, eb = a.env.unwrapped if hasattr(a.env, "unwrapped") else a.env, b.env
     del ea, eb
-    from sb3_psgail.adversarial.common import unwrap_driving_env
+    from sb3_psgail.adversarial.trainer import unwrap_driving_env
 
     assert unwrap_driving_env(a.env)._rng.bit_generator.state == unwrap_driving_env(b.env)._rng.bit_generator.state
     np.testing.assert_array_equal(a._last_obs, b._last_obs)

@@ -8,8 +8,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import pytest
 
-from sb3_psgail.data.demonstrations import Demonstration
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.experts.demonstrations import Demonstration
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim.config import DynamicsConfig
 
 

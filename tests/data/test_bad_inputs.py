@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.data.commonroad import load_commonroad
-from sb3_psgail.data.demonstrations import extract_demonstrations
-from sb3_psgail.data.errors import ColumnError, FrameError
+from sb3_psgail.experts.demonstrations import extract_demonstrations
+from sb3_psgail.datatypes.errors import ColumnError, FrameError
 from sb3_psgail.data.ngsim import load_ngsim
 from sb3_psgail.data.plausibility import MAX_SPEED, ImplausibleMotionError, check_plausibility
 

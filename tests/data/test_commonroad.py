@@ -20,10 +20,10 @@ from sb3_psgail.data.commonroad import (
     read_commonroad,
     scene_from_recording,
 )
-from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.smoothing import finite_difference
-from sb3_psgail.sim.operations import wrap_angle
+from sb3_psgail.datatypes.operations import wrap_angle
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 FILES = sorted(DATA.glob("*.xml")) if DATA.is_dir() else []
@@ -423,7 +423,7 @@ KNOWN_CLIPPED |= {"USA_US101-4_1_T-1": 3}
 def test_features_of_every_logged_vehicle_are_finite(path: Path, expert_action_reference) -> None:
     """Expert extraction (the env's feature code) on each real file gives finite features, and the logged actions,
     with exactly the known number of components clipped to the bounds (counted again here from the log)."""
-    from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations, stack_demonstrations
 
     scene, _ = _loaded(path)
     with warnings.catch_warnings():

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import extract_demonstrations, stack_demonstrations
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import extract_demonstrations, stack_demonstrations
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.smoothing import smooth_trajectories
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig

@@ -9,8 +9,8 @@ import pytest
 import torch as th
 
 from sb3_psgail.adversarial import PSGAIL, demonstration_arrays
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import extract_demonstrations, to_imitation_trajectories
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import extract_demonstrations, to_imitation_trajectories
 from sb3_psgail.envs import DrivingVecEnv
 
 types = pytest.importorskip("imitation.data.types", reason="the 'imitation' extra is not installed")

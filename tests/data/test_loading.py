@@ -11,12 +11,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sb3_psgail.common.envs import write_random_ngsim_txt as write_ngsim
+from sb3_psgail.testing.scenes import write_random_ngsim_txt as write_ngsim
 from sb3_psgail.data import cache, ngsim
-from sb3_psgail.data.errors import DataError
+from sb3_psgail.datatypes.errors import DataError
 from sb3_psgail.data.loading import detect_format, load_scenes
-from sb3_psgail.data.scene import Scene
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail.datatypes.scene import Scene
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 COMMONROAD = DATA / "ngsim_us101_commonroad"

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_psgail.data.errors import ColumnError, DataError, FrameError, GeometryError
+from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.geometry import estimate_roadway, read_ngsim_centerlines, read_ngsim_geometry
 from sb3_psgail.data.ngsim import TRACK_ID_STRIDE, TXT_COLUMNS, load_ngsim, sniff_ngsim_layout
-from sb3_psgail.sim.roadway import Lane, Roadway
+from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 FT = 0.3048
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"

@@ -18,8 +18,8 @@ import pytest
 ray = pytest.importorskip("ray", reason="ray is not installed (pip install 'sb3-psgail[ray]'); the Ray env is optional")
 
 from sb3_psgail.adversarial import PSGAIL  # noqa: E402
-from sb3_psgail.common.envs import make_straight_road_scene  # noqa: E402
-from sb3_psgail.data.demonstrations import extract_demonstrations  # noqa: E402
+from sb3_psgail.testing.scenes import make_straight_road_scene  # noqa: E402
+from sb3_psgail.experts.demonstrations import extract_demonstrations  # noqa: E402
 from sb3_psgail.envs import DrivingVecEnv  # noqa: E402
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv, restart_seed  # noqa: E402
 from sb3_psgail.envs.subproc import derive_worker_seeds, split_slots  # noqa: E402
@@ -279,7 +279,7 @@ def test_connects_to_a_cluster_by_address_and_close_leaves_no_ray_process_behind
         import json, os, sys, time
         import numpy as np
         import ray
-        from sb3_psgail.common.envs import make_straight_road_scene
+        from sb3_psgail.testing.scenes import make_straight_road_scene
         from sb3_psgail.envs.ray_env import RayDrivingVecEnv
 
         def processes():

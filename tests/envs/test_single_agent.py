@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sb3_psgail.envs  # noqa: F401 - registers sb3_psgail/NGSIM-v0
-from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.envs.single_agent import NGSIMEnv
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad"

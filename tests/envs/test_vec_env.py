@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 from sb3_psgail.sim.features import NUM_FEATURES
 from sb3_psgail.sim.simulator import Simulator

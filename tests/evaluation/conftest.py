@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_psgail.common.envs import make_straight_road_scene, make_straight_roadway
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene, make_straight_roadway
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim.simulator import Simulator
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad"

@@ -8,8 +8,8 @@ import pytest
 from stable_baselines3.common.logger import configure
 
 from sb3_psgail.adversarial import PSGAIL
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.evaluation import BASELINES, ValidationEvalCallback, evaluate, rmse_by_horizon
 

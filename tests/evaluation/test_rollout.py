@@ -11,7 +11,7 @@ from stable_baselines3 import PPO
 
 import sb3_psgail
 from sb3_psgail.adversarial import PSGAIL
-from sb3_psgail.data.demonstrations import extract_demonstrations
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.evaluation import (
     ROLLOUT_METRICS,

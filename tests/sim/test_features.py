@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_psgail.common.envs import make_straight_roadway
+from sb3_psgail.testing.scenes import make_straight_roadway
 from sb3_psgail.sim.config import ObservationConfig
 from sb3_psgail.sim.features import (
     FEATURE_INDEX,
@@ -19,7 +19,7 @@ from sb3_psgail.sim.features import (
     compute_features,
     find_leaders,
 )
-from sb3_psgail.sim.roadway import Frenet, Roadway
+from sb3_psgail.datatypes.roadway import Frenet, Roadway
 
 F = FEATURE_INDEX
 DT = 0.1

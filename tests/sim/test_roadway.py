@@ -1,4 +1,4 @@
-"""Frenet projection and road edges of :mod:`sb3_psgail.sim.roadway`, against known answers and a brute-force reference."""
+"""Frenet projection and road edges of :mod:`sb3_psgail.datatypes.roadway`, against known answers and brute force."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sb3_psgail.common.envs import make_straight_roadway
-from sb3_psgail.sim.roadway import EDGE_STEP, GRID_MARGIN, Lane, Roadway, RoadwayBatch
+from sb3_psgail.testing.scenes import make_straight_roadway
+from sb3_psgail.datatypes.roadway import EDGE_STEP, GRID_MARGIN, Lane, Roadway, RoadwayBatch
 
 
 def arc_lane(radius: float, a0: float, a1: float, width: float = 3.7, spacing: float = 2.0, lane_id: str = "") -> Lane:

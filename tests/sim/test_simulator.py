@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sb3_psgail.common.envs import make_straight_road_scene
-from sb3_psgail.data.demonstrations import Demonstration, extract_demonstrations
-from sb3_psgail.data.scene import Scene
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.experts.demonstrations import Demonstration, extract_demonstrations
+from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.features import FEATURE_INDEX
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator

@@ -1,0 +1,600 @@
+"""The adversarial imitation loop shared by GAIL and PS-GAIL: a recurrent TRPO generator against a WGAN-GP critic.
+
+Each iteration (one ``learn`` round of SB3's on-policy loop):
+
+1. collect ``n_steps`` steps on every env slot; :class:`VecCriticReward` gives each step the critic's (normalised)
+   score of the observation and the action as its reward;
+2. train the critic for ``n_epochs`` on the new policy samples (plus the replay of the last iterations) against the
+   expert pairs;
+3. make one trust-region step of the policy on the rewards of step 1 and fit the value function.
+
+The rewards of an iteration come from the critic before that iteration's update, as in imitation's GAIL (the
+original rllab code re-scored the batch after the critic update). Unlike imitation's ``AdversarialTrainer``, which owns
+a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
+``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from collections.abc import Iterable
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+from sb3_psgail.adversarial.bc import BCResult, behavior_clone
+from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.diagnostics import action_statistics, critic_action_sensitivity
+from sb3_psgail.adversarial.presets import apply_preset
+from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
+from sb3_psgail.common.callbacks import CurriculumCallback
+from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
+from sb3_psgail.sim.config import DynamicsConfig
+from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+SelfAdversarialTrainer = TypeVar("SelfAdversarialTrainer", bound="AdversarialTrainer")
+
+
+def demonstration_arrays(demonstrations: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Expert observation-action pairs from any accepted form of demonstrations.
+
+    :param demonstrations: a sequence of :class:`~sb3_psgail.experts.demonstrations.Demonstration`, a sequence of
+        ``imitation`` ``Trajectory`` objects (their last observation, which has no action, is dropped), or an
+        ``(observations, actions)`` pair of arrays
+    :return: ``(observations (N, obs_dim), actions (N, act_dim))`` float32
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        obs, acts = (np.asarray(a, dtype=np.float32) for a in demonstrations)
+    else:
+        items = list(demonstrations)
+        if not items:
+            raise ValueError("demonstrations are empty")
+        if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+            obs = np.concatenate([np.asarray(d.observations) for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.actions) for d in items]).astype(np.float32)
+        elif all(hasattr(d, "obs") and hasattr(d, "acts") for d in items):
+            obs = np.concatenate([np.asarray(d.obs)[: len(d.acts)] for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.acts) for d in items]).astype(np.float32)
+        else:
+            raise TypeError(
+                "demonstrations must be Demonstration objects, imitation Trajectory objects or an (obs, acts) tuple, "
+                f"got {type(items[0]).__name__}"
+            )
+    if obs.ndim != 2 or acts.ndim != 2 or len(obs) != len(acts):
+        raise ValueError(f"demonstrations: observations {obs.shape} and actions {acts.shape} must be (N, d) with equal N")
+    for name, arr in (("observations", obs), ("actions", acts)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(
+                f"demonstrations: {name} hold NaN or inf ({int(bad.sum())} values; first at row {row}, column {col})"
+            )
+    return obs, acts
+
+
+def demonstration_sequences(demonstrations: Any) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The expert pairs as one ``(observations, actions)`` sequence per logged track, in time order.
+
+    :param demonstrations: as for :func:`demonstration_arrays`
+    :return: the sequences, or None for an ``(observations, actions)`` pair of arrays, which has no track structure
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        return None
+    items = list(demonstrations)
+    if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+        return [(np.asarray(d.observations, np.float32), np.asarray(d.actions, np.float32)) for d in items]
+    return [(np.asarray(d.obs, np.float32)[: len(d.acts)], np.asarray(d.acts, np.float32)) for d in items]
+
+
+def _accepts_squash(policy: str | type) -> bool:
+    """Whether the policy (an alias of RecurrentTRPO or a class) is the GRU policy, which has ``squash_actions``."""
+    from sb3_psgail.common.recurrent.policies import GruActorCriticPolicy
+
+    cls = RecurrentTRPO.policy_aliases.get(policy) if isinstance(policy, str) else policy
+    return isinstance(cls, type) and issubclass(cls, GruActorCriticPolicy)
+
+
+def unwrap_driving_env(env: VecEnv) -> Any:
+    """The driving VecEnv under any VecEnv wrappers, or a ValueError if there is none.
+
+    :param env: a ``DrivingVecEnv`` (or a multi-process one) possibly wrapped
+    """
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    if not (hasattr(inner, "set_agents_per_scene") and hasattr(inner, "max_agents_per_scene")):
+        raise ValueError(
+            f"{type(env).__name__} is not a DrivingVecEnv (or SubprocDrivingVecEnv): GAIL and PS-GAIL need the "
+            "slot-per-vehicle env of sb3_psgail.envs to control the number of agents per scene"
+        )
+    return inner
+
+
+class AdversarialTrainer(RecurrentTRPO):
+    """Adversarial imitation with a recurrent TRPO generator and a WGAN-GP critic (see the module docstring).
+
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL); https://arxiv.org/abs/1606.03476 (GAIL)
+    Code: the original is sisl/ngsim_env (rllab + TensorFlow); the loop follows imitation's ``AdversarialTrainer``.
+
+    :param policy: the policy (``"MlpGruPolicy"`` or a class); ``policy_kwargs={"squash_actions": True}`` gives a
+        tanh-squashed Gaussian, whose mean cannot leave the action range
+    :param env: a :class:`~sb3_psgail.envs.DrivingVecEnv` (or a multi-process one); it is wrapped in ``VecMonitor``
+        and :class:`VecCriticReward` here, so pass it unwrapped
+    :param demonstrations: expert pairs (see :func:`demonstration_arrays`); may be None only when loading a model
+        for prediction (:meth:`set_demonstrations` gives them later)
+    :param preset: a name of :data:`~sb3_psgail.adversarial.presets.PRESETS` (``"original"``: the paper's code); its
+        arguments apply under the ones given here
+    :param critic_kwargs: keyword arguments of :class:`WGANGPCritic` (net_arch, dropout, ...)
+    :param critic_trainer_kwargs: keyword arguments of :class:`CriticTrainer` (n_epochs, batch_size, gp_weight,
+        optimizer_class, optimizer_kwargs, n_replay_iterations, ...)
+    :param reward_kwargs: keyword arguments of :class:`VecCriticReward` (normalize_reward, clip_reward,
+        env_reward_weight: how much of the env's own penalty reward to add, i.e. reward augmentation)
+    :param normalize_observations: z-score the policy's input with the expert statistics (inside the policy)
+    :param critic_action: which action the critic scores and trains on: ``"applied"`` (default), the one the env
+        applies (squashed, or clipped to the bounds), or ``"sampled"``, the raw Gaussian sample as the original code
+        did (the env still clips it; the GRU policy then defaults to ``squash_actions=False``); with a clipped
+        Gaussian, ``"applied"`` has a dead zone beyond the bounds where the score, hence the reward, no longer
+        depends on the mean. With the GRU policy, ``policy_kwargs["squash_actions"]`` defaults to True here
+    :param critic_obs_normalization: ``"policy"`` (default): the policy's observations are z-scored for the critic
+        with the statistics of the policy's previous rollout (expert ones keep the expert statistics), as the
+        original's normalised env did; ``"expert"``: every observation is z-scored with the expert statistics
+    :param critic_normalize_actions: z-score the actions in the critic's input with the expert statistics (default
+        True), so that the two action inputs weigh like the 66 features
+    :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
+        (0: none); see :meth:`pretrain_bc`
+    :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
+    :param log_diagnostics: record the ``diag/`` statistics of :mod:`~sb3_psgail.adversarial.diagnostics` every
+        iteration
+    :param kwargs: keyword arguments of :class:`RecurrentTRPO` (n_steps, gamma, target_kl, ...)
+    """
+
+    #: agents per scene this variant forces on the env (None: whatever the env or the curriculum says)
+    fixed_agents_per_scene: ClassVar[int | None] = None
+
+    def __init__(
+        self,
+        policy: str | type,
+        env: GymEnv | None,
+        demonstrations: Any = None,
+        *,
+        preset: str | None = None,
+        critic_kwargs: dict[str, Any] | None = None,
+        critic_trainer_kwargs: dict[str, Any] | None = None,
+        reward_kwargs: dict[str, Any] | None = None,
+        normalize_observations: bool = True,
+        critic_action: str | None = None,
+        critic_obs_normalization: str | None = None,
+        critic_normalize_actions: bool | None = None,
+        bc_epochs: int = 0,
+        bc_kwargs: dict[str, Any] | None = None,
+        log_diagnostics: bool = True,
+        _init_setup_model: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        given = {
+            "critic_kwargs": critic_kwargs,
+            "critic_trainer_kwargs": critic_trainer_kwargs,
+            "reward_kwargs": reward_kwargs,
+            "critic_action": critic_action,
+            "critic_obs_normalization": critic_obs_normalization,
+            "critic_normalize_actions": critic_normalize_actions,
+            **kwargs,
+        }
+        settings = apply_preset(preset, {k: v for k, v in given.items() if v is not None})
+        self.preset = preset
+        self.critic_kwargs = dict(settings.pop("critic_kwargs", None) or {})
+        self.critic_trainer_kwargs = dict(settings.pop("critic_trainer_kwargs", None) or {})
+        self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
+        # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
+        # critic actions and self-normalised policy observations end the saturation together, none of them alone.
+        self.critic_action = settings.pop("critic_action", "applied")
+        self.critic_obs_normalization = settings.pop("critic_obs_normalization", "policy")
+        self.critic_normalize_actions = bool(settings.pop("critic_normalize_actions", True))
+        kwargs = settings
+        if _accepts_squash(policy):
+            policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
+            # the raw sample is what "sampled" scores, so its policy clips (the original's Gaussian) unless told otherwise
+            policy_kwargs.setdefault("squash_actions", self.critic_action == "applied")
+            kwargs["policy_kwargs"] = policy_kwargs
+        if self.critic_action not in ("applied", "sampled"):
+            raise ValueError(f"critic_action must be 'applied' or 'sampled', got {self.critic_action!r}")
+        if self.critic_obs_normalization not in ("expert", "policy"):
+            raise ValueError(f"critic_obs_normalization must be 'expert' or 'policy', got {self.critic_obs_normalization!r}")
+        if self.critic_action == "sampled" and (kwargs.get("policy_kwargs") or {}).get("squash_actions", False):
+            raise ValueError(
+                "critic_action='sampled' with squash_actions=True: the env applies tanh of the sample, so the critic "
+                "would score a different action than the one driven; use critic_action='applied'"
+            )
+        if bc_epochs < 0:
+            raise ValueError(f"bc_epochs must be >= 0, got {bc_epochs}")
+        # the wrapper scores what the env receives: the applied action, or the raw sample (passed on unclipped)
+        self.reward_kwargs.setdefault("clip_actions", self.critic_action == "applied")
+        self.bc_epochs = bc_epochs
+        self.bc_kwargs = dict(bc_kwargs or {})
+        self.log_diagnostics = log_diagnostics
+        self._bc_done = False
+        self._expert_sequences: list[tuple[np.ndarray, np.ndarray]] | None = None
+        #: (mean, std) of the policy's observations of the last rollout, for critic_obs_normalization="policy"
+        self._policy_obs_stats: tuple[np.ndarray, np.ndarray] | None = None
+        self._diag_expert: tuple[np.ndarray, np.ndarray] | None = None
+        self._expert_action_stats: dict[str, float] = {}
+        self.n_iterations = 0
+        self.agents_per_scene: int | str | None = None
+        self._reward_wrapper_state: dict[str, float] | None = None
+        self._expert: tuple[np.ndarray, np.ndarray] | None = None
+        self.critic_trainer: CriticTrainer | None = None
+        if env is not None:
+            env = self._wrap_driving_env(env)
+        if demonstrations is not None:
+            self._expert = demonstration_arrays(demonstrations)
+            self._expert_sequences = demonstration_sequences(demonstrations)
+            if env is not None:
+                self._check_expert_shapes(env)
+            if normalize_observations:
+                mean, std = expert_statistics(self._expert[0])
+                policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
+                policy_kwargs.setdefault("features_extractor_class", ExpertNormalizedExtractor)
+                policy_kwargs.setdefault("features_extractor_kwargs", {"mean": mean, "std": std})
+                kwargs["policy_kwargs"] = policy_kwargs
+        elif _init_setup_model:
+            raise ValueError(f"{type(self).__name__} needs demonstrations to train (pass demonstrations=...)")
+        super().__init__(policy, env, _init_setup_model=False, **kwargs)  # type: ignore[arg-type]
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _wrap_driving_env(self, env: GymEnv) -> VecCriticReward:
+        """Wrap a driving env in VecMonitor and the critic reward (an already wrapped one is re-wrapped from its base)."""
+        if isinstance(env, VecCriticReward):
+            env = env.venv
+        if not isinstance(env, VecEnv):
+            raise ValueError(f"{type(self).__name__} needs a DrivingVecEnv, got {type(env).__name__}")
+        driving = unwrap_driving_env(env)
+        if self.fixed_agents_per_scene is not None:
+            driving.set_agents_per_scene(self.fixed_agents_per_scene)
+        elif self.agents_per_scene is not None:
+            driving.set_agents_per_scene(self.agents_per_scene)
+        monitored = env if _has_monitor(env) else VecMonitor(env)
+        wrapper = VecCriticReward(monitored, self._critic_scores, **self.reward_kwargs)
+        if self._reward_wrapper_state is not None:
+            wrapper.set_state(self._reward_wrapper_state)
+        return wrapper
+
+    def _check_expert_shapes(self, env: VecEnv) -> None:
+        assert self._expert is not None
+        obs, acts = self._expert
+        if not isinstance(env.observation_space, spaces.Box) or obs.shape[1:] != env.observation_space.shape:
+            raise ValueError(
+                f"demonstration observations have shape {obs.shape[1:]}, the env's are {env.observation_space.shape}"
+            )
+        if not isinstance(env.action_space, spaces.Box) or acts.shape[1:] != env.action_space.shape:
+            raise ValueError(f"demonstration actions have shape {acts.shape[1:]}, the env's are {env.action_space.shape}")
+        low, high = env.action_space.low, env.action_space.high
+        outside = (acts < low - 1e-6) | (acts > high + 1e-6)
+        if outside.any():
+            row, col = np.argwhere(outside)[0]
+            raise ValueError(
+                f"demonstration action {acts[row, col]} (row {row}) is outside the action space [{low[col]}, {high[col]}]"
+            )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+        self.critic = WGANGPCritic(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs).to(
+            self.device
+        )
+        opt_class = self.critic_trainer_kwargs.get("optimizer_class", th.optim.Adam)
+        opt_kwargs = {"lr": 4e-4, **(self.critic_trainer_kwargs.get("optimizer_kwargs") or {})}
+        self.critic_optimizer = opt_class(self.critic.parameters(), **opt_kwargs)
+        if self._expert is not None:
+            self._build_critic_trainer(fit_normalization=True)
+
+    def _build_critic_trainer(self, fit_normalization: bool) -> None:
+        assert self._expert is not None
+        obs, acts = self._expert
+        if fit_normalization:
+            self.critic.fit_input_normalization(obs, acts, normalize_actions=self.critic_normalize_actions)
+        trainer_kwargs = {
+            k: v for k, v in self.critic_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
+        }
+        self.critic_trainer = CriticTrainer(
+            self.critic,
+            obs,
+            acts,
+            # with critic_action="sampled" the policy's samples reach the critic unclipped
+            action_space=self.action_space
+            if isinstance(self.action_space, spaces.Box) and self.critic_action == "applied"
+            else None,
+            device=self.device,
+            seed=self.seed,
+            **trainer_kwargs,
+        )
+        # one optimizer object, saved with the model, whatever the trainer's life
+        self.critic_trainer.optimizer = self.critic_optimizer
+
+    def set_demonstrations(self, demonstrations: Any) -> None:
+        """Give (or replace) the expert data, e.g. after :meth:`load`; the critic's input normalisation is kept.
+
+        :param demonstrations: see :func:`demonstration_arrays`
+        """
+        self._expert = demonstration_arrays(demonstrations)
+        self._expert_sequences = demonstration_sequences(demonstrations)
+        self._diag_expert = None
+        if self.env is not None:
+            self._check_expert_shapes(self.env)
+        self._build_critic_trainer(fit_normalization=False)
+
+    def pretrain_bc(self, n_epochs: int | None = None, **bc_kwargs: Any) -> BCResult:
+        """Behaviour-clone the policy on the demonstrations' tracks (see :func:`~sb3_psgail.adversarial.bc.behavior_clone`).
+
+        ``learn`` calls it once before the first iteration when ``bc_epochs > 0``; calling it directly gives a BC
+        model (the policy as an evaluated method of its own).
+
+        :param n_epochs: epochs (default ``bc_epochs``, or 10 when that is 0)
+        :param bc_kwargs: overrides of ``bc_kwargs`` (seq_len, batch_size, learning_rate, l2_weight)
+        :return: the losses
+        """
+        if self._expert_sequences is None:
+            raise ValueError(
+                "behaviour cloning needs the demonstrations as tracks (Demonstration or imitation Trajectory objects); "
+                "an (observations, actions) pair of arrays has no time order"
+            )
+        epochs = n_epochs if n_epochs is not None else (self.bc_epochs or 10)
+        options = {"seed": self.seed, **self.bc_kwargs, **bc_kwargs}
+        logger = self._logger if hasattr(self, "_logger") else None
+        result = behavior_clone(self.policy, self._expert_sequences, n_epochs=epochs, logger=logger, **options)
+        self._bc_done = True
+        return result
+
+    def _critic_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """Critic scores (expert is high) of the policy's observation-action pairs; the reward before normalisation."""
+        return self.critic.predict_scores(self._policy_obs_for_critic(obs), acts)
+
+    def _policy_obs_for_critic(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's observations as the critic takes them (see ``critic_obs_normalization``).
+
+        With ``"policy"`` they are z-scored by the policy's own statistics, then mapped back through the expert
+        statistics, so that the critic's fixed expert normalisation turns them into those z-scores.
+        """
+        if self.critic_obs_normalization != "policy" or self._policy_obs_stats is None:
+            return obs
+        mean, std = self._policy_obs_stats
+        dim = self.critic.observation_dim
+        expert_mean = self.critic.input_mean[:dim].cpu().numpy()
+        expert_std = self.critic.input_std[:dim].cpu().numpy()
+        return ((obs - mean) / std * expert_std + expert_mean).astype(np.float32)
+
+    def _update_policy_obs_stats(self, obs: np.ndarray) -> None:
+        """Statistics of this rollout's observations, for the next rollout's scoring (constant features: centred only)."""
+        mean, std = obs.mean(axis=0), obs.std(axis=0)
+        std[std < 1e-6] = 1.0
+        self._policy_obs_stats = (mean.astype(np.float64), std.astype(np.float64))
+
+    def _env_actions(self, actions: np.ndarray) -> np.ndarray:
+        # "sampled": the raw sample goes on, so that the critic reward scores it; the driving env clips it itself
+        if self.critic_action == "sampled":
+            return actions
+        return super()._env_actions(actions)
+
+    @property
+    def reward_wrapper(self) -> VecCriticReward:
+        """The critic reward wrapper around the training env."""
+        env = self.env
+        while env is not None and not isinstance(env, VecCriticReward):
+            env = env.venv if isinstance(env, VecEnvWrapper) else None
+        if env is None:
+            raise RuntimeError("the model has no env; use set_env()")
+        return env
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use another DrivingVecEnv (same number of slots); it is wrapped like the constructor's env."""
+        super().set_env(self._wrap_driving_env(env), force_reset=force_reset)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, *args: Any, **kwargs: Any) -> Any:
+        if self.critic_trainer is None:
+            raise ValueError(f"{type(self).__name__} has no demonstrations: call set_demonstrations() before learn()")
+        if self.env is None:
+            raise ValueError("the model has no env; use set_env()")
+        callbacks: list[BaseCallback] = [WrappedRewardCallback(self.reward_wrapper)]
+        extra = self._extra_callbacks()
+        callbacks.extend(extra)
+        if callback is not None:
+            callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
+        total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
+        self.critic_trainer.set_logger(self.logger)
+        if self.bc_epochs > 0 and not self._bc_done:
+            self.pretrain_bc()
+        return total, cb
+
+    def _extra_callbacks(self) -> list[BaseCallback]:
+        """Callbacks a variant always runs (PS-GAIL's curriculum)."""
+        return []
+
+    def train(self) -> None:
+        """Train the critic on this iteration's policy samples, then make the trust-region step."""
+        assert self.critic_trainer is not None
+        buf = self.rollout_buffer
+        obs = buf.observations.reshape(-1, buf.observations.shape[-1])  # (n_steps, n_envs, d) -> (n_steps * n_envs, d)
+        raw_acts = buf.actions.reshape(-1, buf.actions.shape[-1])
+        # the critic learns on the pairs the reward wrapper scored during this rollout
+        acts = raw_acts if self.critic_action == "sampled" else self._env_actions(raw_acts)
+        try:
+            self.critic_trainer.train(self._policy_obs_for_critic(obs), acts)
+        except FloatingPointError as exc:
+            raise FloatingPointError(
+                f"{exc} (iteration {self.n_iterations}): training stopped before the policy step; nothing was saved, "
+                "so the last checkpoint on disk is intact"
+            ) from exc
+        if self.log_diagnostics:
+            self._record_diagnostics(acts, raw_acts)
+        if self.critic_obs_normalization == "policy":
+            self._update_policy_obs_stats(obs)
+        super().train()
+        for name in ("train/policy_objective", "train/value_loss"):
+            value = self.logger.name_to_value.get(name)
+            if value is not None and not np.isfinite(value):
+                raise FloatingPointError(
+                    f"{name} is {value} at iteration {self.n_iterations}: training stopped, nothing was saved "
+                    "(the last checkpoint on disk is intact)"
+                )
+        if not all(th.isfinite(p).all() for p in self.policy.parameters()):
+            raise FloatingPointError(f"policy parameters became non-finite at iteration {self.n_iterations}: training stopped")
+        self.n_iterations += 1
+        self.logger.record("train/n_iterations", self.n_iterations, exclude="tensorboard")
+
+    def _record_diagnostics(self, scored: np.ndarray, raw_acts: np.ndarray) -> None:
+        """Log the saturation, magnitude and critic-sensitivity statistics of this iteration (``diag/``).
+
+        :param scored: the actions the critic scored (squashed or clipped; raw with ``critic_action="sampled"``):
+            ``action_statistics`` clips them to [-1, 1], which is what the env drove with in every case
+        :param raw_acts: the policy's samples
+        """
+        assert self._expert is not None
+        driving = unwrap_driving_env(self.env) if self.env is not None else None
+        cfg = getattr(getattr(driving, "sim", None), "dynamics_config", None) or DynamicsConfig()
+        accel_bound, turn_bound = float(cfg.accel_bounds[1]), float(cfg.turn_rate_bounds[1])
+        stats = action_statistics(scored, raw_acts, accel_bound, turn_bound)
+        if self._diag_expert is None:
+            rng = np.random.default_rng(0)
+            idx = rng.choice(len(self._expert[0]), size=min(256, len(self._expert[0])), replace=False)
+            self._diag_expert = (self._expert[0][idx], self._expert[1][idx])
+            self._expert_action_stats = action_statistics(self._expert[1], self._expert[1], accel_bound, turn_bound)
+        stats["diag/expert_mean_abs_accel"] = self._expert_action_stats["diag/mean_abs_accel"]
+        stats["diag/expert_mean_abs_turn_rate"] = self._expert_action_stats["diag/mean_abs_turn_rate"]
+        stats["diag/critic_accel_sensitivity"] = critic_action_sensitivity(self.critic.predict_scores, *self._diag_expert)
+        log_std = getattr(self.policy, "log_std", None)
+        if isinstance(log_std, th.Tensor) and log_std.numel() >= 2:
+            std = log_std.detach().exp().cpu().numpy()
+            stats["diag/action_std_accel"], stats["diag/action_std_turn"] = float(std[0]), float(std[1])
+        for key, value in stats.items():
+            self.logger.record(key, value)
+
+    # ------------------------------------------------------------------------------------------------------------------
+    def _excluded_save_params(self) -> list[str]:
+        # expert data and the trainer (which holds it) are never pickled, nor the modules saved as state dicts
+        return [
+            *super()._excluded_save_params(),
+            "_expert",
+            "_expert_sequences",
+            "_diag_expert",
+            "critic_trainer",
+            "critic",
+            "critic_optimizer",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts, tensors = super()._get_torch_save_params()
+        return [*state_dicts, "critic", "critic_optimizer"], tensors
+
+    def save(  # type: ignore[override]
+        self, path: str | os.PathLike, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
+    ) -> None:
+        """Save policy, critic, their optimizers, the reward normaliser and the curriculum position, atomically.
+
+        The zip is written to a temporary file in the same folder and renamed over ``path``, so an interrupted save
+        never leaves a truncated model behind. Expert data is not saved (give it again to :meth:`load`).
+
+        :param path: where to save (".zip" is added when missing, as SB3 does)
+        """
+        if self.env is not None:
+            self._reward_wrapper_state = self.reward_wrapper.get_state()
+        self._saved_class = type(self).__name__  # checked by load(): a GAIL zip is not loaded as PSGAIL
+        target = os.fspath(path)
+        if not target.endswith(".zip"):
+            target += ".zip"
+        folder = os.path.dirname(os.path.abspath(target))
+        os.makedirs(folder, exist_ok=True)
+        # named after the target, so that a save killed half-way is overwritten (and removed) by the next one; created
+        # by open(), so the zip gets the umask's mode (mkstemp's was 0600)
+        tmp = os.path.join(folder, f".{os.path.basename(target)}.partial")
+        try:
+            super().save(tmp, exclude=exclude, include=include)
+            os.replace(tmp, target)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfAdversarialTrainer],
+        path: str | os.PathLike,
+        env: GymEnv | None = None,
+        demonstrations: Any = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfAdversarialTrainer:
+        """Load a saved model; with ``demonstrations`` it can go on training where it stopped.
+
+        :param path: the saved zip
+        :param env: a DrivingVecEnv to continue on (same number of slots)
+        :param demonstrations: the expert data (not stored in the zip)
+        :raises FileNotFoundError: there is no such file
+        :raises ValueError: the file is not a readable model zip, or holds another algorithm's model
+        """
+        _check_model_zip(os.fspath(path), cls)
+        model = super().load(
+            os.fspath(path),
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
+        if model.env is not None:
+            # the env was wrapped before the saved attributes were restored: apply them now
+            if model._reward_wrapper_state is not None:
+                model.reward_wrapper.set_state(model._reward_wrapper_state)
+            if model.agents_per_scene is not None and cls.fixed_agents_per_scene is None:
+                unwrap_driving_env(model.env).set_agents_per_scene(model.agents_per_scene)
+        if demonstrations is not None:
+            model.set_demonstrations(demonstrations)
+        return model
+
+
+def _check_model_zip(path: str, cls: type) -> None:
+    """Name the file in every way a load can fail before SB3's own messages (parameter names, an AssertionError)."""
+    if not os.path.isfile(path):
+        if not os.path.isfile(path + ".zip"):  # SB3 tries the name with ".zip" added too
+            raise FileNotFoundError(f"{path}: no such model file")
+        path += ".zip"
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            data = json.loads(z.read("data")) if "data" in names else {}
+            if "data" not in names or z.testzip() is not None:
+                raise zipfile.BadZipFile("a member is missing or damaged")
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable model zip ({exc}); was the save interrupted?") from None
+    saved = data.get("_saved_class")
+    if "critic.pth" not in names:
+        policy = data.get("policy_class", {}).get("__module__", "?") if isinstance(data.get("policy_class"), dict) else "?"
+        raise ValueError(
+            f"{path}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
+            f"{policy}); load it with its own class"
+        )
+    if isinstance(saved, str) and saved != cls.__name__:
+        raise ValueError(f"{path}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
+
+
+def _has_monitor(env: VecEnv) -> bool:
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        if isinstance(inner, VecMonitor):
+            return True
+        inner = inner.venv
+    return False
+
+
+__all__ = ["AdversarialTrainer", "CurriculumCallback", "demonstration_arrays", "unwrap_driving_env"]
