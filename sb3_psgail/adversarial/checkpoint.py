@@ -38,6 +38,11 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
+from sb3_psgail.adversarial.gail import GAIL
+from sb3_psgail.adversarial.psgail import PSGAIL
+from sb3_psgail.adversarial.rail import RAIL
+from sb3_psgail.adversarial.trainer import unwrap_driving_env
+
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
 CONFIG_FILE = "config.json"
@@ -90,8 +95,6 @@ def get_training_state(model: Any) -> dict[str, Any]:
     :param model: a :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer` with its env and demonstrations
     :return: a picklable dict for :func:`set_training_state`
     """
-    from sb3_psgail.adversarial.trainer import unwrap_driving_env
-
     if model.env is None or model.critic_trainer is None:
         raise ValueError("a training state needs the model's env and demonstrations")
     driving = unwrap_driving_env(model.env)
@@ -132,8 +135,6 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     :param model: the loaded model, with its env (built as in the run that saved) and demonstrations
     :param state: the training state
     """
-    from sb3_psgail.adversarial.trainer import unwrap_driving_env
-
     if state.get("format") != STATE_FORMAT:
         raise ValueError(f"training state format {state.get('format')!r} is not {STATE_FORMAT} (written by another version)")
     if state["class"] != type(model).__name__:
@@ -238,12 +239,10 @@ def load_checkpoint(
     :param folder: a checkpoint folder written by :func:`save_checkpoint`
     :param env: the training env, built as in the run that saved (same recordings, slots and seed)
     :param demonstrations: the same expert data as in that run
-    :param cls: the model class (default: the one named in the training state, GAIL or PSGAIL)
+    :param cls: the model class (default: the one named in the training state: GAIL, PSGAIL or RAIL)
     :param device: torch device
     :return: the model, ready to go on learning
     """
-    from sb3_psgail.adversarial import GAIL, PSGAIL
-
     path = Path(folder)
     for name in (MODEL_FILE, STATE_FILE):
         if not (path / name).is_file():
@@ -254,7 +253,7 @@ def load_checkpoint(
         except Exception as exc:
             raise ValueError(f"{path / STATE_FILE} cannot be read ({type(exc).__name__}: {exc})") from exc
     if cls is None:
-        classes = {"GAIL": GAIL, "PSGAIL": PSGAIL}
+        classes = {c.__name__: c for c in (GAIL, PSGAIL, RAIL)}
         if state.get("class") not in classes:
             raise ValueError(f"{path / STATE_FILE}: unknown model class {state.get('class')!r}")
         cls = classes[state["class"]]

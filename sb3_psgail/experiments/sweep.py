@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from sb3_psgail.adversarial import GAIL, PSGAIL
 from sb3_psgail.extras import require
 
 if TYPE_CHECKING:
@@ -43,9 +44,6 @@ EvaluateFn = Callable[["BaseAlgorithm", Sequence["Scene"]], Mapping[str, Any]]
 
 
 def _trainer_class(method: str) -> type:
-    # imported here: sb3_psgail.adversarial imports sb3_psgail.common, so a module-level import would be circular
-    from sb3_psgail.adversarial import GAIL, PSGAIL
-
     classes: dict[str, type] = {"PSGAIL": PSGAIL, "GAIL": GAIL}
     if method not in classes:
         raise ValueError(f"unknown method {method!r}; a sweep trains one of {', '.join(METHODS)}")

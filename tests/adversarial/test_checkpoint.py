@@ -7,7 +7,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_psgail.adversarial import GAIL, PSGAIL
+from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.adversarial.checkpoint import (
     CheckpointCallback,
     find_checkpoints,
@@ -143,6 +143,14 @@ def test_a_half_written_checkpoint_is_ignored_and_cleaned_up(scene, demos, tmp_p
     save_checkpoint(model, target, {"seed": 3})
     assert find_checkpoints(tmp_path / "ckpt") == [target]
     assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["iter_000000"]  # the partial folder is gone
+
+
+def test_a_rail_checkpoint_loads_as_rail_without_naming_the_class(scene, demos, tmp_path):
+    model = RAIL("MlpGruPolicy", make_env(scene), demos, curriculum=CURRICULUM, **TINY)
+    model.learn(BATCH)
+    save_checkpoint(model, tmp_path / "c")
+    resumed = load_checkpoint(tmp_path / "c", make_env(scene), demos)
+    assert type(resumed) is RAIL and resumed.n_iterations == 1
 
 
 def test_checkpoint_of_another_class_is_refused(scene, demos, tmp_path):
