@@ -84,5 +84,5 @@ def test_moved_modules_keep_a_deprecated_alias(old: str, new: str, name: str) ->
 def test_alias_names_a_missing_attribute() -> None:
     import sb3_psgail.data.scene as old
 
-    with pytest.raises(AttributeError, match="moved to 'sb3_psgail.datatypes.scene'"):
+    with pytest.raises(AttributeError, match=r"moved to 'sb3_psgail\.datatypes\.scene'"):
         _ = old.NoSuchThing  # type: ignore[attr-defined]
