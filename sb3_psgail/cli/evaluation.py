@@ -16,11 +16,11 @@ from sb3_psgail.evaluation import (
     evaluate,
     load_results,
     plot_all,
-    render_rollout_video,
     rmse_vs_n_controlled,
     save_results,
     summarize,
 )
+from sb3_psgail.visualization import render_rollout_video
 
 
 #: short names accepted on the command line for the built-in baselines

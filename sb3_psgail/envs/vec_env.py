@@ -21,7 +21,7 @@ from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import NUM_FEATURES
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState, StepResult
-from sb3_psgail.sim.visualization import render_state
+from sb3_psgail.visualization.state_view import render_state
 
 AgentsPerScene = int | Literal["all"]
 

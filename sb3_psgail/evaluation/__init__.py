@@ -33,9 +33,9 @@ from sb3_psgail.evaluation.metrics import (
 )
 from sb3_psgail.evaluation.plots import plot_all, plot_emergent_rates, plot_rmse_vs_horizon, plot_rmse_vs_n_controlled
 from sb3_psgail.evaluation.realism import RealismConfig, RealismFeature, RealismMetric, realism_likelihoods, realism_scores
-from sb3_psgail.evaluation.render import render_rollout, render_rollout_video, write_video
 from sb3_psgail.evaluation.results import EvaluationResult, load_results, load_rollouts, save_results, save_rollouts, summarize
 from sb3_psgail.evaluation.rollout import ROLLOUT_METRICS, evaluate, sample_instances
+from sb3_psgail.visualization.rollout_view import render_rollout, render_rollout_video, write_video
 
 __all__ = [
     "BASELINES",

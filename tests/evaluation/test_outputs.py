@@ -1,4 +1,4 @@
-"""Results files, figures and the rollout video."""
+"""Results files and figures (the rollout video is tested in tests/visualization/)."""
 
 from __future__ import annotations
 
@@ -17,17 +17,12 @@ from sb3_psgail.evaluation import (
     load_results,
     load_rollouts,
     plot_all,
-    render_rollout,
-    render_rollout_video,
     rmse_vs_n_controlled,
     save_results,
     save_rollouts,
     summarize,
-    write_video,
 )
-from sb3_psgail.evaluation.render import draw_text
-from sb3_psgail.sim.simulator import InstanceSpec, Simulator
-from sb3_psgail.sim.visualization import COLLIDING, CONTROLLED, LEGEND, OFFROAD, TEXT, render_state
+from sb3_psgail.sim.simulator import Simulator
 
 
 @pytest.fixture(scope="module")
@@ -97,69 +92,3 @@ def test_a_method_keeps_its_colour_in_every_figure(results: list, tmp_path: Path
     assert lines3["constant_velocity"] == lines1["constant_velocity"] == bars2["constant_velocity"]
     assert lines1["my_model"] == bars2["my_model"] != lines1["constant_velocity"]
     assert plots.method_colours(["CV?", "constant_velocity"])["constant_velocity"] == lines1["constant_velocity"]
-
-
-def has(frame: np.ndarray, colour: tuple[int, int, int]) -> bool:
-    return bool((frame == np.array(colour, dtype=np.uint8)).all(axis=-1).any())
-
-
-def test_render_gif_highlights_the_collision(make_scene, tmp_path: Path) -> None:
-    frames = np.arange(40)
-    x = np.tile(10.0 + 2.0 * frames, (2, 1))
-    y = np.zeros((2, 40))
-    y[1] = 3.7
-    y[1, 15:17] = 0.0  # the logged vehicle jumps onto the controlled one at steps 10 and 11
-    scene = make_scene(x, y)
-    spec = InstanceSpec(scene=0, start=5, controlled=np.array([0]), horizon=20)
-    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=20)
-    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0, legend=False)
-    assert video.shape == (21, 160, 400, 3) and video.dtype == np.uint8
-    assert has(video[5], CONTROLLED) and not has(video[5], COLLIDING)
-    assert has(video[10], COLLIDING) and not has(video[10], CONTROLLED)
-    path = render_rollout_video(df, [scene], tmp_path / "rollout.gif", width=400, height=160)
-    back = iio.imread(path)
-    assert back.shape[0] == 21 and back.shape[1:3] == (160, 400)
-    with pytest.raises(ValueError, match=r"gif or \.mp4"):
-        write_video(video, tmp_path / "x.avi")
-    with pytest.raises(ValueError, match="no rows"):
-        render_rollout(df, [scene], rollout=3)
-
-
-def test_draw_text() -> None:
-    img = np.zeros((30, 80, 3), dtype=np.uint8)
-    draw_text(img, "t = 1.5 s", 5, 5, scale=2)
-    assert (img == 240).all(axis=-1).sum() > 20
-    with pytest.raises(ValueError, match="cannot draw"):
-        draw_text(img, "HELLO", 0, 0)
-
-
-def _two_car_instance(make_scene) -> tuple:
-    frames = np.arange(40)
-    x = np.tile(10.0 + 2.0 * frames, (2, 1))
-    y = np.zeros((2, 40))
-    y[1] = 3.7
-    scene = make_scene(x, y)
-    return scene, InstanceSpec(scene=0, start=5, controlled=np.array([0]), horizon=10)
-
-
-def test_every_video_frame_has_the_legend(make_scene) -> None:
-    scene, spec = _two_car_instance(make_scene)
-    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=10)
-    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
-    bare = render_rollout(df, [scene], width=400, height=160, view_length=60.0, legend=False)
-    for frame in video[[0, 5, 10]]:
-        bottom = frame[-40:]  # the legend wraps to two rows at this width
-        for _, colour, _ in LEGEND:  # collision and offroad swatches too, though nothing collides or leaves the road
-            assert has(bottom, colour), colour
-        assert (bottom == np.array(TEXT, dtype=np.uint8)).all(axis=-1).sum() > 100  # the labels
-    assert not has(bare[5], COLLIDING) and not has(bare[5], OFFROAD)
-
-
-def test_env_render_and_the_video_draw_the_same_frame(make_scene) -> None:
-    scene, spec = _two_car_instance(make_scene)
-    sim = Simulator([scene])
-    state, _ = sim.reset([spec])
-    env_frame = render_state(sim, state, 0, width=400, height=160, view_length=60.0)
-    df = evaluate(ConstantVelocityDriver(), [scene], instances=[spec], horizon=10)
-    video = render_rollout(df, [scene], width=400, height=160, view_length=60.0)
-    np.testing.assert_array_equal(env_frame, video[0])  # step 0: the logged start, drawn by the same renderer
