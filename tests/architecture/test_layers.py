@@ -31,6 +31,8 @@ _BLOCK = textwrap.dedent(
         "import sb3_psgail.data; sb3_psgail.data.load_scenes",
         "import sb3_psgail.datatypes",
         "import sb3_psgail.experts",
+        "import sb3_psgail.visualization",
+        "import sb3_psgail.sim.visualization; assert 'sb3_psgail.visualization' not in sys.modules",
         "import sb3_psgail; sb3_psgail.__version__; sb3_psgail.FEATURE_NAMES",
     ],
 )
