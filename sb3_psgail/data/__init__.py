@@ -4,8 +4,15 @@ from sb3_psgail.data.cache import clear_cache, default_cache_dir
 from sb3_psgail.data.commonroad import load_commonroad
 from sb3_psgail._deprecation import moved_module
 from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
-from sb3_psgail.data.geometry import estimate_roadway, read_ngsim_geometry
-from sb3_psgail.data.loading import detect_format, load_scenes
+from sb3_psgail.data.ngsim.geometry import estimate_roadway, read_ngsim_geometry
+from sb3_psgail.data.loading import (
+    LoaderSpec,
+    detect_format,
+    load_scenes,
+    register_loader,
+    registered_formats,
+    unregister_loader,
+)
 from sb3_psgail.data.ngsim import load_ngsim
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.synthetic import SyntheticConfig, generate_ngsim_file, synthetic_scenes
@@ -15,6 +22,7 @@ __all__ = [
     "DataError",
     "FrameError",
     "GeometryError",
+    "LoaderSpec",
     "Scene",
     "SyntheticConfig",
     "clear_cache",
@@ -26,7 +34,10 @@ __all__ = [
     "load_ngsim",
     "load_scenes",
     "read_ngsim_geometry",
+    "register_loader",
+    "registered_formats",
     "synthetic_scenes",
+    "unregister_loader",
 ]
 
 # expert extraction moved to sb3_psgail.experts (it stands on the simulator, which loaders must not import)

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from sb3_psgail.agents.idm import idm_acceleration, mobil_incentive, mobil_is_safe
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.features import NUM_FEATURES
 from sb3_psgail.datatypes.operations import group_table, wrap_angle
@@ -211,12 +212,12 @@ class IDMDriver(BaseDriver):
 
     # ------------------------------------------------------------------------------------------------------------------
     def _idm(self, v: np.ndarray, v0: np.ndarray, gap: np.ndarray, dv: np.ndarray) -> np.ndarray:
-        """IDM acceleration; ``gap`` inf means a free road. Units: m/s²"""
+        """IDM acceleration (:func:`~sb3_psgail.agents.idm.idm_acceleration`); ``gap`` inf means a free road. Units: m/s²"""
         p = self.params
-        s_star = p.min_gap + np.maximum(v * p.time_headway + v * dv / (2 * np.sqrt(p.max_accel * p.comfortable_decel)), 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            interaction = np.where(np.isfinite(gap), (s_star / np.maximum(gap, 0.1)) ** 2, 0.0)
-        return p.max_accel * (1.0 - (np.maximum(v, 0.0) / v0) ** p.delta - interaction)
+        return idm_acceleration(
+            v, v0, gap, dv, max_accel=p.max_accel, comfortable_decel=p.comfortable_decel, time_headway=p.time_headway,
+            min_gap=p.min_gap, delta=p.delta, gap_floor=0.1,
+        )  # fmt: skip
 
     def _lane_neighbours(self, simulator: Simulator) -> tuple[np.ndarray, np.ndarray]:
         """(num_lanes,) global index of the left and right neighbour of every lane of the simulator, -1 if none."""
@@ -301,8 +302,8 @@ class IDMDriver(BaseDriver):
                 a_n = np.where(nf >= 0, self._idm(v_n, np.maximum(v_n, 1.0), g_n_lead, v_n - v_nl), 0.0)
                 g_n_ego = np.where(nf >= 0, -nf_lon - h_n - half[c], np.inf)
                 a_n_new = np.where(nf >= 0, self._idm(v_n, np.maximum(v_n, 1.0), g_n_ego, v_n - v), 0.0)
-                gain = a_c_new - accel + p.politeness * ((a_n_new - a_n) + (a_o_new - a_o))
-                safe = (a_n_new >= -p.safe_decel) & (g_new > 0) & (g_n_ego > 0)
+                gain = mobil_incentive(a_c_new, accel, a_n_new - a_n, a_o_new - a_o, p.politeness)
+                safe = mobil_is_safe(a_n_new, p.safe_decel) & (g_new > 0) & (g_n_ego > 0)
                 ok = (target >= 0) & safe & (gain > p.change_threshold) & (gain > best_gain)
                 best_gain = np.where(ok, gain, best_gain)
                 best_lane = np.where(ok, target, best_lane)

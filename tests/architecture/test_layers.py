@@ -58,6 +58,7 @@ def test_top_level_names_load_lazily() -> None:
 MOVED = [
     ("sb3_psgail.data.scene", "sb3_psgail.datatypes.scene", "Scene"),
     ("sb3_psgail.data.errors", "sb3_psgail.datatypes.errors", "DataError"),
+    ("sb3_psgail.data.geometry", "sb3_psgail.data.ngsim.geometry", "estimate_roadway"),
     ("sb3_psgail.sim.roadway", "sb3_psgail.datatypes.roadway", "Roadway"),
     ("sb3_psgail.sim.operations", "sb3_psgail.datatypes.operations", "wrap_angle"),
     ("sb3_psgail.common.extras", "sb3_psgail.extras", "require"),

@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
-from sb3_psgail.data.geometry import estimate_roadway, read_ngsim_centerlines, read_ngsim_geometry
+from sb3_psgail.data.ngsim.geometry import estimate_roadway, read_ngsim_centerlines, read_ngsim_geometry
 from sb3_psgail.data.ngsim import TRACK_ID_STRIDE, TXT_COLUMNS, load_ngsim, sniff_ngsim_layout
 from sb3_psgail.datatypes.roadway import Lane, Roadway
 
