@@ -13,6 +13,7 @@ from stable_baselines3.common.logger import Logger
 from torch import nn
 
 from sb3_psgail.adversarial import critic as critic_module
+from sb3_psgail.adversarial.critic import trainer as critic_trainer_module
 from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
@@ -348,7 +349,7 @@ def test_trainer_hand_written_path_matches_autograd_path(
     calls = []
     real = critic_module._relu_mlp_update_grads
     monkeypatch.setattr(
-        critic_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
+        critic_trainer_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
     )
     results = {}
     for fused in (True, False):
@@ -381,7 +382,7 @@ def test_matmul_precision_is_scoped_to_the_updates(rng: np.random.Generator) -> 
 
     before = th.get_float32_matmul_precision()
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(critic_module, "_relu_mlp_update_grads", spy)
+        patch.setattr(critic_trainer_module, "_relu_mlp_update_grads", spy)
         stats = trainer.train(*_gaussians(rng, 300, -1.0))
     assert seen and set(seen) == {"medium"}
     assert th.get_float32_matmul_precision() == before and np.isfinite(list(stats.values())).all()

@@ -1,0 +1,35 @@
+"""The WGAN-GP critic of (PS-)GAIL, its gradient penalty and the loop that trains it.
+
+The critic scores an (observation, action) pair; the score is high on expert pairs
+(``scores_expert_is_high``). It is trained as a Wasserstein critic with a gradient penalty, minimising
+
+.. math::
+
+    L(D) = \\mathbb{E}_{x \\sim \\pi_\\theta}[D(x)] - \\mathbb{E}_{x \\sim \\pi_E}[D(x)]
+        + \\lambda \\, \\mathbb{E}_{\\hat x}\\left[(\\lVert \\nabla_{\\hat x} D(\\hat x) \\rVert_2 - 1)^2\\right],
+    \\qquad \\hat x = \\varepsilon x_E + (1 - \\varepsilon) x_\\pi, \\quad \\varepsilon \\sim U[0, 1],
+
+with :math:`x = (o, a)` the observation ⊕ action, :math:`\\pi_E` the expert data, :math:`\\pi_\\theta` the policy's
+samples and :math:`\\lambda = 2` (PS-GAIL, both the paper and the code). :math:`-L` without the penalty,
+:math:`\\mathbb{E}_{\\pi_E}[D] - \\mathbb{E}_{\\pi_\\theta}[D]`, estimates the Wasserstein-1 distance between the two
+distributions (Gulrajani et al. 2017, https://arxiv.org/abs/1704.00028, Algorithm 1). How the score becomes the
+policy's reward is in :mod:`sb3_psgail.adversarial.reward_wrapper`.
+
+The package was the module ``critic.py``; every name it held is still importable from here, the private helpers
+included (by their ``X as X`` imports below). Its parts:
+
+- :mod:`~sb3_psgail.adversarial.critic.network`: :class:`WGANGPCritic`, :class:`UniformDropout`,
+  :func:`gradient_penalty`;
+- :mod:`~sb3_psgail.adversarial.critic.fused_gradients`: the hand-written gradients of one update of a ReLU MLP;
+- :mod:`~sb3_psgail.adversarial.critic.trainer`: :class:`CriticTrainer` and :func:`compute_critic_stats`.
+"""
+
+from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers as _relu_mlp_layers
+from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_update_grads as _relu_mlp_update_grads
+from sb3_psgail.adversarial.critic.network import _MIN_STD as _MIN_STD
+from sb3_psgail.adversarial.critic.network import UniformDropout, WGANGPCritic, gradient_penalty
+from sb3_psgail.adversarial.critic.network import _check_samples as _check_samples
+from sb3_psgail.adversarial.critic.trainer import CriticTrainer, compute_critic_stats
+from sb3_psgail.adversarial.critic.trainer import _float32_matmul_precision as _float32_matmul_precision
+
+__all__ = ["CriticTrainer", "UniformDropout", "WGANGPCritic", "compute_critic_stats", "gradient_penalty"]
