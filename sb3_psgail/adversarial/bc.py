@@ -22,7 +22,7 @@ import torch as th
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3.common.logger import Logger
 
-from sb3_psgail.trpo_recurrent.trpo_recurrent import actor_parameters
+from sb3_psgail.common.recurrent.parameters import actor_parameters
 
 #: How close to ±1 a squashed target may come (atanh(1 - 1e-3) = 3.8).
 _SQUASH_EPS = 1e-3

@@ -1,4 +1,11 @@
-"""Trust Region Policy Optimization with a recurrent (GRU) policy."""
+"""Trust Region Policy Optimization with a recurrent (GRU) policy.
+
+Longer than ~500 lines on purpose: it is the one class :class:`RecurrentTRPO` (about 540 lines, with a 55-line
+docstring holding the maths and the parameter reference), whose hooks (rollout collection with the truncation
+bootstrap, the trust-region step, the value fit) override ``OnPolicyAlgorithm`` together, as contrib's ``trpo.py``
+and ``ppo_recurrent.py`` keep theirs in one file. The recurrent helpers it uses live in
+:mod:`sb3_psgail.common.recurrent` (``parameters``, ``sequences``, ``buffers``); their names still import from here.
+"""
 
 import copy
 import warnings
@@ -17,12 +24,18 @@ from stable_baselines3.common.distributions import Distribution, kl_divergence
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import explained_variance, obs_as_tensor
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs
+from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
+from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
+from sb3_psgail.common.recurrent.parameters import assign_flat_ as _assign_flat_
+from sb3_psgail.common.recurrent.parameters import check_parameter_split as _check_parameter_split
+from sb3_psgail.common.recurrent.sequences import as_obs_tensor as _as_tensor
+from sb3_psgail.common.recurrent.sequences import every_kth_sequence as _every_kth_sequence
+from sb3_psgail.common.recurrent.sequences import masked_mean as _masked_mean
+from sb3_psgail.common.recurrent.sequences import state_pair as _pair
 from sb3_psgail.trpo_recurrent.policies import MlpGruPolicy
 
 SelfRecurrentTRPO = TypeVar("SelfRecurrentTRPO", bound="RecurrentTRPO")
@@ -41,140 +54,6 @@ class LineSearchResult(NamedTuple):
     """Surrogate after minus surrogate before; 0.0 when rejected."""
     n_steps_tried: int
     """Number of step sizes evaluated (1: the full natural-gradient step was accepted; 0: no positive curvature)."""
-
-
-def actor_parameters(policy: RecurrentActorCriticPolicy) -> list[nn.Parameter]:
-    """
-    List the parameters that shape the action distribution, in a fixed order.
-
-    These are the policy features extractor (shared with the critic when ``share_features_extractor``), the actor
-    RNN, the policy MLP, the action head and ``log_std``. They move only in the trust-region step.
-
-    :param policy: a contrib recurrent policy (the GRU policy, or contrib's LSTM policies)
-    :return: the actor parameters, without duplicates
-    """
-    modules: list[nn.Module] = [
-        policy.pi_features_extractor,
-        policy.lstm_actor,
-        policy.mlp_extractor.policy_net,
-        policy.action_net,
-    ]
-    params = _unique_parameters(param for module in modules for param in module.parameters())
-    log_std = getattr(policy, "log_std", None)
-    if isinstance(log_std, nn.Parameter):
-        params.append(log_std)
-    return params
-
-
-def critic_parameters(policy: RecurrentActorCriticPolicy) -> list[nn.Parameter]:
-    """
-    List the parameters of the value function that are not also actor parameters.
-
-    A shared features extractor, and contrib's ``shared_lstm``, belong to the actor: the critic reads them (the
-    shared LSTM output detached, as contrib does) but the value loss never moves them, otherwise the critic step
-    would change the policy outside the trust region.
-
-    :param policy: a contrib recurrent policy
-    :return: the critic parameters, without duplicates
-    """
-    modules: list[nn.Module] = [policy.mlp_extractor.value_net, policy.value_net]
-    if policy.lstm_critic is not None:
-        modules.append(policy.lstm_critic)
-    if policy.critic is not None:
-        modules.append(policy.critic)
-    if not policy.share_features_extractor:
-        modules.append(policy.vf_features_extractor)
-    return _unique_parameters(param for module in modules for param in module.parameters())
-
-
-def _unique_parameters(params: Any) -> list[nn.Parameter]:
-    """Deduplicate parameters by identity, keeping the first occurrence's order."""
-    seen: set[int] = set()
-    unique = []
-    for param in params:
-        if id(param) not in seen:
-            seen.add(id(param))
-            unique.append(param)
-    return unique
-
-
-def _check_parameter_split(policy: RecurrentActorCriticPolicy) -> None:
-    """Raise if some trainable parameter is neither actor nor critic, or both (e.g. a custom module)."""
-    actor = {id(param) for param in actor_parameters(policy)}
-    critic = {id(param) for param in critic_parameters(policy)}
-    names = {id(param): name for name, param in policy.named_parameters()}
-    missing = [name for key, name in names.items() if key not in actor and key not in critic]
-    both = [names[key] for key in actor & critic]
-    if missing or both:
-        raise ValueError(
-            f"{type(policy).__name__}: RecurrentTRPO must know whether each parameter is actor or critic; "
-            f"not covered: {missing}, in both: {both}. Custom modules must live in the attributes contrib's "
-            "RecurrentActorCriticPolicy uses (pi/vf features extractors, lstm_actor, lstm_critic, critic, "
-            "mlp_extractor.policy_net/value_net, action_net, value_net, log_std)."
-        )
-
-
-def _assign_flat_(params: list[nn.Parameter], flat: th.Tensor) -> None:
-    """Copy a flat vector into the parameters in place (keeps the storage, so nn.GRU's flat weights stay valid)."""
-    offset = 0
-    with th.no_grad():
-        for param in params:
-            n_elements = param.numel()
-            param.copy_(flat[offset : offset + n_elements].view_as(param))
-            offset += n_elements
-
-
-def _as_tensor(obs: VecEnvObs | None, device: th.device) -> th.Tensor:
-    """Observation batch as a tensor (Dict observations are rejected in ``_setup_model``)."""
-    tensor = obs_as_tensor(obs, device)  # type: ignore[arg-type]
-    assert isinstance(tensor, th.Tensor), "RecurrentTRPO only supports array observations"
-    return tensor
-
-
-def _pair(states: tuple[th.Tensor, ...]) -> tuple[th.Tensor, th.Tensor]:
-    """Contrib's ``(h, c)`` state pair, typed as a pair (``RNNStates`` declares variable-length tuples)."""
-    return states[0], states[1]
-
-
-def _every_kth_sequence(data: RecurrentRolloutBufferSamples, k: int) -> RecurrentRolloutBufferSamples:
-    """
-    Keep sequences ``0, k, 2k, ...`` of a sample whose tensors are flattened sequence-major.
-
-    :param data: sample with tensors (n_seq * max_length, ...) and states (n_layers, n_seq, hidden_size)
-    :param k: keep one sequence in ``k``
-    :return: the same sample restricted to ``ceil(n_seq / k)`` sequences
-    """
-    n_seq = data.lstm_states.pi[0].shape[1]
-
-    def select(tensor: th.Tensor) -> th.Tensor:
-        # (n_seq * max_length, ...) -> (n_seq, max_length, ...) -> (n_kept, max_length, ...) -> (n_kept * max_length, ...)
-        return tensor.reshape(n_seq, -1, *tensor.shape[1:])[::k].flatten(0, 1)
-
-    def select_states(states: tuple[th.Tensor, ...]) -> tuple[th.Tensor, ...]:
-        # (n_layers, n_seq, hidden_size) -> (n_layers, n_kept, hidden_size)
-        return tuple(state[:, ::k].contiguous() for state in states)
-
-    return RecurrentRolloutBufferSamples(
-        observations=select(data.observations),
-        actions=select(data.actions),
-        old_values=select(data.old_values),
-        old_log_prob=select(data.old_log_prob),
-        advantages=select(data.advantages),
-        returns=select(data.returns),
-        lstm_states=RNNStates(select_states(data.lstm_states.pi), select_states(data.lstm_states.vf)),
-        episode_starts=select(data.episode_starts),
-        mask=select(data.mask),
-    )
-
-
-def _masked_mean(values: th.Tensor, mask: th.Tensor) -> th.Tensor:
-    """Mean over the entries that are real steps, not padding.
-
-    :param values: (padded_batch_size,)
-    :param mask: (padded_batch_size,) boolean
-    :return: scalar
-    """
-    return values[mask].mean()
 
 
 class RecurrentTRPO(OnPolicyAlgorithm):
