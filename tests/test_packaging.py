@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from sb3_psgail.cli import main as cli_main
+from sb3_psgail.cli import train as cli_train
 from sb3_psgail.extras import EXTRAS, MissingExtraError
 
 if sys.version_info >= (3, 11):
@@ -128,14 +129,14 @@ def test_every_import_is_a_declared_dependency(project):
 
 
 def test_train_tensorboard_default_follows_the_install(monkeypatch, capsys):
-    monkeypatch.setattr(cli_main, "is_available", lambda module: False)
-    assert cli_main._use_tensorboard(None) is False
+    monkeypatch.setattr(cli_train, "is_available", lambda module: False)
+    assert cli_train._use_tensorboard(None) is False
     assert 'pip install "sb3-psgail[tensorboard]"' in capsys.readouterr().err
-    assert cli_main._use_tensorboard(False) is False
+    assert cli_train._use_tensorboard(False) is False
     with pytest.raises(MissingExtraError, match=r"sb3-psgail\[tensorboard\]"):
-        cli_main._use_tensorboard(True)
-    monkeypatch.setattr(cli_main, "is_available", lambda module: True)
-    assert cli_main._use_tensorboard(None) is True
+        cli_train._use_tensorboard(True)
+    monkeypatch.setattr(cli_train, "is_available", lambda module: True)
+    assert cli_train._use_tensorboard(None) is True
 
 
 def test_lower_bounds_are_the_versions_ci_installs(project):

@@ -1,0 +1,69 @@
+"""Loading the recordings a command names (``--data`` and the loader options), and ``sb3-psgail data``.
+
+Moved out of :mod:`sb3_psgail.cli.main`, which still imports every name.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_psgail.cli.config import DataArgs
+
+
+def load_data(
+    path: str | None, smoothing_time: float = 0.5, *, short_tracks: str | None = None, ignore_unknown: bool = False
+) -> list[Any]:
+    """Scenes of a path, or the embedded synthetic traffic when ``path`` is None.
+
+    :param path: file or folder of recordings, or None
+    :param smoothing_time: trajectory smoothing of the loaders. Units: s
+    :param short_tracks: NGSIM ``short_tracks`` option (None: the loader's default)
+    :param ignore_unknown: skip entries of a folder that are not recordings
+    :return: the scenes
+    """
+    if path is None:
+        from sb3_psgail.data.synthetic import synthetic_scenes
+
+        return list(synthetic_scenes())
+    from sb3_psgail.data.loading import load_scenes
+
+    options: dict[str, Any] = {"smoothing_time": smoothing_time}
+    if short_tracks is not None:
+        options["short_tracks"] = short_tracks
+    try:
+        return list(load_scenes(path, ignore_unknown=ignore_unknown, **options))
+    except TypeError as err:  # an option the loader of one of the files does not take: bad input, not a bug
+        if str(err).startswith("option(s)"):
+            raise ValueError(str(err)) from err
+        raise
+
+
+def _load(args: Any) -> list[Any]:
+    """The scenes named by a command's ``--data`` and loader options."""
+    return load_data(args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown)
+
+
+def run_data(args: DataArgs) -> None:
+    """Inspect, cache or extract demonstrations from recordings."""
+    from sb3_psgail.experts.demonstrations import extract_demonstrations, stack_demonstrations
+
+    scenes = _load(args)
+    if args.action == "inspect":
+        print(f"{'scene':40s} {'vehicles':>8s} {'frames':>7s} {'seconds':>8s} {'lanes':>6s} {'max present':>11s}")
+        for s in scenes:
+            print(
+                f"{s.scene_id[:40]:40s} {s.num_vehicles:8d} {s.num_frames:7d} {s.num_frames * s.dt:8.1f} "
+                f"{s.roadway.num_lanes:6d} {int(s.present.sum(axis=0).max()):11d}"
+            )
+    elif args.action == "cache":
+        print(f"loaded and cached {len(scenes)} scenes")
+    else:
+        demos, report = extract_demonstrations(scenes, return_report=True)
+        obs, acts = stack_demonstrations(demos)
+        out = Path(args.output or "demos.npz")
+        np.savez_compressed(out, observations=obs, actions=acts)
+        print(f"wrote {len(obs)} pairs of {len(demos)} vehicles to {out}; {json.dumps(report.as_dict())}")
