@@ -1,0 +1,116 @@
+"""What the adversarial trainer is given, checked and put in shape: demonstrations in any accepted form, the driving
+env under its wrappers, and a model zip before SB3 reads it.
+
+Moved out of :mod:`sb3_psgail.adversarial.trainer`, which still imports every name.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+
+def demonstration_arrays(demonstrations: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Expert observation-action pairs from any accepted form of demonstrations.
+
+    :param demonstrations: a sequence of :class:`~sb3_psgail.experts.demonstrations.Demonstration`, a sequence of
+        ``imitation`` ``Trajectory`` objects (their last observation, which has no action, is dropped), or an
+        ``(observations, actions)`` pair of arrays
+    :return: ``(observations (N, obs_dim), actions (N, act_dim))`` float32
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        obs, acts = (np.asarray(a, dtype=np.float32) for a in demonstrations)
+    else:
+        items = list(demonstrations)
+        if not items:
+            raise ValueError("demonstrations are empty")
+        if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+            obs = np.concatenate([np.asarray(d.observations) for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.actions) for d in items]).astype(np.float32)
+        elif all(hasattr(d, "obs") and hasattr(d, "acts") for d in items):
+            obs = np.concatenate([np.asarray(d.obs)[: len(d.acts)] for d in items]).astype(np.float32)
+            acts = np.concatenate([np.asarray(d.acts) for d in items]).astype(np.float32)
+        else:
+            raise TypeError(
+                "demonstrations must be Demonstration objects, imitation Trajectory objects or an (obs, acts) tuple, "
+                f"got {type(items[0]).__name__}"
+            )
+    if obs.ndim != 2 or acts.ndim != 2 or len(obs) != len(acts):
+        raise ValueError(f"demonstrations: observations {obs.shape} and actions {acts.shape} must be (N, d) with equal N")
+    for name, arr in (("observations", obs), ("actions", acts)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(
+                f"demonstrations: {name} hold NaN or inf ({int(bad.sum())} values; first at row {row}, column {col})"
+            )
+    return obs, acts
+
+
+def demonstration_sequences(demonstrations: Any) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The expert pairs as one ``(observations, actions)`` sequence per logged track, in time order.
+
+    :param demonstrations: as for :func:`demonstration_arrays`
+    :return: the sequences, or None for an ``(observations, actions)`` pair of arrays, which has no track structure
+    """
+    if isinstance(demonstrations, tuple) and len(demonstrations) == 2 and isinstance(demonstrations[0], np.ndarray):
+        return None
+    items = list(demonstrations)
+    if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
+        return [(np.asarray(d.observations, np.float32), np.asarray(d.actions, np.float32)) for d in items]
+    return [(np.asarray(d.obs, np.float32)[: len(d.acts)], np.asarray(d.acts, np.float32)) for d in items]
+
+
+def unwrap_driving_env(env: VecEnv) -> Any:
+    """The driving VecEnv under any VecEnv wrappers, or a ValueError if there is none.
+
+    :param env: a ``DrivingVecEnv`` (or a multi-process one) possibly wrapped
+    """
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        inner = inner.venv
+    if not (hasattr(inner, "set_agents_per_scene") and hasattr(inner, "max_agents_per_scene")):
+        raise ValueError(
+            f"{type(env).__name__} is not a DrivingVecEnv (or SubprocDrivingVecEnv): GAIL and PS-GAIL need the "
+            "slot-per-vehicle env of sb3_psgail.envs to control the number of agents per scene"
+        )
+    return inner
+
+
+def _check_model_zip(path: str, cls: type) -> None:
+    """Name the file in every way a load can fail before SB3's own messages (parameter names, an AssertionError)."""
+    if not os.path.isfile(path):
+        if not os.path.isfile(path + ".zip"):  # SB3 tries the name with ".zip" added too
+            raise FileNotFoundError(f"{path}: no such model file")
+        path += ".zip"
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+            data = json.loads(z.read("data")) if "data" in names else {}
+            if "data" not in names or z.testzip() is not None:
+                raise zipfile.BadZipFile("a member is missing or damaged")
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable model zip ({exc}); was the save interrupted?") from None
+    saved = data.get("_saved_class")
+    if "critic.pth" not in names:
+        policy = data.get("policy_class", {}).get("__module__", "?") if isinstance(data.get("policy_class"), dict) else "?"
+        raise ValueError(
+            f"{path}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
+            f"{policy}); load it with its own class"
+        )
+    if isinstance(saved, str) and saved != cls.__name__:
+        raise ValueError(f"{path}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
+
+
+def _has_monitor(env: VecEnv) -> bool:
+    inner = env
+    while isinstance(inner, VecEnvWrapper):
+        if isinstance(inner, VecMonitor):
+            return True
+        inner = inner.venv
+    return False
