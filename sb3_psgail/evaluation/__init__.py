@@ -30,12 +30,14 @@ from sb3_psgail.evaluation.metrics import (
     mean_rmse,
     rmse_by_horizon,
     rmse_vs_n_controlled,
+    summary_scalars,
 )
 from sb3_psgail.evaluation.plots import plot_all, plot_emergent_rates, plot_rmse_vs_horizon, plot_rmse_vs_n_controlled
 from sb3_psgail.evaluation.realism import RealismConfig, RealismFeature, RealismMetric, realism_likelihoods, realism_scores
 from sb3_psgail.evaluation.render import render_rollout, render_rollout_video, write_video
 from sb3_psgail.evaluation.results import EvaluationResult, load_results, load_rollouts, save_results, save_rollouts, summarize
 from sb3_psgail.evaluation.rollout import ROLLOUT_METRICS, evaluate, sample_instances
+from sb3_psgail.sim.metric_registry import DataFrameMetric, RateMetric, register_metric, unregister_metric
 
 __all__ = [
     "BASELINES",
@@ -43,6 +45,7 @@ __all__ = [
     "ROLLOUT_METRICS",
     "CollisionRateMetric",
     "ConstantVelocityDriver",
+    "DataFrameMetric",
     "Driver",
     "EvaluationResult",
     "HardBrakeRateMetric",
@@ -54,6 +57,7 @@ __all__ = [
     "PolicyDriver",
     "RMSEMetric",
     "RandomDriver",
+    "RateMetric",
     "RealismConfig",
     "RealismFeature",
     "RealismMetric",
@@ -72,6 +76,7 @@ __all__ = [
     "plot_rmse_vs_n_controlled",
     "realism_likelihoods",
     "realism_scores",
+    "register_metric",
     "render_rollout",
     "render_rollout_video",
     "rmse_by_horizon",
@@ -80,5 +85,7 @@ __all__ = [
     "save_results",
     "save_rollouts",
     "summarize",
+    "summary_scalars",
+    "unregister_metric",
     "write_video",
 ]

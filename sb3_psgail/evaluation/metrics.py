@@ -12,18 +12,30 @@
 - **Mean RMSE over the episode** (Fig. 3): the mean over the steps 1 .. horizon of the per-step RMSE, and its sweep
   over the number of controlled vehicles, :func:`rmse_vs_n_controlled`.
 
-Metrics are ``<Thing>Metric`` classes with a ``compute(df)`` method, registered by name in :data:`METRICS`
-(:func:`make_metric` builds one); the functions below are shortcuts over them.
+Metrics are ``<Thing>Metric`` classes with a ``compute(df)`` method, registered by name in the one metric registry
+(:mod:`sb3_psgail.sim.metric_registry`, shared with the per-step metrics); :data:`METRICS` is its view of these
+rollout metrics and :func:`make_metric` builds one. The functions below are shortcuts over them; the summaries
+(:func:`summary_scalars`, :func:`logger_summary`, :func:`~sb3_psgail.evaluation.results.summarize`) report every
+metric registered with ``summary=True``.
 """
 
 from __future__ import annotations
 
-import abc
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
+
+from sb3_psgail.sim.metric_registry import (
+    DataFrameMetric,
+    MetricClassView,
+    RateMetric,
+    get_metric_class,
+    register_metric,
+    require_columns,
+    summary_metric_names,
+)
 
 if TYPE_CHECKING:
     from sb3_psgail.datatypes.scene import Scene
@@ -42,15 +54,6 @@ RATE_COLUMNS: dict[str, str] = {
     "offroad_rate": "is_offroad",
     "hard_brake_rate": "hard_brake",
 }
-
-
-def require_columns(df: pd.DataFrame, columns: Sequence[str], what: str) -> None:
-    """Raise a ValueError naming the columns ``what`` needs that ``df`` lacks."""
-    missing = [c for c in columns if c not in df.columns]
-    if missing:
-        raise ValueError(f"{what} needs columns {missing} (a DataFrame from sb3_psgail.evaluation.evaluate)")
-    if len(df) == 0:
-        raise ValueError(f"{what}: the DataFrame is empty")
 
 
 def squared_error(df: pd.DataFrame, quantity: str) -> np.ndarray:
@@ -100,35 +103,14 @@ def horizon_steps(df: pd.DataFrame, horizons_s: Sequence[float] | None) -> tuple
     return h, steps
 
 
-class DataFrameMetric(abc.ABC):
-    """A metric of the rollout DataFrame."""
-
-    #: registry key
-    name: ClassVar[str]
-
-    @abc.abstractmethod
-    def compute(self, df: pd.DataFrame) -> Any:
-        """The metric's value on the rows of ``df``."""
-
-
-#: Every DataFrame metric by name.
-METRICS: dict[str, type[DataFrameMetric]] = {}
-_M = TypeVar("_M", bound=type[DataFrameMetric])
-
-
-def register_metric(cls: _M) -> _M:
-    """Class decorator adding a metric to :data:`METRICS` under its ``name``."""
-    if cls.name in METRICS and METRICS[cls.name] is not cls:
-        raise ValueError(f"a metric named {cls.name!r} is already registered ({METRICS[cls.name].__name__})")
-    METRICS[cls.name] = cls
-    return cls
+#: Every rollout (DataFrame) metric by name: a read-only view of the registry.
+METRICS: MetricClassView = MetricClassView("rollout")
 
 
 def make_metric(name: str, **kwargs: Any) -> DataFrameMetric:
     """The registered metric of that name, built with ``kwargs``."""
-    if name not in METRICS:
-        raise ValueError(f"unknown metric {name!r}; known: {sorted(METRICS)}")
-    return METRICS[name](**kwargs)
+    cls: type[DataFrameMetric] = get_metric_class(name, "rollout")
+    return cls(**kwargs)
 
 
 @register_metric
@@ -182,25 +164,11 @@ class MeanRMSEMetric(DataFrameMetric):
         return float(np.sqrt(sums[present] / counts[present]).mean())
 
 
-class _RateMetric(DataFrameMetric):
-    """Fraction of the rows (controlled-vehicle steps) where a boolean column is True.
-
-    :param logged: rate of the logged vehicles (``logged_*`` column) instead: the expert's rate on the same instances
-    """
-
-    column: ClassVar[str]
-
-    def __init__(self, logged: bool = False) -> None:
-        self.logged = logged
-
-    def compute(self, df: pd.DataFrame) -> float:
-        col = f"logged_{self.column}" if self.logged else self.column
-        require_columns(df, [col], self.name)
-        return float(df[col].to_numpy(dtype=bool).mean())
+_RateMetric = RateMetric  # the name before the registry (private)
 
 
 @register_metric
-class CollisionRateMetric(_RateMetric):
+class CollisionRateMetric(RateMetric):
     """Fraction of steps on which a controlled vehicle's box overlaps another vehicle's."""
 
     name = "collision_rate"
@@ -208,7 +176,7 @@ class CollisionRateMetric(_RateMetric):
 
 
 @register_metric
-class OffroadRateMetric(_RateMetric):
+class OffroadRateMetric(RateMetric):
     """Offroad duration: fraction of steps with the vehicle centre more than 1 m past a road edge."""
 
     name = "offroad_rate"
@@ -216,7 +184,7 @@ class OffroadRateMetric(_RateMetric):
 
 
 @register_metric
-class HardBrakeRateMetric(_RateMetric):
+class HardBrakeRateMetric(RateMetric):
     """Fraction of steps with a longitudinal acceleration of -3 m/s² or less."""
 
     name = "hard_brake_rate"
@@ -257,12 +225,29 @@ def emergent_rates(df: pd.DataFrame, logged: bool = False) -> dict[str, float]:
     return {name: make_metric(name, logged=logged).compute(df) for name in RATE_COLUMNS}
 
 
+def summary_scalars(df: pd.DataFrame, logged: bool = False) -> dict[str, float]:
+    """Every metric registered with ``summary=True`` (the emergent rates, and any added since), in registration order.
+
+    :param df: rollout rows
+    :param logged: the values of the log on the same rows instead; metrics that have no logged form are left out
+    :return: name -> value
+    """
+    out: dict[str, float] = {}
+    for name in summary_metric_names():
+        cls = get_metric_class(name, "rollout")
+        if not logged:
+            out[name] = float(cls().compute(df))
+        elif getattr(cls, "has_logged", False):
+            out[name] = float(cls(logged=True).compute(df))
+    return out
+
+
 def logger_summary(df: pd.DataFrame, horizons_s: Sequence[float] = (1, 2, 3, 4, 5)) -> dict[str, float]:
     """The ``eval/...`` logger keys of STYLE §5 (``eval/rmse_pos_1s``, ``eval/collision_rate``, ...).
 
     :param df: rollout rows
     :param horizons_s: horizons to report; those beyond the rollouts are left out
-    :return: key -> value, ready for ``logger.record``
+    :return: key -> value, ready for ``logger.record``; every summary metric of the registry is ``eval/<name>``
     """
     last = int(df["step"].max()) * frame_period(df)
     keep = [h for h in horizons_s if h <= last + 1e-9]
@@ -273,7 +258,7 @@ def logger_summary(df: pd.DataFrame, horizons_s: Sequence[float] = (1, 2, 3, 4, 
         for q in QUANTITIES:
             for h, v in zip(table.index.to_numpy(dtype=float), table[f"rmse_{q}"].to_numpy(), strict=True):
                 out[f"eval/rmse_{short[q]}_{h:g}s"] = float(v)
-    out.update({f"eval/{k}": v for k, v in emergent_rates(df).items()})
+    out.update({f"eval/{k}": v for k, v in summary_scalars(df).items()})
     out["eval/mean_ep_length"] = float(df.groupby(["rollout", "sample", "vehicle_index"])["step"].max().mean())
     return out
 

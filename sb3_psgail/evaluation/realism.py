@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from sb3_psgail.evaluation.metrics import DataFrameMetric, register_metric, require_columns
+from sb3_psgail.sim.metric_registry import DataFrameMetric, register_metric, require_columns
 
 
 class FeatureKind(enum.Enum):

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail._version import __version__
-from sb3_psgail.evaluation.metrics import emergent_rates, mean_rmse, rmse_by_horizon
+from sb3_psgail.evaluation.metrics import mean_rmse, rmse_by_horizon, summary_scalars
 from sb3_psgail.evaluation.realism import RealismConfig, realism_scores
 
 RESULTS_FILE = "results.json"
@@ -36,8 +36,9 @@ class EvaluationResult:
     :param method: the method's name
     :param rmse_by_horizon: indexed by ``horizon_s``; ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed``,
         ``n_trajectories``
-    :param rates: ``collision_rate``, ``offroad_rate``, ``hard_brake_rate`` of the simulated vehicles
-    :param expert_rates: the same rates of the log on the same instances
+    :param rates: ``collision_rate``, ``offroad_rate``, ``hard_brake_rate`` of the simulated vehicles, then every
+        other summary metric of the registry (:func:`~sb3_psgail.evaluation.metrics.summary_scalars`)
+    :param expert_rates: the same of the log on the same instances (the metrics that have a logged form)
     :param mean_rmse: mean RMSE over the episode of each quantity
     :param realism: realism scores (feature scores, group scores, ``meta_metric``), or None
     :param rmse_vs_n_controlled: the Fig. 3 sweep (see :func:`~sb3_psgail.evaluation.metrics.rmse_vs_n_controlled`),
@@ -137,8 +138,8 @@ def summarize(
     return EvaluationResult(
         method=name,
         rmse_by_horizon=rmse_by_horizon(df, horizons_s),
-        rates=emergent_rates(df),
-        expert_rates=emergent_rates(df, logged=True),
+        rates=summary_scalars(df),
+        expert_rates=summary_scalars(df, logged=True),
         mean_rmse=mean_rmse(df),
         realism=score,
         rmse_vs_n_controlled=rmse_vs_n_controlled,

@@ -16,10 +16,10 @@ Columns of the returned DataFrame (one row per (rollout, sample, vehicle, step),
 ``step``, ``time_s``          steps since the start and the same in seconds
 ``n_controlled``              vehicles controlled in the instance
 ``x``, ``y``, ``heading``     simulated pose (m, m, rad)
-metric columns                one per name of :data:`ROLLOUT_METRICS` (see :mod:`sb3_psgail.sim.metrics`): ``speed``,
+metric columns                one per name of :data:`ROLLOUT_METRICS` (see :mod:`sb3_psgail.sim.step_metrics`): ``speed``,
                               ``lane_offset``, ``accel``, ``angular_speed``, ``angular_accel``, ``is_colliding``,
                               ``is_offroad``, ``hard_brake``, ``distance_to_nearest_object``, ``time_to_collision``,
-                              ``distance_to_road_edge``
+                              ``distance_to_road_edge``, then any step metric registered since
 ``logged_*``                  the same quantities (pose and metrics) of the same vehicle in the replay of the log, i.e.
                               what the recording shows at that frame
 ============================  ==========================================================================================
@@ -40,7 +40,8 @@ from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.baselines import as_driver, driver_name, follows_log
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
-from sb3_psgail.sim.metrics import VehicleObservation, compute_step_metrics, observe_vehicles
+from sb3_psgail.sim.metric_registry import MetricNamesView, column_metric_names
+from sb3_psgail.sim.step_metrics import VehicleObservation, compute_step_metrics, observe_vehicles
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
 
 if TYPE_CHECKING:
@@ -48,20 +49,9 @@ if TYPE_CHECKING:
 
 NControlled = int | Literal["all"]
 
-#: Per-step metrics recorded for the simulated and the logged vehicles (DataFrame columns).
-ROLLOUT_METRICS: tuple[str, ...] = (
-    "speed",
-    "lane_offset",
-    "accel",
-    "angular_speed",
-    "angular_accel",
-    "is_colliding",
-    "is_offroad",
-    "hard_brake",
-    "distance_to_nearest_object",
-    "time_to_collision",
-    "distance_to_road_edge",
-)
+#: Per-step metrics recorded for the simulated and the logged vehicles (DataFrame columns): the step metrics of the
+#: registry registered with ``column=True``, in registration order (a read-only, always current view).
+ROLLOUT_METRICS: MetricNamesView = MetricNamesView(column_metric_names)
 #: Pose columns recorded besides the metrics.
 POSE_COLUMNS: tuple[str, ...] = ("x", "y", "heading")
 #: Identity columns of every row.
@@ -263,7 +253,7 @@ def _simulator(
 def _record(sim: Simulator, state: SimState, obs: VehicleObservation) -> dict[str, np.ndarray]:
     """Pose and metric values of the observed vehicles; undefined float values become NaN."""
     out = {name: np.asarray(getattr(state, name)[obs.vehicles], dtype=np.float64) for name in POSE_COLUMNS}
-    for name, res in compute_step_metrics(sim, state, obs, ROLLOUT_METRICS).items():
+    for name, res in compute_step_metrics(sim, state, obs, column_metric_names()).items():
         value = np.asarray(res.value)
         if not res.valid.all():
             if value.dtype == np.bool_:
