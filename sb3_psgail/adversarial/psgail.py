@@ -22,7 +22,8 @@ class PSGAIL(AdversarialTrainer):
     every 200 iterations); the schedule and its position are saved with the model, so a loaded model resumes it. A
     :class:`CurriculumCallback` may also be passed to ``learn`` directly instead.
 
-    :param curriculum: a :class:`CurriculumCallback`, or its keyword arguments as a dict, or None
+    :param curriculum: a :class:`CurriculumCallback`, or its keyword arguments as a dict, or None; ``start=None``
+        starts it at the env's ``agents_per_scene`` (read at the first ``learn``)
     :param kwargs: see :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer`
     """
 
@@ -50,4 +51,7 @@ class PSGAIL(AdversarialTrainer):
     def _extra_callbacks(self) -> list[BaseCallback]:
         if self.curriculum is None:
             return []
+        if self.curriculum.get("start", 10) is None:
+            # the env's setting at the first learn() fixes the schedule, which is then saved with the model
+            self.curriculum["start"] = self.agents_per_scene
         return [CurriculumCallback(**self.curriculum, verbose=self.verbose)]

@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.critic_interface import check_critic_class, check_critic_instance
 from sb3_psgail.adversarial.diagnostics import action_statistics, critic_action_sensitivity
 from sb3_psgail.adversarial.presets import apply_preset
 from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
@@ -131,7 +132,11 @@ class AdversarialTrainer(RecurrentTRPO):
         for prediction (:meth:`set_demonstrations` gives them later)
     :param preset: a name of :data:`~sb3_psgail.adversarial.presets.PRESETS` (``"original"``: the paper's code); its
         arguments apply under the ones given here
-    :param critic_kwargs: keyword arguments of :class:`WGANGPCritic` (net_arch, dropout, ...)
+    :param critic_class: the critic: :class:`WGANGPCritic` (default), a subclass, or any ``nn.Module`` with its
+        interface (:func:`~sb3_psgail.adversarial.critic_interface.check_critic_class`); built as
+        ``critic_class(obs_dim, act_dim, **critic_kwargs)`` and saved with the model (cloudpickled as SB3 saves
+        the policy class: an importable class by reference)
+    :param critic_kwargs: keyword arguments of ``critic_class`` (net_arch, dropout, ...)
     :param critic_trainer_kwargs: keyword arguments of :class:`CriticTrainer` (n_epochs, batch_size, gp_weight,
         optimizer_class, optimizer_kwargs, n_replay_iterations, ...)
     :param reward_kwargs: keyword arguments of :class:`VecCriticReward` (normalize_reward, clip_reward,
@@ -146,7 +151,7 @@ class AdversarialTrainer(RecurrentTRPO):
         with the statistics of the policy's previous rollout (expert ones keep the expert statistics), as the
         original's normalised env did; ``"expert"``: every observation is z-scored with the expert statistics
     :param critic_normalize_actions: z-score the actions in the critic's input with the expert statistics (default
-        True), so that the two action inputs weigh like the 66 features
+        True), so that the two action inputs weigh like the ``NUM_FEATURES`` observation features
     :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
         (0: none); see :meth:`pretrain_bc`
     :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
@@ -165,6 +170,7 @@ class AdversarialTrainer(RecurrentTRPO):
         demonstrations: Any = None,
         *,
         preset: str | None = None,
+        critic_class: type[WGANGPCritic] | None = None,
         critic_kwargs: dict[str, Any] | None = None,
         critic_trainer_kwargs: dict[str, Any] | None = None,
         reward_kwargs: dict[str, Any] | None = None,
@@ -189,6 +195,7 @@ class AdversarialTrainer(RecurrentTRPO):
         }
         settings = apply_preset(preset, {k: v for k, v in given.items() if v is not None})
         self.preset = preset
+        self.critic_class = check_critic_class(WGANGPCritic if critic_class is None else critic_class)
         self.critic_kwargs = dict(settings.pop("critic_kwargs", None) or {})
         self.critic_trainer_kwargs = dict(settings.pop("critic_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
@@ -226,7 +233,8 @@ class AdversarialTrainer(RecurrentTRPO):
         self._diag_expert: tuple[np.ndarray, np.ndarray] | None = None
         self._expert_action_stats: dict[str, float] = {}
         self.n_iterations = 0
-        self.agents_per_scene: int | str | None = None
+        #: the env's agents_per_scene when the model was last saved (the env owns the setting; restored on load)
+        self._saved_agents_per_scene: int | str | None = None
         self._reward_wrapper_state: dict[str, float] | None = None
         self._expert: tuple[np.ndarray, np.ndarray] | None = None
         self.critic_trainer: CriticTrainer | None = None
@@ -259,8 +267,6 @@ class AdversarialTrainer(RecurrentTRPO):
         driving = unwrap_driving_env(env)
         if self.fixed_agents_per_scene is not None:
             driving.set_agents_per_scene(self.fixed_agents_per_scene)
-        elif self.agents_per_scene is not None:
-            driving.set_agents_per_scene(self.agents_per_scene)
         monitored = env if _has_monitor(env) else VecMonitor(env)
         wrapper = VecCriticReward(monitored, self._critic_scores, **self.reward_kwargs)
         if self._reward_wrapper_state is not None:
@@ -287,9 +293,10 @@ class AdversarialTrainer(RecurrentTRPO):
     def _setup_model(self) -> None:
         super()._setup_model()
         assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
-        self.critic = WGANGPCritic(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs).to(
-            self.device
-        )
+        critic_class = check_critic_class(self.critic_class)
+        critic = critic_class(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs)
+        check_critic_instance(critic, critic_class, self.observation_space.shape[0], self.action_space.shape[0])
+        self.critic = critic.to(self.device)
         opt_class = self.critic_trainer_kwargs.get("optimizer_class", th.optim.Adam)
         opt_kwargs = {"lr": 4e-4, **(self.critic_trainer_kwargs.get("optimizer_kwargs") or {})}
         self.critic_optimizer = opt_class(self.critic.parameters(), **opt_kwargs)
@@ -382,6 +389,14 @@ class AdversarialTrainer(RecurrentTRPO):
         if self.critic_action == "sampled":
             return actions
         return super()._env_actions(actions)
+
+    @property
+    def agents_per_scene(self) -> int | str | None:
+        """Vehicles controlled per scene instance: the training env's setting, read-only (the env owns it; change it
+        with ``env.set_agents_per_scene``). Without an env, the value saved with the model (None if never saved)."""
+        if self.env is not None:
+            return unwrap_driving_env(self.env).agents_per_scene  # type: ignore[no-any-return]
+        return self._saved_agents_per_scene
 
     @property
     def reward_wrapper(self) -> VecCriticReward:
@@ -506,6 +521,7 @@ class AdversarialTrainer(RecurrentTRPO):
         """
         if self.env is not None:
             self._reward_wrapper_state = self.reward_wrapper.get_state()
+            self._saved_agents_per_scene = unwrap_driving_env(self.env).agents_per_scene
         self._saved_class = type(self).__name__  # checked by load(): a GAIL zip is not loaded as PSGAIL
         target = os.fspath(path)
         if not target.endswith(".zip"):
@@ -552,12 +568,15 @@ class AdversarialTrainer(RecurrentTRPO):
             force_reset=force_reset,
             **kwargs,
         )
+        legacy = model.__dict__.pop("agents_per_scene", None)  # zips of 0.1.0 kept the model's own copy
+        if model._saved_agents_per_scene is None:
+            model._saved_agents_per_scene = legacy
         if model.env is not None:
             # the env was wrapped before the saved attributes were restored: apply them now
             if model._reward_wrapper_state is not None:
                 model.reward_wrapper.set_state(model._reward_wrapper_state)
-            if model.agents_per_scene is not None and cls.fixed_agents_per_scene is None:
-                unwrap_driving_env(model.env).set_agents_per_scene(model.agents_per_scene)
+            if model._saved_agents_per_scene is not None and cls.fixed_agents_per_scene is None:
+                unwrap_driving_env(model.env).set_agents_per_scene(model._saved_agents_per_scene)
         if demonstrations is not None:
             model.set_demonstrations(demonstrations)
         return model
@@ -597,4 +616,4 @@ def _has_monitor(env: VecEnv) -> bool:
     return False
 
 
-__all__ = ["AdversarialTrainer", "CurriculumCallback", "demonstration_arrays", "unwrap_driving_env"]
+__all__ = ["AdversarialTrainer", "CurriculumCallback", "check_critic_class", "demonstration_arrays", "unwrap_driving_env"]

@@ -138,8 +138,8 @@ def held_out_scenes(scenes: Sequence[Any], synthetic: bool) -> tuple[list[Any], 
     return list(scenes), list(scenes), "the training scene (the data has only one, so none is held out)"
 
 
-def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int) -> Any:
-    """The training env: in-process, in worker processes, or in Ray actors."""
+def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int, simulator: Any = None) -> Any:
+    """The training env: in-process (sharing ``simulator`` when given), in worker processes, or in Ray actors."""
     kwargs: dict[str, Any] = {"n_slots": args.n_slots, "agents_per_scene": agents, "horizon": args.horizon, "seed": args.seed}
     if args.ray:
         from sb3_psgail.envs.ray_env import make_ray_vec_env
@@ -151,7 +151,11 @@ def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int) -> Any:
         return SubprocDrivingVecEnv(scenes, n_workers=args.num_workers, **kwargs)
     from sb3_psgail.envs import DrivingVecEnv
 
-    return DrivingVecEnv(scenes, **kwargs)
+    return DrivingVecEnv(scenes, simulator=simulator, **kwargs)
+
+
+#: ``prime_steps`` of the training env (``make_env`` keeps DrivingVecEnv's default)
+ENV_PRIME_STEPS = 5
 
 
 class TrainingInterrupted(Exception):
@@ -271,7 +275,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     from sb3_psgail.adversarial import GAIL, PSGAIL
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
     from sb3_psgail.experts.demonstrations import extract_demonstrations
-    from sb3_psgail.envs import DrivingVecEnv
+    from sb3_psgail.sim.simulator import Simulator
 
     out = Path(args.output)
     if checkpoint is None:
@@ -285,8 +289,8 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
         held: list[Any] = []
         if args.eval_rollouts > 0:  # hold scenes back before anything (demonstrations included) sees them
             scenes, held, held_what = held_out_scenes(scenes, synthetic=args.data is None)
-        probe = DrivingVecEnv(scenes, n_slots=1, horizon=args.horizon)  # what the recordings can serve
-        most = probe.max_agents_per_scene
+        sim = Simulator(scenes)
+        most = sim.max_window_count(args.horizon, ENV_PRIME_STEPS)  # what the recordings can serve
         agents = min(args.agents_per_scene, most)
         top = min(args.curriculum_max, most)
         if args.verbose and (agents < args.agents_per_scene or top < args.curriculum_max):
@@ -294,8 +298,8 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                 f"note: the recordings have at most {most} vehicles present over a {args.horizon}-step window; "
                 f"using agents_per_scene={agents}, curriculum_max={top}"
             )
-        demos = extract_demonstrations(scenes, simulator=probe.sim)
-        env = make_env(args, scenes, agents)
+        demos = extract_demonstrations(scenes, simulator=sim)
+        env = make_env(args, scenes, agents, simulator=sim)
         batch = args.n_slots * args.n_steps
         if checkpoint is not None:
             model: Any = load_checkpoint(checkpoint, env, demos, device=args.device)
@@ -322,7 +326,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                 curriculum = None
                 if args.curriculum_increment > 0 and top > agents:
                     curriculum = {
-                        "start": agents,
+                        "start": None,  # the env's agents_per_scene
                         "increment": args.curriculum_increment,
                         "every_n_iterations": args.curriculum_every,
                         "max_agents": top,

@@ -20,7 +20,8 @@ class CurriculumCallback(BaseCallback):
     also resets the recurrent states. The episodes cut short were already bootstrapped as truncated by the previous
     rollout. The paper: 10 agents, +10 every 200 iterations, up to 50, then a fine-tune stage with 100.
 
-    :param start: agents per scene at iteration 0
+    :param start: agents per scene at iteration 0 (None: the training env's ``agents_per_scene`` when training starts;
+        the env owns that setting)
     :param increment: agents added at each stage
     :param every_n_iterations: policy iterations per stage
     :param max_agents: upper bound (None: no bound)
@@ -29,22 +30,22 @@ class CurriculumCallback(BaseCallback):
 
     def __init__(
         self,
-        start: int = 10,
+        start: int | None = 10,
         increment: int = 10,
         every_n_iterations: int = 200,
         max_agents: int | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
-        if start < 1:
-            raise ValueError(f"start must be >= 1, got {start}")
+        if start is not None and (isinstance(start, bool) or not isinstance(start, (int, np.integer)) or start < 1):
+            raise ValueError(f"start must be an integer >= 1 or None (the env's agents_per_scene), got {start!r}")
         if increment < 0:
             raise ValueError(f"increment must be >= 0, got {increment}")
         if every_n_iterations < 1:
             raise ValueError(f"every_n_iterations must be >= 1, got {every_n_iterations}")
-        if max_agents is not None and max_agents < start:
+        if start is not None and max_agents is not None and max_agents < start:
             raise ValueError(f"max_agents ({max_agents}) must be >= start ({start})")
-        self.start = start
+        self.start: int | None = None if start is None else int(start)
         self.increment = increment
         self.every_n_iterations = every_n_iterations
         self.max_agents = max_agents
@@ -57,7 +58,7 @@ class CurriculumCallback(BaseCallback):
 
         :param iteration: policy iterations done so far
         """
-        k = self.start + self.increment * (iteration // self.every_n_iterations)
+        k = self._start() + self.increment * (iteration // self.every_n_iterations)
         return min(k, self.max_agents) if self.max_agents is not None else k
 
     def stage_at(self, iteration: int) -> int:
@@ -66,10 +67,22 @@ class CurriculumCallback(BaseCallback):
             return 0
         stage = iteration // self.every_n_iterations
         if self.max_agents is not None:
-            stage = min(stage, -(-(self.max_agents - self.start) // self.increment))
+            stage = min(stage, -(-(self.max_agents - self._start()) // self.increment))
         return stage
 
+    def _start(self) -> int:
+        if self.start is None:
+            raise RuntimeError("start=None is read from the training env when training starts; it has not started")
+        return self.start
+
     def _init_callback(self) -> None:
+        if self.start is None:
+            k = self.training_env.get_attr("agents_per_scene", indices=[0])[0]
+            if k == "all":
+                raise ValueError("start=None reads the env's agents_per_scene, which is 'all'; give start=<int>")
+            if self.max_agents is not None and self.max_agents < int(k):
+                raise ValueError(f"max_agents ({self.max_agents}) must be >= start (the env's agents_per_scene, {k})")
+            self.start = int(k)
         # refuse a schedule the recordings cannot serve before any training happens
         top = self.agents_at(10**9) if self.max_agents is not None else None
         if top is not None:
@@ -107,9 +120,7 @@ class CurriculumCallback(BaseCallback):
                 self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
             if self.verbose >= 1:
                 print(f"Curriculum: iteration {iteration}, {k} agents per scene")
-            self._current = k
-            if hasattr(self.model, "agents_per_scene"):
-                self.model.agents_per_scene = k
+            self._current = k  # the env holds the setting; the model reads it from there
         # recorded now, the values are dumped with the rollout they describe
         self.logger.record("curriculum/agents_per_scene", k)
         self.logger.record("curriculum/stage", self.stage_at(iteration))

@@ -119,13 +119,7 @@ class DrivingVecEnv(VecEnv):
     # sampling of instances
     def _count_candidates(self) -> list[np.ndarray]:
         """For every scene, the number of vehicles present over the window of each start frame (0 if it does not fit)."""
-        counts = []
-        for scene in self.scenes:  # once per recording, at construction
-            first, last = scene.present_span()
-            starts = np.arange(scene.num_frames)
-            ok = (first[:, None] <= starts[None, :] - self.prime_steps) & (last[:, None] >= starts[None, :] + self.horizon)
-            counts.append(ok.sum(axis=0))
-        return counts
+        return list(self.sim.window_counts(self.horizon, self.prime_steps))
 
     @property
     def max_agents_per_scene(self) -> int:
@@ -201,7 +195,7 @@ class DrivingVecEnv(VecEnv):
     # ------------------------------------------------------------------------------------------------------------------
     # VecEnv API
     def reset(self) -> VecEnvObs:
-        """Re-pack all instances from fresh samples and return the first observations, (n_slots, 66) float32."""
+        """Re-pack all instances from fresh samples and return the first observations, (n_slots, NUM_FEATURES) float32."""
         if self._seed is not None and self._state is None:
             self._rng = np.random.default_rng(self._seed)
         self._state, self._last = self.sim.reset(self._pack())

@@ -49,7 +49,7 @@ class Driver(Protocol):
     def act(self, observations: np.ndarray, state: SimState, simulator: Simulator) -> np.ndarray:
         """Actions of the controlled vehicles.
 
-        :param observations: (num_controlled, 66) features, in slot order (``state.controlled``)
+        :param observations: (num_controlled, NUM_FEATURES) features, in slot order (``state.controlled``)
         :param state: the current state of all instances
         :param simulator: the simulator (roadway, dynamics bounds, log)
         :return: (num_controlled, 2) normalised (accel, turn rate) in [-1, 1]
@@ -341,7 +341,7 @@ class PolicyDriver(BaseDriver):
 
     :param model: the model (an SB3 ``BaseAlgorithm`` or a policy)
     :param deterministic: use the mode of the action distribution
-    :param observation_transform: applied to the (n, 66) raw features before ``predict`` (e.g. a ``VecNormalize``'s
+    :param observation_transform: applied to the (n, NUM_FEATURES) raw features before ``predict`` (e.g. a ``VecNormalize``'s
         ``normalize_obs``); our PS-GAIL models normalise inside the policy and need none
     :param name: name in results (default: the model's class name)
     """

@@ -113,11 +113,7 @@ def sample_instances(
     win_scene: list[np.ndarray] = []
     win_start: list[np.ndarray] = []
     most = 0
-    for k, scene in enumerate(simulator.scenes):  # once per recording
-        first, last = scene.present_span()
-        starts = np.arange(scene.num_frames)
-        ok = (first[:, None] <= starts[None, :] - prime_steps) & (last[:, None] >= starts[None, :] + horizon)
-        counts = ok.sum(axis=0)
+    for k, counts in enumerate(simulator.window_counts(horizon, prime_steps)):  # once per recording
         most = max(most, int(counts.max()))
         good = np.flatnonzero(counts >= need)
         win_scene.append(np.full(len(good), k))

@@ -1,4 +1,4 @@
-"""Expert demonstrations: the 66 features and the logged actions of every recorded vehicle.
+"""Expert demonstrations: the observation features (``NUM_FEATURES``) and the logged actions of every recorded vehicle.
 
 The features come from the very extractor the environment uses (:func:`sb3_psgail.sim.features.compute_features`), on
 the replayed log, so expert and policy observations are computed the same way. All frames of a recording are
@@ -36,7 +36,7 @@ class Demonstration:
     :param scene_id: the recording
     :param vehicle_id: the vehicle's id in the recording
     :param frames: (T,) int64 frame indices (columns of the scene's arrays) of the pairs
-    :param observations: (T, 66) float32 features at each frame
+    :param observations: (T, NUM_FEATURES) float32 features at each frame
     :param actions: (T, 2) float32 normalised (accel, turn rate) taking frame t to t + 1, in [-1, 1]
     """
 
@@ -262,7 +262,7 @@ def _extract_scene(
 def stack_demonstrations(demos: Sequence[Demonstration]) -> tuple[np.ndarray, np.ndarray]:
     """All pairs of the demonstrations stacked.
 
-    :return: ``(observations (N, 66), actions (N, 2))`` float32
+    :return: ``(observations (N, NUM_FEATURES), actions (N, 2))`` float32
     """
     if len(demos) == 0:
         raise ValueError("no demonstrations to stack")

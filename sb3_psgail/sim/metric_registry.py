@@ -159,26 +159,27 @@ def register_metric(
 
     def add(cls: _C) -> _C:
         kind = _kind_of(cls)
+        name: str = getattr(cls, "name")  # noqa: B009 (checked by _kind_of)
         if kind == "step":
             if summary:
                 raise ValueError(f"register_metric: summary=True is for rollout metrics; {cls.__name__} is a step metric")
             if rate is not None and (not isinstance(rate, str) or not rate.isidentifier()):
                 raise ValueError(f"register_metric: rate must be an identifier string, got {rate!r}")
             taken = _ENTRIES.get(rate) if rate is not None else None
-            if taken is not None and getattr(taken.metric_class, "column", None) != cls.name:
+            if taken is not None and getattr(taken.metric_class, "column", None) != name:
                 raise ValueError(
                     f"register_metric: rate={rate!r} is already registered ({taken.metric_class.__name__}, {taken.kind})"
                 )
-            _add(MetricEntry(cls.name, cls, "step", column=bool(column)))
+            _add(MetricEntry(name, cls, "step", column=bool(column)))
             if rate is not None and rate not in _ENTRIES:
-                doc = f"Fraction of steps on which ``{cls.name}`` is True (registered with ``rate=`` by {cls.__name__})."
-                rate_cls = type(f"{cls.__name__}Rate", (RateMetric,), {"name": rate, "column": cls.name, "__doc__": doc})
+                doc = f"Fraction of steps on which ``{name}`` is True (registered with ``rate=`` by {cls.__name__})."
+                rate_cls = type(f"{cls.__name__}Rate", (RateMetric,), {"name": rate, "column": name, "__doc__": doc})
                 _add(MetricEntry(rate, rate_cls, "rollout", summary=True))
         else:
             if rate is not None:
                 raise ValueError(f"register_metric: rate= is for step metrics; {cls.__name__} is a rollout metric")
             is_summary = issubclass(cls, RateMetric) if summary is None else bool(summary)
-            _add(MetricEntry(cls.name, cls, "rollout", summary=is_summary))
+            _add(MetricEntry(name, cls, "rollout", summary=is_summary))
         return cls
 
     return add if metric_class is None else add(metric_class)

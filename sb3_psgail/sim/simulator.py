@@ -113,7 +113,7 @@ class StepResult(NamedTuple):
     """What one step gives the controlled vehicles, in slot order; all fields (num_controlled,) unless noted."""
 
     observation: np.ndarray
-    """(num_controlled, 66) features."""
+    """(num_controlled, NUM_FEATURES) features."""
     is_colliding: np.ndarray
     is_offroad: np.ndarray
     hard_brake: np.ndarray
@@ -196,8 +196,38 @@ class Simulator:
         phi = np.zeros(len(ok))
         phi[ok] = wrap_angle(self.bank_heading[ok] - fr.lane_heading)
         self.bank_phi = phi
+        self._window_counts: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
 
     # --------------------------------------------------------------------------------------------------------------
+    def window_counts(self, horizon: int, prime_steps: int) -> tuple[np.ndarray, ...]:
+        """For every scene, how many vehicles span the window [start - prime_steps, start + horizon] of each start frame.
+
+        A vehicle counts when its first logged frame is at or before the window's first frame and its last at or after
+        the window's last (0 for starts whose window does not fit). The env, the evaluator and the CLI all ask this
+        (computed once per ``(horizon, prime_steps)``; the arrays are read-only).
+
+        :param horizon: steps per instance
+        :param prime_steps: logged frames before the start
+        :return: one (num_frames,) int array per scene
+        """
+        key = (int(horizon), int(prime_steps))
+        cached = self._window_counts.get(key)
+        if cached is None:
+            counts = []
+            for scene in self.scenes:  # once per recording
+                first, last = scene.present_span()
+                starts = np.arange(scene.num_frames)
+                ok = (first[:, None] <= starts[None, :] - prime_steps) & (last[:, None] >= starts[None, :] + horizon)
+                c = ok.sum(axis=0)
+                c.flags.writeable = False
+                counts.append(c)
+            cached = self._window_counts[key] = tuple(counts)
+        return cached
+
+    def max_window_count(self, horizon: int, prime_steps: int) -> int:
+        """Most vehicles any scene has spanning a whole window (see :meth:`window_counts`)."""
+        return max(int(c.max(initial=0)) for c in self.window_counts(horizon, prime_steps))
+
     def window_candidates(self, scene: int, start: int, horizon: int, prime_steps: int) -> np.ndarray:
         """Vehicles present over the whole window [start - prime_steps, start + horizon] of a scene.
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from pathlib import Path
 
@@ -264,3 +265,29 @@ class TestErrors:
             Simulator([synthetic, other])
         with pytest.raises(ValueError, match="at least one scene"):
             Simulator([])
+
+
+def test_window_counts_match_presence_spans_and_the_candidates() -> None:
+    """The one window count (env, evaluator and CLI): vehicles whose logged span covers each start's whole window."""
+    rng = np.random.default_rng(4)
+    scene = make_straight_road_scene(num_vehicles=15, num_frames=60, rng=rng)
+    present = scene.present.copy()
+    for v in range(15):  # staggered entries and exits
+        a, b = sorted(rng.integers(0, 60, size=2))
+        present[v, :a] = False
+        present[v, b + 1 :] = False
+    scene = dataclasses.replace(scene, present=present)
+    sim = Simulator([scene, make_straight_road_scene(num_vehicles=4, num_frames=30, rng=rng)])
+    horizon, prime = 12, 3
+    counts = sim.window_counts(horizon, prime)
+    assert len(counts) == 2 and sim.window_counts(horizon, prime) is counts  # computed once
+    for k, s in enumerate(sim.scenes):
+        assert counts[k].shape == (s.num_frames,) and not counts[k].flags.writeable
+        for start in range(s.num_frames):
+            lo, hi = start - prime, start + horizon
+            fits = lo >= 0 and hi < s.num_frames
+            expected = int(s.present[:, lo : hi + 1].all(axis=1).sum()) if fits else 0
+            # without gaps in presence, the span count is the candidate count
+            assert counts[k][start] == expected == len(sim.window_candidates(k, start, horizon, prime))
+    assert sim.max_window_count(horizon, prime) == max(int(c.max()) for c in counts) > 0
+    assert sim.max_window_count(59, 3) == 0  # no window of 63 frames fits
