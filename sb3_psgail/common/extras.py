@@ -19,6 +19,7 @@ EXTRAS: dict[str, tuple[str, str]] = {
     "tensorboard": ("tensorboard", "tensorboard"),
     "ray": ("ray", "ray"),
     "imitation": ("imitation", "imitation"),
+    "numba": ("numba", "numba"),
 }
 
 

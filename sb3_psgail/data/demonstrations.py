@@ -203,8 +203,12 @@ def _extract_scene(
     order = np.lexsort((vv, ff))  # frame-major, so chunks are runs of whole frames
     vv, ff = vv[order], ff[order]
     idx = base + vv * nf + ff
-    obs_all = np.zeros((n, nf, NUM_FEATURES))
-    frame_starts = np.searchsorted(ff, np.arange(nf + 1))
+    # the pairs in vehicle-major order (a run of frames per kept vehicle): each chunk's features go to their rows
+    uv, uf = np.nonzero(usable)
+    row_of = np.full((n, nf), -1, dtype=np.int64)
+    row_of[uv, uf] = np.arange(len(uv))
+    obs = np.empty((len(uv), NUM_FEATURES), dtype=np.float32)
+    frame_starts = np.searchsorted(ff, np.arange(nf + 1)).tolist()  # Python ints: the chunking loop runs per frame
     f0 = 0
     while f0 < nf:  # chunks of whole frames, at most max_chunk vehicle-frames each
         f1 = f0 + 1
@@ -232,26 +236,28 @@ def _extract_scene(
                 prev_valid=np.stack([ok1, ok2], axis=1),
             )
             frenet = Frenet(*(a[ci] for a in sim.bank_frenet))
-            obs_all[cv[ego], cf[ego]] = compute_features(snap, frenet, ego, scene.dt, sim.observation_config)
+            obs[row_of[cv[ego], cf[ego]]] = compute_features(snap, frenet, ego, scene.dt, sim.observation_config)
         f0 = f1
+    acts = act[uv, uf]  # (num_pairs, 2)
+    out = np.abs(acts) > 1  # components beyond the bounds
+    if out.any():
+        report.num_clipped += int(out.sum())
+        report.num_clipped_accel += int(out[:, 0].sum())
+        report.num_clipped_turn += int(out[:, 1].sum())
+        report.num_pairs_clipped += int(out.any(axis=1).sum())
+        report.clipped_per_scene[scene.scene_id] = report.clipped_per_scene.get(scene.scene_id, 0) + int(out.sum())
+    acts = np.clip(acts, -1.0, 1.0).astype(np.float32)
+    ends = np.cumsum(counts * keep)
     demos = []
     for v in np.flatnonzero(keep):  # assembling per-vehicle records; the features above were one call per chunk
-        frames = np.flatnonzero(usable[v])
-        a = act[v, frames]
-        out = np.abs(a) > 1  # (num_frames, 2) components beyond the bounds
-        if out.any():
-            report.num_clipped += int(out.sum())
-            report.num_clipped_accel += int(out[:, 0].sum())
-            report.num_clipped_turn += int(out[:, 1].sum())
-            report.num_pairs_clipped += int(out.any(axis=1).sum())
-            report.clipped_per_scene[scene.scene_id] = report.clipped_per_scene.get(scene.scene_id, 0) + int(out.sum())
+        lo, hi = ends[v] - counts[v], ends[v]
         demos.append(
             Demonstration(
                 scene_id=scene.scene_id,
                 vehicle_id=int(scene.vehicle_ids[v]),
-                frames=frames.astype(np.int64),
-                observations=obs_all[v, frames].astype(np.float32),
-                actions=np.clip(a, -1.0, 1.0).astype(np.float32),
+                frames=uf[lo:hi].astype(np.int64),
+                observations=obs[lo:hi].copy(),
+                actions=acts[lo:hi].copy(),
             )
         )
     report.num_kept += len(demos)

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sb3_psgail.sim import kernels
 from sb3_psgail.sim.config import ObservationConfig
 from sb3_psgail.sim.operations import group_table, wrap_angle
 from sb3_psgail.sim.roadway import Frenet
@@ -148,6 +149,9 @@ def compute_features(
     :return: (num_egos, 66) float64 features in :data:`FEATURE_NAMES` order
     """
     config = config or ObservationConfig()
+    # the compiled twin of the code below (sim/kernels.py), for the 66-column layout of 20 beams
+    if config.lidar_beams == 20 and kernels.active_backend() == "numba":
+        return kernels.compute_features(snap, frenet, ego, dt, config)
     ego = np.asarray(ego, dtype=np.int64)
     num_egos = len(ego)
     out = np.empty((num_egos, NUM_FEATURES))

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from sb3_psgail.sim import dynamics
+from sb3_psgail.sim import dynamics, kernels
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, compute_features
 from sb3_psgail.sim.operations import wrap_angle
@@ -186,7 +186,7 @@ class Simulator:
         self.bank_speed = cat([s.speed.ravel() for s in self.scenes])
         road = cat([np.full(n, self.scene_road[i]) for i, n in enumerate(sizes)])
         ok = self.bank_present
-        fr = self.roads.project(road[ok], self.bank_x[ok], self.bank_y[ok])
+        fr = kernels.project(self.roads, road[ok], self.bank_x[ok], self.bank_y[ok])
         full = []
         for field in fr:
             a = np.zeros(len(ok), dtype=field.dtype)
@@ -333,12 +333,12 @@ class Simulator:
         heading = self.bank_heading[idx]
         speed = self.bank_speed[idx]
         phi = self.bank_phi[idx].copy()
-        frenet = [np.array(a[idx]) for a in self.bank_frenet]
+        frenet = [a[idx] for a in self.bank_frenet]  # fancy indexing copies
         # controlled vehicles follow the dynamics and are projected onto the roadway
         c = state.controlled
-        cx, cy, ch, cv = dynamics.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
+        cx, cy, ch, cv = kernels.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
         x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
-        cf = self.roads.project(state.road[c], cx, cy)
+        cf = kernels.project(self.roads, state.road[c], cx, cy)
         for arr, val in zip(frenet, cf, strict=True):
             arr[c] = val
         phi[c] = wrap_angle(ch - cf.lane_heading)
