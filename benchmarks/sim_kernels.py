@@ -186,16 +186,19 @@ from sb3_psgail.sim import kernels
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 t_import = time.perf_counter() - t0
 scene = make_straight_road_scene(num_vehicles=12, num_frames=40, num_lanes=3)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 assert kernels.active_backend() == "numba"
 sim = Simulator([scene])  # the projection kernel: first call
 state, _ = sim.reset([InstanceSpec(0, 2, np.array([0, 1, 2]), 20)])  # the features kernel: first call
-t_first = time.perf_counter() - t0
+state, _ = sim.step(state, np.zeros(3), np.zeros(3))  # the dynamics kernel: first call
+t_first, c_first = time.perf_counter() - t0, time.process_time() - c0
 t0 = time.perf_counter()
 sim2 = Simulator([scene])
 state, _ = sim2.reset([InstanceSpec(0, 2, np.array([0, 1, 2]), 20)])
+state, _ = sim2.step(state, np.zeros(3), np.zeros(3))
 t_second = time.perf_counter() - t0
-print(json.dumps({"import_s": t_import, "first_build_and_reset_s": t_first, "same_again_s": t_second}))
+print(json.dumps({"import_s": t_import, "first_build_and_reset_s": t_first, "first_build_and_reset_cpu_s": c_first,
+                  "same_again_s": t_second}))
 """
 
 
@@ -214,8 +217,10 @@ def measure_first_call() -> dict[str, Any]:
             if proc.returncode != 0:
                 return {"error": proc.stderr[-2000:]}
             out[name] = json.loads(proc.stdout.strip().splitlines()[-1])
-    out["note"] = ("first_build_and_reset_s: Simulator build + reset of a 12-vehicle scene, the first call of both kernels "
-                   "(compiled, or loaded from the cache); same_again_s: the same once they are loaded")  # fmt: skip
+    out["note"] = (
+        "first_build_and_reset_s: Simulator build, reset and one step of a 12-vehicle scene, the first call of the three "
+        "kernels (compiled, or loaded from the cache); same_again_s: the same once they are loaded"
+    )
     return out
 
 
@@ -309,30 +314,42 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     return result
 
 
+def _verdict(wall: float, cpu: float, target: float) -> str:
+    return f"{'MET' if wall >= target else 'NOT met'} (wall), {'MET' if cpu >= target else 'NOT met'} (CPU)"
+
+
 def summarise(r: dict[str, Any]) -> list[str]:
     lines = []
     bare = r["bare"]["10x10_real"]
-    peer = {p["controlled"]: p["agent_steps_per_s_best"] for p in r.get("peer", {}).get("results", [])}
+    peer = {
+        p["controlled"]: (p["agent_steps_per_s_best"], p["agent_steps_per_s_cpu_best"])
+        for p in r.get("peer", {}).get("results", [])
+    }
     for b in BACKENDS:
         rate, cpu = bare[b]["per_s"]["best"], bare[b]["per_s_cpu"]["best"]
         line = f"simulator 10x10 real, {b}: {rate:.0f} agent-steps/s (best wall), {cpu:.0f} (best CPU)"
-        line += f"; target {TARGET_AGENT_STEPS}: {'MET' if rate >= TARGET_AGENT_STEPS else 'NOT met'}"
+        line += f"; target {TARGET_AGENT_STEPS}: {_verdict(rate, cpu, TARGET_AGENT_STEPS)}"
         if 100 in peer:
-            line += f"; highway-env at 100 controlled {peer[100]:.0f}: x{rate / peer[100]:.0f}"
+            p, pc = peer[100]
+            line += f"; highway-env at 100 controlled {p:.0f} (CPU {pc:.0f}): x{rate / p:.0f} (CPU x{cpu / pc:.0f})"
         lines.append(line)
     for name, rows in (("VecEnv", r["vec_env"]), ("bare", {"1x100_straight150": r["bare"]["1x100_straight150"]})):
         for key, row in rows.items():
-            lines.append(f"{name} {key}: numpy {row['numpy']['per_s']['best']:.0f}, numba {row['numba']['per_s']['best']:.0f} "
-                         f"per s (best wall), x{row['speedup_best']:.2f}")  # fmt: skip
+            np_, nb = row["numpy"], row["numba"]
+            lines.append(f"{name} {key}: numpy {np_['per_s']['best']:.0f}, numba {nb['per_s']['best']:.0f} per s (best wall), "
+                         f"x{row['speedup_best']:.2f}; CPU-time rates {np_['per_s_cpu']['best']:.0f}, "
+                         f"{nb['per_s_cpu']['best']:.0f}")  # fmt: skip
     for row in r["extraction"].values():
-        fps = row["numba"]["per_s"]["best"]
+        fps, fcpu = row["numba"]["per_s"]["best"], row["numba"]["per_s_cpu"]["best"]
         lines.append(f"extraction {row['scenes']}: numpy {row['numpy']['per_s']['best']:.0f}, numba {fps:.0f} frames/s "
-                     f"(best wall), x{row['speedup_best']:.2f}; target {TARGET_EXTRACTION_FPS}: "
-                     f"{'MET' if fps >= TARGET_EXTRACTION_FPS else 'NOT met'}")  # fmt: skip
+                     f"(best wall), x{row['speedup_best']:.2f}; CPU-time rates {row['numpy']['per_s_cpu']['best']:.0f}, "
+                     f"{fcpu:.0f}; target {TARGET_EXTRACTION_FPS}: {_verdict(fps, fcpu, TARGET_EXTRACTION_FPS)}")  # fmt: skip
     fc = r.get("first_call", {})
     if "cold_cache_compiles" in fc:
-        lines.append(f"first call: {fc['cold_cache_compiles']['first_build_and_reset_s']:.2f} s compiling, "
-                     f"{fc['warm_cache_loads']['first_build_and_reset_s']:.2f} s from the cache")  # fmt: skip
+        cold, warm = fc["cold_cache_compiles"], fc["warm_cache_loads"]
+        lines.append(f"first call: {cold['first_build_and_reset_s']:.2f} s ({cold['first_build_and_reset_cpu_s']:.2f} s CPU) "
+                     f"compiling, {warm['first_build_and_reset_s']:.2f} s ({warm['first_build_and_reset_cpu_s']:.2f} s CPU) "
+                     "from the cache")  # fmt: skip
     return lines
 
 

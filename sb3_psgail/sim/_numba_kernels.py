@@ -33,7 +33,7 @@ _PI = np.pi
 _TWO_PI = 2 * np.pi
 
 
-@_jit(inline="always")
+@_jit()
 def _wrap(a: float) -> float:
     """``operations.wrap_angle`` for one angle, ``(a + pi) % 2pi - pi``, bit for bit but without the slow fmod.
 
@@ -53,7 +53,7 @@ def _wrap(a: float) -> float:
     return r - _PI
 
 
-@_jit(inline="always")
+@_jit()
 def _ray_box(ox: float, oy: float, dx: float, dy: float, hl: float, hw: float) -> float:
     """``features._ray_box`` for one ray."""
     inv_x = 1.0 / (1e-300 if dx == 0 else dx)
