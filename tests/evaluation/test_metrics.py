@@ -17,7 +17,7 @@ from sb3_psgail.evaluation import (
     rmse_by_horizon,
 )
 from sb3_psgail.sim import dynamics
-from sb3_psgail.sim.metrics import STEP_METRICS, box_distance, make_step_metric
+from sb3_psgail.sim.step_metrics import STEP_METRICS, box_distance, make_step_metric
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
 
