@@ -35,7 +35,7 @@ class DynamicsConfig:
 class ObservationConfig:
     """The 66-feature observation of REFERENCE §2.
 
-    :param lidar_beams: number of beams over 2π (20)
+    :param lidar_beams: number of beams over 2π; only 20, the layout of ``FEATURE_NAMES``
     :param lidar_range: maximum range; a beam with no hit reads this. Units: m
     :param censor_time: timegap and time-to-collision are censored at this value. Units: s
     :param leader_max_distance: how far ahead along the lane a leader is searched. Units: m
@@ -54,8 +54,13 @@ class ObservationConfig:
     fore_fore_missing: tuple[float, float, float] = (100.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if self.lidar_beams < 1:
-            raise ValueError(f"lidar_beams must be >= 1, got {self.lidar_beams}")
+        # The feature layout (FEATURE_NAMES) has exactly 20 range and 20 range-rate columns; other counts would leave
+        # columns unwritten or overrun the next block.
+        if self.lidar_beams != 20:
+            raise ValueError(
+                f"lidar_beams must be 20 (the feature layout has 20 lidar range and 20 range-rate columns), "
+                f"got {self.lidar_beams}"
+            )
         for name in ("lidar_range", "censor_time", "leader_max_distance"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

@@ -455,3 +455,10 @@ def test_property_lidar_reads_the_nearest_box_along_each_beam(boxes, ego_heading
         if r < cfg.lidar_range:  # the end of the beam is on a box: inside it once grown by a hair
             end = np.array([r])
             assert _inside_any(end * math.cos(ang), end * math.sin(ang), snap, others, shrink=-1e-6).any(), k
+
+
+@pytest.mark.parametrize("beams", [0, 19, 21])
+def test_a_lidar_other_than_the_layouts_20_beams_is_refused(beams):
+    # compute_features writes 20 range and 20 range-rate columns; other counts left columns unwritten or overran
+    with pytest.raises(ValueError, match=f"lidar_beams must be 20 .* got {beams}"):
+        ObservationConfig(lidar_beams=beams)
