@@ -139,14 +139,14 @@ def compute_features(
     dt: float,
     config: ObservationConfig | None = None,
 ) -> np.ndarray:
-    """The 66 features of REFERENCE §2 for the ego vehicles, against all present vehicles of their groups.
+    """The NUM_FEATURES (66) features of REFERENCE §2 for the ego vehicles, against all present vehicles of their groups.
 
     :param snap: every vehicle at this instant (num_vehicles,)
     :param frenet: projection of every vehicle onto its roadway (entries of absent vehicles are ignored)
     :param ego: (num_egos,) indices of the vehicles to observe; they must be present
     :param dt: frame period used for the backward differences. Units: s
     :param config: observation settings
-    :return: (num_egos, 66) float64 features in :data:`FEATURE_NAMES` order
+    :return: (num_egos, NUM_FEATURES) float64 features in :data:`FEATURE_NAMES` order
     """
     config = config or ObservationConfig()
     # the compiled twin of the code below (sim/kernels.py), for the 66-column layout of 20 beams

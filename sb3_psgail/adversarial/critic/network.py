@@ -74,7 +74,7 @@ class WGANGPCritic(nn.Module):
     z-scores expert features and clips at ±10 σ). The same transform is applied to expert and policy inputs, and the
     gradient penalty is taken in the normalised space ``z``, where the original code computed it.
 
-    :param observation_dim: size of the flat observation (66 for the driving features)
+    :param observation_dim: size of the flat observation (``NUM_FEATURES`` for the driving features)
     :param action_dim: size of the flat action (2: acceleration, turn rate, both in [-1, 1])
     :param net_arch: hidden layer widths
     :param activation_fn: activation after every hidden layer
