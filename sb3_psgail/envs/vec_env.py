@@ -17,6 +17,7 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from sb3_psgail.data.scene import Scene
+from sb3_psgail.envs.infos import StepBatch
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import NUM_FEATURES
@@ -213,6 +214,13 @@ class DrivingVecEnv(VecEnv):
         self._actions = np.asarray(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
+        return self.step_batch().unpack()
+
+    def step_batch(self) -> StepBatch:
+        """The step of :meth:`step_wait` with the infos still as columns (what the workers of a sharded env send).
+
+        :return: the step; ``StepBatch.infos()`` gives the list of dicts of :meth:`step_wait`
+        """
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         actions = self._actions
@@ -226,23 +234,21 @@ class DrivingVecEnv(VecEnv):
         obs = res.observation.astype(np.float32)
         wc, wo, wh = self.reward_weights
         rewards = -(wc * res.is_colliding + wo * res.is_offroad + wh * res.hard_brake).astype(np.float32)
-        infos = self._infos(res)
+        columns = self._info_columns(res)
+        num_instances = self._state.num_instances
         truncated = self._state.done
-        terminated = np.zeros(self._state.num_instances, dtype=bool)
+        terminated = np.zeros(num_instances, dtype=bool)
         if self.terminate_on_collision:
             terminated |= np.bincount(self._slot_instance, res.is_colliding, minlength=len(terminated)) > 0
         if self.terminate_on_offroad:
             terminated |= np.bincount(self._slot_instance, res.is_offroad, minlength=len(terminated)) > 0
         ended = truncated | terminated
         dones = ended[self._slot_instance]
-        if dones.any():
-            for i in np.flatnonzero(dones):
-                infos[i]["terminal_observation"] = obs[i]
-                infos[i]["TimeLimit.truncated"] = bool(
-                    truncated[self._slot_instance[i]] and not terminated[self._slot_instance[i]]
-                )
+        done_idx = np.flatnonzero(dones)
+        terminal_obs, cut = obs[done_idx], (truncated & ~terminated)[self._slot_instance[done_idx]]
+        if len(done_idx):
             obs = self._reset_ended(np.flatnonzero(ended))
-        return obs, rewards, dones, infos
+        return StepBatch(obs, rewards, dones, columns, terminal_obs, cut, num_instances)
 
     def _reset_ended(self, ended: np.ndarray) -> np.ndarray:
         """Reset ended instances (re-pack all when all ended) and return the observations of every slot."""
@@ -257,8 +263,11 @@ class DrivingVecEnv(VecEnv):
         self._update_slots()
         return self._last.observation.astype(np.float32)
 
-    def _infos(self, res: StepResult) -> list[dict[str, Any]]:
-        """Per-slot infos: identity, metrics, and simulated against logged position, lane offset and speed."""
+    def _info_columns(self, res: StepResult) -> dict[str, np.ndarray]:
+        """Per-slot infos as columns: identity, metrics, and simulated against logged position, lane offset and speed.
+
+        :return: info key -> (n_slots,) array, or (n_slots, 2) for the positions (a tuple per slot)
+        """
         st = self._state
         assert st is not None
         c = st.controlled
@@ -267,65 +276,49 @@ class DrivingVecEnv(VecEnv):
         n_ctrl = np.bincount(inst, minlength=st.num_instances)
         scene_of = np.array([s.scene for s in st.specs])
         vids = self._vehicle_ids[self.sim.scene_offset_vehicles[scene_of[inst]] + st.vid[c]]
-        scene_ids = [self.scenes[k].scene_id for k in scene_of]
-        # SB3 wants a list of dicts: convert whole columns with tolist() once, then zip
-        cols = zip(
-            vids.tolist(),
-            inst.tolist(),
-            n_ctrl[inst].tolist(),
-            st.t[inst].tolist(),
-            res.is_colliding.tolist(),
-            res.is_offroad.tolist(),
-            res.hard_brake.tolist(),
-            st.x[c].tolist(),
-            st.y[c].tolist(),
-            logged["x"].tolist(),
-            logged["y"].tolist(),
-            st.frenet.t[c].tolist(),
-            logged["lane_offset"].tolist(),
-            st.speed[c].tolist(),
-            logged["speed"].tolist(),
-            res.accel.tolist(),
-            strict=True,
-        )
-        return [
-            {
-                "vehicle_id": vid,
-                "scene_id": scene_ids[k],
-                "scene_index": k,
-                "n_controlled": n,
-                "step": t,
-                "is_colliding": col,
-                "is_offroad": off,
-                "hard_brake": hb,
-                "position": (x, y),
-                "logged_position": (lx, ly),
-                "lane_offset": lo,
-                "logged_lane_offset": llo,
-                "speed": v,
-                "logged_speed": lv,
-                "accel": a,
-            }
-            for vid, k, n, t, col, off, hb, x, y, lx, ly, lo, llo, v, lv, a in cols
-        ]
+        scene_ids = np.array([self.scenes[k].scene_id for k in scene_of])
+        return {
+            "vehicle_id": vids,
+            "scene_id": scene_ids[inst],
+            "scene_index": inst,
+            "n_controlled": n_ctrl[inst],
+            "step": st.t[inst],
+            "is_colliding": res.is_colliding,
+            "is_offroad": res.is_offroad,
+            "hard_brake": res.hard_brake,
+            "position": np.stack([st.x[c], st.y[c]], axis=1),
+            "logged_position": np.stack([logged["x"], logged["y"]], axis=1),
+            "lane_offset": st.frenet.t[c],
+            "logged_lane_offset": logged["lane_offset"],
+            "speed": st.speed[c],
+            "logged_speed": logged["speed"],
+            "accel": res.accel,
+        }
 
     def close(self) -> None:
         self._state = None
 
+    def _check_indices(self, indices: VecEnvIndices) -> list[int]:
+        """The requested slots, or an IndexError naming them (as a sharded env, or SB3's DummyVecEnv, raises)."""
+        idx = [int(i) for i in self._get_indices(indices)]
+        if any(not 0 <= i < self.num_envs for i in idx):
+            raise IndexError(f"slot indices must be in 0..{self.num_envs - 1}, got {idx}")
+        return idx
+
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """The attribute of this env, once per requested slot (all slots share one simulator)."""
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+        return [getattr(self, attr_name) for _ in self._check_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Set an attribute of the env (shared by all slots, so ``indices`` only has to be valid)."""
-        list(self._get_indices(indices))
+        self._check_indices(indices)
         setattr(self, attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
     ) -> list[Any]:
         """Call a method of the env once and return its result for each requested slot."""
-        idx = list(self._get_indices(indices))
+        idx = self._check_indices(indices)
         result = getattr(self, method_name)(*method_args, **method_kwargs)
         return [result for _ in idx]
 

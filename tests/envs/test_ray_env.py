@@ -1,5 +1,7 @@
-"""RayDrivingVecEnv: same results as the in-process DrivingVecEnv blocks, survival of a dead or hung actor, PSGAIL on it,
-and no Ray process left behind by close()."""
+"""RayDrivingVecEnv: survival of a dead or hung actor, PSGAIL on it, and no Ray process left behind by close().
+
+That it gives the in-process results and answers the VecEnv API as the subprocess env does is the contract suite's
+(``test_sharded_contract.py``)."""
 
 from __future__ import annotations
 
@@ -62,17 +64,6 @@ def step_blocks(blocks, actions):
     return obs, rewards, dones, infos
 
 
-def assert_infos_equal(got, want):
-    assert len(got) == len(want)
-    for i, (g, w) in enumerate(zip(got, want, strict=True)):
-        assert g.keys() == w.keys(), i
-        for key in g:
-            if isinstance(w[key], np.ndarray):
-                np.testing.assert_array_equal(g[key], w[key], err_msg=f"slot {i} {key}")
-            else:
-                assert g[key] == w[key], (i, key)
-
-
 def wait_dead(handle, timeout=30.0):
     """Block until an actor that was ray.kill-ed answers no more (the kill is asynchronous)."""
     deadline = time.monotonic() + timeout
@@ -116,32 +107,6 @@ def restore(env, seed=0, terminate=False):
     env.seed(seed)
 
 
-@pytest.mark.parametrize("terminate", [False, True], ids=["fixed-horizon", "terminate-on-offroad"])
-def test_two_actors_match_in_process_blocks_over_horizon_and_auto_reset(env2, scene, terminate):
-    kwargs = {**ENV_KWARGS, "terminate_on_offroad": terminate}
-    blocks = in_process_blocks(scene, 10, 2, 0, **kwargs)
-    rng = np.random.default_rng(1)
-    env = env2
-    restore(env, 0, terminate)
-    assert not env.owns_ray and env.slots_per_worker == (5, 5)
-    obs = env.reset()
-    np.testing.assert_array_equal(obs, np.concatenate([b.reset() for b in blocks]))
-    n_full_resets = 0
-    for t in range(65):  # two horizons of 30 steps and a few more
-        actions = rng.uniform(-1.0, 1.0, (10, 2)).astype(np.float32)
-        got = env.step(actions)
-        want = step_blocks(blocks, actions)
-        np.testing.assert_array_equal(got[0], want[0], err_msg=f"observations at step {t}")
-        np.testing.assert_array_equal(got[1], want[1], err_msg=f"rewards at step {t}")
-        np.testing.assert_array_equal(got[2], want[2], err_msg=f"dones at step {t}")
-        assert_infos_equal(got[3], want[3])
-        assert got[0].flags.writeable and got[0].dtype == np.float32
-        n_full_resets += bool(got[2].all())
-    if not terminate:
-        assert n_full_resets == 2
-    assert env.controlled_per_instance() == [n for b in blocks for n in b.controlled_per_instance()]
-
-
 def test_psgail_learns_on_ray_env_and_curriculum_reaches_every_actor(env2, scene):
     restore(env2)
     curriculum = {"start": 2, "increment": 2, "every_n_iterations": 1, "max_agents": 4}
@@ -160,23 +125,6 @@ def test_psgail_learns_on_ray_env_and_curriculum_reaches_every_actor(env2, scene
     assert np.isfinite(model.logger.name_to_value["critic/wasserstein"])
     # set_agents_per_scene went to both actors, not only to the one owning slot 0
     assert [ray.get(a.get_attr.remote("agents_per_scene")) for a in env2.actors] == [4, 4]
-
-
-def test_render_reaches_the_worker_and_instance_asked_for(env2):
-    restore(env2)
-    env2.reset()
-    assert env2.controlled_per_instance() == [3, 2, 3, 2]  # 5 slots per actor, 3 agents per scene
-    assert env2.num_instances == 4
-    for w, actor in enumerate(env2.actors):
-        # a stand-in for the (slow) drawing that says which actor and instance it was asked for
-        ray.get(actor.set_attr.remote("render", lambda mode, instance, w=w: np.full((1, 1, 3), 10 * w + instance, np.uint8)))
-    assert [int(env2.render(instance=j, worker=w)[0, 0, 0]) for w in (0, 1) for j in (0, 1)] == [0, 1, 10, 11]
-    assert int(env2.get_images()[0][0, 0, 0]) == 0
-    with pytest.raises(ValueError, match=r"worker must be in 0\.\.1"):
-        env2.render(worker=2)
-    # an instance lives in one actor: asking for more agents than an actor has slots is cut down, with a warning
-    with pytest.warns(UserWarning, match="never spans workers"):
-        env2.set_agents_per_scene(6)
 
 
 def test_killed_actor_is_restarted_and_only_its_episode_is_lost(env2, scene):
@@ -219,49 +167,13 @@ def test_killed_actor_is_restarted_and_only_its_episode_is_lost(env2, scene):
         np.testing.assert_array_equal(dones[:5], fresh.step(actions[:5])[2])
 
 
-def test_one_actor_is_one_driving_env_with_the_derived_seed_and_api(env1, scene):
-    env = env1
-    ref = DrivingVecEnv([scene], n_slots=6, seed=derive_worker_seeds(3, 1)[0], **ENV_KWARGS)
-    np.testing.assert_array_equal(env.reset(), ref.reset())
-    actions = np.full((6, 2), 0.3, dtype=np.float32)
-    np.testing.assert_array_equal(env.step(actions)[0], ref.step(actions)[0])
-    # reseeding restarts the same stream as a fresh env with the new seed
-    assert env.seed(7) == [derive_worker_seeds(7, 1)[0]] * 6
-    with pytest.raises(RuntimeError, match="call reset"):
-        env.step(actions)
-    fresh = DrivingVecEnv([scene], n_slots=6, seed=derive_worker_seeds(7, 1)[0], **ENV_KWARGS)
-    np.testing.assert_array_equal(env.reset(), fresh.reset())
-    # the DrivingVecEnv API the trainers and callbacks use
-    assert env.max_agents_per_scene == ref.max_agents_per_scene
-    assert env.get_attr("max_agents_per_scene", indices=[0]) == [ref.max_agents_per_scene]
-    assert env.get_attr("horizon", indices=[0, 5]) == [30, 30]  # answered by the actor
-    env.env_method("set_agents_per_scene", 2, indices=[0])
-    assert env.get_attr("agents_per_scene") == [2] * 6
-    env.set_attr("terminate_on_collision", True)
-    assert env.get_attr("terminate_on_collision", indices=[3]) == [True]
-    with pytest.raises(ValueError, match="agents_per_scene=99"):
-        env.set_agents_per_scene(99)
-    with pytest.raises(ValueError, match="actions must have shape"):
-        env.step(np.zeros((5, 2), dtype=np.float32))
-    with pytest.raises(ValueError, match="NaN"):
-        env.step(np.full((6, 2), np.nan, dtype=np.float32))
-    env.reset()
-    assert env.controlled_per_instance() == [2, 2, 2]
-    with pytest.raises(IndexError, match=r"slot indices must be in 0\.\.5"):
-        env.get_attr("horizon", indices=[6])
-    with pytest.raises(TypeError, match="unknown DrivingVecEnv option"):
-        RayDrivingVecEnv([scene], 6, n_workers=1, horizn=30)
-    with pytest.raises(ValueError, match=r"n_workers must be an integer in 1\.\.n_slots=6"):
-        RayDrivingVecEnv([scene], 6, n_workers=7)
-
-
 def test_hung_actor_times_out_and_is_replaced(env1):
     env = env1
     env.reset()
     env.timeout_s = 2.0
     # make the actor's next step block (straight through its handle, so that its replacement is not affected)
     # the hang is long enough that a restart (slow on a loaded machine: 90 s seen in CI) still ends well before it
-    ray.get(env.actors[0].set_attr.remote("step_wait", lambda: time.sleep(600)))
+    ray.get(env.actors[0].set_attr.remote("step_batch", lambda: time.sleep(600)))
     start = time.monotonic()
     with pytest.warns(RuntimeWarning, match=r"worker 0 \(slots 0-5\) did not answer step within 2 s"):
         _, _, dones, infos = env.step(np.zeros((6, 2), dtype=np.float32))

@@ -63,61 +63,9 @@ def test_seeds_and_slot_split() -> None:
     assert derive_worker_seeds(8, 2) != derive_worker_seeds(7, 2)
 
 
-def test_equals_concatenation_of_in_process_envs(sub_env, real_scenes, real_sim) -> None:
-    """Worker w is exactly a DrivingVecEnv over its 10 slots seeded with derive_worker_seeds(7, 2)[w]."""
-    sub_env.set_agents_per_scene(5)
-    assert sub_env.seed(7) == [derive_worker_seeds(7, 2)[0]] * 10 + [derive_worker_seeds(7, 2)[1]] * 10
-    refs = [
-        DrivingVecEnv(real_scenes, 10, agents_per_scene=5, seed=s, simulator=real_sim, horizon=HORIZON)
-        for s in derive_worker_seeds(7, 2)
-    ]
-    np.testing.assert_array_equal(sub_env.reset(), np.concatenate([r.reset() for r in refs]))
-    assert len(sub_env.reset_infos) == N_SLOTS
-    assert sub_env.controlled_per_instance() == refs[0].controlled_per_instance() + refs[1].controlled_per_instance()
-    rng = np.random.default_rng(0)
-    for _ in range(HORIZON + 5):  # crosses the re-pack at the horizon
-        actions = rng.uniform(-0.5, 0.5, (N_SLOTS, 2)).astype(np.float32)
-        obs, rew, done, infos = sub_env.step(actions)
-        parts = [r.step(actions[10 * w : 10 * (w + 1)]) for w, r in enumerate(refs)]
-        np.testing.assert_array_equal(obs, np.concatenate([p[0] for p in parts]))
-        np.testing.assert_array_equal(rew, np.concatenate([p[1] for p in parts]))
-        np.testing.assert_array_equal(done, np.concatenate([p[2] for p in parts]))
-        # the same infos, with instances numbered across the env: worker 1's come after worker 0's two
-        expected = parts[0][3] + [{**i, "scene_index": i["scene_index"] + 2} for i in parts[1][3]]
-        assert len(infos) == N_SLOTS
-        for got, want in zip(infos, expected, strict=True):
-            assert got.keys() == want.keys()
-            for key, value in want.items():
-                np.testing.assert_array_equal(got[key], value, err_msg=key)
-    got_specs, want_specs = sub_env.current_state(1).specs, refs[1].current_state().specs
-    assert [(s.scene, s.start, s.controlled.tolist()) for s in got_specs] == [
-        (s.scene, s.start, s.controlled.tolist()) for s in want_specs
-    ]
-    assert sub_env.num_instances == 4
-
-
-def test_vec_env_methods_reach_the_workers(sub_env) -> None:
-    assert sub_env.get_attr("num_envs") == [N_SLOTS] * N_SLOTS  # the env's width, not a worker's
-    assert sub_env.get_attr("horizon", [0, 19]) == [HORIZON, HORIZON]
+def test_worker_answers_and_errors(sub_env) -> None:
+    """What the contract suite (test_sharded_contract.py) does not see: real scenes and a worker's traceback."""
     assert sub_env.get_attr("_seed", [3, 12]) == sub_env.worker_seeds  # each slot answered by its own worker
-    assert sub_env.has_attr("terminate_on_collision") and not sub_env.has_attr("no_such_attribute")
-    # settings are shared by every slot of a DrivingVecEnv, so they reach every worker whatever the indices
-    sub_env.set_attr("reward_weights", (2.0, 1.0, 1.0), indices=[0])
-    assert set(sub_env.get_attr("reward_weights")) == {(2.0, 1.0, 1.0)}
-    sub_env.set_attr("reward_weights", (1.0, 1.0, 1.0))
-    sub_env.env_method("set_agents_per_scene", 2, indices=[0])  # how the curriculum callback calls it
-    sub_env.reset()
-    assert sub_env.controlled_per_instance() == [2] * 10
-    assert sub_env.env_method("controlled_per_instance", indices=[0]) == [[2] * 10]
-    assert sub_env.env_method("controlled_per_instance", indices=[5, 15]) == [[2] * 10] * 2
-    assert sub_env.env_is_wrapped(object, indices=[1, 2]) == [False, False]  # type: ignore[arg-type]
-    with pytest.raises(IndexError, match=r"slot indices must be in 0\.\.19"):
-        sub_env.get_attr("horizon", [20])
-    # an instance never spans workers: more than a worker's 10 slots is cut down, with a warning
-    with pytest.warns(UserWarning, match="never spans workers.*at most 10 vehicles"):
-        sub_env.set_agents_per_scene(15)
-    sub_env.reset()
-    assert sub_env.controlled_per_instance() == [10, 10] and sub_env.agents_per_scene == 15
     with pytest.warns(UserWarning, match="'all' asks for up to 45 vehicles"):
         sub_env.set_agents_per_scene("all")
     # errors raised in a worker come back as themselves, with the worker's traceback as the cause
@@ -125,29 +73,6 @@ def test_vec_env_methods_reach_the_workers(sub_env) -> None:
         sub_env.set_agents_per_scene(46)
     assert isinstance(err.value.__cause__, WorkerError) and "in worker 0" in str(err.value.__cause__)
     sub_env.set_agents_per_scene(5)
-
-
-def test_bad_actions_leave_every_worker_unstepped(sub_env) -> None:
-    sub_env.reset()
-    for actions in (np.zeros((10, 2)), np.zeros((N_SLOTS, 3)), np.zeros(2 * N_SLOTS)):
-        with pytest.raises(ValueError, match=r"actions must have shape \(20, 2\)"):
-            sub_env.step(actions)
-    actions = np.zeros((N_SLOTS, 2))
-    actions[15, 0] = np.nan  # in worker 1's share only
-    with pytest.raises(ValueError, match="NaN or inf"):
-        sub_env.step(actions)
-    _, _, _, infos = sub_env.step(np.zeros((N_SLOTS, 2)))
-    assert {i["step"] for i in infos} == {1}
-    with pytest.raises(RuntimeError, match="step_async"):
-        sub_env.step_wait()
-    # while a step is in flight nothing else may use the pipes (its replies would be read as theirs)
-    sub_env.step_async(np.zeros((N_SLOTS, 2)))
-    with pytest.raises(RuntimeError, match="in flight"):
-        sub_env.get_attr("horizon")
-    with pytest.raises(RuntimeError, match="in flight"):
-        sub_env.step_async(np.zeros((N_SLOTS, 2)))
-    _, _, _, infos = sub_env.step_wait()
-    assert {i["step"] for i in infos} == {2}
 
 
 class ConcatVecEnv(VecEnv):
@@ -209,10 +134,6 @@ def test_bad_arguments_start_nothing(real_scenes, small_scene) -> None:
     before = set(mp.active_children())
     with pytest.raises(ValueError, match="n_slots must be an integer >= 1"):
         SubprocDrivingVecEnv(real_scenes, 0)
-    with pytest.raises(ValueError, match=r"n_workers must be an integer in 1..n_slots=4"):
-        SubprocDrivingVecEnv(real_scenes, 4, n_workers=5)
-    with pytest.raises(TypeError, match="'horizn'"):
-        SubprocDrivingVecEnv(real_scenes, 4, horizn=40)
     with pytest.raises(ValueError, match="start_method must be one of"):
         SubprocDrivingVecEnv(real_scenes, 4, start_method="thread")
     # an error while the workers build their envs: raised here, and the workers are gone

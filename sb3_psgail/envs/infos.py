@@ -1,0 +1,98 @@
+"""StepBatch: one step of a block of slots with its infos as columns, rebuilt into SB3's list of dicts only at the edge.
+
+A :class:`~sb3_psgail.envs.vec_env.DrivingVecEnv` computes every info value as a whole array over its slots. The
+multi-worker envs send those arrays from the workers as they are (one pickled buffer per column instead of one dict
+per slot, which cost as much again as the step itself), and the one process that hands the step to SB3 turns them into
+the list of dicts of the VecEnv API once (:meth:`StepBatch.infos`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+
+class StepBatch(NamedTuple):
+    """One step of ``n`` slots (a worker's share, or the whole env), infos as columns."""
+
+    observation: np.ndarray
+    """(n, 66) float32 observations after the step (after the automatic reset of the done slots)."""
+    reward: np.ndarray
+    """(n,) float32 rewards."""
+    done: np.ndarray
+    """(n,) bool: the slot's episode ended at this step."""
+    columns: dict[str, np.ndarray]
+    """Info key -> (n,) array (or (n, d) for a tuple per slot), in the key order of the info dicts."""
+    terminal_observation: np.ndarray
+    """(n_done, 66) float32: the last observation of each done slot, in slot order."""
+    truncated: np.ndarray
+    """(n_done,) bool: ``TimeLimit.truncated`` of each done slot (the episode was cut, not ended)."""
+    num_instances: int
+    """Instances of the block (so that a concatenation can number instances across blocks)."""
+
+    @property
+    def num_slots(self) -> int:
+        return len(self.done)
+
+    def with_instance_offset(self, offset: int) -> StepBatch:
+        """The same batch with ``scene_index`` numbered from ``offset`` (a new array: the old may be read-only)."""
+        if offset == 0 or "scene_index" not in self.columns:
+            return self
+        return self._replace(columns={**self.columns, "scene_index": self.columns["scene_index"] + offset})
+
+    def infos(self) -> list[dict[str, Any]]:
+        """SB3's list of info dicts, with ``terminal_observation`` and ``TimeLimit.truncated`` in the done slots.
+
+        :return: (n,) dicts; a column of shape (n, d) gives one tuple per slot
+        """
+        keys = tuple(self.columns)
+        # whole columns through tolist() once (Python scalars), then one dict display per slot
+        values = [_as_list(self.columns[k]) for k in keys]
+        infos = list(map(_dict_maker(keys), *values)) if keys else [{} for _ in self.done]
+        for row, i in enumerate(np.flatnonzero(self.done).tolist()):
+            infos[i]["terminal_observation"] = self.terminal_observation[row]
+            infos[i]["TimeLimit.truncated"] = bool(self.truncated[row])
+        return infos
+
+    def unpack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        """``(obs, rewards, dones, infos)`` as :meth:`VecEnv.step_wait` returns them."""
+        return self.observation, self.reward, self.done, self.infos()
+
+
+@functools.lru_cache(maxsize=16)
+def _dict_maker(keys: tuple[str, ...]) -> Callable[..., dict[str, Any]]:
+    """``lambda v0, v1, ...: {keys[0]: v0, keys[1]: v1, ...}``: a dict display, 1.7x faster than ``dict(zip(...))``."""
+    if not all(isinstance(k, str) for k in keys):
+        raise TypeError(f"info keys must be strings, got {keys!r}")
+    args = ", ".join(f"v{i}" for i in range(len(keys)))
+    body = ", ".join(f"{k!r}: v{i}" for i, k in enumerate(keys))
+    return eval(f"lambda {args}: {{{body}}}")  # only repr()-quoted string keys reach the source
+
+
+def _as_list(column: np.ndarray) -> list[Any]:
+    """Python values of a column: scalars for (n,), tuples for (n, d)."""
+    if column.ndim == 2:
+        return list(zip(*column.T.tolist(), strict=True))  # (n, d) -> n tuples of d
+    return column.tolist()
+
+
+def merge(batches: Sequence[StepBatch]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """``(obs, rewards, dones, infos)`` of consecutive blocks as one VecEnv step, instances numbered across blocks.
+
+    :param batches: the blocks in slot order (block 0's slots first); they may carry different info keys (a restarted
+        Ray worker's slots carry only ``actor_restarted``)
+    """
+    offset, infos = 0, []
+    for b in batches:
+        if not b.terminal_observation.flags.writeable:  # a zero-copy view of a transport's buffer
+            b = b._replace(terminal_observation=b.terminal_observation.copy())
+        infos += b.with_instance_offset(offset).infos()
+        offset += b.num_instances
+    # concatenating copies: the arrays handed on are writable even where a transport returned read-only views
+    obs = np.concatenate([b.observation for b in batches]).astype(np.float32, copy=False)
+    rewards = np.concatenate([b.reward for b in batches]).astype(np.float32, copy=False)
+    dones = np.concatenate([b.done for b in batches]).astype(bool, copy=False)
+    return obs, rewards, dones, infos
