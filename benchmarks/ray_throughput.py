@@ -17,11 +17,21 @@ env steps at a time.
 
 Ray runs its workers at niceness 15 by default: on a machine that other people load, they then get much less CPU
 than the in-process env; ``--worker-niceness default 0`` (the default) measures both, in one Ray session each.
+``--subproc`` measures ``SubprocDrivingVecEnv`` with the same worker counts beside them.
+
+Old code against new (issue 10: infos sent as columns): ``--baseline REF`` exports the package of the git commit
+``REF`` to a temporary folder and measures it and the working tree's package in child processes (``PYTHONPATH``
+points each child, its Ray workers and its worker processes at one copy; each child records which copy its driver and
+a Ray worker imported), alternating old and new for ``--rounds`` rounds so that a change of the background load hits
+both; each figure is the best over the rounds. The per-step cost of what a worker sends (pickling and unpickling one
+step of 1 000 slots as the old list of info dicts and as the new columns) is measured in the parent.
 
 Usage::
 
     python benchmarks/ray_throughput.py                       # writes benchmarks/results/ray_throughput.json
     python benchmarks/ray_throughput.py --steps 30 --repeats 3
+    python benchmarks/ray_throughput.py --baseline dfc04fd --subproc --worker-niceness 0 \
+        --output benchmarks/results/ray_throughput_columns.json
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -36,8 +46,11 @@ import argparse
 import importlib.metadata
 import json
 import logging
+import pickle
 import shlex
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -47,6 +60,7 @@ import numpy as np
 from provenance import git, machine_info
 from sb3_psgail.common.envs import make_straight_road_scene
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv
+from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,6 +123,10 @@ def measure(args: argparse.Namespace, niceness: str) -> dict[str, Any]:
             t0 = time.perf_counter()
             envs[f"ray_{w}"] = RayDrivingVecEnv([scene], n_slots=n_slots, n_workers=w, seed=0, num_cpus_per_worker=per_worker)
             start_s[f"ray_{w}"] = time.perf_counter() - t0
+            if args.subproc:
+                t0 = time.perf_counter()
+                envs[f"subproc_{w}"] = SubprocDrivingVecEnv([scene], n_slots=n_slots, n_workers=w, seed=0)
+                start_s[f"subproc_{w}"] = time.perf_counter() - t0
         try:
             for k in args.agents_per_scene:
                 for env in envs.values():
@@ -155,16 +173,160 @@ def measure(args: argparse.Namespace, niceness: str) -> dict[str, Any]:
     ray.shutdown()
 
     # where Ray pays off: the fewest slots per worker at which a Ray env beats the in-process one
+    return {
+        "worker_niceness": niceness,
+        "results": results,
+        "round_trip_overhead": overhead,
+        "ray_pays_off": pays_off_table(results, args),
+    }
+
+
+def pays_off_table(results: list[dict[str, Any]], args: argparse.Namespace) -> dict[str, Any]:
+    """Speed-up against in-process by slot count, and the fewest slots per worker at which a sharded env wins."""
     pays_off: dict[str, Any] = {}
+    names = sorted({name for r in results for name in r if name.startswith(("ray_", "subproc_"))})
     for k in args.agents_per_scene:
-        for w in args.workers:
-            rows = [r for r in results if r["agents_per_scene"] == min(k, r["n_slots"])]
-            wins = [r[f"ray_{w}"]["slots_per_worker"] for r in rows if r[f"ray_{w}"]["speedup_vs_in_process"] > 1.0]
-            pays_off[f"{k}_agents_per_scene_ray_{w}"] = {
-                "speedup_by_slots": {str(r["n_slots"]): round(r[f"ray_{w}"]["speedup_vs_in_process"], 3) for r in rows},
+        rows = [r for r in results if r["agents_per_scene"] == min(k, r["n_slots"])]
+        for name in names:
+            wins = [r[name]["slots_per_worker"] for r in rows if r[name]["speedup_vs_in_process"] > 1.0]
+            pays_off[f"{k}_agents_per_scene_{name}"] = {
+                "speedup_by_slots": {str(r["n_slots"]): round(r[name]["speedup_vs_in_process"], 3) for r in rows},
                 "min_slots_per_worker_faster_than_in_process": min(wins) if wins else None,
             }
-    return {"worker_niceness": niceness, "results": results, "round_trip_overhead": overhead, "ray_pays_off": pays_off}
+    return pays_off
+
+
+def code_info() -> dict[str, str]:
+    """Which copy of sb3_psgail this process and a Ray worker import (checks a child's ``PYTHONPATH``)."""
+    import ray
+
+    import sb3_psgail
+
+    ray.init(num_cpus=1, include_dashboard=False, logging_level=logging.ERROR)
+    try:
+        worker = ray.get(ray.remote(lambda: __import__("sb3_psgail").__file__).remote())
+    finally:
+        ray.shutdown()
+    return {"driver": str(sb3_psgail.__file__), "ray_worker": str(worker)}
+
+
+def serialization_cost(n_slots: int = 1000, steps: int = 30) -> dict[str, Any]:
+    """ms per step to pickle and unpickle what one worker of ``n_slots`` sends: old (info dicts) against new (columns).
+
+    The old form is what the old workers sent: the arrays and one info dict per slot (the terminal observations
+    apart); the new one is the :class:`~sb3_psgail.envs.infos.StepBatch`, plus turning it into the dicts at the edge.
+    """
+    env = DrivingVecEnv([make_straight_road_scene(150, 400, num_lanes=5)], n_slots=n_slots, agents_per_scene=10, seed=0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    batches = []
+    for _ in range(steps):
+        env.step_async(rng.uniform(-1.0, 1.0, (n_slots, 2)).astype(np.float32))
+        batches.append(env.step_batch())
+    old_payloads = [(b.observation, b.reward, b.done, b.infos(), b.terminal_observation) for b in batches]
+    timing: dict[str, list[float]] = {"old_dicts": [], "new_columns": []}
+    sizes: dict[str, float] = {}
+    for name, payloads in (("old_dicts", old_payloads), ("new_columns", batches)):
+        sizes[name] = float(np.mean([len(pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL)) for p in payloads]))
+    for _ in range(5):  # interleaved repeats
+        for name, payloads in (("old_dicts", old_payloads), ("new_columns", batches)):
+            t0 = time.perf_counter()
+            for p in payloads:
+                got = pickle.loads(pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL))
+                if name == "new_columns":
+                    got.infos()  # the dicts are still built once, at the VecEnv edge
+            timing[name].append((time.perf_counter() - t0) / steps * 1e3)
+    return {
+        "n_slots": n_slots,
+        "what": "pickle.dumps + pickle.loads of one worker's step (new: + StepBatch.infos() at the edge)",
+        **{f"{k}_ms_per_step_best": min(v) for k, v in timing.items()},
+        **{f"{k}_bytes_per_step": v for k, v in sizes.items()},
+    }
+
+
+def run_child(args: argparse.Namespace, tree: Path, output: Path) -> dict[str, Any]:
+    """The measurement of one copy of the package, in a child process whose PYTHONPATH points at ``tree``."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child-output", str(output)]
+    for flag in ("slots", "agents_per_scene", "workers", "worker_niceness"):
+        cmd += [f"--{flag.replace('_', '-')}", *map(str, getattr(args, flag))]
+    cmd += ["--steps", str(args.steps), "--repeats", str(args.repeats), "--overhead-steps", str(args.overhead_steps)]
+    cmd += ["--subproc"] if args.subproc else []
+    # the benchmarks folder for provenance.py, then the copy of the package under test
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tree), str(ROOT / "benchmarks")])}
+    subprocess.run(cmd, env=env, check=True, cwd=tree)
+    return json.loads(output.read_text())
+
+
+def best_over_rounds(children: list[dict[str, Any]], args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Per niceness session, each env's best steps/s over the rounds (and the medians of every round's median)."""
+    sessions = []
+    for s, first in enumerate(children[0]["sessions"]):
+        rows = []
+        for r, row in enumerate(first["results"]):
+            merged: dict[str, Any] = {k: v for k, v in row.items() if not isinstance(v, dict)}
+            for name, cell in row.items():
+                if not isinstance(cell, dict):
+                    continue
+                cells = [c["sessions"][s]["results"][r][name] for c in children]
+                merged[name] = {
+                    **cell,
+                    "steps_per_s_best": max(c["steps_per_s_best"] for c in cells),
+                    "steps_per_s_median": float(np.median([c["steps_per_s_median"] for c in cells])),
+                    "steps_per_s_best_by_round": [c["steps_per_s_best"] for c in cells],
+                }
+                merged[name]["agent_steps_per_s_best"] = merged[name]["steps_per_s_best"] * row["n_slots"]
+            for name in merged:
+                if isinstance(merged[name], dict) and name != "in_process":
+                    best = merged[name]["steps_per_s_best"] / merged["in_process"]["steps_per_s_best"]
+                    merged[name]["speedup_vs_in_process"] = best
+            rows.append(merged)
+        overheads = [c["sessions"][s]["round_trip_overhead"] for c in children]
+        sessions.append(
+            {
+                "worker_niceness": first["worker_niceness"],
+                "results": rows,
+                "round_trip_overhead_by_round": overheads,
+                "round_trip_overhead_ms_per_step_best": min(o["round_trip_overhead_ms_per_step"] for o in overheads),
+                "ray_pays_off": pays_off_table(rows, args),
+            }
+        )
+    return sessions
+
+
+def compare(args: argparse.Namespace) -> dict[str, Any]:
+    """Old (``--baseline``) against new, alternating in child processes; the best of each over ``--rounds``."""
+    out: dict[str, Any] = {"baseline": args.baseline, "baseline_commit": git("rev-parse", args.baseline)}
+    with tempfile.TemporaryDirectory() as tmp:
+        old_tree, new_tree = Path(tmp) / "old", ROOT
+        old_tree.mkdir()
+        archive = subprocess.run(["git", "archive", args.baseline, "sb3_psgail"], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive.stdout, check=True)
+        children: dict[str, list[dict[str, Any]]] = {"old": [], "new": []}
+        for r in range(args.rounds):
+            order = ("old", "new") if r % 2 == 0 else ("new", "old")
+            for code in order:
+                print(f"round {r + 1}/{args.rounds}: {code} code", flush=True)
+                tree = old_tree if code == "old" else new_tree
+                children[code].append(run_child(args, tree, Path(tmp) / f"{code}_{r}.json"))
+        for code, runs in children.items():
+            out[code] = {
+                "code": runs[0]["code"],
+                "sessions": best_over_rounds(runs, args),
+                "load_average_by_round": [c["load_average"] for c in runs],
+            }
+    # new against old, env by env: the best rate of each over the rounds
+    ratios: dict[str, Any] = {}
+    for s, session in enumerate(out["new"]["sessions"]):
+        for r, row in enumerate(session["results"]):
+            old_row = out["old"]["sessions"][s]["results"][r]
+            key = f"{session['worker_niceness']}:{row['n_slots']}:{row['layout']}"
+            ratios[key] = {
+                name: round(cell["steps_per_s_best"] / old_row[name]["steps_per_s_best"], 3)
+                for name, cell in row.items()
+                if isinstance(cell, dict)
+            }
+    out["new_over_old_steps_per_s"] = ratios
+    return out
 
 
 def main() -> None:
@@ -181,12 +343,26 @@ def main() -> None:
         default=["default", "0"],
         help="niceness of the Ray workers, one session each: 'default' (Ray's 15) and/or an integer",
     )
+    parser.add_argument("--subproc", action="store_true", help="measure SubprocDrivingVecEnv with the same workers too")
+    parser.add_argument("--baseline", default=None, help="git commit of the old code to measure beside the working tree")
+    parser.add_argument("--rounds", type=int, default=2, help="old/new rounds with --baseline")
+    parser.add_argument("--child-output", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
     args = parser.parse_args()
 
+    if args.child_output is not None:  # one copy of the package, for compare()
+        load = [os.getloadavg()]
+        child = {"code": code_info(), "sessions": [measure(args, n) for n in args.worker_niceness]}
+        child["load_average"] = [*load, os.getloadavg()]
+        args.child_output.write_text(json.dumps(child) + "\n")
+        return
+
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     load_start = os.getloadavg()
-    sessions = [measure(args, n) for n in args.worker_niceness]
+    if args.baseline is not None:
+        measured: dict[str, Any] = {"serialization": serialization_cost(), **compare(args)}
+    else:
+        measured = {"sessions": [measure(args, n) for n in args.worker_niceness]}
     report = {
         "command": " ".join(shlex.quote(a) for a in [sys.executable, *sys.argv]),
         "git_commit": git("rev-parse", "HEAD"),
@@ -199,7 +375,7 @@ def main() -> None:
         },
         "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "scene": "make_straight_road_scene(150, 400, num_lanes=5), horizon 200, prime_steps 5",
-        "sessions": sessions,
+        **measured,
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(report, indent=2) + "\n")
