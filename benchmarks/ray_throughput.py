@@ -59,6 +59,7 @@ import numpy as np
 
 from provenance import git, machine_info
 from sb3_psgail.common.envs import make_straight_road_scene
+from sb3_psgail.envs.infos import StepBatch
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
@@ -210,11 +211,13 @@ def code_info() -> dict[str, str]:
     return {"driver": str(sb3_psgail.__file__), "ray_worker": str(worker)}
 
 
-def serialization_cost(n_slots: int = 1000, steps: int = 30) -> dict[str, Any]:
-    """ms per step to pickle and unpickle what one worker of ``n_slots`` sends: old (info dicts) against new (columns).
+def serialization_cost(n_slots: int = 1000, steps: int = 30, repeats: int = 7) -> dict[str, Any]:
+    """CPU ms per step of moving one worker's step of ``n_slots`` slots: old (info dicts) against new (columns).
 
     The old form is what the old workers sent: the arrays and one info dict per slot (the terminal observations
-    apart); the new one is the :class:`~sb3_psgail.envs.infos.StepBatch`, plus turning it into the dicts at the edge.
+    apart); the new one is the :class:`~sb3_psgail.envs.infos.StepBatch`. Timed apart, in CPU time of this process
+    (the machine is shared): building the dicts (old: in the worker, in :meth:`DrivingVecEnv.step_wait`; new: in the
+    driver, at the VecEnv edge), ``pickle.dumps`` (the worker) and ``pickle.loads`` (the driver).
     """
     env = DrivingVecEnv([make_straight_road_scene(150, 400, num_lanes=5)], n_slots=n_slots, agents_per_scene=10, seed=0)
     env.reset()
@@ -223,24 +226,45 @@ def serialization_cost(n_slots: int = 1000, steps: int = 30) -> dict[str, Any]:
     for _ in range(steps):
         env.step_async(rng.uniform(-1.0, 1.0, (n_slots, 2)).astype(np.float32))
         batches.append(env.step_batch())
-    old_payloads = [(b.observation, b.reward, b.done, b.infos(), b.terminal_observation) for b in batches]
-    timing: dict[str, list[float]] = {"old_dicts": [], "new_columns": []}
-    sizes: dict[str, float] = {}
-    for name, payloads in (("old_dicts", old_payloads), ("new_columns", batches)):
-        sizes[name] = float(np.mean([len(pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL)) for p in payloads]))
-    for _ in range(5):  # interleaved repeats
-        for name, payloads in (("old_dicts", old_payloads), ("new_columns", batches)):
-            t0 = time.perf_counter()
-            for p in payloads:
-                got = pickle.loads(pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL))
-                if name == "new_columns":
-                    got.infos()  # the dicts are still built once, at the VecEnv edge
-            timing[name].append((time.perf_counter() - t0) / steps * 1e3)
+    payloads = {
+        "old_dicts": [(b.observation, b.reward, b.done, b.infos(), b.terminal_observation) for b in batches],
+        "new_columns": batches,
+    }
+    pickled = {k: [pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL) for p in v] for k, v in payloads.items()}
+
+    def per_step(fn: Any, items: list[Any]) -> float:
+        t0 = time.process_time()
+        for item in items:
+            fn(item)
+        return (time.process_time() - t0) / len(items) * 1e3  # Units: ms
+
+    parts: dict[str, list[float]] = {}
+    for _ in range(repeats):  # interleaved repeats, the best of each kept
+        for name in payloads:
+            parts.setdefault(f"{name}_dumps", []).append(
+                per_step(lambda p: pickle.dumps(p, protocol=pickle.HIGHEST_PROTOCOL), payloads[name])
+            )
+            parts.setdefault(f"{name}_loads", []).append(per_step(pickle.loads, pickled[name]))
+        parts.setdefault("build_dicts", []).append(per_step(StepBatch.infos, batches))
+    best = {f"{k}_cpu_ms_per_step_best": min(v) for k, v in parts.items()}
+    old_total = best["build_dicts_cpu_ms_per_step_best"] + best["old_dicts_dumps_cpu_ms_per_step_best"]
+    old_total += best["old_dicts_loads_cpu_ms_per_step_best"]
+    new_total = best["new_columns_dumps_cpu_ms_per_step_best"] + best["new_columns_loads_cpu_ms_per_step_best"]
+    new_total += best["build_dicts_cpu_ms_per_step_best"]
     return {
         "n_slots": n_slots,
-        "what": "pickle.dumps + pickle.loads of one worker's step (new: + StepBatch.infos() at the edge)",
-        **{f"{k}_ms_per_step_best": min(v) for k, v in timing.items()},
-        **{f"{k}_bytes_per_step": v for k, v in sizes.items()},
+        "steps": steps,
+        "repeats": repeats,
+        **best,
+        "old_total_cpu_ms_per_step": old_total,
+        "new_total_cpu_ms_per_step": new_total,
+        "old_driver_cpu_ms_per_step": best["old_dicts_loads_cpu_ms_per_step_best"],
+        "new_driver_cpu_ms_per_step": (
+            best["new_columns_loads_cpu_ms_per_step_best"] + best["build_dicts_cpu_ms_per_step_best"]
+        ),
+        "old_worker_cpu_ms_per_step": best["build_dicts_cpu_ms_per_step_best"] + best["old_dicts_dumps_cpu_ms_per_step_best"],
+        "new_worker_cpu_ms_per_step": best["new_columns_dumps_cpu_ms_per_step_best"],
+        **{f"{k}_bytes_per_step": float(np.mean([len(b) for b in v])) for k, v in pickled.items()},
     }
 
 
@@ -346,6 +370,7 @@ def main() -> None:
     parser.add_argument("--subproc", action="store_true", help="measure SubprocDrivingVecEnv with the same workers too")
     parser.add_argument("--baseline", default=None, help="git commit of the old code to measure beside the working tree")
     parser.add_argument("--rounds", type=int, default=2, help="old/new rounds with --baseline")
+    parser.add_argument("--serialization-only", action="store_true", help="only the pickling cost of one step")
     parser.add_argument("--child-output", type=Path, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--output", type=Path, default=DEFAULT_OUTPUT)
     args = parser.parse_args()
@@ -359,8 +384,10 @@ def main() -> None:
 
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     load_start = os.getloadavg()
-    if args.baseline is not None:
-        measured: dict[str, Any] = {"serialization": serialization_cost(), **compare(args)}
+    if args.serialization_only:
+        measured: dict[str, Any] = {"serialization": {str(n): serialization_cost(n) for n in args.slots}}
+    elif args.baseline is not None:
+        measured = {"serialization": serialization_cost(), **compare(args)}
     else:
         measured = {"sessions": [measure(args, n) for n in args.worker_niceness]}
     report = {
