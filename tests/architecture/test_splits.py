@@ -15,7 +15,7 @@ LIMIT = 520
 REASON = "Longer than ~500 lines"
 #: Files other work of issue 13 splits (synthetic traffic, the NGSIM package, the sharded VecEnv base); remove each
 #: entry as its split lands.
-PENDING = {"envs/ray_env.py"}
+PENDING: set[str] = set()
 
 
 def test_no_module_is_over_the_limit_without_a_reason() -> None:
