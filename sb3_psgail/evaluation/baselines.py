@@ -344,6 +344,9 @@ class PolicyDriver(BaseDriver):
     :param observation_transform: applied to the (n, 66) raw features before ``predict`` (e.g. a ``VecNormalize``'s
         ``normalize_obs``); our PS-GAIL models normalise inside the policy and need none
     :param name: name in results (default: the model's class name)
+    :param fast_recurrent: for an sb3-contrib recurrent policy (ours included), run its ``_predict`` directly with the
+        hidden state kept as a tensor under ``torch.inference_mode`` (the same actions as ``predict``, without its
+        per-step conversions); False always calls ``predict``
     """
 
     def __init__(
@@ -352,6 +355,7 @@ class PolicyDriver(BaseDriver):
         deterministic: bool = True,
         observation_transform: Callable[[np.ndarray], np.ndarray] | None = None,
         name: str | None = None,
+        fast_recurrent: bool = True,
     ) -> None:
         if not callable(getattr(model, "predict", None)):
             raise TypeError(f"{type(model).__name__} has no predict(); pass an SB3 model or a Driver")
@@ -366,6 +370,7 @@ class PolicyDriver(BaseDriver):
         self.deterministic = deterministic
         self.observation_transform = observation_transform
         self.name = name or type(model).__name__
+        self.fast_recurrent = fast_recurrent
 
     def reset(self, num_vehicles: int, rng: np.random.Generator) -> None:
         super().reset(num_vehicles, rng)
@@ -380,11 +385,62 @@ class PolicyDriver(BaseDriver):
         obs = np.asarray(observations, dtype=np.float32)
         if self.observation_transform is not None:
             obs = np.asarray(self.observation_transform(obs), dtype=np.float32)
-        actions, self._hidden = self.model.predict(
-            obs, state=self._hidden, episode_start=self._episode_start, deterministic=self.deterministic
-        )
+        policy = _recurrent_policy(self.model) if self.fast_recurrent else None
+        if policy is not None:
+            actions, self._hidden = _predict_recurrent(policy, obs, self._hidden, self._episode_start, self.deterministic)
+        else:
+            actions, self._hidden = self.model.predict(
+                obs, state=self._hidden, episode_start=self._episode_start, deterministic=self.deterministic
+            )
         self._episode_start = np.zeros(self.num_vehicles, dtype=bool)
         return np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
+
+
+def _recurrent_policy(model: Any) -> Any:
+    """The model's sb3-contrib recurrent policy (the model itself if it is one), or None for any other model."""
+    from gymnasium import spaces
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+    from stable_baselines3.common.preprocessing import is_image_space
+
+    policy = model if isinstance(model, RecurrentActorCriticPolicy) else getattr(model, "policy", None)
+    if not isinstance(policy, RecurrentActorCriticPolicy) or not isinstance(policy.action_space, spaces.Box):
+        return None
+    if not isinstance(policy.observation_space, spaces.Box) or is_image_space(policy.observation_space):
+        return None
+    return policy
+
+
+def _predict_recurrent(
+    policy: Any, obs: np.ndarray, hidden: tuple[Any, Any] | None, episode_start: np.ndarray, deterministic: bool
+) -> tuple[np.ndarray, tuple[Any, Any]]:
+    """contrib's ``RecurrentActorCriticPolicy.predict`` without its per-step conversions: the hidden state stays a
+    tensor between steps, under ``torch.inference_mode``. The same ``_predict`` runs on the same values, so the actions
+    (and the draws from torch's generator) are those of ``predict``.
+
+    :param policy: the recurrent policy
+    :param obs: (n, 66) float32 observations
+    :param hidden: the ``(h, c)`` tensors returned by the last call, or None at the first step (zeros)
+    :param episode_start: (n,) True where an episode starts
+    :param deterministic: use the mode of the action distribution
+    :return: (n, 2) actions, clipped to the action space as ``predict`` does, and the next ``(h, c)``
+    """
+    import torch as th
+
+    policy.set_training_mode(False)
+    with th.inference_mode():
+        observation = th.as_tensor(obs.reshape((-1, *policy.observation_space.shape)), device=policy.device)
+        if hidden is None:
+            # (n_layers, 1, hidden) per env -> (n_layers, n, hidden), zeros as predict builds them
+            zeros = th.zeros((policy.lstm_hidden_state_shape[0], len(obs), policy.lstm_hidden_state_shape[2]))
+            hidden = (zeros.to(policy.device), zeros.to(policy.device))
+        starts = th.as_tensor(episode_start, dtype=th.float32, device=policy.device)
+        actions, states = policy._predict(observation, lstm_states=hidden, episode_starts=starts, deterministic=deterministic)
+        out = actions.cpu().numpy().reshape((-1, *policy.action_space.shape))
+    if policy.squash_output:
+        out = policy.unscale_action(out)
+    else:
+        out = np.clip(out, policy.action_space.low, policy.action_space.high)
+    return out, states
 
 
 def as_driver(model_or_driver: Any, deterministic: bool = True) -> Any:

@@ -3,8 +3,9 @@
 Protocol (REFERENCE §6): ``n_rollouts`` instances are sampled, each a (recording, start frame, set of controlled
 vehicles); each is simulated ``n_samples`` times from the same logged start (more than once only for the realism
 score, which needs a distribution per vehicle). Vehicles that are not controlled replay the log. Every instance of
-a batch, and one replay of the log per sampled instance, are stepped side by side in one simulator state, so a step
-of the whole batch is one vectorised update.
+a batch is stepped side by side in one simulator state, so a step of the whole batch is one vectorised update (and one
+policy forward). The ``logged_*`` columns, the same vehicles in a replay of the log, are read from the simulator's
+:class:`~sb3_psgail.evaluation.log_table.LogTable`, which computes each logged frame once for all evaluations.
 
 Columns of the returned DataFrame (one row per (rollout, sample, vehicle, step), steps 1 .. horizon):
 
@@ -38,32 +39,19 @@ import pandas as pd
 
 import sb3_psgail
 from sb3_psgail.evaluation.baselines import as_driver, driver_name, follows_log
+from sb3_psgail.evaluation.log_table import POSE_COLUMNS, ROLLOUT_METRICS, LogTable, log_table, record_vehicles
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
-from sb3_psgail.sim.metrics import VehicleObservation, compute_step_metrics, observe_vehicles
-from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
+from sb3_psgail.sim.metrics import VehicleObservation, observe_vehicles
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
 if TYPE_CHECKING:
     from sb3_psgail.data.scene import Scene
 
+__all__ = ["ID_COLUMNS", "POSE_COLUMNS", "ROLLOUT_METRICS", "NControlled", "evaluate", "sample_instances"]
+
 NControlled = int | Literal["all"]
 
-#: Per-step metrics recorded for the simulated and the logged vehicles (DataFrame columns).
-ROLLOUT_METRICS: tuple[str, ...] = (
-    "speed",
-    "lane_offset",
-    "accel",
-    "angular_speed",
-    "angular_accel",
-    "is_colliding",
-    "is_offroad",
-    "hard_brake",
-    "distance_to_nearest_object",
-    "time_to_collision",
-    "distance_to_road_edge",
-)
-#: Pose columns recorded besides the metrics.
-POSE_COLUMNS: tuple[str, ...] = ("x", "y", "heading")
 #: Identity columns of every row.
 ID_COLUMNS: tuple[str, ...] = (
     "scene_id",
@@ -169,6 +157,7 @@ def evaluate(
     dynamics_config: DynamicsConfig | None = None,
     observation_config: ObservationConfig | None = None,
     metrics_config: MetricsConfig | None = None,
+    use_log_table: bool = True,
 ) -> pd.DataFrame:
     """Simulate sampled instances with a model or a driver and record every controlled vehicle at every step.
 
@@ -192,6 +181,10 @@ def evaluate(
     :param dynamics_config: simulator settings when it is built here (ignored with ``simulator``)
     :param observation_config: simulator settings when it is built here
     :param metrics_config: simulator settings when it is built here
+    :param use_log_table: read the ``logged_*`` columns from the simulator's
+        :class:`~sb3_psgail.evaluation.log_table.LogTable` (each frame computed once, then shared by every evaluation on
+        the simulator); False replays the log beside every batch and observes it at each step, as before (the same
+        values to the bit, several times slower)
     :return: one row per controlled vehicle per step (columns in the module docstring); ``df.attrs["evaluation"]``
         holds the configuration, the seed, the data files and the package version
     """
@@ -213,15 +206,18 @@ def evaluate(
         if bad:
             raise ValueError(f"instance {bad[0]} has horizon {specs[bad[0]].horizon}, expected horizon={horizon} for all")
     replay = follows_log(driver)
+    table = log_table(sim) if use_log_table else None
+    # batches as large as with one replay of the log per instance beside them (also with the table), so that the
+    # drivers' random draws, which restart with each batch, are the same either way
     per_rollout = 1 if replay else n_samples + 1
     chunk = max(1, max_instances // per_rollout)
     batch_starts = range(0, len(specs), chunk)
     parts = [
-        _run_batch(sim, driver, specs[lo : lo + chunk], lo, n_samples, horizon, np.random.default_rng(child), replay)
+        _run_batch(sim, driver, specs[lo : lo + chunk], lo, n_samples, horizon, np.random.default_rng(child), replay, table)
         for lo, child in zip(batch_starts, driver_seq.spawn(len(batch_starts)), strict=True)
     ]
-    columns = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-    df = pd.DataFrame(columns)
+    columns = parts[0] if len(parts) == 1 else {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    df = pd.DataFrame(columns, copy=False)  # the columns are this call's own arrays: no consolidating copy
     df.attrs["evaluation"] = {
         "method": method or driver_name(driver),
         "n_controlled": n_controlled if instances is None else None,
@@ -260,19 +256,6 @@ def _simulator(
     return simulator
 
 
-def _record(sim: Simulator, state: SimState, obs: VehicleObservation) -> dict[str, np.ndarray]:
-    """Pose and metric values of the observed vehicles; undefined float values become NaN."""
-    out = {name: np.asarray(getattr(state, name)[obs.vehicles], dtype=np.float64) for name in POSE_COLUMNS}
-    for name, res in compute_step_metrics(sim, state, obs, ROLLOUT_METRICS).items():
-        value = np.asarray(res.value)
-        if not res.valid.all():
-            if value.dtype == np.bool_:
-                raise RuntimeError(f"metric {name} is undefined for a vehicle with a full history")
-            value = np.where(res.valid, value, np.nan)
-        out[name] = value
-    return out
-
-
 def _run_batch(
     sim: Simulator,
     driver: Any,
@@ -282,27 +265,91 @@ def _run_batch(
     horizon: int,
     rng: np.random.Generator,
     replay: bool,
+    table: LogTable | None,
 ) -> dict[str, np.ndarray]:
-    """Simulate one batch of instances and return its columns (rows: slot-major, then step)."""
-    empty = np.zeros(0, dtype=np.int64)
-    ref_specs = [s._replace(controlled=empty) for s in specs]  # the log replayed, every vehicle logged
-    sim_specs = [] if replay else [s for s in specs for _ in range(n_samples)]
-    state, res = sim.reset([*sim_specs, *ref_specs])
-    # flat rows of the controlled vehicles in the replay instances (instances are contiguous and ordered)
-    targets = []
-    for j, spec in enumerate(specs):  # once per instance, at reset
-        k = len(sim_specs) + j
-        lo, hi = np.searchsorted(state.inst, [k, k + 1])
-        targets.append(lo + np.searchsorted(state.vid[lo:hi], spec.controlled))
-    target_rows = np.concatenate(targets)
+    """Simulate one batch of instances and return its columns (rows: slot-major, then step).
+
+    With ``table`` the logged values are gathered from it; without, one replay of the log per instance is stepped
+    beside the simulated ones and observed at every step (the reference path; the values are the same).
+    """
     sizes = np.array([len(s.controlled) for s in specs])
     ref_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    # slots: rollout-major, then sample, then the spec's vehicle order; each maps to a row of the log replay
+    # slots: rollout-major, then sample, then the spec's vehicle order; each maps to a target of the log replay
     slot_rollout = np.repeat(np.arange(len(specs)), sizes * n_samples)
     slot_sample = np.concatenate([np.repeat(np.arange(n_samples), n) for n in sizes])
     slot_pos = np.concatenate([np.tile(np.arange(n), n_samples) for n in sizes])
     slot_ref = ref_offset[slot_rollout] + slot_pos
     num_slots = len(slot_ref)
+    target_vehicle = np.concatenate([s.controlled for s in specs]).astype(np.int64)  # (num_targets,)
+    steps = np.arange(1, horizon + 1)
+    ref: dict[str, np.ndarray] = {}
+    if table is not None:
+        target_scene = np.repeat(np.array([s.scene for s in specs], dtype=np.int64), sizes)
+        target_start = np.repeat(np.array([s.start for s in specs], dtype=np.int64), sizes)
+        # (horizon, num_targets), as the replay's steps stack
+        ref = table.gather(target_scene[None, :], target_vehicle[None, :], target_start[None, :] + steps[:, None])
+    simulated: dict[str, np.ndarray] = ref
+    if not (replay and table is not None):
+        simulated, replayed = _step_batch(sim, driver, specs, n_samples, horizon, rng, replay, num_slots, table is None)
+        if table is None:
+            ref = replayed
+            simulated = ref if replay else simulated
+    cols: dict[str, np.ndarray] = {}
+    scene_index = np.array([s.scene for s in specs], dtype=np.int64)[slot_rollout]
+    vehicle_index = target_vehicle[slot_ref]
+    scene_names = np.array([sc.scene_id for sc in sim.scenes], dtype=object)
+    ids = np.concatenate([sc.vehicle_ids for sc in sim.scenes]).astype(np.int64)
+    per_slot = {
+        "scene_id": scene_names[scene_index],
+        "scene_index": scene_index,
+        "rollout": first_rollout + slot_rollout,
+        "sample": slot_sample,
+        "start_frame": np.array([s.start for s in specs], dtype=np.int64)[slot_rollout],
+        "vehicle_id": ids[sim.scene_offset_vehicles[scene_index] + vehicle_index],
+        "vehicle_index": vehicle_index,
+    }
+    for name in ("scene_id", "scene_index", "rollout", "sample", "start_frame", "vehicle_id", "vehicle_index"):
+        cols[name] = np.repeat(per_slot[name], horizon)
+    cols["step"] = np.tile(steps, num_slots)
+    cols["time_s"] = cols["step"] * sim.dt
+    cols["n_controlled"] = np.repeat(sizes[slot_rollout], horizon)
+    slot_cols = slot_ref if replay else np.arange(num_slots)
+    for name, values in simulated.items():
+        cols[name] = values[:, slot_cols].T.ravel()  # (horizon, slots) -> (slots, horizon) -> rows
+    for name, values in ref.items():
+        cols[f"logged_{name}"] = values[:, slot_ref].T.ravel()
+    return cols
+
+
+def _step_batch(
+    sim: Simulator,
+    driver: Any,
+    specs: list[InstanceSpec],
+    n_samples: int,
+    horizon: int,
+    rng: np.random.Generator,
+    replay: bool,
+    num_slots: int,
+    with_log_replay: bool,
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Step the batch's simulated instances (and, ``with_log_replay``, one replay of the log per instance).
+
+    :return: ``(simulated, replayed)`` columns, each (horizon, num_slots) and (horizon, num_targets); empty dicts for
+        the parts not stepped
+    """
+    empty = np.zeros(0, dtype=np.int64)
+    ref_specs = [s._replace(controlled=empty) for s in specs] if with_log_replay else []  # every vehicle logged
+    sim_specs = [] if replay else [s for s in specs for _ in range(n_samples)]
+    state, res = sim.reset([*sim_specs, *ref_specs])
+    target_rows = empty
+    if with_log_replay:
+        # flat rows of the controlled vehicles in the replay instances (instances are contiguous and ordered)
+        targets = []
+        for j, spec in enumerate(specs):  # once per instance, at reset
+            k = len(sim_specs) + j
+            lo, hi = np.searchsorted(state.inst, [k, k + 1])
+            targets.append(lo + np.searchsorted(state.vid[lo:hi], spec.controlled))
+        target_rows = np.concatenate(targets)
     if not replay:
         if len(state.controlled) != num_slots:
             raise RuntimeError("slot layout does not match the simulator's controlled vehicles")
@@ -320,34 +367,9 @@ def _run_batch(
                 raise ValueError(f"{driver_name(driver)}.act returned NaN or inf actions")
         accel, turn = dynamics.denormalize_action(actions, sim.dynamics_config)
         state, res = sim.step(state, accel, turn)
-        ref_steps.append(_record(sim, state, observe_vehicles(sim, state, target_rows)))
+        if with_log_replay:
+            ref_steps.append(record_vehicles(sim, state, observe_vehicles(sim, state, target_rows)))
         if not replay:
-            sim_steps.append(_record(sim, state, VehicleObservation.from_step(state, res)))
-    ref = {name: np.stack([s[name] for s in ref_steps]) for name in ref_steps[0]}  # (horizon, num_targets)
-    simulated = ref if replay else {name: np.stack([s[name] for s in sim_steps]) for name in sim_steps[0]}
-    cols: dict[str, np.ndarray] = {}
-    scene_index = np.array([s.scene for s in specs], dtype=np.int64)[slot_rollout]
-    vehicle_index = np.concatenate([s.controlled for s in specs]).astype(np.int64)[slot_ref]
-    scene_names = np.array([sc.scene_id for sc in sim.scenes], dtype=object)
-    ids = np.concatenate([sc.vehicle_ids for sc in sim.scenes]).astype(np.int64)
-    per_slot = {
-        "scene_id": scene_names[scene_index],
-        "scene_index": scene_index,
-        "rollout": first_rollout + slot_rollout,
-        "sample": slot_sample,
-        "start_frame": np.array([s.start for s in specs], dtype=np.int64)[slot_rollout],
-        "vehicle_id": ids[sim.scene_offset_vehicles[scene_index] + vehicle_index],
-        "vehicle_index": vehicle_index,
-    }
-    for name in ("scene_id", "scene_index", "rollout", "sample", "start_frame", "vehicle_id", "vehicle_index"):
-        cols[name] = np.repeat(per_slot[name], horizon)
-    steps = np.arange(1, horizon + 1)
-    cols["step"] = np.tile(steps, num_slots)
-    cols["time_s"] = cols["step"] * sim.dt
-    cols["n_controlled"] = np.repeat(sizes[slot_rollout], horizon)
-    slot_cols = slot_ref if replay else np.arange(num_slots)
-    for name, values in simulated.items():
-        cols[name] = values[:, slot_cols].T.ravel()  # (horizon, slots) -> (slots, horizon) -> rows
-    for name, values in ref.items():
-        cols[f"logged_{name}"] = values[:, slot_ref].T.ravel()
-    return cols
+            sim_steps.append(record_vehicles(sim, state, VehicleObservation.from_step(state, res)))
+    stack = lambda steps: {name: np.stack([s[name] for s in steps]) for name in steps[0]} if steps else {}  # noqa: E731
+    return stack(sim_steps), stack(ref_steps)
