@@ -310,6 +310,71 @@ def _relu_mlp_layers(critic: WGANGPCritic) -> tuple[list[tuple[nn.Linear, float]
     return hidden, output
 
 
+def _workspace_buffer(
+    workspace: dict[str, th.Tensor], name: str, shape: tuple[int, ...], dtype: th.dtype, device: th.device
+) -> th.Tensor:
+    """The buffer ``workspace[name]``, (re)allocated when its shape, dtype or device differs from the request.
+
+    Reusing the update's large intermediates across updates saves their allocation and first-touch page faults
+    (megabytes each at the paper's batch); the values written into them are the same as in fresh tensors.
+
+    :param workspace: name -> buffer, kept by the caller across updates
+    :param name: the buffer's name
+    :param shape: its shape
+    :param dtype: its dtype
+    :param device: its device
+    :return: the uninitialised buffer
+    """
+    buffer = workspace.get(name)
+    if buffer is None or buffer.shape != shape or buffer.dtype != dtype or buffer.device != device:
+        buffer = workspace[name] = th.empty(shape, dtype=dtype, device=device)
+    return buffer
+
+
+def _dropout_segments(hidden: list[tuple[nn.Linear, float]], n: int) -> list[tuple[int, int, float]]:
+    """Where each hidden layer's keep mask lies in the update's one draw of dropout numbers, equal p merged.
+
+    Order: every hidden layer of the ``n``-row scoring pass, then every hidden layer of the ``n / 2``-row
+    interpolated pass (the order in which the autograd path draws them).
+
+    :param hidden: [(hidden linear, dropout probability), ...]
+    :param n: rows of the scoring pass
+    :return: [(offset, size, p), ...] covering ``[0, total)`` without gaps; layers with p = 0 take no numbers
+    """
+    segments: list[tuple[int, int, float]] = []
+    offset = 0
+    for rows in (n, n // 2):
+        for linear, p in hidden:
+            if p > 0:
+                size = rows * linear.out_features
+                if segments and segments[-1][2] == p:
+                    start, length, _ = segments[-1]
+                    segments[-1] = (start, length + size, p)
+                else:
+                    segments.append((offset, size, p))
+                offset += size
+    return segments
+
+
+def _pcg64_keep_fractions(bits: np.ndarray, p: float, out: np.ndarray) -> None:
+    """Write the Bernoulli(1 - p) keep test of uniform random words into ``out`` (1.0 keep, 0.0 drop).
+
+    A float32 uniform of torch's CPU generator is ``k / 2**24`` with ``k`` uniform on ``[0, 2**24)`` (float64:
+    ``k / 2**53``); ``u >= p`` is ``k >= ceil(p * 2**24)``. With ``k`` the top 24 (53) bits of a uniform 32 (64) bit
+    word ``w``, that is ``w >= ceil(p * 2**24) << 8``: the same keep probability as torch's, exactly.
+
+    :param bits: (size,) uint32 (for float32 masks) or uint64 (otherwise) uniform words
+    :param p: dropout probability
+    :param out: (size,) float array receiving the keep indicator
+    """
+    if bits.dtype == np.uint32:
+        threshold: np.integer = np.uint32(math.ceil(float(np.float32(p)) * 2**24) << 8)
+    else:
+        threshold = np.uint64(math.ceil(p * 2**53) << 11)
+    np.greater_equal(bits, threshold, out=out)
+
+
+@th.no_grad()
 def _relu_mlp_update_grads(
     hidden: list[tuple[nn.Linear, float]],
     output: nn.Linear,
@@ -317,6 +382,10 @@ def _relu_mlp_update_grads(
     alpha: th.Tensor,
     gp_weight: float,
     training: bool,
+    *,
+    dropout_rng: np.random.Generator | None = None,
+    compute_dtype: th.dtype | None = None,
+    workspace: dict[str, th.Tensor] | None = None,
 ) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
     """Parameter gradients of one WGAN-GP critic update, by hand, for a ReLU MLP (no autograd, no double backward).
 
@@ -332,9 +401,10 @@ def _relu_mlp_update_grads(
 
     The dropout masks are drawn from torch's global generator in the order the autograd path draws them (every
     hidden layer of the 2·half scoring pass, then every hidden layer of the half interpolated pass), from one
-    ``th.rand`` call, which yields the same numbers as the separate calls; the keep test ``u >= p`` is done as
-    ``floor(u - p) + 1``, which is exactly 1 or 0 (the sign of a float difference is exact) and avoids slow bool
-    tensors on CPU.
+    uniform draw, which yields the same numbers as the separate calls; the keep test ``u >= p`` is done by
+    ``th.ge`` into a float buffer (the same 1.0 / 0.0 as ``UniformDropout``'s ``floor(u - p) + 1``, without bool
+    tensors, which are slow on CPU), scaled in place. ``workspace`` only changes where the intermediates are
+    stored, not their values.
 
     :param hidden: [(hidden linear, dropout probability), ...] from :func:`_relu_mlp_layers`
     :param output: the output linear (one unit)
@@ -342,68 +412,121 @@ def _relu_mlp_update_grads(
     :param alpha: (half, 1) interpolation coefficients of the gradient penalty
     :param gp_weight: λ
     :param training: whether dropout is on (the critic's mode)
+    :param dropout_rng: draw the keep masks from this numpy generator's raw bits (see
+        :func:`_pcg64_keep_fractions`) instead of torch's global generator: the same distribution, another stream
+    :param compute_dtype: dtype of the matrix products' operands and of the activations and masks (e.g.
+        ``th.bfloat16``); None: ``z``'s dtype (exact). The parameters, the returned gradients, the penalty and its
+        derivative stay in ``z``'s dtype; a lower precision CHANGES THE MATHS (gradients rounded to it)
+    :param workspace: buffers for the intermediates, kept by the caller across updates (None: fresh tensors); the
+        returned weight gradients live in it until the next call
     :return: gradients in the order of [hidden weights and biases..., output weight, output bias], the (2 * half,)
         scores and the penalty (without λ)
     """
     n = z.shape[0]
     half = n // 2
-    z_hat = alpha * z[:half] + (1 - alpha) * z[half:]
-    n_uniforms = 3 * half * sum(linear.out_features for linear, p in hidden if p > 0)
-    uniforms = th.rand(n_uniforms, device=z.device, dtype=z.dtype) if training and n_uniforms > 0 else None
+    dtype = z.dtype if compute_dtype is None else compute_dtype
+    exact = dtype == z.dtype
+    ws: dict[str, th.Tensor] = {} if workspace is None else workspace
 
-    def forward(x: th.Tensor, offset: int) -> tuple[list[th.Tensor], list[th.Tensor], int]:
+    def buf(name: str, *shape: int, dt: th.dtype = dtype) -> th.Tensor:
+        return _workspace_buffer(ws, name, shape, dt, z.device)
+
+    z_hat = alpha * z[:half] + (1 - alpha) * z[half:]
+    segments = _dropout_segments(hidden, n) if training else []
+    n_uniforms = sum(size for _, size, _ in segments)
+    keep: th.Tensor | None = None
+    if n_uniforms > 0:
+        if dropout_rng is None:
+            # empty(n).uniform_() is what th.rand(n) does: the same numbers, into a reused buffer.
+            keep = buf("uniforms", n_uniforms, dt=z.dtype).uniform_()
+            for start, size, p in segments:
+                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, in place.
+                th.ge(keep[start : start + size], p, out=keep[start : start + size])
+        else:
+            word = np.uint32 if z.dtype == th.float32 else np.uint64
+            n_words = -(-n_uniforms * np.dtype(word).itemsize // 8)
+            bits = dropout_rng.bit_generator.random_raw(n_words).view(word)[:n_uniforms]
+            dt_host = th.float32 if word is np.uint32 else th.float64
+            keep = _workspace_buffer(ws, "keep_host", (n_uniforms,), dt_host, th.device("cpu"))
+            keep_np = keep.numpy()
+            for start, size, p in segments:
+                _pcg64_keep_fractions(bits[start : start + size], p, keep_np[start : start + size])
+            keep = keep.to(z.device, z.dtype)
+        for start, size, p in segments:
+            keep[start : start + size].mul_(1.0 / (1.0 - p))
+        if not exact:  # the float32 mask (0 or 1 / (1 - p)) rounded once
+            keep = buf("keep", n_uniforms).copy_(keep)
+
+    # Operands of the matrix products (the parameters themselves when exact).
+    weights_c = [linear.weight.to(dtype) for linear, _ in hidden] + [output.weight.to(dtype)]
+    biases_c = [linear.bias.to(dtype) for linear, _ in hidden] + [output.bias.to(dtype)]
+
+    def forward(x: th.Tensor, name: str, offset: int) -> tuple[list[th.Tensor], list[th.Tensor], int]:
         inputs, masks = [], []
-        for linear, p in hidden:
+        for layer, (linear, p) in enumerate(hidden):
             inputs.append(x)
-            a = th.addmm(linear.bias, x, linear.weight.t())
-            if uniforms is not None and p > 0:
-                u = uniforms[offset : offset + a.numel()].view_as(a)
+            a = th.addmm(biases_c[layer], x, weights_c[layer].t(), out=buf(f"{name}_a{layer}", x.shape[0], linear.out_features))
+            if keep is not None and p > 0:
+                k = keep[offset : offset + a.numel()].view_as(a)
                 offset += a.numel()
-                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, then its scale.
-                keep = th.sub(u, p).floor_().add_(1.0).mul_(1.0 / (1.0 - p))
             else:
-                keep = th.ones_like(a)
-            mask = th.ops.aten.threshold_backward(keep, a, 0.0)  # keep where a > 0, else 0
+                k = th.ones_like(a)
+            # keep where a > 0, else 0
+            mask = th.ops.aten.threshold_backward.grad_input(k, a, 0.0, grad_input=buf(f"{name}_c{layer}", *a.shape))
             masks.append(mask)
-            x = a * mask
+            x = a.mul_(mask)
         inputs.append(x)
         return inputs, masks, offset
 
     # Scoring pass on expert ⊕ policy, then its backward for mean(D(gen)) - mean(D(expert)).
-    h, c, offset = forward(z, 0)
-    scores = th.addmm(output.bias, h[-1], output.weight.t()).squeeze(-1)
-    weights = [linear.weight for linear, _ in hidden] + [output.weight]
+    h, c, offset = forward(z.to(dtype), "score", 0)
+    scores = th.addmm(biases_c[-1], h[-1], weights_c[-1].t()).squeeze(-1).to(z.dtype)
+    n_layers = len(weights_c)
+    w_out = output.weight  # the broadcast products with the one-unit output layer stay in z's dtype
     r = th.full((n, 1), 1.0 / half, device=z.device, dtype=z.dtype)
     r[:half] = -1.0 / half
-    grad_w: list[th.Tensor] = [th.empty(0)] * len(weights)
-    grad_b: list[th.Tensor] = [th.empty(0)] * len(weights)
+    grad_w: list[th.Tensor] = [th.empty(0)] * n_layers
+    grad_b: list[th.Tensor] = [th.empty(0)] * n_layers
     d_a = r
-    for layer in range(len(weights) - 1, -1, -1):
-        grad_w[layer] = d_a.t() @ h[layer]
-        grad_b[layer] = d_a.sum(dim=0)
+    for layer in range(n_layers - 1, -1, -1):
+        if layer == n_layers - 1:  # d_a = r: the ±1 / half weights stay in z's dtype
+            grad_w[layer] = th.mm(d_a.t(), h[layer].to(z.dtype), out=buf("grad_w_out", 1, h[layer].shape[1], dt=z.dtype))
+        else:
+            grad_w[layer] = th.mm(d_a.t(), h[layer], out=buf(f"grad_w{layer}", d_a.shape[1], h[layer].shape[1]))
+            grad_w[layer] = grad_w[layer].to(z.dtype)
+        grad_b[layer] = d_a.sum(dim=0).to(z.dtype)
         if layer > 0:
-            # The output layer's (n, 1) @ (1, width) product is a broadcast multiplication.
-            d_a = (d_a * weights[layer] if layer == len(weights) - 1 else d_a @ weights[layer]).mul_(c[layer - 1])
+            if layer == n_layers - 1:
+                # The output layer's (n, 1) @ (1, width) product is a broadcast multiplication.
+                d_a = th.mul(d_a, w_out, out=buf("d_a_out", n, w_out.shape[1], dt=z.dtype))
+                d_a = d_a.mul_(c[layer - 1]) if exact else buf("d_a_out_c", *d_a.shape).copy_(d_a).mul_(c[layer - 1])
+            else:
+                d_a = th.mm(d_a, weights_c[layer], out=buf(f"d_a{layer}", n, weights_c[layer].shape[1])).mul_(c[layer - 1])
 
     # Gradient penalty on the interpolates: input gradient g, then ∂GP/∂W through the linear chain that made g.
-    _, c_hat, _ = forward(z_hat, offset)
-    deltas = [th.empty(0)] * len(weights)
-    delta = th.ones(half, 1, device=z.device, dtype=z.dtype)
+    _, c_hat, _ = forward(z_hat.to(dtype), "penalty", offset)
+    deltas = [th.empty(0)] * n_layers
+    delta = th.ones(half, 1, device=z.device, dtype=dtype)
     deltas[-1] = delta
-    for layer in range(len(weights) - 1, 0, -1):
-        delta = (
-            c_hat[layer - 1] * weights[layer] if layer == len(weights) - 1 else (delta @ weights[layer]).mul_(c_hat[layer - 1])
-        )
+    for layer in range(n_layers - 1, 0, -1):
+        if layer == n_layers - 1:
+            delta = th.mul(c_hat[layer - 1], weights_c[layer], out=buf("delta_out", half, w_out.shape[1]))
+        else:
+            delta = th.mm(delta, weights_c[layer], out=buf(f"delta{layer}", half, weights_c[layer].shape[1]))
+            delta = delta.mul_(c_hat[layer - 1])
         deltas[layer - 1] = delta
-    g = weights[0].expand(half, -1) if len(weights) == 1 else delta @ weights[0]  # (half, input_dim)
+    if n_layers == 1:
+        g = output.weight.expand(half, -1)  # (half, input_dim)
+    else:
+        g = th.mm(delta, weights_c[0], out=buf("g", half, weights_c[0].shape[1])).to(z.dtype)  # (half, input_dim)
     # The tiny offset keeps sqrt finite where the gradient vanishes, as in gradient_penalty().
     slopes = th.sqrt(g.pow(2).sum(dim=1) + 1e-12)
     penalty = (slopes - 1.0).pow(2).mean()
-    d_g = g * ((slopes - 1.0) / slopes * (2.0 * gp_weight / half)).unsqueeze(1)
-    for layer in range(len(weights)):
-        grad_w[layer] = grad_w[layer].add_(deltas[layer].t() @ d_g)
-        if layer < len(weights) - 1:
-            d_g = (d_g @ weights[layer].t()).mul_(c_hat[layer])
+    d_g = (g * ((slopes - 1.0) / slopes * (2.0 * gp_weight / half)).unsqueeze(1)).to(dtype)
+    for layer in range(n_layers):
+        grad_w[layer] = grad_w[layer].add_(th.mm(deltas[layer].t(), d_g).to(z.dtype))
+        if layer < n_layers - 1:
+            d_g = th.mm(d_g, weights_c[layer].t(), out=buf(f"d_g{layer}", half, weights_c[layer].shape[0])).mul_(c_hat[layer])
     grads = []
     for w, b in zip(grad_w, grad_b, strict=True):
         grads += [w, b]
@@ -500,6 +623,15 @@ class CriticTrainer:
     :param device: torch device ("auto": CUDA when available)
     :param seed: seed of the trainer's generator (None: nondeterministic)
     :param logger: SB3 logger to record the statistics to, one mean per :meth:`train` call
+    :param dropout_rng: where the hand-written ReLU path draws its dropout keep masks: ``"torch"`` (default) torch's
+        global generator (forked and seeded per call, the same masks as the autograd path), or ``"pcg64"`` numpy's
+        PCG64 raw bits seeded from this trainer's generator, compared with a 24-bit threshold (the resolution of a
+        float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
+        draw on CPU (``benchmarks/results/critic_speed.json``). Training stays reproducible given ``seed``
+    :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
+        masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons;
+        the parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS
+        CHANGES THE MATHS, an opt-in; its effect on learning is measured in ``benchmarks/results/critic_options.json``
     """
 
     def __init__(
@@ -520,6 +652,8 @@ class CriticTrainer:
         device: th.device | str = "auto",
         seed: int | None = None,
         logger: Logger | None = None,
+        dropout_rng: str = "torch",
+        compute_dtype: str | th.dtype | None = None,
     ) -> None:
         if n_epochs < 1:
             raise ValueError(f"n_epochs must be >= 1, got {n_epochs}")
@@ -529,6 +663,14 @@ class CriticTrainer:
             raise ValueError(f"batch_size must be an even number >= 2 (half expert, half policy), got {batch_size}")
         if gp_weight < 0:
             raise ValueError(f"gp_weight must be >= 0, got {gp_weight}")
+        if dropout_rng not in ("torch", "pcg64"):
+            raise ValueError(f"dropout_rng must be 'torch' or 'pcg64', got {dropout_rng!r}")
+        if isinstance(compute_dtype, str):
+            if compute_dtype not in ("bfloat16", "float32"):
+                raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
+            compute_dtype = getattr(th, compute_dtype)
+        if compute_dtype not in (None, th.bfloat16, th.float32):
+            raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
         if max_grad_norm is not None and max_grad_norm <= 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
         expert_obs, expert_acts = np.asarray(expert_obs), np.asarray(expert_acts)
@@ -566,6 +708,10 @@ class CriticTrainer:
         self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
         self._expert_pos = 0
         self._n_updates = 0
+        self.dropout_rng = dropout_rng
+        self.compute_dtype: th.dtype | None = compute_dtype
+        # Intermediates of the hand-written update, reused across updates and calls (see _relu_mlp_update_grads).
+        self._workspace: dict[str, th.Tensor] = {}
 
     @property
     def num_expert(self) -> int:
@@ -636,6 +782,7 @@ class CriticTrainer:
         x_expert: th.Tensor,
         x_gen: th.Tensor,
         alpha: th.Tensor,
+        dropout_rng: np.random.Generator | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
 
@@ -643,6 +790,7 @@ class CriticTrainer:
         :param x_expert: (half, input_dim) raw expert inputs
         :param x_gen: (half, input_dim) raw policy inputs
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
         :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
         """
         hidden, output = layers
@@ -650,7 +798,15 @@ class CriticTrainer:
         with th.no_grad():
             z = self.critic.normalize_inputs(th.cat([x_expert, x_gen]))
             grads, scores, penalty = _relu_mlp_update_grads(
-                hidden, output, z, alpha, self.gp_weight, training=self.critic.training
+                hidden,
+                output,
+                z,
+                alpha,
+                self.gp_weight,
+                training=self.critic.training,
+                dropout_rng=dropout_rng,
+                compute_dtype=self.compute_dtype,
+                workspace=self._workspace,
             )
             params = [p for linear, _ in hidden for p in (linear.weight, linear.bias)] + [output.weight, output.bias]
             for param, grad in zip(params, grads, strict=True):
@@ -688,6 +844,14 @@ class CriticTrainer:
 
         # A ReLU MLP (the default critic) is differentiated by hand, without autograd's double backward.
         relu_mlp = _relu_mlp_layers(self.critic) if self.fused_relu_gradients else None
+        if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
+            raise ValueError(
+                f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
+                "ReLU MLP critic (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this critic is trained "
+                "through autograd: leave them at 'torch' and None"
+            )
+        # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
+        mask_rng = np.random.Generator(np.random.PCG64(dropout_seed)) if self.dropout_rng == "pcg64" else None
         fork_devices = [self.device] if self.device.type == "cuda" else []
         stats: list[dict[str, th.Tensor]] = []
         self.critic.train()
@@ -706,7 +870,7 @@ class CriticTrainer:
                 x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                 self.optimizer.zero_grad(set_to_none=True)
                 if relu_mlp is not None:
-                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update])
+                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update], mask_rng)
                 else:
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
                 scores_expert, scores_gen = scores[:half], scores[half:]

@@ -333,6 +333,200 @@ def test_relu_mlp_gradients_match_autograd(
         th.testing.assert_close(grad, ref, rtol=1e-10, atol=1e-12)
 
 
+def _previous_relu_mlp_update_grads(
+    hidden: list[tuple[nn.Linear, float]], output: nn.Linear, z: th.Tensor, alpha: th.Tensor, gp_weight: float, training: bool
+) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
+    """``_relu_mlp_update_grads`` as it was before the workspace and the fused mask construction (commit 805cfda)."""
+    n = z.shape[0]
+    half = n // 2
+    z_hat = alpha * z[:half] + (1 - alpha) * z[half:]
+    n_uniforms = 3 * half * sum(linear.out_features for linear, p in hidden if p > 0)
+    uniforms = th.rand(n_uniforms, device=z.device, dtype=z.dtype) if training and n_uniforms > 0 else None
+
+    def forward(x: th.Tensor, offset: int) -> tuple[list[th.Tensor], list[th.Tensor], int]:
+        inputs, masks = [], []
+        for linear, p in hidden:
+            inputs.append(x)
+            a = th.addmm(linear.bias, x, linear.weight.t())
+            if uniforms is not None and p > 0:
+                u = uniforms[offset : offset + a.numel()].view_as(a)
+                offset += a.numel()
+                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, then its scale.
+                keep = th.sub(u, p).floor_().add_(1.0).mul_(1.0 / (1.0 - p))
+            else:
+                keep = th.ones_like(a)
+            mask = th.ops.aten.threshold_backward(keep, a, 0.0)  # keep where a > 0, else 0
+            masks.append(mask)
+            x = a * mask
+        inputs.append(x)
+        return inputs, masks, offset
+
+    # Scoring pass on expert ⊕ policy, then its backward for mean(D(gen)) - mean(D(expert)).
+    h, c, offset = forward(z, 0)
+    scores = th.addmm(output.bias, h[-1], output.weight.t()).squeeze(-1)
+    weights = [linear.weight for linear, _ in hidden] + [output.weight]
+    r = th.full((n, 1), 1.0 / half, device=z.device, dtype=z.dtype)
+    r[:half] = -1.0 / half
+    grad_w: list[th.Tensor] = [th.empty(0)] * len(weights)
+    grad_b: list[th.Tensor] = [th.empty(0)] * len(weights)
+    d_a = r
+    for layer in range(len(weights) - 1, -1, -1):
+        grad_w[layer] = d_a.t() @ h[layer]
+        grad_b[layer] = d_a.sum(dim=0)
+        if layer > 0:
+            # The output layer's (n, 1) @ (1, width) product is a broadcast multiplication.
+            d_a = (d_a * weights[layer] if layer == len(weights) - 1 else d_a @ weights[layer]).mul_(c[layer - 1])
+
+    # Gradient penalty on the interpolates: input gradient g, then ∂GP/∂W through the linear chain that made g.
+    _, c_hat, _ = forward(z_hat, offset)
+    deltas = [th.empty(0)] * len(weights)
+    delta = th.ones(half, 1, device=z.device, dtype=z.dtype)
+    deltas[-1] = delta
+    for layer in range(len(weights) - 1, 0, -1):
+        delta = (
+            c_hat[layer - 1] * weights[layer] if layer == len(weights) - 1 else (delta @ weights[layer]).mul_(c_hat[layer - 1])
+        )
+        deltas[layer - 1] = delta
+    g = weights[0].expand(half, -1) if len(weights) == 1 else delta @ weights[0]  # (half, input_dim)
+    # The tiny offset keeps sqrt finite where the gradient vanishes, as in gradient_penalty().
+    slopes = th.sqrt(g.pow(2).sum(dim=1) + 1e-12)
+    penalty = (slopes - 1.0).pow(2).mean()
+    d_g = g * ((slopes - 1.0) / slopes * (2.0 * gp_weight / half)).unsqueeze(1)
+    for layer in range(len(weights)):
+        grad_w[layer] = grad_w[layer].add_(deltas[layer].t() @ d_g)
+        if layer < len(weights) - 1:
+            d_g = (d_g @ weights[layer].t()).mul_(c_hat[layer])
+    grads = []
+    for w, b in zip(grad_w, grad_b, strict=True):
+        grads += [w, b]
+    return grads, scores, penalty
+
+
+@pytest.mark.parametrize(
+    ("net_arch", "dropout", "dtype", "training"),
+    [
+        ((32, 32, 16), 0.2, th.float32, True),
+        ((16, 8), 0.3, th.float64, True),
+        ((8,), 0.0, th.float32, True),
+        ((), 0.2, th.float32, True),
+        ((16, 16), 0.2, th.float32, False),
+    ],
+    ids=["default_like", "float64", "no_dropout", "linear", "eval_mode"],
+)
+def test_relu_mlp_gradients_are_bitwise_the_previous_ones(
+    rng: np.random.Generator, net_arch: tuple[int, ...], dropout: float, dtype: th.dtype, training: bool
+) -> None:
+    th.manual_seed(0)
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).to(dtype)
+    layers = critic_module._relu_mlp_layers(critic)
+    assert layers is not None
+    z = th.as_tensor(rng.normal(size=(200, OBS_DIM + ACT_DIM)), dtype=dtype)
+    alpha = th.as_tensor(rng.uniform(size=(100, 1)), dtype=dtype)
+    workspace: dict[str, th.Tensor] = {}
+    for call in range(3):  # the workspace is reused across calls, as in CriticTrainer
+        th.manual_seed(call)
+        with th.no_grad():
+            expected = _previous_relu_mlp_update_grads(*layers, z, alpha, 2.0, training)
+        th.manual_seed(call)
+        got = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, training, workspace=workspace)
+        for grad, ref in zip(got[0], expected[0], strict=True):
+            assert th.equal(grad, ref)
+        assert th.equal(got[1], expected[1]) and th.equal(got[2], expected[2])
+    assert workspace  # the buffers were really reused
+
+
+def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
+    p = 0.2
+    threshold = math.ceil(float(np.float32(p)) * 2**24)  # k / 2**24 >= float32(p) exactly from this k on
+    words = (np.array([threshold - 1, threshold, 0, 2**24 - 1], dtype=np.uint64) << 8).astype(np.uint32)
+    words[:2] |= np.uint32(0xFF)  # the low 8 bits do not matter
+    out = np.empty(4, dtype=np.float32)
+    critic_module._pcg64_keep_fractions(words, p, out)
+    np.testing.assert_array_equal(out, [0.0, 1.0, 0.0, 1.0])
+    assert (np.float32((threshold - 1) / 2**24) >= np.float32(p), np.float32(threshold / 2**24) >= np.float32(p)) == (
+        False,
+        True,
+    )
+    bits = np.random.Generator(np.random.PCG64(0)).bit_generator.random_raw(500_000).view(np.uint32)
+    kept = np.empty(len(bits), dtype=np.float32)
+    critic_module._pcg64_keep_fractions(bits, p, kept)
+    assert kept.mean() == pytest.approx(0.8, abs=4 * math.sqrt(0.16 / len(bits)))
+
+
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+def test_pcg64_dropout_masks_match_autograd_given_the_same_masks(rng: np.random.Generator, dtype: th.dtype) -> None:
+    th.manual_seed(0)
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.3).to(dtype)
+    layers = critic_module._relu_mlp_layers(critic)
+    assert layers is not None
+    half = 64
+    z = th.as_tensor(rng.normal(size=(2 * half, OBS_DIM + ACT_DIM)), dtype=dtype)
+    alpha = th.as_tensor(rng.uniform(size=(half, 1)), dtype=dtype)
+    grads, _, _ = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True, dropout_rng=np.random.default_rng(3))
+    # The same update with the torch path fed the masks' uniforms: words -> the uniforms they stand for.
+    n = 3 * half * 24
+    word = np.uint32 if dtype == th.float32 else np.uint64
+    bits = np.random.default_rng(3).bit_generator.random_raw(-(-n * np.dtype(word).itemsize // 8)).view(word)[:n]
+    uniforms = (bits >> 8) / 2**24 if word is np.uint32 else (bits >> 11) / 2**53
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(th.Tensor, "uniform_", lambda self: self.copy_(th.as_tensor(uniforms)))
+        expected, _, _ = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
+    for grad, ref in zip(grads, expected, strict=True):
+        assert th.equal(grad, ref)
+
+
+def test_pcg64_dropout_rng_trains_reproducibly_on_its_own_stream(rng: np.random.Generator) -> None:
+    expert, policy = _gaussians(rng, 600, 1.0), _gaussians(rng, 400, -1.0)
+    params = {}
+    for name, option, seed in (("a", "pcg64", 0), ("b", "pcg64", 0), ("torch", "torch", 0), ("seed1", "pcg64", 1)):
+        th.manual_seed(1234)
+        trainer = _small_trainer(expert, seed=seed, dropout_rng=option)
+        stats = trainer.train(*policy)
+        assert np.isfinite(list(stats.values())).all()
+        params[name] = th.cat([p.detach().flatten() for p in trainer.critic.parameters()])
+    assert th.equal(params["a"], params["b"])
+    assert not th.equal(params["a"], params["torch"]) and not th.equal(params["a"], params["seed1"])
+
+
+def test_bf16_compute_dtype_is_close_to_the_exact_update(rng: np.random.Generator) -> None:
+    th.manual_seed(0)
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(64, 64, 32), dropout=0.2)
+    layers = critic_module._relu_mlp_layers(critic)
+    assert layers is not None
+    z = th.as_tensor(rng.normal(size=(512, OBS_DIM + ACT_DIM)), dtype=th.float32)
+    alpha = th.as_tensor(rng.uniform(size=(256, 1)), dtype=th.float32)
+    th.manual_seed(5)
+    exact = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
+    th.manual_seed(5)
+    bf16 = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True, compute_dtype=th.bfloat16)
+    for grad, ref in zip(bf16[0], exact[0], strict=True):
+        assert grad.dtype == th.float32
+        # bf16 keeps 8 bits and the two loss terms partly cancel (worst here: a bias gradient, ~11 % off); the output
+        # bias's gradient is exactly 0 in both (the ±1 / half weights sum to 0)
+        if ref.norm() > 0:
+            assert th.nn.functional.cosine_similarity(grad.flatten(), ref.flatten(), dim=0) >= 0.98
+    flat_bf16, flat_exact = th.cat([g.flatten() for g in bf16[0]]), th.cat([g.flatten() for g in exact[0]])
+    assert 0 < (flat_bf16 - flat_exact).norm() <= 0.05 * flat_exact.norm()  # another computation, close
+    th.testing.assert_close(bf16[1], exact[1], rtol=0.02, atol=0.02)
+    th.testing.assert_close(bf16[2], exact[2], rtol=0.03, atol=1e-3)
+
+
+def test_speed_options_are_validated(rng: np.random.Generator) -> None:
+    expert = _gaussians(rng, 300, 1.0)
+    with pytest.raises(ValueError, match="dropout_rng must be"):
+        _small_trainer(expert, dropout_rng="mt19937")
+    with pytest.raises(ValueError, match="compute_dtype must be"):
+        _small_trainer(expert, compute_dtype="float16")
+    trainer = _small_trainer(expert, compute_dtype="bfloat16", dropout_rng="pcg64")
+    assert trainer.compute_dtype is th.bfloat16
+    assert np.isfinite(list(trainer.train(*_gaussians(rng, 300, -1.0)).values())).all()
+    tanh = CriticTrainer(
+        WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8,), activation_fn=nn.Tanh), *expert, batch_size=64, compute_dtype="bfloat16"
+    )
+    with pytest.raises(ValueError, match="need the hand-written path"):
+        tanh.train(*_gaussians(rng, 100, -1.0))
+
+
 def test_relu_mlp_layers_recognises_only_relu_mlps() -> None:
     assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1)) is not None
     assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
