@@ -11,7 +11,9 @@ is noise. This measures the critic, not the policy's learning with that critic.
 
 Configurations: ``reference`` (the default: hand-written exact gradients, 40 epochs of ceil(10 000 / 1 000) updates);
 ``bf16_matmul`` (``matmul_precision="medium"``); ``batches_per_epoch_5`` / ``_2`` (``n_batches_per_epoch``: 200 / 80
-updates per call instead of 400); ``bf16_matmul_batches_5``.
+updates per call instead of 400); ``bf16_matmul_batches_5``; ``dropout_pcg64`` (``dropout_rng="pcg64"``: the same mask
+distribution from another random stream); ``bf16_compute`` (``compute_dtype="bfloat16"``: bf16 operands for the
+hand-written update's matrix products, float32 parameters and Adam); ``bf16_compute_pcg64`` (both).
 
 Run: ``python benchmarks/critic_options.py [--calls 3] [--seeds 2] [--out benchmarks/results/critic_options.json]``
 """
@@ -42,6 +44,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "batches_per_epoch_5": {"n_batches_per_epoch": 5},
     "batches_per_epoch_2": {"n_batches_per_epoch": 2},
     "bf16_matmul_batches_5": {"matmul_precision": "medium", "n_batches_per_epoch": 5},
+    "dropout_pcg64": {"dropout_rng": "pcg64"},
+    "bf16_compute": {"compute_dtype": "bfloat16"},
+    "bf16_compute_pcg64": {"compute_dtype": "bfloat16", "dropout_rng": "pcg64"},
 }
 
 

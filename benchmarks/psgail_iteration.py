@@ -3,7 +3,9 @@
 Targets: at most 10 s per iteration on this 2-core machine (issue 4); at most 3 s on one torch thread (issue 10).
 ``--critic-path both`` alternates iterations between the critic's hand-written ReLU gradients (``fused``, the
 default) and the autograd reference with the double backward (``autograd``) in one process, so that both are timed
-under the same load; the JSON then has one breakdown per path and their ratio. ``peak_rss_mib`` is the process's
+under the same load; the JSON then has one breakdown per path and their ratio. ``--critic-path options`` alternates the
+exact default (``fused``) with the critic's opt-in speed options on the same model: ``pcg64``
+(``dropout_rng="pcg64"``), ``bf16`` (``compute_dtype=bfloat16``, changes the maths) and ``bf16_pcg64``. ``peak_rss_mib`` is the process's
 peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair fine-tune iteration).
 
 Run: ``python benchmarks/psgail_iteration.py [--iterations 3] [--threads 1] [--critic-path both] [--out ...json]``
@@ -56,7 +58,7 @@ def main() -> None:
     parser.add_argument("--n-slots", type=int, default=100)
     parser.add_argument("--n-steps", type=int, default=100)
     parser.add_argument("--agents-per-scene", type=int, default=10)
-    parser.add_argument("--critic-path", choices=["fused", "autograd", "both"], default="fused")
+    parser.add_argument("--critic-path", choices=["fused", "autograd", "both", "options"], default="fused")
     parser.add_argument("--device", default="cpu", help="torch device of the policy and the critic (cpu, cuda)")
     parser.add_argument("--out", default="benchmarks/results/psgail_iteration.json")
     args = parser.parse_args()
@@ -74,12 +76,23 @@ def main() -> None:
     trainer.train = timer.wrap("critic_40_epochs", trainer.train)  # type: ignore[method-assign]
     model.train = timer.wrap("train_total", model.train)  # type: ignore[method-assign]
     batch = args.n_slots * args.n_steps
-    paths = ["fused", "autograd"] if args.critic_path == "both" else [args.critic_path]
+    path_options: dict[str, dict[str, object]] = {
+        "fused": {},
+        "autograd": {},
+        "pcg64": {"dropout_rng": "pcg64"},
+        "bf16": {"compute_dtype": th.bfloat16},
+        "bf16_pcg64": {"dropout_rng": "pcg64", "compute_dtype": th.bfloat16},
+    }
+    paths = {"both": ["fused", "autograd"], "options": ["fused", "pcg64", "bf16", "bf16_pcg64"]}.get(
+        args.critic_path, [args.critic_path]
+    )
     model.learn(batch)  # warm-up iteration (lazy torch init, first projections)
     per_path: dict[str, dict[str, list[float]]] = {path: {} for path in paths}
     for _ in range(args.iterations):
         for path in paths:  # alternate, so that both paths see the same load
-            trainer.fused_relu_gradients = path == "fused"
+            trainer.fused_relu_gradients = path != "autograd"
+            trainer.dropout_rng = str(path_options[path].get("dropout_rng", "torch"))
+            trainer.compute_dtype = path_options[path].get("compute_dtype")  # type: ignore[assignment]
             timer.wall.clear()
             timer.cpu.clear()
             w, c = time.perf_counter(), time.process_time()
@@ -116,12 +129,21 @@ def main() -> None:
         "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "target_s": 3.0,
     }
-    if len(paths) == 2:
+    if paths == ["fused", "autograd"]:
         fused, ref = per_path["fused"], per_path["autograd"]
         result["autograd_over_fused"] = {
             "critic_cpu_s_median": float(np.median(ref["critic_cpu_s"]) / np.median(fused["critic_cpu_s"])),
             "critic_s_median": float(np.median(ref["critic_s"]) / np.median(fused["critic_s"])),
             "iteration_s_median": float(np.median(ref["iteration_s"]) / np.median(fused["iteration_s"])),
+        }
+    if len(paths) > 2:
+        fused = per_path["fused"]
+        result["fused_over_option"] = {
+            path: {
+                "critic_cpu_s_median": float(np.median(fused["critic_cpu_s"]) / np.median(per_path[path]["critic_cpu_s"])),
+                "iteration_s_median": float(np.median(fused["iteration_s"]) / np.median(per_path[path]["iteration_s"])),
+            }
+            for path in paths[1:]
         }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))

@@ -374,6 +374,48 @@ def _pcg64_keep_fractions(bits: np.ndarray, p: float, out: np.ndarray) -> None:
     np.greater_equal(bits, threshold, out=out)
 
 
+def _dropout_keep_masks(
+    segments: list[tuple[int, int, float]],
+    z: th.Tensor,
+    dtype: th.dtype,
+    dropout_rng: np.random.Generator | None,
+    ws: dict[str, th.Tensor],
+) -> th.Tensor | None:
+    """All keep masks of one update in one flat tensor: ``1 / (1 - p)`` where kept, 0 where dropped.
+
+    :param segments: what :func:`_dropout_segments` returned (empty: no dropout)
+    :param z: the update's (2 * half, input_dim) inputs (their dtype and device)
+    :param dtype: dtype of the returned masks
+    :param dropout_rng: numpy generator to draw from (see :func:`_pcg64_keep_fractions`); None: torch's global one
+    :param ws: workspace of the update
+    :return: (total,) masks in ``dtype``, or None without dropout
+    """
+    n_uniforms = sum(size for _, size, _ in segments)
+    keep: th.Tensor | None = None
+    if n_uniforms > 0:
+        if dropout_rng is None:
+            # empty(n).uniform_() is what th.rand(n) does: the same numbers, into a reused buffer.
+            keep = _workspace_buffer(ws, "uniforms", (n_uniforms,), z.dtype, z.device).uniform_()
+            for start, size, p in segments:
+                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, in place.
+                th.ge(keep[start : start + size], p, out=keep[start : start + size])
+        else:
+            word = np.uint32 if z.dtype == th.float32 else np.uint64
+            n_words = -(-n_uniforms * np.dtype(word).itemsize // 8)
+            bits = dropout_rng.bit_generator.random_raw(n_words).view(word)[:n_uniforms]
+            dt_host = th.float32 if word is np.uint32 else th.float64
+            keep = _workspace_buffer(ws, "keep_host", (n_uniforms,), dt_host, th.device("cpu"))
+            keep_np = keep.numpy()
+            for start, size, p in segments:
+                _pcg64_keep_fractions(bits[start : start + size], p, keep_np[start : start + size])
+            keep = keep.to(z.device, z.dtype)
+        for start, size, p in segments:
+            keep[start : start + size].mul_(1.0 / (1.0 - p))
+        if dtype != z.dtype:  # the float32 mask (0 or 1 / (1 - p)) rounded once
+            keep = _workspace_buffer(ws, "keep", (n_uniforms,), dtype, z.device).copy_(keep)
+    return keep
+
+
 @th.no_grad()
 def _relu_mlp_update_grads(
     hidden: list[tuple[nn.Linear, float]],
@@ -433,29 +475,7 @@ def _relu_mlp_update_grads(
 
     z_hat = alpha * z[:half] + (1 - alpha) * z[half:]
     segments = _dropout_segments(hidden, n) if training else []
-    n_uniforms = sum(size for _, size, _ in segments)
-    keep: th.Tensor | None = None
-    if n_uniforms > 0:
-        if dropout_rng is None:
-            # empty(n).uniform_() is what th.rand(n) does: the same numbers, into a reused buffer.
-            keep = buf("uniforms", n_uniforms, dt=z.dtype).uniform_()
-            for start, size, p in segments:
-                # Exactly 1.0 where u >= p and 0.0 elsewhere, as UniformDropout's mask, in place.
-                th.ge(keep[start : start + size], p, out=keep[start : start + size])
-        else:
-            word = np.uint32 if z.dtype == th.float32 else np.uint64
-            n_words = -(-n_uniforms * np.dtype(word).itemsize // 8)
-            bits = dropout_rng.bit_generator.random_raw(n_words).view(word)[:n_uniforms]
-            dt_host = th.float32 if word is np.uint32 else th.float64
-            keep = _workspace_buffer(ws, "keep_host", (n_uniforms,), dt_host, th.device("cpu"))
-            keep_np = keep.numpy()
-            for start, size, p in segments:
-                _pcg64_keep_fractions(bits[start : start + size], p, keep_np[start : start + size])
-            keep = keep.to(z.device, z.dtype)
-        for start, size, p in segments:
-            keep[start : start + size].mul_(1.0 / (1.0 - p))
-        if not exact:  # the float32 mask (0 or 1 / (1 - p)) rounded once
-            keep = buf("keep", n_uniforms).copy_(keep)
+    keep = _dropout_keep_masks(segments, z, dtype, dropout_rng, ws)
 
     # Operands of the matrix products (the parameters themselves when exact).
     weights_c = [linear.weight.to(dtype) for linear, _ in hidden] + [output.weight.to(dtype)]
@@ -465,7 +485,9 @@ def _relu_mlp_update_grads(
         inputs, masks = [], []
         for layer, (linear, p) in enumerate(hidden):
             inputs.append(x)
-            a = th.addmm(biases_c[layer], x, weights_c[layer].t(), out=buf(f"{name}_a{layer}", x.shape[0], linear.out_features))
+            a = th.addmm(
+                biases_c[layer], x, weights_c[layer].t(), out=buf(f"{name}_a{layer}", x.shape[0], linear.out_features)
+            )
             if keep is not None and p > 0:
                 k = keep[offset : offset + a.numel()].view_as(a)
                 offset += a.numel()
@@ -591,9 +613,11 @@ class CriticTrainer:
 
     Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
     shared Xeon it was measured on under heavy load with the default hand-written gradients, against 24-28 ms through
-    autograd and the double backward (``benchmarks/results/critic_update.json``); the rest is matrix products and
-    the dropout masks' random numbers (~2.6 ms). ``n_batches_per_epoch`` and ``matmul_precision`` trade fidelity for
-    speed (``benchmarks/results/critic_options.json``).
+    autograd and the double backward (``benchmarks/results/critic_update.json``). Of the hand-written update's CPU
+    time (``benchmarks/results/critic_speed.json``), about half is matrix products and a quarter torch's CPU
+    generator drawing the 960 000 dropout uniforms. ``dropout_rng="pcg64"`` (same distribution, another stream) and
+    ``compute_dtype="bfloat16"`` (changes the maths) cut those; ``n_batches_per_epoch`` and ``matmul_precision``
+    trade fidelity for speed too (``benchmarks/results/critic_options.json``, ``critic_options_dtype_rng.json``).
 
     Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
     ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
@@ -601,7 +625,8 @@ class CriticTrainer:
     Reproducibility: given ``seed``, the batches, the interpolation coefficients and the dropout masks are the same
     from run to run (bitwise on CPU). Dropout draws from torch's global generator, so each :meth:`train` call forks
     it and seeds it from this trainer's generator, then restores it: training does not disturb anyone else's
-    random stream.
+    random stream. With ``dropout_rng="pcg64"`` the masks come from a numpy PCG64 stream seeded from the same
+    generator, equally reproducible.
 
     :param critic: the critic to train; moved to ``device``
     :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the critic normalises them)
