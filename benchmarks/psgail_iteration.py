@@ -5,8 +5,9 @@ Targets: at most 10 s per iteration on this 2-core machine (issue 4); at most 3 
 default) and the autograd reference with the double backward (``autograd``) in one process, so that both are timed
 under the same load; the JSON then has one breakdown per path and their ratio. ``--critic-path options`` alternates the
 exact default (``fused``) with the critic's opt-in speed options on the same model: ``pcg64``
-(``dropout_rng="pcg64"``), ``bf16`` (``compute_dtype=bfloat16``, changes the maths) and ``bf16_pcg64``. ``peak_rss_mib`` is the process's
-peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair fine-tune iteration).
+(``dropout_rng="pcg64"``), ``bf16`` (``compute_dtype=bfloat16``, changes the maths) and ``bf16_pcg64``.
+``peak_rss_mib`` is the process's peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair
+fine-tune iteration).
 
 Run: ``python benchmarks/psgail_iteration.py [--iterations 3] [--threads 1] [--critic-path both] [--out ...json]``
 """
