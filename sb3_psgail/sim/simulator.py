@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from sb3_psgail.sim import dynamics
+from sb3_psgail.sim import dynamics, kernels
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, VehicleSnapshot, compute_features
 from sb3_psgail.datatypes.operations import wrap_angle
@@ -113,7 +113,7 @@ class StepResult(NamedTuple):
     """What one step gives the controlled vehicles, in slot order; all fields (num_controlled,) unless noted."""
 
     observation: np.ndarray
-    """(num_controlled, 66) features."""
+    """(num_controlled, NUM_FEATURES) features."""
     is_colliding: np.ndarray
     is_offroad: np.ndarray
     hard_brake: np.ndarray
@@ -186,7 +186,7 @@ class Simulator:
         self.bank_speed = cat([s.speed.ravel() for s in self.scenes])
         road = cat([np.full(n, self.scene_road[i]) for i, n in enumerate(sizes)])
         ok = self.bank_present
-        fr = self.roads.project(road[ok], self.bank_x[ok], self.bank_y[ok])
+        fr = kernels.project(self.roads, road[ok], self.bank_x[ok], self.bank_y[ok])
         full = []
         for field in fr:
             a = np.zeros(len(ok), dtype=field.dtype)
@@ -196,8 +196,38 @@ class Simulator:
         phi = np.zeros(len(ok))
         phi[ok] = wrap_angle(self.bank_heading[ok] - fr.lane_heading)
         self.bank_phi = phi
+        self._window_counts: dict[tuple[int, int], tuple[np.ndarray, ...]] = {}
 
     # --------------------------------------------------------------------------------------------------------------
+    def window_counts(self, horizon: int, prime_steps: int) -> tuple[np.ndarray, ...]:
+        """For every scene, how many vehicles span the window [start - prime_steps, start + horizon] of each start frame.
+
+        A vehicle counts when its first logged frame is at or before the window's first frame and its last at or after
+        the window's last (0 for starts whose window does not fit). The env, the evaluator and the CLI all ask this
+        (computed once per ``(horizon, prime_steps)``; the arrays are read-only).
+
+        :param horizon: steps per instance
+        :param prime_steps: logged frames before the start
+        :return: one (num_frames,) int array per scene
+        """
+        key = (int(horizon), int(prime_steps))
+        cached = self._window_counts.get(key)
+        if cached is None:
+            counts = []
+            for scene in self.scenes:  # once per recording
+                first, last = scene.present_span()
+                starts = np.arange(scene.num_frames)
+                ok = (first[:, None] <= starts[None, :] - prime_steps) & (last[:, None] >= starts[None, :] + horizon)
+                c = ok.sum(axis=0)
+                c.flags.writeable = False
+                counts.append(c)
+            cached = self._window_counts[key] = tuple(counts)
+        return cached
+
+    def max_window_count(self, horizon: int, prime_steps: int) -> int:
+        """Most vehicles any scene has spanning a whole window (see :meth:`window_counts`)."""
+        return max(int(c.max(initial=0)) for c in self.window_counts(horizon, prime_steps))
+
     def window_candidates(self, scene: int, start: int, horizon: int, prime_steps: int) -> np.ndarray:
         """Vehicles present over the whole window [start - prime_steps, start + horizon] of a scene.
 
@@ -333,12 +363,12 @@ class Simulator:
         heading = self.bank_heading[idx]
         speed = self.bank_speed[idx]
         phi = self.bank_phi[idx].copy()
-        frenet = [np.array(a[idx]) for a in self.bank_frenet]
+        frenet = [a[idx] for a in self.bank_frenet]  # fancy indexing copies
         # controlled vehicles follow the dynamics and are projected onto the roadway
         c = state.controlled
-        cx, cy, ch, cv = dynamics.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
+        cx, cy, ch, cv = kernels.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
         x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
-        cf = self.roads.project(state.road[c], cx, cy)
+        cf = kernels.project(self.roads, state.road[c], cx, cy)
         for arr, val in zip(frenet, cf, strict=True):
             arr[c] = val
         phi[c] = wrap_angle(ch - cf.lane_heading)

@@ -13,6 +13,8 @@ from stable_baselines3.common.logger import Logger
 from torch import nn
 
 from sb3_psgail.adversarial import critic as critic_module
+from sb3_psgail.adversarial.critic import fused_gradients as fused_gradients_module
+from sb3_psgail.adversarial.critic import trainer as critic_trainer_module
 from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
@@ -441,7 +443,7 @@ def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
     words = (np.array([threshold - 1, threshold, 0, 2**24 - 1], dtype=np.uint64) << 8).astype(np.uint32)
     words[:2] |= np.uint32(0xFF)  # the low 8 bits do not matter
     out = np.empty(4, dtype=np.float32)
-    critic_module._pcg64_keep_fractions(words, p, out)
+    fused_gradients_module._pcg64_keep_fractions(words, p, out)
     np.testing.assert_array_equal(out, [0.0, 1.0, 0.0, 1.0])
     assert (np.float32((threshold - 1) / 2**24) >= np.float32(p), np.float32(threshold / 2**24) >= np.float32(p)) == (
         False,
@@ -449,7 +451,7 @@ def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
     )
     bits = np.random.Generator(np.random.PCG64(0)).bit_generator.random_raw(500_000).view(np.uint32)
     kept = np.empty(len(bits), dtype=np.float32)
-    critic_module._pcg64_keep_fractions(bits, p, kept)
+    fused_gradients_module._pcg64_keep_fractions(bits, p, kept)
     assert kept.mean() == pytest.approx(0.8, abs=4 * math.sqrt(0.16 / len(bits)))
 
 
@@ -542,7 +544,7 @@ def test_trainer_hand_written_path_matches_autograd_path(
     calls = []
     real = critic_module._relu_mlp_update_grads
     monkeypatch.setattr(
-        critic_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
+        critic_trainer_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
     )
     results = {}
     for fused in (True, False):
@@ -575,7 +577,7 @@ def test_matmul_precision_is_scoped_to_the_updates(rng: np.random.Generator) -> 
 
     before = th.get_float32_matmul_precision()
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(critic_module, "_relu_mlp_update_grads", spy)
+        patch.setattr(critic_trainer_module, "_relu_mlp_update_grads", spy)
         stats = trainer.train(*_gaussians(rng, 300, -1.0))
     assert seen and set(seen) == {"medium"}
     assert th.get_float32_matmul_precision() == before and np.isfinite(list(stats.values())).all()

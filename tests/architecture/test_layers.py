@@ -31,6 +31,8 @@ _BLOCK = textwrap.dedent(
         "import sb3_psgail.data; sb3_psgail.data.load_scenes",
         "import sb3_psgail.datatypes",
         "import sb3_psgail.experts",
+        "import sb3_psgail.visualization",
+        "import sb3_psgail.sim.visualization; assert 'sb3_psgail.visualization' not in sys.modules",
         "import sb3_psgail; sb3_psgail.__version__; sb3_psgail.FEATURE_NAMES",
     ],
 )
@@ -58,6 +60,7 @@ def test_top_level_names_load_lazily() -> None:
 MOVED = [
     ("sb3_psgail.data.scene", "sb3_psgail.datatypes.scene", "Scene"),
     ("sb3_psgail.data.errors", "sb3_psgail.datatypes.errors", "DataError"),
+    ("sb3_psgail.data.geometry", "sb3_psgail.data.ngsim.geometry", "estimate_roadway"),
     ("sb3_psgail.sim.roadway", "sb3_psgail.datatypes.roadway", "Roadway"),
     ("sb3_psgail.sim.operations", "sb3_psgail.datatypes.operations", "wrap_angle"),
     ("sb3_psgail.common.extras", "sb3_psgail.extras", "require"),

@@ -1,0 +1,443 @@
+"""The loop that trains the WGAN-GP critic once per policy iteration, and the statistics it records."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.utils import get_device
+from torch import nn
+
+from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads
+from sb3_psgail.adversarial.critic.network import WGANGPCritic, _check_samples, gradient_penalty
+from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
+
+
+@contextlib.contextmanager
+def _float32_matmul_precision(precision: str | None) -> Iterator[None]:
+    """Set ``th.set_float32_matmul_precision(precision)`` inside the block and restore the previous value (None: no-op).
+
+    :param precision: "highest", "high" or "medium", or None
+    """
+    if precision is None:
+        yield
+        return
+    if precision not in ("highest", "high", "medium"):
+        raise ValueError(f"matmul_precision must be 'highest', 'high', 'medium' or None, got {precision!r}")
+    previous = th.get_float32_matmul_precision()
+    th.set_float32_matmul_precision(precision)
+    try:
+        yield
+    finally:
+        th.set_float32_matmul_precision(previous)
+
+
+def compute_critic_stats(
+    scores_expert: th.Tensor, scores_gen: th.Tensor, penalty: th.Tensor, loss: th.Tensor, grad_norm: th.Tensor
+) -> dict[str, th.Tensor]:
+    """Statistics of one critic update, as detached tensors (kept on the device: no sync per update).
+
+    :param scores_expert: (half_batch,) scores of the expert half
+    :param scores_gen: (half_batch,) scores of the policy half
+    :param penalty: scalar gradient penalty, without λ
+    :param loss: scalar total loss
+    :param grad_norm: scalar L2 norm of the parameter gradients before clipping
+    :return: ``critic/...`` key -> scalar tensor
+    """
+    expert_mean, gen_mean = scores_expert.detach().mean(), scores_gen.detach().mean()
+    return {
+        "critic/loss": loss.detach(),
+        "critic/gradient_penalty": penalty.detach(),
+        "critic/wasserstein": expert_mean - gen_mean,
+        "critic/score_expert_mean": expert_mean,
+        "critic/score_gen_mean": gen_mean,
+        "critic/grad_norm": grad_norm.detach(),
+    }
+
+
+class CriticTrainer:
+    """Trains a :class:`WGANGPCritic` once per policy iteration on expert data and replayed policy samples.
+
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL, critic paragraph of the experiments)
+    Code: https://github.com/sisl/hgail (``Critic.train``, ``CriticDataset.batches``)
+
+    **What an epoch is.** As in the original ``CriticDataset``: one epoch is as many updates as it takes to see as
+    many policy samples as the current iteration brought, ``ceil(num_new / (batch_size / 2))`` updates. Each
+    update uses ``batch_size / 2`` policy pairs drawn uniformly, with replacement, from the union of the replay
+    memory (the last ``n_replay_iterations`` iterations) and ``batch_size / 2`` expert pairs taken in order from a
+    shuffled copy of the expert data, reshuffled whenever it runs out. With 10 000 new samples and the default batch
+    of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The critic is in ``train()`` mode (dropout on)
+    during the updates and is left in ``eval()`` mode afterwards, ready to score rewards.
+
+    Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
+    shared Xeon it was measured on under heavy load with the default hand-written gradients, against 24-28 ms through
+    autograd and the double backward (``benchmarks/results/critic_update.json``). Of the hand-written update's CPU
+    time (``benchmarks/results/critic_speed.json``), about half is matrix products and a quarter torch's CPU
+    generator drawing the 960 000 dropout uniforms. ``dropout_rng="pcg64"`` (same distribution, another stream) and
+    ``compute_dtype="bfloat16"`` (changes the maths) cut those; ``n_batches_per_epoch`` and ``matmul_precision``
+    trade fidelity for speed too (``benchmarks/results/critic_options.json``, ``critic_options_dtype_rng.json``).
+
+    Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
+    ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
+
+    Reproducibility: given ``seed``, the batches, the interpolation coefficients and the dropout masks are the same
+    from run to run (bitwise on CPU). Dropout draws from torch's global generator, so each :meth:`train` call forks
+    it and seeds it from this trainer's generator, then restores it: training does not disturb anyone else's
+    random stream. With ``dropout_rng="pcg64"`` the masks come from a numpy PCG64 stream seeded from the same
+    generator, equally reproducible.
+
+    :param critic: the critic to train; moved to ``device``
+    :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the critic normalises them)
+    :param expert_acts: (num_expert, act_dim) expert actions, in the policy's [-1, 1] units
+    :param n_epochs: epochs per :meth:`train` call (40 in PS-GAIL)
+    :param n_batches_per_epoch: updates per epoch; None (default) sizes the epoch as the original does, from the
+        number of new samples (see above). A fixed small number trades fidelity for speed: the cost of a call is
+        ``n_epochs * n_batches_per_epoch`` updates
+    :param batch_size: pairs per update, half expert and half policy (2000; the original code's ``critic_batch_size``
+        of 1000 is the size of each half)
+    :param gp_weight: λ, the weight of the gradient penalty (2 in PS-GAIL)
+    :param optimizer_class: optimizer class (Adam in the paper text, RMSprop in the original code)
+    :param optimizer_kwargs: optimizer keyword arguments; ``lr`` defaults to 4e-4
+    :param max_grad_norm: clip the global gradient norm to this value (None: no clipping)
+    :param n_replay_iterations: policy iterations kept in the replay memory (3; 1 trains on the latest samples only)
+    :param action_space: if given, policy actions are clipped to its bounds before training (the env applies the
+        clipped action and :class:`~sb3_psgail.adversarial.reward_wrapper.VecCriticReward` scores it; SB3's rollout
+        buffer stores the unclipped Gaussian sample), and expert actions outside the bounds raise a ValueError
+    :param device: torch device ("auto": CUDA when available)
+    :param seed: seed of the trainer's generator (None: nondeterministic)
+    :param logger: SB3 logger to record the statistics to, one mean per :meth:`train` call
+    :param dropout_rng: where the hand-written ReLU path draws its dropout keep masks: ``"torch"`` (default) torch's
+        global generator (forked and seeded per call, the same masks as the autograd path), or ``"pcg64"`` numpy's
+        PCG64 raw bits seeded from this trainer's generator, compared with a 24-bit threshold (the resolution of a
+        float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
+        draw on CPU (``benchmarks/results/critic_speed.json``). Training stays reproducible given ``seed``
+    :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
+        masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons;
+        the parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS
+        CHANGES THE MATHS, an opt-in; its effect on learning is measured in ``benchmarks/results/critic_options.json``
+    """
+
+    def __init__(
+        self,
+        critic: WGANGPCritic,
+        expert_obs: np.ndarray,
+        expert_acts: np.ndarray,
+        *,
+        n_epochs: int = 40,
+        n_batches_per_epoch: int | None = None,
+        batch_size: int = 2000,
+        gp_weight: float = 2.0,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        max_grad_norm: float | None = 40.0,
+        n_replay_iterations: int = 3,
+        action_space: spaces.Box | None = None,
+        device: th.device | str = "auto",
+        seed: int | None = None,
+        logger: Logger | None = None,
+        dropout_rng: str = "torch",
+        compute_dtype: str | th.dtype | None = None,
+    ) -> None:
+        if n_epochs < 1:
+            raise ValueError(f"n_epochs must be >= 1, got {n_epochs}")
+        if n_batches_per_epoch is not None and n_batches_per_epoch < 1:
+            raise ValueError(f"n_batches_per_epoch must be >= 1 or None, got {n_batches_per_epoch}")
+        if batch_size < 2 or batch_size % 2 != 0:
+            raise ValueError(f"batch_size must be an even number >= 2 (half expert, half policy), got {batch_size}")
+        if gp_weight < 0:
+            raise ValueError(f"gp_weight must be >= 0, got {gp_weight}")
+        if dropout_rng not in ("torch", "pcg64"):
+            raise ValueError(f"dropout_rng must be 'torch' or 'pcg64', got {dropout_rng!r}")
+        if isinstance(compute_dtype, str):
+            if compute_dtype not in ("bfloat16", "float32"):
+                raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
+            compute_dtype = getattr(th, compute_dtype)
+        if compute_dtype not in (None, th.bfloat16, th.float32):
+            raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
+        if max_grad_norm is not None and max_grad_norm <= 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
+        expert_obs, expert_acts = np.asarray(expert_obs), np.asarray(expert_acts)
+        _check_samples(expert_obs, expert_acts, critic.observation_dim, critic.action_dim, "expert data")
+        if len(expert_obs) == 0:
+            raise ValueError("expert data is empty")
+        if action_space is not None:
+            outside = (expert_acts < action_space.low - 1e-6) | (expert_acts > action_space.high + 1e-6)
+            if outside.any():
+                row, col = np.argwhere(outside)[0]
+                raise ValueError(
+                    f"expert action {expert_acts[row, col]} at row {row}, column {col} is outside the action bounds "
+                    f"[{action_space.low[col]}, {action_space.high[col]}] ({int(outside.any(axis=1).sum())} rows in all)"
+                )
+        self.n_epochs = n_epochs
+        self.n_batches_per_epoch = n_batches_per_epoch
+        self.batch_size = batch_size
+        self.gp_weight = gp_weight
+        self.max_grad_norm = max_grad_norm
+        self.action_space = action_space
+        self.logger = logger
+        self.device = get_device(device)
+        self.critic = critic.to(self.device)
+        self.optimizer = optimizer_class(self.critic.parameters(), **{"lr": 4e-4, **(optimizer_kwargs or {})})
+        self.replay = PolicySampleReplay(n_replay_iterations)
+        self.generator = th.Generator(device=self.device)
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(seed)
+        self._dtype = self.critic.input_mean.dtype
+        self._expert_inputs = th.as_tensor(
+            np.concatenate([expert_obs, expert_acts], axis=1), dtype=self._dtype, device=self.device
+        )  # (num_expert, input_dim)
+        self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
+        self._expert_pos = 0
+        self._n_updates = 0
+        self.dropout_rng = dropout_rng
+        self.compute_dtype: th.dtype | None = compute_dtype
+        # Intermediates of the hand-written update, reused across updates and calls (see _relu_mlp_update_grads).
+        self._workspace: dict[str, th.Tensor] = {}
+
+    @property
+    def num_expert(self) -> int:
+        """Number of expert pairs."""
+        return self._expert_inputs.shape[0]
+
+    @property
+    def n_updates(self) -> int:
+        """Critic updates done so far, over all :meth:`train` calls."""
+        return self._n_updates
+
+    def set_logger(self, logger: Logger) -> None:
+        """Record the statistics of later :meth:`train` calls to ``logger``.
+
+        :param logger: SB3 logger
+        """
+        self.logger = logger
+
+    def _expert_indices(self, n: int) -> th.Tensor:
+        """Next ``n`` indices of the shuffled expert data, reshuffling each time it runs out.
+
+        :param n: number of indices
+        :return: (n,) long tensor on the device
+        """
+        pieces = []
+        while n > 0:
+            if self._expert_pos >= len(self._expert_perm):
+                self._expert_perm = th.randperm(self.num_expert, generator=self.generator, device=self.device)
+                self._expert_pos = 0
+            take = min(n, len(self._expert_perm) - self._expert_pos)
+            pieces.append(self._expert_perm[self._expert_pos : self._expert_pos + take])
+            self._expert_pos += take
+            n -= take
+        return th.cat(pieces)
+
+    #: Train a ReLU-MLP critic with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
+    #: 1.3-1.4x faster on CPU, see ``benchmarks/critic_update.py``); False: autograd and the double backward, the
+    #: reference formulation.
+    fused_relu_gradients: bool = True
+    #: ``th.set_float32_matmul_precision`` during the updates, restored afterwards; None (default) leaves torch's
+    #: setting ("highest" unless changed). "medium" lets float32 matrix products run on bfloat16 units (AMX on recent
+    #: Xeons: 2-3x faster products alone, ~1e-2 relative error, but only ~2 % less CPU per train call measured on the
+    #: loaded 2-core machine, held-out separation unchanged): this CHANGES THE MATHS, an opt-in; measured in
+    #: ``benchmarks/results/critic_options.json``.
+    matmul_precision: str | None = None
+
+    def _autograd_update(
+        self, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Set the parameter gradients of one update through autograd (the reference formulation).
+
+        :param x_expert: (half, input_dim) raw expert inputs
+        :param x_gen: (half, input_dim) raw policy inputs
+        :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
+        """
+        half = x_expert.shape[0]
+        # One forward pass for both halves; dropout masks stay independent per row.
+        scores = self.critic(th.cat([x_expert, x_gen]))
+        penalty = gradient_penalty(self.critic, x_expert, x_gen, alpha=alpha)
+        loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
+        loss.backward()
+        return scores, penalty, loss
+
+    def _relu_mlp_update(
+        self,
+        layers: tuple[list[tuple[nn.Linear, float]], nn.Linear],
+        x_expert: th.Tensor,
+        x_gen: th.Tensor,
+        alpha: th.Tensor,
+        dropout_rng: np.random.Generator | None = None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
+
+        :param layers: what :func:`_relu_mlp_layers` returned for the critic
+        :param x_expert: (half, input_dim) raw expert inputs
+        :param x_gen: (half, input_dim) raw policy inputs
+        :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
+        :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
+        """
+        hidden, output = layers
+        half = x_expert.shape[0]
+        with th.no_grad():
+            z = self.critic.normalize_inputs(th.cat([x_expert, x_gen]))
+            grads, scores, penalty = _relu_mlp_update_grads(
+                hidden,
+                output,
+                z,
+                alpha,
+                self.gp_weight,
+                training=self.critic.training,
+                dropout_rng=dropout_rng,
+                compute_dtype=self.compute_dtype,
+                workspace=self._workspace,
+            )
+            params = [p for linear, _ in hidden for p in (linear.weight, linear.bias)] + [output.weight, output.bias]
+            for param, grad in zip(params, grads, strict=True):
+                param.grad = grad
+            loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
+        return scores, penalty, loss
+
+    def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
+        """Add one iteration of policy samples to the replay memory and train the critic for ``n_epochs`` epochs.
+
+        :param gen_obs: (num_new, obs_dim) observations of the policy's latest rollout (raw features)
+        :param gen_acts: (num_new, act_dim) actions taken at them
+        :return: ``critic/...`` key -> mean over this call's updates, measured on the training batches (dropout on)
+            before each step; ``critic/n_updates`` is the running total
+        """
+        gen_obs, gen_acts = np.asarray(gen_obs), np.asarray(gen_acts)
+        _check_samples(gen_obs, gen_acts, self.critic.observation_dim, self.critic.action_dim, "policy samples")
+        if len(gen_obs) == 0:
+            raise ValueError("policy samples are empty")
+        if self.action_space is not None:
+            # The env applies, and VecCriticReward scores, the clipped action: the critic must learn on the same one.
+            gen_acts = np.clip(gen_acts, self.action_space.low, self.action_space.high)
+        self.replay.add(gen_obs, gen_acts)
+        union_obs, union_acts = self.replay.arrays()
+        gen_inputs = th.as_tensor(np.concatenate([union_obs, union_acts], axis=1), dtype=self._dtype, device=self.device)
+
+        # Draw every index and interpolation coefficient of the call up front: fewer small kernel launches per update.
+        half = self.batch_size // 2
+        n_batches = self.n_batches_per_epoch if self.n_batches_per_epoch is not None else math.ceil(len(gen_obs) / half)
+        n_updates = self.n_epochs * n_batches
+        gen_idx = th.randint(0, len(gen_inputs), (n_updates, half), generator=self.generator, device=self.device)
+        expert_idx = self._expert_indices(n_updates * half).view(n_updates, half)
+        alphas = th.rand(n_updates, half, 1, generator=self.generator, device=self.device, dtype=self._dtype)
+        dropout_seed = int(th.randint(0, 2**62, (1,), generator=self.generator, device=self.device).item())
+
+        # A ReLU MLP (the default critic) is differentiated by hand, without autograd's double backward.
+        relu_mlp = _relu_mlp_layers(self.critic) if self.fused_relu_gradients else None
+        if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
+            raise ValueError(
+                f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
+                "ReLU MLP critic (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this critic is trained "
+                "through autograd: leave them at 'torch' and None"
+            )
+        # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
+        mask_rng = np.random.Generator(np.random.PCG64(dropout_seed)) if self.dropout_rng == "pcg64" else None
+        fork_devices = [self.device] if self.device.type == "cuda" else []
+        stats: list[dict[str, th.Tensor]] = []
+        self.critic.train()
+        with (
+            th.random.fork_rng(devices=fork_devices, device_type=self.device.type),
+            _float32_matmul_precision(self.matmul_precision),
+        ):
+            # Seed only the generator(s) that were forked, so that no other device's stream changes.
+            th.random.default_generator.manual_seed(dropout_seed)
+            if self.device.type == "cuda":
+                with th.cuda.device(self.device):
+                    th.cuda.manual_seed(dropout_seed)
+            for update in range(n_updates):
+                # index_select: the same rows as x[idx], about 4x faster on CPU.
+                x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
+                x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
+                self.optimizer.zero_grad(set_to_none=True)
+                if relu_mlp is not None:
+                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update], mask_rng)
+                else:
+                    scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
+                scores_expert, scores_gen = scores[:half], scores[half:]
+                grad_norm = th.nn.utils.clip_grad_norm_(
+                    self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
+                )
+                self.optimizer.step()
+                stats.append(compute_critic_stats(scores_expert, scores_gen, penalty, loss, grad_norm))
+        # Scoring rewards happens next, and it must be deterministic (no dropout).
+        self.critic.eval()
+        self._n_updates += n_updates
+
+        # A single device -> host copy for the whole call.
+        keys = list(stats[0])
+        means = th.stack([th.stack([s[k] for s in stats]) for k in keys]).mean(dim=1).cpu().numpy()
+        result = {key: float(value) for key, value in zip(keys, means, strict=True)}
+        if not np.isfinite(means).all():
+            raise FloatingPointError(
+                f"critic training diverged: non-finite statistics {result} after {self._n_updates} updates "
+                "(inputs were checked finite; try a lower learning rate or a smaller max_grad_norm)"
+            )
+        result["critic/n_updates"] = float(self._n_updates)
+        if self.logger is not None:
+            for key, value in result.items():
+                self.logger.record(key, value, exclude="tensorboard" if key == "critic/n_updates" else None)
+        return result
+
+    def state_dict(self) -> dict[str, Any]:
+        """Critic, optimizer, update counter and generator state, for ``th.save`` (the replay memory is not saved).
+
+        :return: state dictionary
+        """
+        return {
+            "critic": self.critic.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "n_updates": self._n_updates,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`state_dict` returned.
+
+        :param state: state dictionary
+        """
+        self.critic.load_state_dict(state["critic"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self._n_updates = int(state["n_updates"])
+        self.generator.set_state(state["generator"])
+        self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
+        self._expert_pos = 0
+
+    def training_state(self) -> dict[str, Any]:
+        """What the next :meth:`train` call draws from beyond :meth:`state_dict`: the replay memory, the position in
+        the shuffled expert data and the generator, so that a resumed training continues exactly (on CPU tensors).
+
+        :return: picklable state for :meth:`set_training_state`
+        """
+        return {
+            "replay": self.replay.get_state(),
+            "expert_perm": self._expert_perm.cpu(),
+            "expert_pos": self._expert_pos,
+            "generator": self.generator.get_state(),
+            "n_updates": self._n_updates,
+        }
+
+    def set_training_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`training_state` returned (the expert data must be the same as when it was taken).
+
+        :param state: state dictionary
+        """
+        perm = state["expert_perm"]
+        if len(perm) not in (0, self.num_expert):
+            raise ValueError(
+                f"the saved critic trainer state was taken over {len(perm)} expert pairs, this trainer has {self.num_expert}: "
+                "give the same demonstrations to resume exactly"
+            )
+        self.replay.set_state(state["replay"])
+        self._expert_perm = perm.to(self.device)
+        self._expert_pos = int(state["expert_pos"])
+        self.generator.set_state(state["generator"])
+        self._n_updates = int(state["n_updates"])
