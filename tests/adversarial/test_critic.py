@@ -456,7 +456,7 @@ def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
 
 
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
-def test_pcg64_dropout_masks_match_autograd_given_the_same_masks(rng: np.random.Generator, dtype: th.dtype) -> None:
+def test_pcg64_masks_are_the_torch_masks_of_the_uniforms_they_stand_for(rng: np.random.Generator, dtype: th.dtype) -> None:
     th.manual_seed(0)
     critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.3).to(dtype)
     layers = critic_module._relu_mlp_layers(critic)
