@@ -77,9 +77,11 @@ class CriticTrainer:
 
     Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
     shared Xeon it was measured on under heavy load with the default hand-written gradients, against 24-28 ms through
-    autograd and the double backward (``benchmarks/results/critic_update.json``); the rest is matrix products and
-    the dropout masks' random numbers (~2.6 ms). ``n_batches_per_epoch`` and ``matmul_precision`` trade fidelity for
-    speed (``benchmarks/results/critic_options.json``).
+    autograd and the double backward (``benchmarks/results/critic_update.json``). Of the hand-written update's CPU
+    time (``benchmarks/results/critic_speed.json``), about half is matrix products and a quarter torch's CPU
+    generator drawing the 960 000 dropout uniforms. ``dropout_rng="pcg64"`` (same distribution, another stream) and
+    ``compute_dtype="bfloat16"`` (changes the maths) cut those; ``n_batches_per_epoch`` and ``matmul_precision``
+    trade fidelity for speed too (``benchmarks/results/critic_options.json``, ``critic_options_dtype_rng.json``).
 
     Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
     ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
@@ -87,7 +89,8 @@ class CriticTrainer:
     Reproducibility: given ``seed``, the batches, the interpolation coefficients and the dropout masks are the same
     from run to run (bitwise on CPU). Dropout draws from torch's global generator, so each :meth:`train` call forks
     it and seeds it from this trainer's generator, then restores it: training does not disturb anyone else's
-    random stream.
+    random stream. With ``dropout_rng="pcg64"`` the masks come from a numpy PCG64 stream seeded from the same
+    generator, equally reproducible.
 
     :param critic: the critic to train; moved to ``device``
     :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the critic normalises them)
@@ -109,6 +112,15 @@ class CriticTrainer:
     :param device: torch device ("auto": CUDA when available)
     :param seed: seed of the trainer's generator (None: nondeterministic)
     :param logger: SB3 logger to record the statistics to, one mean per :meth:`train` call
+    :param dropout_rng: where the hand-written ReLU path draws its dropout keep masks: ``"torch"`` (default) torch's
+        global generator (forked and seeded per call, the same masks as the autograd path), or ``"pcg64"`` numpy's
+        PCG64 raw bits seeded from this trainer's generator, compared with a 24-bit threshold (the resolution of a
+        float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
+        draw on CPU (``benchmarks/results/critic_speed.json``). Training stays reproducible given ``seed``
+    :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
+        masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons;
+        the parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS
+        CHANGES THE MATHS, an opt-in; its effect on learning is measured in ``benchmarks/results/critic_options.json``
     """
 
     def __init__(
@@ -129,6 +141,8 @@ class CriticTrainer:
         device: th.device | str = "auto",
         seed: int | None = None,
         logger: Logger | None = None,
+        dropout_rng: str = "torch",
+        compute_dtype: str | th.dtype | None = None,
     ) -> None:
         if n_epochs < 1:
             raise ValueError(f"n_epochs must be >= 1, got {n_epochs}")
@@ -138,6 +152,14 @@ class CriticTrainer:
             raise ValueError(f"batch_size must be an even number >= 2 (half expert, half policy), got {batch_size}")
         if gp_weight < 0:
             raise ValueError(f"gp_weight must be >= 0, got {gp_weight}")
+        if dropout_rng not in ("torch", "pcg64"):
+            raise ValueError(f"dropout_rng must be 'torch' or 'pcg64', got {dropout_rng!r}")
+        if isinstance(compute_dtype, str):
+            if compute_dtype not in ("bfloat16", "float32"):
+                raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
+            compute_dtype = getattr(th, compute_dtype)
+        if compute_dtype not in (None, th.bfloat16, th.float32):
+            raise ValueError(f"compute_dtype must be None, 'bfloat16' or 'float32', got {compute_dtype!r}")
         if max_grad_norm is not None and max_grad_norm <= 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
         expert_obs, expert_acts = np.asarray(expert_obs), np.asarray(expert_acts)
@@ -175,6 +197,10 @@ class CriticTrainer:
         self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
         self._expert_pos = 0
         self._n_updates = 0
+        self.dropout_rng = dropout_rng
+        self.compute_dtype: th.dtype | None = compute_dtype
+        # Intermediates of the hand-written update, reused across updates and calls (see _relu_mlp_update_grads).
+        self._workspace: dict[str, th.Tensor] = {}
 
     @property
     def num_expert(self) -> int:
@@ -245,6 +271,7 @@ class CriticTrainer:
         x_expert: th.Tensor,
         x_gen: th.Tensor,
         alpha: th.Tensor,
+        dropout_rng: np.random.Generator | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
 
@@ -252,6 +279,7 @@ class CriticTrainer:
         :param x_expert: (half, input_dim) raw expert inputs
         :param x_gen: (half, input_dim) raw policy inputs
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
+        :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
         :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
         """
         hidden, output = layers
@@ -259,7 +287,15 @@ class CriticTrainer:
         with th.no_grad():
             z = self.critic.normalize_inputs(th.cat([x_expert, x_gen]))
             grads, scores, penalty = _relu_mlp_update_grads(
-                hidden, output, z, alpha, self.gp_weight, training=self.critic.training
+                hidden,
+                output,
+                z,
+                alpha,
+                self.gp_weight,
+                training=self.critic.training,
+                dropout_rng=dropout_rng,
+                compute_dtype=self.compute_dtype,
+                workspace=self._workspace,
             )
             params = [p for linear, _ in hidden for p in (linear.weight, linear.bias)] + [output.weight, output.bias]
             for param, grad in zip(params, grads, strict=True):
@@ -297,6 +333,14 @@ class CriticTrainer:
 
         # A ReLU MLP (the default critic) is differentiated by hand, without autograd's double backward.
         relu_mlp = _relu_mlp_layers(self.critic) if self.fused_relu_gradients else None
+        if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
+            raise ValueError(
+                f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
+                "ReLU MLP critic (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this critic is trained "
+                "through autograd: leave them at 'torch' and None"
+            )
+        # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
+        mask_rng = np.random.Generator(np.random.PCG64(dropout_seed)) if self.dropout_rng == "pcg64" else None
         fork_devices = [self.device] if self.device.type == "cuda" else []
         stats: list[dict[str, th.Tensor]] = []
         self.critic.train()
@@ -315,7 +359,7 @@ class CriticTrainer:
                 x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                 self.optimizer.zero_grad(set_to_none=True)
                 if relu_mlp is not None:
-                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update])
+                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update], mask_rng)
                 else:
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
                 scores_expert, scores_gen = scores[:half], scores[half:]
