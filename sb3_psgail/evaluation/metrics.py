@@ -282,7 +282,7 @@ def rmse_vs_n_controlled(
     :return: one row per count: ``n_controlled`` (the label, a string), ``mean_n_controlled`` (vehicles controlled
         per instance, on average), ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed``, ``n_rows``
     """
-    from sb3_psgail.evaluation.baselines import as_driver
+    from sb3_psgail.evaluation.drivers import as_driver
     from sb3_psgail.evaluation.rollout import evaluate
     from sb3_psgail.sim.simulator import Simulator
 

@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail._version import __version__
-from sb3_psgail.evaluation.baselines import as_driver, driver_name, follows_log
+from sb3_psgail.evaluation.drivers import as_driver, driver_name, follows_log
 from sb3_psgail.evaluation.log_table import POSE_COLUMNS, ROLLOUT_METRICS, LogTable, log_table, record_vehicles
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
