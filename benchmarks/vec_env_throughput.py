@@ -51,6 +51,7 @@ from provenance import git, machine_info
 from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
+from sb3_psgail.envs.infos import StepBatch
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.simulator import Simulator
@@ -178,7 +179,16 @@ def measure_overhead(big: Scene, episodes: int, repeats: int) -> dict[str, Any]:
             times.append((time.process_time() - c0) / n)
         return min(times)
 
-    infos_s = best_cpu(lambda: env._infos(res), 100)
+    n = env.num_envs
+    no_terminal = np.zeros((0, res.observation.shape[1]), dtype=np.float32)
+
+    def infos() -> list[dict[str, Any]]:
+        # the info columns, then SB3's list of dicts built from them (what step_wait returns)
+        columns = env._info_columns(res)
+        batch = StepBatch(res.observation, np.zeros(n), np.zeros(n, bool), columns, no_terminal, np.zeros(0, bool), 1)
+        return batch.infos()
+
+    infos_s = best_cpu(infos, 100)
     repack_s = best_cpu(lambda: sim.reset(env._pack()), 10)
     overhead_cpu, overhead_wall = env_cpu / bare_cpu - 1, env_wall / bare_wall - 1
     result: dict[str, Any] = {
