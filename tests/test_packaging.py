@@ -182,3 +182,17 @@ def test_train_writes_tensorboard_logs_by_default_when_installed(tmp_path):
     assert cli_main.main(["train", "--output", str(out), *tiny, "--no-progress-bar", "--verbose", "0"]) == 0
     assert json.loads((out / "config.json").read_text())["tensorboard"] is True
     assert list(out.glob("tb/**/events.out.tfevents.*")), "no TensorBoard event file under OUTPUT/tb"
+
+
+def test_every_test_that_ci_packaging_names_exists():
+    # .ci/packaging runs tests by node id at the lower bounds; a renamed test would fail CI only at that late step
+    script = (Path(__file__).resolve().parents[1] / ".ci" / "packaging").read_text()
+    ids = [m.strip('"') for m in re.findall(r'"?tests/[^\s"\\]+"?', script)]
+    assert ids, ".ci/packaging names no tests"
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:randomly", *ids],
+        capture_output=True,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
