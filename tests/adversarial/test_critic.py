@@ -287,6 +287,16 @@ def test_trainer_on_cuda(rng: np.random.Generator) -> None:
     assert trainer.critic.predict_scores(*_gaussians(rng, 10, 0.0)).shape == (10,)
 
 
+@pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("options", [{"dropout_rng": "pcg64"}, {"compute_dtype": "bfloat16"}], ids=["pcg64", "bf16"])
+def test_trainer_speed_options_on_cuda(rng: np.random.Generator, options: dict) -> None:
+    # the opt-in speed options: pcg64 draws the masks on the host and copies them over; bf16 products on the device
+    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    trainer = CriticTrainer(critic, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0, **options)
+    stats = trainer.train(*_gaussians(rng, 512, -1.0))
+    assert trainer.critic.device.type == "cuda" and np.isfinite(list(stats.values())).all()
+
+
 # --- hand-written gradients of a ReLU critic ---------------------------------------------------------------------------
 
 
