@@ -32,7 +32,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, critic_optimizer_kwargs
 from sb3_psgail.adversarial.critic_interface import check_critic_class, check_critic_instance
 from sb3_psgail.adversarial.inputs import (
     _check_model_zip,
@@ -240,7 +240,8 @@ class AdversarialTrainer(RecurrentTRPO):
         check_critic_instance(critic, critic_class, self.observation_space.shape[0], self.action_space.shape[0])
         self.critic = critic.to(self.device)
         opt_class = self.critic_trainer_kwargs.get("optimizer_class", th.optim.Adam)
-        opt_kwargs = {"lr": 4e-4, **(self.critic_trainer_kwargs.get("optimizer_kwargs") or {})}
+        # lr 4e-4 and, for Adam, the multi-tensor step (bitwise the per-tensor one on CPU, fewer kernel launches)
+        opt_kwargs = critic_optimizer_kwargs(opt_class, self.critic_trainer_kwargs.get("optimizer_kwargs"))
         self.critic_optimizer = opt_class(self.critic.parameters(), **opt_kwargs)
         if self._expert is not None:
             self._build_critic_trainer(fit_normalization=True)

@@ -29,7 +29,14 @@ from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_update_grads
 from sb3_psgail.adversarial.critic.network import _MIN_STD as _MIN_STD
 from sb3_psgail.adversarial.critic.network import UniformDropout, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.critic.network import _check_samples as _check_samples
-from sb3_psgail.adversarial.critic.trainer import CriticTrainer, compute_critic_stats
+from sb3_psgail.adversarial.critic.trainer import CriticTrainer, compute_critic_stats, critic_optimizer_kwargs
 from sb3_psgail.adversarial.critic.trainer import _float32_matmul_precision as _float32_matmul_precision
 
-__all__ = ["CriticTrainer", "UniformDropout", "WGANGPCritic", "compute_critic_stats", "gradient_penalty"]
+__all__ = [
+    "CriticTrainer",
+    "UniformDropout",
+    "WGANGPCritic",
+    "compute_critic_stats",
+    "critic_optimizer_kwargs",
+    "gradient_penalty",
+]

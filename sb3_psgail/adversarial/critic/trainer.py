@@ -14,7 +14,7 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import get_device
 from torch import nn
 
-from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads
+from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads, _workspace_buffer
 from sb3_psgail.adversarial.critic.network import WGANGPCritic, _check_samples, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
@@ -36,6 +36,44 @@ def _float32_matmul_precision(precision: str | None) -> Iterator[None]:
         yield
     finally:
         th.set_float32_matmul_precision(previous)
+
+
+def critic_optimizer_kwargs(
+    optimizer_class: type[th.optim.Optimizer], optimizer_kwargs: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Keyword arguments of the critic optimizer: ``lr`` 4e-4 unless given, and ``foreach=True`` for Adam unless given.
+
+    Adam's multi-tensor (``foreach``) step is torch's default on CUDA only; on CPU it computes the same parameters
+    bit for bit as the per-tensor loop (``tests/adversarial/test_critic.py``) with fewer kernel launches (0.26 ->
+    0.21 ms per step for the default critic, ``benchmarks/results/critic_speed.json``), so it is asked for on
+    every device.
+
+    :param optimizer_class: the optimizer class
+    :param optimizer_kwargs: what the user gave (None: nothing)
+    :return: the keyword arguments to build the optimizer with
+    """
+    kwargs = {"lr": 4e-4, **(optimizer_kwargs or {})}
+    if optimizer_class is th.optim.Adam:
+        kwargs.setdefault("foreach", True)
+    return kwargs
+
+
+@th.no_grad()
+def _clip_grad_norm(grads: list[th.Tensor], max_norm: float | None) -> th.Tensor:
+    """Global L2 norm of ``grads`` and, with ``max_norm``, the gradients scaled in place to at most that norm.
+
+    The same operations as ``th.nn.utils.clip_grad_norm_`` on one device and dtype (``_foreach_norm``, the norm of
+    the stacked norms, ``min(max_norm / (norm + 1e-6), 1)``, ``_foreach_mul_``), so the same bits, without its
+    per-call grouping of the tensors by device and dtype. ``max_norm=None`` skips the multiplication by 1.
+
+    :param grads: the parameter gradients, all on one device with one dtype
+    :param max_norm: clip to this global norm (None: no clipping)
+    :return: scalar norm before clipping
+    """
+    total_norm = th.linalg.vector_norm(th.stack(th._foreach_norm(grads, 2.0)), 2.0)
+    if max_norm is not None:
+        th._foreach_mul_(grads, th.clamp(max_norm / (total_norm + 1e-6), max=1.0))
+    return total_norm
 
 
 def compute_critic_stats(
@@ -183,7 +221,9 @@ class CriticTrainer:
         self.logger = logger
         self.device = get_device(device)
         self.critic = critic.to(self.device)
-        self.optimizer = optimizer_class(self.critic.parameters(), **{"lr": 4e-4, **(optimizer_kwargs or {})})
+        self.optimizer = optimizer_class(
+            self.critic.parameters(), **critic_optimizer_kwargs(optimizer_class, optimizer_kwargs)
+        )
         self.replay = PolicySampleReplay(n_replay_iterations)
         self.generator = th.Generator(device=self.device)
         if seed is None:
@@ -268,24 +308,21 @@ class CriticTrainer:
     def _relu_mlp_update(
         self,
         layers: tuple[list[tuple[nn.Linear, float]], nn.Linear],
-        x_expert: th.Tensor,
-        x_gen: th.Tensor,
+        z: th.Tensor,
         alpha: th.Tensor,
         dropout_rng: np.random.Generator | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
 
         :param layers: what :func:`_relu_mlp_layers` returned for the critic
-        :param x_expert: (half, input_dim) raw expert inputs
-        :param x_gen: (half, input_dim) raw policy inputs
+        :param z: (2 * half, input_dim) normalised inputs, expert half first
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
         :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
         :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
         """
         hidden, output = layers
-        half = x_expert.shape[0]
+        half = z.shape[0] // 2
         with th.no_grad():
-            z = self.critic.normalize_inputs(th.cat([x_expert, x_gen]))
             grads, scores, penalty = _relu_mlp_update_grads(
                 hidden,
                 output,
@@ -302,6 +339,16 @@ class CriticTrainer:
                 param.grad = grad
             loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
         return scores, penalty, loss
+
+    def _normalize_in_place(self, inputs: th.Tensor) -> th.Tensor:
+        """:meth:`WGANGPCritic.normalize_inputs` written into ``inputs`` (the same operations, so the same values).
+
+        :param inputs: (batch, input_dim) raw inputs, overwritten
+        :return: ``inputs``, now the normalised inputs ``z``
+        """
+        critic = self.critic
+        inputs.sub_(critic.input_mean).div_(critic.input_std)
+        return inputs.clamp_(-critic.input_clip, critic.input_clip)
 
     def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
         """Add one iteration of policy samples to the replay memory and train the critic for ``n_epochs`` epochs.
@@ -342,6 +389,15 @@ class CriticTrainer:
         # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
         mask_rng = np.random.Generator(np.random.PCG64(dropout_seed)) if self.dropout_rng == "pcg64" else None
         fork_devices = [self.device] if self.device.type == "cuda" else []
+        if relu_mlp is not None:
+            hidden_layers, output_layer = relu_mlp
+            relu_params = [p for linear, _ in hidden_layers for p in (linear.weight, linear.bias)]
+            relu_params += [output_layer.weight, output_layer.bias]
+            batch = _workspace_buffer(
+                self._workspace, "batch", (2 * half, gen_inputs.shape[1]), gen_inputs.dtype, gen_inputs.device
+            )  # (2 * half, input_dim) raw inputs, expert half first
+            # A subclass's own normalisation is called as it is.
+            normalize_in_place = type(self.critic).normalize_inputs is WGANGPCritic.normalize_inputs
         stats: list[dict[str, th.Tensor]] = []
         self.critic.train()
         with (
@@ -354,18 +410,25 @@ class CriticTrainer:
                 with th.cuda.device(self.device):
                     th.cuda.manual_seed(dropout_seed)
             for update in range(n_updates):
-                # index_select: the same rows as x[idx], about 4x faster on CPU.
-                x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
-                x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                 self.optimizer.zero_grad(set_to_none=True)
                 if relu_mlp is not None:
-                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, x_expert, x_gen, alphas[update], mask_rng)
+                    # The batch is gathered straight into one buffer, expert half first, and normalised in place: the
+                    # same values as normalize_inputs(cat([x_expert, x_gen])) without three temporaries per update.
+                    th.index_select(self._expert_inputs, 0, expert_idx[update], out=batch[:half])
+                    th.index_select(gen_inputs, 0, gen_idx[update], out=batch[half:])
+                    z = self._normalize_in_place(batch) if normalize_in_place else self.critic.normalize_inputs(batch)
+                    scores, penalty, loss = self._relu_mlp_update(relu_mlp, z, alphas[update], mask_rng)
+                    # the same operations as clip_grad_norm_ (one device, one dtype), without its per-call grouping
+                    grad_norm = _clip_grad_norm([p.grad for p in relu_params], self.max_grad_norm)  # type: ignore[misc]
                 else:
+                    # index_select: the same rows as x[idx], about 4x faster on CPU.
+                    x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
+                    x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
+                    grad_norm = th.nn.utils.clip_grad_norm_(
+                        self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
+                    )
                 scores_expert, scores_gen = scores[:half], scores[half:]
-                grad_norm = th.nn.utils.clip_grad_norm_(
-                    self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
-                )
                 self.optimizer.step()
                 stats.append(compute_critic_stats(scores_expert, scores_gen, penalty, loss, grad_norm))
         # Scoring rewards happens next, and it must be deterministic (no dropout).
