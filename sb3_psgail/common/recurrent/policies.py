@@ -24,6 +24,8 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.common.utils import get_device
 from torch import nn
 
+from sb3_psgail.common.recurrent.gru import gru_sequence
+
 
 class GruMlpExtractor(MlpExtractor):
     """
@@ -243,7 +245,8 @@ class GruActorCriticPolicy(RecurrentActorCriticPolicy):
         for begin, end in itertools.pairwise(bounds):
             # (n_seq,) -> (1, n_seq, 1), broadcast over layers and units
             hidden = (1.0 - starts[begin]).view(1, n_seq, 1) * hidden
-            output, hidden = lstm(features_sequence[begin:end], hidden)
+            # nn.GRU's own result, through a loop whose second derivative is cheaper (see common/recurrent/gru.py)
+            output, hidden = gru_sequence(lstm, features_sequence[begin:end], hidden)
             outputs.append(output)
         gru_output = outputs[0] if len(outputs) == 1 else th.cat(outputs)
         # (max_length, n_seq, hidden_size) -> (n_seq, max_length, hidden_size) -> (n_seq * max_length, hidden_size)
