@@ -49,13 +49,25 @@ class StepBatch(NamedTuple):
 
         :return: (n,) dicts; a column of shape (n, d) gives one tuple per slot
         """
-        keys = tuple(self.columns)
-        # whole columns through tolist() once (Python scalars), then one dict display per slot
-        values = [_as_list(self.columns[k]) for k in keys]
-        infos = list(map(_dict_maker(keys), *values)) if keys else [{} for _ in self.done]
-        for row, i in enumerate(np.flatnonzero(self.done).tolist()):
-            infos[i]["terminal_observation"] = self.terminal_observation[row]
-            infos[i]["TimeLimit.truncated"] = bool(self.truncated[row])
+        if self.columns:
+            # whole columns through tolist() once (Python scalars; an (n, d) column as its d component lists), then one
+            # generated comprehension of dict displays (a loop here, not a helper per column: this runs every step)
+            widths: list[int | None] = []
+            values: list[list[Any]] = []
+            for column in self.columns.values():
+                if column.ndim == 2:
+                    widths.append(column.shape[1])
+                    values += column.T.tolist()
+                else:
+                    widths.append(None)
+                    values.append(column.tolist())
+            infos = _rows_maker(tuple(self.columns), tuple(widths))(len(self.done), *values)
+        else:
+            infos = [{} for _ in self.done]
+        if self.done.any():
+            for row, i in enumerate(np.flatnonzero(self.done).tolist()):
+                infos[i]["terminal_observation"] = self.terminal_observation[row]
+                infos[i]["TimeLimit.truncated"] = bool(self.truncated[row])
         return infos
 
     def unpack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
@@ -64,20 +76,32 @@ class StepBatch(NamedTuple):
 
 
 @functools.lru_cache(maxsize=16)
-def _dict_maker(keys: tuple[str, ...]) -> Callable[..., dict[str, Any]]:
-    """``lambda v0, v1, ...: {keys[0]: v0, keys[1]: v1, ...}``: a dict display, 1.7x faster than ``dict(zip(...))``."""
+def _rows_maker(keys: tuple[str, ...], widths: tuple[int | None, ...]) -> Callable[..., list[dict[str, Any]]]:
+    """A function from the slot count and the columns' lists to the list of dicts: one comprehension of dict displays.
+
+    ``_rows_maker(("a", "p"), (None, 2))`` is ``lambda n, c0, c1_0, c1_1: [{'a': v0, 'p': (v1_0,v1_1,)} for v0,v1_0,
+    v1_1, in zip(c0, c1_0, c1_1, strict=True)]``: a column of width None (an (n,) column) gives one value per slot, one of
+    width d (an (n, d) column, passed as its d component lists) a d-tuple per slot. A dict display is 1.7x faster than
+    ``dict(zip(...))``, and one comprehension saves a function call per slot over mapping a dict-making lambda.
+    """
     if not all(isinstance(k, str) for k in keys):
         raise TypeError(f"info keys must be strings, got {keys!r}")
-    args = ", ".join(f"v{i}" for i in range(len(keys)))
-    body = ", ".join(f"{k!r}: v{i}" for i, k in enumerate(keys))
-    return eval(f"lambda {args}: {{{body}}}")  # only repr()-quoted string keys reach the source
-
-
-def _as_list(column: np.ndarray) -> list[Any]:
-    """Python values of a column: scalars for (n,), tuples for (n, d)."""
-    if column.ndim == 2:
-        return list(zip(*column.T.tolist(), strict=True))  # (n, d) -> n tuples of d
-    return column.tolist()
+    lists, values, items = [], [], []
+    for i, (key, width) in enumerate(zip(keys, widths, strict=True)):
+        if width is None:
+            lists.append(f"c{i}")
+            values.append(f"v{i}")
+            items.append(f"{key!r}: v{i}")
+        else:
+            lists += [f"c{i}_{j}" for j in range(width)]
+            parts = [f"v{i}_{j}" for j in range(width)]
+            values += parts
+            items.append(f"{key!r}: ({''.join(p + ',' for p in parts)})")
+    params = ", ".join(["n", *lists])
+    # (n, 0) columns alone carry no lists to zip: count the slots instead
+    rows = f"{''.join(v + ',' for v in values)} in zip({', '.join(lists)}, strict=True)" if lists else "_ in range(n)"
+    # only repr()-quoted string keys and generated names reach the source
+    return eval(f"lambda {params}: [{{{', '.join(items)}}} for {rows}]")  # type: ignore[no-any-return]
 
 
 def merge(batches: Sequence[StepBatch]) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:

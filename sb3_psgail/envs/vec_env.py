@@ -115,6 +115,8 @@ class DrivingVecEnv(VecEnv):
         self._last: StepResult | None = None
         self._actions: np.ndarray | None = None
         self._slot_instance = np.zeros(self.num_envs, dtype=np.int64)
+        # the info columns that only a re-pack changes, and the specs and slot map they were built for
+        self._slot_identity: tuple[tuple[InstanceSpec, ...], np.ndarray, dict[str, np.ndarray]] | None = None
 
     # ------------------------------------------------------------------------------------------------------------------
     # sampling of instances
@@ -238,10 +240,12 @@ class DrivingVecEnv(VecEnv):
             terminated |= np.bincount(self._slot_instance, res.is_offroad, minlength=len(terminated)) > 0
         ended = truncated | terminated
         dones = ended[self._slot_instance]
-        done_idx = np.flatnonzero(dones)
-        terminal_obs, cut = obs[done_idx], (truncated & ~terminated)[self._slot_instance[done_idx]]
-        if len(done_idx):
+        if dones.any():
+            done_idx = np.flatnonzero(dones)
+            terminal_obs, cut = obs[done_idx], (truncated & ~terminated)[self._slot_instance[done_idx]]
             obs = self._reset_ended(np.flatnonzero(ended))
+        else:  # most steps: no slot ended
+            terminal_obs, cut = np.empty((0, obs.shape[1]), dtype=np.float32), np.empty(0, dtype=bool)
         return StepBatch(obs, rewards, dones, columns, terminal_obs, cut, num_instances)
 
     def _reset_ended(self, ended: np.ndarray) -> np.ndarray:
@@ -267,27 +271,45 @@ class DrivingVecEnv(VecEnv):
         c = st.controlled
         logged = self.sim.logged(st)
         inst = self._slot_instance
-        n_ctrl = np.bincount(inst, minlength=st.num_instances)
-        scene_of = np.array([s.scene for s in st.specs])
-        vids = self._vehicle_ids[self.sim.scene_offset_vehicles[scene_of[inst]] + st.vid[c]]
-        scene_ids = np.array([self.scenes[k].scene_id for k in scene_of])
+        identity = self._identity_columns(st)
         return {
-            "vehicle_id": vids,
-            "scene_id": scene_ids[inst],
+            "vehicle_id": identity["vehicle_id"],
+            "scene_id": identity["scene_id"],
             "scene_index": inst,
-            "n_controlled": n_ctrl[inst],
+            "n_controlled": identity["n_controlled"],
             "step": st.t[inst],
             "is_colliding": res.is_colliding,
             "is_offroad": res.is_offroad,
             "hard_brake": res.hard_brake,
-            "position": np.stack([st.x[c], st.y[c]], axis=1),
-            "logged_position": np.stack([logged["x"], logged["y"]], axis=1),
+            "position": _pairs(st.x[c], st.y[c]),
+            "logged_position": _pairs(logged["x"], logged["y"]),
             "lane_offset": st.frenet.t[c],
             "logged_lane_offset": logged["lane_offset"],
             "speed": st.speed[c],
             "logged_speed": logged["speed"],
             "accel": res.accel,
         }
+
+    def _identity_columns(self, st: SimState) -> dict[str, np.ndarray]:
+        """The info columns that only a re-pack changes: each slot's vehicle id, scene id and instance size.
+
+        Built once per set of instances (kept while ``st.specs`` and the slot map are the same objects: a step keeps
+        them, a reset builds new ones) and read-only, since every step's infos share them.
+        """
+        cached = self._slot_identity
+        if cached is not None and cached[0] is st.specs and cached[1] is self._slot_instance:
+            return cached[2]
+        inst = self._slot_instance
+        scene_of = np.array([s.scene for s in st.specs], dtype=np.int64)
+        columns = {
+            "vehicle_id": self._vehicle_ids[self.sim.scene_offset_vehicles[scene_of[inst]] + st.vid[st.controlled]],
+            "scene_id": np.array([self.scenes[k].scene_id for k in scene_of])[inst],
+            "n_controlled": np.bincount(inst, minlength=st.num_instances)[inst],
+        }
+        for column in columns.values():
+            column.flags.writeable = False
+        self._slot_identity = (st.specs, inst, columns)
+        return columns
 
     def close(self) -> None:
         self._state = None
@@ -401,3 +423,11 @@ class DrivingVecEnv(VecEnv):
     @property
     def num_instances(self) -> int:
         return 0 if self._state is None else self._state.num_instances
+
+
+def _pairs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.stack([a, b], axis=1)`` of two (n,) float arrays, filled in place (a third of the time at n = 100)."""
+    out = np.empty((len(a), 2), dtype=np.result_type(a, b))
+    out[:, 0] = a
+    out[:, 1] = b
+    return out
