@@ -95,6 +95,8 @@ def main() -> None:
         "args": args,
         "revisions": revisions,
         "rounds": opts.rounds,
+        # settings the runs inherit (the kernels switch changes what the simulator runs)
+        "environment": {k: os.environ.get(k) for k in ("SB3_PSGAIL_KERNELS", "OMP_NUM_THREADS")},
         "load_average_at_end": os.getloadavg(),
         "figures": figures,
         "runs": runs,
