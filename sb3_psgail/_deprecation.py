@@ -1,14 +1,16 @@
-"""Aliases for modules that moved: the old path keeps working for one release and warns once per name."""
+"""Aliases for modules that moved: the old path keeps working for one release and warns when a name is taken from it."""
 
 from __future__ import annotations
 
 import importlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from typing import Any
 
 
-def moved_module(old: str, new: str, removal: str = "0.3") -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+def moved_module(
+    old: str, new: str, removal: str = "0.3", names: Collection[str] | None = None
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """``__getattr__`` and ``__dir__`` for a module ``old`` whose contents now live in ``new``.
 
     The target is imported on first attribute access, not at import time, so an alias in a lower layer adds no
@@ -17,11 +19,15 @@ def moved_module(old: str, new: str, removal: str = "0.3") -> tuple[Callable[[st
     :param old: the deprecated module's dotted name
     :param new: the dotted name of the module that holds the contents now
     :param removal: the release that drops the alias
+    :param names: the names ``old`` exported, when only those resolve (any other raises AttributeError); None: every
+        public name of ``new``
     """
 
     def __getattr__(name: str) -> Any:
         if name.startswith("__"):
             raise AttributeError(name)
+        if names is not None and name not in names:
+            raise AttributeError(f"module {old!r} has no attribute {name!r}")
         target = importlib.import_module(new)
         try:
             value = getattr(target, name)
@@ -35,6 +41,8 @@ def moved_module(old: str, new: str, removal: str = "0.3") -> tuple[Callable[[st
         return value
 
     def __dir__() -> list[str]:
+        if names is not None:
+            return sorted(names)
         target = importlib.import_module(new)
         return sorted(getattr(target, "__all__", [n for n in vars(target) if not n.startswith("_")]))
 

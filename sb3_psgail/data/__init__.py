@@ -41,11 +41,8 @@ __all__ = [
 ]
 
 # expert extraction moved to sb3_psgail.experts (it stands on the simulator, which loaders must not import)
-_MOVED_TO_EXPERTS = frozenset({"Demonstration", "extract_demonstrations", "stack_demonstrations", "to_imitation_trajectories"})
-_experts_alias, _ = moved_module("sb3_psgail.data", "sb3_psgail.experts")
-
-
-def __getattr__(name: str) -> object:
-    if name in _MOVED_TO_EXPERTS:
-        return _experts_alias(name)
-    raise AttributeError(f"module 'sb3_psgail.data' has no attribute {name!r}")
+__getattr__, _ = moved_module(
+    "sb3_psgail.data",
+    "sb3_psgail.experts",
+    names=("Demonstration", "extract_demonstrations", "stack_demonstrations", "to_imitation_trajectories"),
+)

@@ -1,44 +1,18 @@
-"""Deprecated alias of :mod:`sb3_psgail.visualization` (moved there in 0.1.0; this alias goes in the next release).
+"""Deprecated alias of :mod:`sb3_psgail.visualization` (moved there in 0.1.0; removed in 0.3).
 
 The simulator does not draw: the renderer now sits above it, in :mod:`sb3_psgail.visualization`. Every name this
-module exported still resolves here, lazily through a module ``__getattr__`` (PEP 562) with a ``DeprecationWarning``,
-so that the simulator package holds no import of the visualisation package.
+module exported still resolves here, looked up when asked for (so the simulator package holds no import of the
+visualisation package), with a ``DeprecationWarning``.
 """
 
-from __future__ import annotations
+from sb3_psgail._deprecation import moved_module
 
-import importlib
-import warnings
-from typing import Any
+#: the names this module exported
+_OLD_NAMES = (
+    "BACKGROUND", "ROAD", "MARKING", "LOGGED", "CONTROLLED", "COLLIDING", "OFFROAD", "GHOST", "TEXT", "LEGEND",
+    "draw_text", "draw_legend", "fill_boxes", "vehicle_colour", "Boxes", "RoadRaster", "road_raster", "draw_frame",
+    "render_state",
+)  # fmt: skip
+__all__ = sorted(_OLD_NAMES)
 
-#: old public name -> the module that holds it now
-_MOVED: dict[str, str] = {
-    **dict.fromkeys(
-        (
-            "BACKGROUND", "ROAD", "MARKING", "LOGGED", "CONTROLLED", "COLLIDING", "OFFROAD", "GHOST", "TEXT", "LEGEND",
-            "draw_text", "draw_legend", "fill_boxes", "vehicle_colour",
-        ),
-        "sb3_psgail.visualization.raster",
-    ),
-    **dict.fromkeys(("Boxes", "RoadRaster", "road_raster", "draw_frame"), "sb3_psgail.visualization.frame"),
-    "render_state": "sb3_psgail.visualization.state_view",
-}  # fmt: skip
-
-__all__ = sorted(_MOVED)
-
-
-def __getattr__(name: str) -> Any:
-    target = _MOVED.get(name)
-    if target is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    warnings.warn(
-        f"sb3_psgail.sim.visualization is deprecated and will be removed in the next release; "
-        f"import {name} from sb3_psgail.visualization instead",
-        DeprecationWarning,
-        stacklevel=2,
-    )
-    return getattr(importlib.import_module(target), name)
-
-
-def __dir__() -> list[str]:
-    return sorted(_MOVED)
+__getattr__, __dir__ = moved_module("sb3_psgail.sim.visualization", "sb3_psgail.visualization", names=_OLD_NAMES)

@@ -13,9 +13,6 @@ PACKAGE = Path(__file__).resolve().parents[2] / "sb3_psgail"
 LIMIT = 520
 #: What a module docstring says when the module is longer on purpose (followed by the reason).
 REASON = "Longer than ~500 lines"
-#: Files other work of issue 13 splits (synthetic traffic, the NGSIM package, the sharded VecEnv base); remove each
-#: entry as its split lands.
-PENDING: set[str] = set()
 
 
 def test_no_module_is_over_the_limit_without_a_reason() -> None:
@@ -24,7 +21,7 @@ def test_no_module_is_over_the_limit_without_a_reason() -> None:
         name = path.relative_to(PACKAGE).as_posix()
         text = path.read_text(encoding="utf-8")
         n_lines = text.count("\n")
-        if n_lines <= LIMIT or name in PENDING:
+        if n_lines <= LIMIT:
             continue
         if REASON not in (ast.get_docstring(ast.parse(text)) or ""):
             long.append(f"{name}: {n_lines} lines")

@@ -4,6 +4,7 @@ package holds no import of the visualisation package (it sits above the simulato
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -29,7 +30,9 @@ OLD_MODULES = [("sb3_psgail.sim.visualization", OLD_SIM), ("sb3_psgail.evaluatio
 def test_old_paths_warn_and_give_the_new_objects(module: str, names: tuple[str, ...]) -> None:
     old = __import__(module, fromlist=["_"])
     for name in names:
-        with pytest.warns(DeprecationWarning, match=rf"{module} is deprecated.*import {name} from sb3_psgail\.visualization"):
+        with pytest.warns(
+            DeprecationWarning, match=rf"{re.escape(module)}\.{name} moved to sb3_psgail\.visualization\.{name};"
+        ):
             value = getattr(old, name)
         assert value is getattr(viz, name), name
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
