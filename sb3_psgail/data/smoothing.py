@@ -17,7 +17,7 @@ MIN_HEADING_SPEED = 1.0
 
 
 def symmetric_ema(values: np.ndarray, present: np.ndarray, frames: float) -> np.ndarray:
-    """Symmetric exponential smoothing along the frame axis, restricted to each vehicle's present frames.
+    r"""Symmetric exponential smoothing along the frame axis, restricted to each vehicle's present frames.
 
     Each value is replaced by a locally weighted linear fit with the weights of a symmetric exponential moving
     average, :math:`w_{ij} = e^{-|i-j|/\tau} m_j` for :math:`|i-j| \le 3\tau` (:math:`m_j` the presence mask):
