@@ -37,6 +37,13 @@ class DrivingVecEnv(VecEnv):
     or earlier when ``terminate_on_collision`` / ``terminate_on_offroad`` end it (a termination). Done instances are
     reset automatically and ``infos[i]["terminal_observation"]`` holds the last observation, as in SB3.
 
+    Episode length following the data: with ``min_horizon`` set, an instance controlling ``k`` vehicles of scene ``s``
+    lasts ``H_s(k) = min(horizon, R_s(k))`` steps, where ``R_s(k)`` is the longest window of that recording over which
+    ``k`` (controllable) vehicles are present throughout; recordings with ``H_s(k) < min_horizon`` do not serve ``k``.
+    Long recordings thus give ``horizon``-step episodes and short ones as long as they last, in one env. Each instance
+    ends at its own horizon (a truncation, bootstrapped like the fixed horizon's) and is replaced alone. With
+    ``"all"`` an instance lasts ``H_s(1)`` steps and controls every vehicle present throughout it.
+
     Slot layout: instances are packed in order, each taking a contiguous run of slots. When every instance ends at the
     same step (the default, fixed-horizon case) all of them are re-packed, and a new ``agents_per_scene`` takes effect
     then; an instance that ends alone (early termination) is replaced by one controlling the same number of slots, so
@@ -60,6 +67,15 @@ class DrivingVecEnv(VecEnv):
     :param metrics_config: offroad and hard-brake thresholds
     :param render_mode: ``"rgb_array"`` (default) for :meth:`render`
     :param simulator: an existing simulator over ``scenes`` to share (its log projections are reused)
+    :param min_horizon: None (default): every episode lasts ``horizon`` steps and recordings too short for it are not
+        used. An int in ``[1, horizon]``: each instance's horizon follows its recording (see above), and no episode is
+        shorter than this
+    :param controllable: per scene, a (num_vehicles,) bool mask of the vehicles that may be controlled, or None for
+        all of them (None: every vehicle of every scene); the others always replay the log. E.g. only the follower of
+        a car-following pair, whose leader's own leader is not in the recording
+    :param scene_weights: per scene, a weight >= 0 of how often its instances are sampled (normalised over the scenes
+        that can serve a request; the start frame is then uniform). None: uniform over all (scene, start frame)
+        windows, so long recordings are sampled in proportion to their length
     """
 
     def __init__(
@@ -78,6 +94,9 @@ class DrivingVecEnv(VecEnv):
         metrics_config: MetricsConfig | None = None,
         render_mode: str | None = "rgb_array",
         simulator: Simulator | None = None,
+        min_horizon: int | None = None,
+        controllable: Sequence[np.ndarray | None] | None = None,
+        scene_weights: Sequence[float] | None = None,
     ) -> None:
         if not isinstance(n_slots, (int, np.integer)) or n_slots < 1:
             raise ValueError(f"n_slots must be an integer >= 1, got {n_slots!r}")
@@ -103,6 +122,14 @@ class DrivingVecEnv(VecEnv):
                 f"reward_weights must be three finite (collision, offroad, hard_brake) weights, got {reward_weights!r}"
             )
         self.render_mode = render_mode
+        self.min_horizon = self._check_min_horizon(min_horizon)
+        self._controllable = self._check_controllable(controllable)
+        self._scene_weights = self._check_scene_weights(scene_weights)
+        #: True where sampling follows the old fixed-horizon, all-vehicles, uniform-window rule exactly
+        self._plain = self.min_horizon is None and controllable is None and scene_weights is None
+        # per number of vehicles k: (horizon per scene, start frames per scene that serve k over that horizon)
+        self._served: dict[int, tuple[np.ndarray, list[np.ndarray]]] = {}
+        self._spans = [scene.present_span() for scene in self.scenes]
         self._candidate_counts = self._count_candidates()
         self.agents_per_scene: AgentsPerScene = self._check_agents(agents_per_scene)
         observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(NUM_FEATURES,), dtype=np.float32)
@@ -120,9 +147,92 @@ class DrivingVecEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------------------------------
     # sampling of instances
+    def _check_min_horizon(self, min_horizon: int | None) -> int | None:
+        if min_horizon is None:
+            return None
+        if (
+            isinstance(min_horizon, bool)
+            or not isinstance(min_horizon, (int, np.integer))
+            or not 1 <= min_horizon <= self.horizon
+        ):
+            raise ValueError(f"min_horizon must be None or an integer in [1, horizon={self.horizon}], got {min_horizon!r}")
+        return int(min_horizon)
+
+    def _check_controllable(self, controllable: Sequence[np.ndarray | None] | None) -> list[np.ndarray]:
+        masks = []
+        if controllable is not None and len(controllable) != len(self.scenes):
+            raise ValueError(
+                f"controllable must hold one mask (or None) per scene: {len(self.scenes)}, got {len(controllable)}"
+            )
+        for i, scene in enumerate(self.scenes):
+            mask = None if controllable is None else controllable[i]
+            if mask is None:
+                masks.append(np.ones(scene.num_vehicles, dtype=bool))
+                continue
+            mask = np.asarray(mask)
+            if mask.dtype != bool or mask.shape != (scene.num_vehicles,):
+                raise ValueError(
+                    f"controllable[{i}] (scene {scene.scene_id!r}) must be a bool array of shape ({scene.num_vehicles},), "
+                    f"got dtype {mask.dtype} and shape {mask.shape}"
+                )
+            masks.append(mask.copy())
+        return masks
+
+    def _check_scene_weights(self, weights: Sequence[float] | None) -> np.ndarray | None:
+        if weights is None:
+            return None
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != (len(self.scenes),) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise ValueError(
+                f"scene_weights must be {len(self.scenes)} finite weights >= 0 (one per scene) with a positive sum, "
+                f"got {weights!r}"
+            )
+        return w
+
     def _count_candidates(self) -> list[np.ndarray]:
-        """For every scene, the number of vehicles present over the window of each start frame (0 if it does not fit)."""
-        return list(self.sim.window_counts(self.horizon, self.prime_steps))
+        """For every scene, the number of vehicles present over the window of each start frame (0 if it does not fit).
+
+        With ``min_horizon`` the window is the shortest episode's, ``min_horizon`` steps.
+        """
+        if self._plain:
+            return list(self.sim.window_counts(self.horizon, self.prime_steps))
+        shortest = self.horizon if self.min_horizon is None else self.min_horizon
+        return [(self._reach(s) >= shortest).sum(axis=0) for s in range(len(self.scenes))]
+
+    def _reach(self, s: int) -> np.ndarray:
+        """(num_vehicles, num_frames): for a start frame, how many steps a controllable vehicle stays present after it.
+
+        -1 where the vehicle is not controllable or not present over the ``prime_steps`` frames before the start.
+        """
+        first, last = self._spans[s]
+        starts = np.arange(self.scenes[s].num_frames)
+        reach = last[:, None] - starts[None, :]
+        ok = self._controllable[s][:, None] & (first[:, None] <= starts[None, :] - self.prime_steps) & (reach >= 0)
+        return np.where(ok, reach, -1)
+
+    def _served_by(self, k: int) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Horizon of each scene for ``k`` controlled vehicles (0: none) and the start frames serving ``k`` over it."""
+        cached = self._served.get(k)
+        if cached is not None:
+            return cached
+        horizons = np.zeros(len(self.scenes), dtype=np.int64)
+        starts: list[np.ndarray] = []
+        shortest = self.horizon if self.min_horizon is None else self.min_horizon
+        for s in range(len(self.scenes)):  # once per recording and k
+            reach = self._reach(s)
+            if reach.shape[0] < k:
+                starts.append(np.zeros(0, dtype=np.int64))
+                continue
+            # the k-th longest stay from each start frame: k vehicles can be controlled that long from there
+            kth = -np.partition(-reach, k - 1, axis=0)[k - 1]
+            h = min(self.horizon, int(kth.max(initial=-1)))
+            if h < shortest:
+                starts.append(np.zeros(0, dtype=np.int64))
+                continue
+            horizons[s] = h
+            starts.append(np.flatnonzero(kth >= h).astype(np.int64))
+        self._served[k] = (horizons, starts)
+        return self._served[k]
 
     @property
     def max_agents_per_scene(self) -> int:
@@ -161,6 +271,8 @@ class DrivingVecEnv(VecEnv):
 
     def _sample_spec(self, want: int | None) -> InstanceSpec:
         """A random instance controlling ``want`` vehicles (None: all candidates of the window)."""
+        if not self._plain:
+            return self._sample_spec_by_data(want)
         need = 1 if want is None else want
         windows = [np.flatnonzero(c >= need) for c in self._candidate_counts]
         sizes = np.array([len(w) for w in windows])
@@ -174,6 +286,40 @@ class DrivingVecEnv(VecEnv):
         n = len(cand) if want is None else want
         chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
         return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=self.horizon)
+
+    def _sample_spec_by_data(self, want: int | None) -> InstanceSpec:
+        """:meth:`_sample_spec` with per-scene horizons, controllable masks and scene weights."""
+        need = 1 if want is None else want
+        horizons, starts = self._served_by(need)
+        sizes = np.array([len(w) for w in starts])
+        if sizes.sum() == 0:
+            raise ValueError(f"no window of any recording has {need} controllable vehicles present throughout")
+        if self._scene_weights is None:  # uniform over all (recording, start frame) windows
+            pick = int(self._rng.integers(sizes.sum()))
+            scene = int(np.searchsorted(np.cumsum(sizes), pick, side="right"))
+            start = int(starts[scene][pick - (np.cumsum(sizes)[scene] - sizes[scene])])
+        else:
+            w = np.where(sizes > 0, self._scene_weights, 0.0)
+            if w.sum() <= 0:
+                raise ValueError(f"every recording that can serve {need} vehicles has scene weight 0")
+            scene = int(self._rng.choice(len(w), p=w / w.sum()))
+            start = int(starts[scene][self._rng.integers(sizes[scene])])
+        h = int(horizons[scene])
+        cand = self.sim.window_candidates(scene, start, h, self.prime_steps)
+        cand = cand[self._controllable[scene][cand]]
+        n = len(cand) if want is None else want
+        chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
+        return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=h)
+
+    def horizons_for(self, k: int) -> np.ndarray:
+        """Episode length of each scene's instances controlling ``k`` vehicles (0 where the scene cannot serve ``k``).
+
+        :param k: vehicles per instance
+        :return: (num_scenes,) steps
+        """
+        if self._plain:
+            return np.where([int(c.max(initial=0)) >= k for c in self._candidate_counts], self.horizon, 0).astype(np.int64)
+        return self._served_by(int(k))[0].copy()
 
     def _pack(self) -> list[InstanceSpec]:
         """Instances filling all slots: each controls ``agents_per_scene`` (or all its candidates), the last fewer."""
