@@ -41,8 +41,11 @@ class DrivingVecEnv(VecEnv):
     lasts ``H_s(k) = min(horizon, R_s(k))`` steps, where ``R_s(k)`` is the longest window of that recording over which
     ``k`` (controllable) vehicles are present throughout; recordings with ``H_s(k) < min_horizon`` do not serve ``k``.
     Long recordings thus give ``horizon``-step episodes and short ones as long as they last, in one env. Each instance
-    ends at its own horizon (a truncation, bootstrapped like the fixed horizon's) and is replaced alone. With
-    ``"all"`` an instance lasts ``H_s(1)`` steps and controls every vehicle present throughout it.
+    ends at its own horizon (a truncation, bootstrapped like the fixed horizon's) and is replaced alone by one of the
+    same size. A recording with fewer than ``agents_per_scene`` vehicles present over a ``min_horizon`` window still
+    serves, with as many as it has, so that a curriculum of 10 to 100 agents keeps the car-following pairs (one
+    controllable vehicle) in the mix. With ``"all"`` an instance lasts ``H_s(1)`` steps and controls every vehicle
+    present throughout it.
 
     Slot layout: instances are packed in order, each taking a contiguous run of slots. When every instance ends at the
     same step (the default, fixed-horizon case) all of them are re-packed, and a new ``agents_per_scene`` takes effect
@@ -73,9 +76,10 @@ class DrivingVecEnv(VecEnv):
     :param controllable: per scene, a (num_vehicles,) bool mask of the vehicles that may be controlled, or None for
         all of them (None: every vehicle of every scene); the others always replay the log. E.g. only the follower of
         a car-following pair, whose leader's own leader is not in the recording
-    :param scene_weights: per scene, a weight >= 0 of how often its instances are sampled (normalised over the scenes
-        that can serve a request; the start frame is then uniform). None: uniform over all (scene, start frame)
-        windows, so long recordings are sampled in proportion to their length
+    :param scene_weights: per scene, a weight >= 0: its share of the controlled vehicles drawn (an instance of
+        ``k_s`` vehicles is drawn with probability proportional to ``weight / k_s`` among the scenes that can serve
+        the request; its start frame is then uniform). None: uniform over all (scene, start frame) windows, so long
+        recordings are sampled in proportion to their length
     """
 
     def __init__(
@@ -210,29 +214,39 @@ class DrivingVecEnv(VecEnv):
         ok = self._controllable[s][:, None] & (first[:, None] <= starts[None, :] - self.prime_steps) & (reach >= 0)
         return np.where(ok, reach, -1)
 
-    def _served_by(self, k: int) -> tuple[np.ndarray, list[np.ndarray]]:
-        """Horizon of each scene for ``k`` controlled vehicles (0: none) and the start frames serving ``k`` over it."""
-        cached = self._served.get(k)
+    def _served_by(self, k: int, exact: bool = True) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+        """What each scene serves when ``k`` vehicles are asked for.
+
+        :param k: vehicles asked for
+        :param exact: True: only scenes that can serve ``k``; False (with ``min_horizon``): each scene serves
+            ``min(k, most it has present over a min_horizon window)``
+        :return: ``(vehicles, horizon, start frames)`` per scene; vehicles and horizon 0 where the scene serves none
+        """
+        key = (int(k), bool(exact))
+        cached = self._served.get(key)
         if cached is not None:
             return cached
+        counts = np.zeros(len(self.scenes), dtype=np.int64)
         horizons = np.zeros(len(self.scenes), dtype=np.int64)
         starts: list[np.ndarray] = []
         shortest = self.horizon if self.min_horizon is None else self.min_horizon
         for s in range(len(self.scenes)):  # once per recording and k
-            reach = self._reach(s)
-            if reach.shape[0] < k:
+            most = int(self._candidate_counts[s].max(initial=0))
+            k_s = k if exact or self.min_horizon is None else min(k, most)
+            if k_s < 1 or most < k_s:
                 starts.append(np.zeros(0, dtype=np.int64))
                 continue
+            reach = self._reach(s)
             # the k-th longest stay from each start frame: k vehicles can be controlled that long from there
-            kth = -np.partition(-reach, k - 1, axis=0)[k - 1]
+            kth = -np.partition(-reach, k_s - 1, axis=0)[k_s - 1]
             h = min(self.horizon, int(kth.max(initial=-1)))
             if h < shortest:
                 starts.append(np.zeros(0, dtype=np.int64))
                 continue
-            horizons[s] = h
+            counts[s], horizons[s] = k_s, h
             starts.append(np.flatnonzero(kth >= h).astype(np.int64))
-        self._served[k] = (horizons, starts)
-        return self._served[k]
+        self._served[key] = (counts, horizons, starts)
+        return self._served[key]
 
     @property
     def max_agents_per_scene(self) -> int:
@@ -269,10 +283,14 @@ class DrivingVecEnv(VecEnv):
         """
         self.agents_per_scene = self._check_agents(k)
 
-    def _sample_spec(self, want: int | None) -> InstanceSpec:
-        """A random instance controlling ``want`` vehicles (None: all candidates of the window)."""
+    def _sample_spec(self, want: int | None, exact: bool = True) -> InstanceSpec:
+        """A random instance controlling ``want`` vehicles (None: all candidates of the window).
+
+        :param want: vehicles to control
+        :param exact: False lets a recording with fewer serve as many as it has (only with ``min_horizon``)
+        """
         if not self._plain:
-            return self._sample_spec_by_data(want)
+            return self._sample_spec_by_data(want, exact)
         need = 1 if want is None else want
         windows = [np.flatnonzero(c >= need) for c in self._candidate_counts]
         sizes = np.array([len(w) for w in windows])
@@ -287,10 +305,10 @@ class DrivingVecEnv(VecEnv):
         chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
         return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=self.horizon)
 
-    def _sample_spec_by_data(self, want: int | None) -> InstanceSpec:
+    def _sample_spec_by_data(self, want: int | None, exact: bool) -> InstanceSpec:
         """:meth:`_sample_spec` with per-scene horizons, controllable masks and scene weights."""
         need = 1 if want is None else want
-        horizons, starts = self._served_by(need)
+        counts, horizons, starts = self._served_by(need, exact or want is None)
         sizes = np.array([len(w) for w in starts])
         if sizes.sum() == 0:
             raise ValueError(f"no window of any recording has {need} controllable vehicles present throughout")
@@ -299,7 +317,8 @@ class DrivingVecEnv(VecEnv):
             scene = int(np.searchsorted(np.cumsum(sizes), pick, side="right"))
             start = int(starts[scene][pick - (np.cumsum(sizes)[scene] - sizes[scene])])
         else:
-            w = np.where(sizes > 0, self._scene_weights, 0.0)
+            # a weight is a share of the controlled vehicles: an instance of k_s vehicles is drawn 1 / k_s as often
+            w = np.where(sizes > 0, self._scene_weights / np.maximum(counts, 1), 0.0)
             if w.sum() <= 0:
                 raise ValueError(f"every recording that can serve {need} vehicles has scene weight 0")
             scene = int(self._rng.choice(len(w), p=w / w.sum()))
@@ -307,19 +326,21 @@ class DrivingVecEnv(VecEnv):
         h = int(horizons[scene])
         cand = self.sim.window_candidates(scene, start, h, self.prime_steps)
         cand = cand[self._controllable[scene][cand]]
-        n = len(cand) if want is None else want
+        n = len(cand) if want is None else int(counts[scene])
         chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
         return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=h)
 
     def horizons_for(self, k: int) -> np.ndarray:
-        """Episode length of each scene's instances controlling ``k`` vehicles (0 where the scene cannot serve ``k``).
+        """Episode length of each scene's instances when ``k`` vehicles are asked for (0 where the scene serves none).
+
+        With ``min_horizon`` a scene with fewer than ``k`` serves as many as it has, over their horizon.
 
         :param k: vehicles per instance
         :return: (num_scenes,) steps
         """
         if self._plain:
             return np.where([int(c.max(initial=0)) >= k for c in self._candidate_counts], self.horizon, 0).astype(np.int64)
-        return self._served_by(int(k))[0].copy()
+        return self._served_by(int(k), self.min_horizon is None)[1].copy()
 
     def _pack(self) -> list[InstanceSpec]:
         """Instances filling all slots: each controls ``agents_per_scene`` (or all its candidates), the last fewer."""
@@ -332,7 +353,7 @@ class DrivingVecEnv(VecEnv):
                     keep = np.sort(self._rng.choice(spec.controlled, size=remaining, replace=False))
                     spec = spec._replace(controlled=keep)
             else:
-                spec = self._sample_spec(min(int(self.agents_per_scene), remaining))
+                spec = self._sample_spec(min(int(self.agents_per_scene), remaining), exact=False)
             specs.append(spec)
             remaining -= len(spec.controlled)
         return specs

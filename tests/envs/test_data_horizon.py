@@ -199,3 +199,36 @@ def test_default_sampling_is_unchanged_by_the_new_options(long_and_short) -> Non
     for a, b in zip(plain.current_state().specs, new.current_state().specs, strict=True):
         assert (a.scene, a.start, a.horizon) == (b.scene, b.start, b.horizon)
         np.testing.assert_array_equal(a.controlled, b.controlled)
+
+
+def test_a_recording_with_fewer_vehicles_serves_as_many_as_it_has(long_and_short) -> None:
+    """With min_horizon, 4 agents per scene still draws the one-follower pair (controlling 1), and an instance that
+    ends alone is replaced by one of the same size, so every slot keeps one vehicle."""
+    long, short = long_and_short
+    pair = dataclasses.replace(long, scene_id="pair", source="pair")
+    follower = np.zeros(pair.num_vehicles, dtype=bool)
+    follower[2] = True
+    scenes = (short, pair)
+    env = DrivingVecEnv(
+        scenes,
+        n_slots=20,
+        agents_per_scene=4,
+        horizon=200,
+        min_horizon=20,
+        prime_steps=PRIME,
+        seed=0,
+        controllable=[None, follower],
+        scene_weights=[1, 1],
+    )
+    np.testing.assert_array_equal(env.horizons_for(4), [54, 200])
+    env.reset()
+    sizes = {(s.scene, len(s.controlled)) for s in env.current_state().specs}
+    assert (1, 1) in sizes and (0, 4) in sizes
+    assert all(s.controlled.tolist() == [2] for s in env.current_state().specs if s.scene == 1)
+    before = env.controlled_per_instance()
+    for _ in range(60):  # past the short instances' horizon: they are replaced alone
+        env.step(np.zeros((20, 2), dtype=np.float32))
+    assert env.controlled_per_instance() == before
+    fixed = DrivingVecEnv(scenes, n_slots=20, agents_per_scene=4, horizon=40, prime_steps=PRIME, controllable=[None, follower])
+    fixed.reset()
+    assert {s.scene for s in fixed.current_state().specs} == {0}  # without min_horizon, the pair cannot serve 4
