@@ -1,0 +1,320 @@
+"""Why do the drivers drift past 5 s, and what fixes it? One fixed budget, 3 seeds, both roads, 20 s evaluation.
+
+Every arm trains PS-GAIL (or RAIL) on the US-101 training scenes plus the I-80 training pairs in one
+:class:`~sb3_psgail.envs.DrivingVecEnv` (half of the controlled vehicles on each road), at the same budget, and
+evaluates the saved model (see ``long_horizon_common.py`` for the data, the splits and the metrics):
+
+- I-80 validation pairs, 20 s: the follower controlled from 0.5 s after its first frame, its leader replaying the
+  log, deterministic actions; position RMSE at 5 / 10 / 20 s, speed RMSE at 20 s, fractions of steps colliding and
+  off road, mean signed speed error at 20 s; the same with a start every 10 s while 20 s remain; per-second
+  diagnostics (speed bias, gap to the nearest object, lateral drift).
+- US-101 validation scenes, every vehicle controlled, 5 s: position RMSE, collision / offroad / hard-brake rates and
+  the fraction of steps with |accel| > 3 m/s².
+
+Arms (:data:`ARMS`): ``a_4s`` 4 s episodes; ``b_20s`` episodes of up to 20 s following the data (``min_horizon`` 40);
+``c_rail`` b with RAIL penalties (weight 0.3); ``d_bc`` b with a behaviour-cloning warm start; ``e_lambda`` b with
+GAE lambda 0.95 instead of 1; ``f_recdisc`` b with a recurrent discriminator (only when the library has one). The
+no-training references are constant velocity, IDM (+ MOBIL on US-101) and the committed US-101-only models of
+``benchmarks/results/reproduce_small_v2_full/models``.
+
+Each run writes ``runs/<arm>_seed<k>.json`` (atomically) when it finishes and is skipped when that file exists, so an
+interrupted ablation resumes; ``table.md`` and ``table.json`` aggregate whatever runs exist.
+
+Run (from the repository root)::
+
+    python benchmarks/realism/long_horizon_ablation.py --workers 2
+    python benchmarks/realism/long_horizon_ablation.py --iterations 2 --arms a_4s,b_20s --seeds 0 --out /tmp/smoke
+    python benchmarks/realism/long_horizon_ablation.py --table-only
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import multiprocessing as mp  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor, as_completed  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import long_horizon_common as lh  # noqa: E402
+
+OUT = lh.REPO / "benchmarks" / "results" / "long_horizon_ablation"
+
+#: Settings shared by every arm (the fixed budget): batch 8 000 pairs per iteration
+BUDGET: dict[str, Any] = {
+    "iterations": 60,
+    "n_slots": 200,
+    "n_steps": 40,
+    "gamma": 0.99,
+    "gae_lambda": 1.0,
+    "disc_epochs": 10,
+    "disc_batch_size": 1000,
+    "curriculum": {"start": 10, "increment": 10, "max_agents": 30},
+}
+
+ARMS: dict[str, dict[str, Any]] = {
+    "a_4s": {"horizon": 40, "min_horizon": 40},
+    "b_20s": {"horizon": 200, "min_horizon": 40},
+    "c_rail": {"horizon": 200, "min_horizon": 40, "algo": "rail", "penalty_weight": 0.3},
+    "d_bc": {"horizon": 200, "min_horizon": 40, "bc_epochs": 5},
+    "e_lambda": {"horizon": 200, "min_horizon": 40, "gae_lambda": 0.95},
+    "f_recdisc": {"horizon": 200, "min_horizon": 40, "recurrent_discriminator": True},
+}
+REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
+
+
+def recurrent_discriminator_kwargs() -> dict[str, Any] | None:
+    """The library's sequence-discriminator option, when it has one (None otherwise)."""
+    import inspect
+
+    from sb3_psgail.adversarial.trainer import AdversarialTrainer
+
+    params = inspect.signature(AdversarialTrainer.__init__).parameters
+    for name in ("discriminator_sequence_length", "recurrent_discriminator", "discriminator_recurrent"):
+        if name in params:
+            return {name: 10 if "length" in name else True}
+    return None
+
+
+def make_env_and_demos(settings: dict[str, Any], seed: int) -> tuple[Any, list[Any], dict[str, Any]]:
+    """The training env over both roads and the expert tracks, with a record of what they hold."""
+    from sb3_psgail.envs import DrivingVecEnv
+    from sb3_psgail.sim.simulator import Simulator
+
+    ts = lh.training_set(settings.get("shares", lh.DEFAULT_SHARES))
+    sim = Simulator(ts.scenes)
+    env = DrivingVecEnv(
+        ts.scenes,
+        n_slots=settings["n_slots"],
+        agents_per_scene=1,
+        horizon=settings["horizon"],
+        min_horizon=settings["min_horizon"],
+        prime_steps=lh.PRIME,
+        seed=seed,
+        controllable=ts.masks,
+        scene_weights=ts.weights,
+        simulator=sim,
+    )
+    demos, counts = lh.demonstrations(ts, sim, seed)
+    roads = sorted(set(ts.road))
+    horizons = env.horizons_for(1)
+    info = {
+        "scenes_per_road": {r: ts.road.count(r) for r in roads},
+        "expert_pairs_per_road": counts,
+        "horizon_steps_per_road_1_agent": {
+            r: [int(h) for h, rr in zip(horizons, ts.road, strict=True) if rr == r] for r in roads
+        },
+        "max_agents_per_scene": env.max_agents_per_scene,
+    }
+    return env, demos, info
+
+
+def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[str, Any]:
+    """Train one arm for one seed, save the model, evaluate the saved zip and write the run's JSON (worker)."""
+    import torch as th
+    from stable_baselines3.common.logger import configure
+
+    th.set_num_threads(1)
+    t0 = time.perf_counter()
+    algo = settings.get("algo", "psgail")
+    env, demos, data_info = make_env_and_demos(settings, seed)
+    cls = lh.algo_class(algo)
+    kwargs: dict[str, Any] = {
+        "n_steps": settings["n_steps"],
+        "gamma": settings["gamma"],
+        "gae_lambda": settings["gae_lambda"],
+        "batch_size": 1000,
+        lh.trainer_kwargs_name(): {"n_epochs": settings["disc_epochs"], "batch_size": settings["disc_batch_size"]},
+        "seed": seed,
+        "device": "cpu",
+        "verbose": 0,
+        "bc_epochs": settings.get("bc_epochs", 0),
+    }
+    curriculum = None
+    if algo in ("psgail", "rail"):
+        cur = dict(settings["curriculum"])
+        top = min(cur["max_agents"], env.max_agents_per_scene)
+        stages = len(range(cur["start"], top + 1, cur["increment"])) or 1
+        curriculum = {**cur, "max_agents": top, "every_n_iterations": max(1, settings["iterations"] // stages)}
+        kwargs["curriculum"] = curriculum
+        env.set_agents_per_scene(curriculum["start"])
+    if algo == "rail":
+        kwargs["penalty_weight"] = settings["penalty_weight"]
+    if settings.get("recurrent_discriminator"):
+        extra = recurrent_discriminator_kwargs()
+        if extra is None:
+            raise RuntimeError("this library has no recurrent discriminator option")
+        kwargs.update(extra)
+    model = cls("MlpGruPolicy", env, demos, **kwargs)
+    log_dir = Path(out) / "train_logs" / f"{name}_seed{seed}"
+    model.set_logger(configure(str(log_dir), ["csv"]))
+    setup_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    model.learn(settings["iterations"] * settings["n_slots"] * settings["n_steps"])
+    train_s = time.perf_counter() - t1
+    path = Path(out) / "models" / f"{name}_seed{seed}.zip"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model.save(path)
+    env.close()
+    loaded = cls.load(path, device="cpu")  # the saved zip, as a user would load it
+    evaluation = lh.evaluate_all(loaded, f"{name}_seed{seed}", with_synthetic=bool(settings.get("eval_synthetic")))
+    rec = {
+        "name": f"{name}_seed{seed}",
+        "arm": name,
+        "seed": seed,
+        "algo": algo,
+        "settings": settings,
+        "curriculum": curriculum,
+        "data": data_info,
+        "n_iterations": int(model.n_iterations),
+        "setup_s": setup_s,
+        "train_s": train_s,
+        "s_per_iteration": train_s / max(settings["iterations"], 1),
+        "curves": read_curves(log_dir / "progress.csv"),
+        "evaluation": evaluation,
+        "provenance": lh.provenance(),
+    }
+    lh.write_json(Path(out) / "runs" / f"{name}_seed{seed}.json", rec)
+    return rec
+
+
+def read_curves(path: Path) -> dict[str, Any]:
+    import pandas as pd
+
+    if not path.is_file() or path.stat().st_size == 0:
+        return {}
+    df = pd.read_csv(path)
+    out: dict[str, Any] = {"rows": len(df)}
+    for key in df.columns:
+        if key.startswith(("critic/", "disc/", "diag/", "curriculum/", "rollout/ep_rew")) and df[key].notna().any():
+            col = df[key].dropna()
+            out[key] = {"first": float(col.iloc[0]), "last": float(col.iloc[-1])}
+    return out
+
+
+def evaluate_reference(name: str, out: str) -> dict[str, Any]:
+    """A baseline driver or a committed US-101-only model, evaluated like the arms (worker)."""
+    import torch as th
+
+    th.set_num_threads(1)
+    from sb3_psgail.evaluation import BASELINES
+
+    if name in ("constant_velocity", "idm_mobil"):
+        method: Any = BASELINES[name]()
+    else:  # "<algo>_seed<k>" of the committed reproduction
+        method = lh.algo_class(name.split("_seed")[0]).load(REFERENCE_MODELS / f"{name}.zip", device="cpu")
+    rec = {
+        "name": f"ref_{name}",
+        "arm": f"ref_{name.split('_seed')[0]}" if "_seed" in name else name,
+        "seed": int(name.split("_seed")[1]) if "_seed" in name else None,
+        "evaluation": lh.evaluate_all(method, name),
+        "provenance": lh.provenance(),
+    }
+    lh.write_json(Path(out) / "runs" / f"ref_{name}.json", rec)
+    return rec
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the table
+COLUMNS: tuple[tuple[str, str, str, str], ...] = (
+    ("i80_20s", "rmse_pos_5s", "I-80 pos 5 s [m]", "{:.1f}"),
+    ("i80_20s", "rmse_pos_10s", "10 s", "{:.1f}"),
+    ("i80_20s", "rmse_pos_20s", "20 s", "{:.1f}"),
+    ("i80_20s", "rmse_speed_20s", "speed RMSE 20 s [m/s]", "{:.2f}"),
+    ("i80_20s", "collision_frac", "colliding", "{:.3f}"),
+    ("i80_20s", "offroad_frac", "off road", "{:.3f}"),
+    ("i80_20s", "speed_bias_end", "speed bias 20 s [m/s]", "{:+.2f}"),
+    ("i80_20s_every10s", "rmse_pos_20s", "pos 20 s, starts every 10 s", "{:.1f}"),
+    ("us101_5s_all", "rmse_pos_5s", "US-101 pos 5 s [m]", "{:.2f}"),
+    ("us101_5s_all", "collision_rate", "collision", "{:.3f}"),
+    ("us101_5s_all", "offroad_rate", "offroad", "{:.3f}"),
+    ("us101_5s_all", "hard_brake_rate", "hard brake", "{:.3f}"),
+    ("us101_5s_all", "hard_accel_frac", "|accel|>3", "{:.3f}"),
+)
+
+
+def aggregate(out: Path) -> tuple[str, dict[str, Any]]:
+    """Mean ± std over seeds of every arm and reference that has runs."""
+    runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    by_arm: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        by_arm.setdefault(r["arm"], []).append(r)
+    order = [*ARMS, "ref_psgail", "ref_gail", "constant_velocity", "idm_mobil"]
+    arms = [a for a in order if a in by_arm] + [a for a in by_arm if a not in order]
+    table: dict[str, Any] = {}
+    head = "| arm | seeds | " + " | ".join(c[2] for c in COLUMNS) + " | train s |"
+    lines = [head, "|---" * (len(COLUMNS) + 3) + "|"]
+    for arm in arms:
+        rs = by_arm[arm]
+        row: dict[str, Any] = {"seeds": [r["seed"] for r in rs]}
+        cells = []
+        for part, key, _, fmt in COLUMNS:
+            vals = np.array([r["evaluation"][part][key] for r in rs], dtype=float)
+            row[f"{part}/{key}"] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)) if len(vals) > 1 else 0.0,
+                                    "values": vals.tolist()}  # fmt: skip
+            cell = fmt.format(vals.mean())
+            if len(vals) > 1:
+                cell += " ± " + fmt.format(vals.std(ddof=1)).lstrip("+")
+            cells.append(cell)
+        train = [r.get("train_s") for r in rs if r.get("train_s") is not None]
+        table[arm] = row
+        seeds = ",".join(str(s) for s in row["seeds"] if s is not None) or "–"
+        lines.append(f"| {arm} | {seeds} | " + " | ".join(cells) + f" | {np.mean(train):.0f} |" if train else
+                     f"| {arm} | {seeds} | " + " | ".join(cells) + " | – |")  # fmt: skip
+    return "\n".join(lines) + "\n", table
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--arms", default=",".join(a for a in ARMS if a != "f_recdisc"))
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--iterations", type=int, default=BUDGET["iterations"])
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default=str(OUT))
+    p.add_argument("--no-references", action="store_true", help="skip the baselines and the committed models")
+    p.add_argument("--table-only", action="store_true")
+    ns = p.parse_args(argv)
+    out = Path(ns.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not ns.table_only:
+        seeds = [int(s) for s in ns.seeds.split(",") if s]
+        tasks: list[tuple[Any, tuple[Any, ...], str]] = []
+        refs = [] if ns.no_references else ["constant_velocity", "idm_mobil"] + [f"{a}_seed{k}" for a in ("psgail", "gail") for k in seeds]
+        for ref in refs:
+            tasks.append((evaluate_reference, (ref, str(out)), f"ref_{ref}"))
+        # seed-major order: the first seeds of every arm finish first, so a cut-short ablation has all arms
+        for seed in seeds:
+            for arm in ns.arms.split(","):
+                settings = {**BUDGET, **ARMS[arm], "iterations": ns.iterations}
+                tasks.append((train_run, (settings, arm, seed, str(out)), f"{arm}_seed{seed}"))
+        pending = [t for t in tasks if not (out / "runs" / f"{t[2]}.json").exists()]
+        print(f"{len(tasks) - len(pending)} runs kept, {len(pending)} to do", flush=True)
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=ns.workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(fn, *args): label for fn, args, label in pending}
+            for fut in as_completed(futures):
+                label = futures[fut]
+                try:
+                    fut.result()
+                    print(f"[{time.perf_counter() - t0:6.0f} s] done {label}", flush=True)
+                except Exception:  # one failed run must not lose the others
+                    print(f"[{time.perf_counter() - t0:6.0f} s] FAILED {label}\n{traceback.format_exc()}", flush=True)
+    text, table = aggregate(out)
+    (out / "table.md").write_text(text)
+    lh.write_json(out / "table.json", {"budget": BUDGET, "arms": ARMS, "table": table, "provenance": lh.provenance()})
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

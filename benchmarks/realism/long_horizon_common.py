@@ -1,0 +1,357 @@
+"""Shared machinery of the long-horizon experiments: data on both roads, one training env, training, 20 s evaluation.
+
+Data (all at 10 Hz):
+
+- **US-101**: the 21 CommonRoad scenes of ``../shared/data/ngsim_us101_commonroad``, split as the reproduction
+  splits them (``benchmarks/reproduce_paper.py``: sorted file names, every 4th to validation: 16 / 5).
+- **I-80 pairs**: the 70 car-following pairs of ``../shared/data/ngsim_i80_pairs``, sorted by start time (first
+  frame, then file name); the last :data:`N_VAL_PAIRS` are validation and never trained on. Only the follower (the
+  first id of ``trajectories-i80-pair-<follower>-<leader>``) is controlled or used as an expert: its leader's own
+  leader is not in the file, so the leader's braking cannot be imitated from what it observes.
+- **Synthetic long road**: :data:`SYNTH` (2 km, 5 lanes, an on-ramp whose queue stops and goes, 100 s recorded,
+  about 600 vehicles, more than 300 present over a 20 s window); generator seed 0 for training, seed 1 for
+  validation. Its expert pairs are subsampled (by vehicle) to :data:`SYNTH_MAX_PAIRS` so that one recording does
+  not outweigh the real data in the discriminator's expert set.
+
+One :class:`~sb3_psgail.envs.DrivingVecEnv` holds every training scene. With ``min_horizon`` its episodes follow the
+data: ``horizon`` steps where the recording allows (I-80 pairs, the long road), as long as the recording lasts on the
+US-101 scenes. ``scene_weights`` give each road a share of the controlled vehicles (:data:`DEFAULT_SHARES`), split
+evenly over its scenes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "benchmarks"))
+DATA = REPO / ".." / "shared" / "data"
+US101 = DATA / "ngsim_us101_commonroad"
+I80 = DATA / "ngsim_i80_pairs"
+N_VAL_PAIRS = 14
+PRIME = 5
+#: The synthetic long road: 2 km, on-ramp traffic heavy enough to queue (about 12 % of vehicle-frames below 5 m/s)
+SYNTH: dict[str, Any] = {
+    "road_length": 2000.0,
+    "duration": 100.0,
+    "ramp_start": 600.0,
+    "ramp_end": 750.0,
+    "inflow": 0.6,
+    "ramp_inflow": 0.5,
+}
+SYNTH_MAX_PAIRS = 30_000
+SYNTH_CACHE = Path(os.environ.get("SB3_PSGAIL_SYNTH_CACHE", Path.home() / ".cache" / "sb3_psgail" / "synthetic"))
+#: Share of the controlled vehicles per road in the training env
+DEFAULT_SHARES = {"us101": 0.5, "i80": 0.5, "synthetic": 0.0}
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# data
+def follower_id(scene: Any) -> int:
+    """The follower's vehicle id of an I-80 pair, from ``trajectories-i80-pair-<follower>-<leader>.txt``."""
+    stem = Path(scene.source or scene.scene_id).stem
+    parts = stem.split("-")
+    if len(parts) != 5 or parts[:3] != ["trajectories", "i80", "pair"]:
+        raise ValueError(f"{scene.source or scene.scene_id}: not named trajectories-i80-pair-<follower>-<leader>")
+    return int(parts[3])
+
+
+def follower_mask(scene: Any) -> np.ndarray:
+    mask = scene.vehicle_ids == follower_id(scene)
+    if mask.sum() != 1:
+        raise ValueError(f"{scene.source}: follower {follower_id(scene)} not found once among {scene.vehicle_ids}")
+    return mask
+
+
+def load_pairs() -> tuple[list[Any], list[Any]]:
+    """I-80 pairs ``(train, validation)``: sorted by start time, the last :data:`N_VAL_PAIRS` to validation."""
+    from sb3_psgail.data import load_scenes
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pairs = list(load_scenes(str(I80.resolve()), ignore_unknown=True))
+    pairs.sort(key=lambda s: (int(s.first_frame), Path(s.source).name))
+    return pairs[:-N_VAL_PAIRS], pairs[-N_VAL_PAIRS:]
+
+
+def load_us101() -> tuple[list[Any], list[Any]]:
+    from reproduce_paper import load_split
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_split(str(US101.resolve()))
+
+
+def load_synthetic(seed: int) -> list[Any]:
+    from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return list(synthetic_scenes(SyntheticConfig.large(**SYNTH, seed=seed), cache_dir=SYNTH_CACHE))
+
+
+@dataclasses.dataclass
+class TrainingSet:
+    scenes: list[Any]
+    masks: list[np.ndarray | None]
+    weights: list[float]
+    road: list[str]
+
+
+def training_set(shares: dict[str, float]) -> TrainingSet:
+    """Every training scene of the roads with a positive share, their controllable masks and scene weights."""
+    parts: list[tuple[str, list[Any], list[np.ndarray | None]]] = []
+    if shares.get("us101", 0) > 0:
+        train, _ = load_us101()
+        parts.append(("us101", train, [None] * len(train)))
+    if shares.get("i80", 0) > 0:
+        train, _ = load_pairs()
+        parts.append(("i80", train, [follower_mask(s) for s in train]))
+    if shares.get("synthetic", 0) > 0:
+        train = load_synthetic(0)
+        parts.append(("synthetic", train, [None] * len(train)))
+    out = TrainingSet([], [], [], [])
+    for road, scenes, masks in parts:
+        out.scenes += scenes
+        out.masks += masks
+        out.weights += [shares[road] / len(scenes)] * len(scenes)
+        out.road += [road] * len(scenes)
+    return out
+
+
+def demonstrations(ts: TrainingSet, sim: Any, seed: int = 0) -> tuple[list[Any], dict[str, int]]:
+    """Expert tracks of the controllable vehicles (the followers on I-80), synthetic ones subsampled by vehicle."""
+    from sb3_psgail.experts.demonstrations import extract_demonstrations
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        demos = extract_demonstrations(ts.scenes, simulator=sim)
+    allowed: dict[str, set[int] | None] = {}
+    road_of: dict[str, str] = {}
+    for scene, mask, road in zip(ts.scenes, ts.masks, ts.road, strict=True):
+        allowed[scene.scene_id] = None if mask is None else set(scene.vehicle_ids[mask].tolist())
+        road_of[scene.scene_id] = road
+    keep = [d for d in demos if allowed[d.scene_id] is None or d.vehicle_id in allowed[d.scene_id]]
+    synth = [d for d in keep if road_of[d.scene_id] == "synthetic"]
+    if sum(len(d) for d in synth) > SYNTH_MAX_PAIRS:
+        rng = np.random.default_rng(seed)
+        order = rng.permutation(len(synth))
+        chosen, total = set(), 0
+        for i in order:
+            if total >= SYNTH_MAX_PAIRS:
+                break
+            chosen.add(i)
+            total += len(synth[i])
+        dropped = {id(synth[i]) for i in range(len(synth)) if i not in chosen}
+        keep = [d for d in keep if id(d) not in dropped]
+    counts: dict[str, int] = {}
+    for d in keep:
+        counts[road_of[d.scene_id]] = counts.get(road_of[d.scene_id], 0) + len(d)
+    return keep, counts
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# models
+def trainer_kwargs_name() -> str:
+    """``discriminator_trainer_kwargs`` after the rename, ``critic_trainer_kwargs`` before it."""
+    import inspect
+
+    from sb3_psgail.adversarial.trainer import AdversarialTrainer  # type: ignore[attr-defined]
+
+    params = inspect.signature(AdversarialTrainer.__init__).parameters
+    return "discriminator_trainer_kwargs" if "discriminator_trainer_kwargs" in params else "critic_trainer_kwargs"
+
+
+def algo_class(algo: str) -> Any:
+    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
+
+    return {"psgail": PSGAIL, "gail": GAIL, "rail": RAIL}[algo]
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# evaluation
+def i80_instances(sim: Any, horizon: int, every_s: float | None = None) -> list[Any]:
+    """The follower of each pair, controlled from ``PRIME`` frames after its first frame (and, with ``every_s``,
+    again every ``every_s`` seconds while ``horizon`` steps remain)."""
+    from sb3_psgail.sim.simulator import InstanceSpec
+
+    specs = []
+    for k, scene in enumerate(sim.scenes):
+        v = int(np.flatnonzero(follower_mask(scene))[0])
+        first, last = scene.present_span()
+        start = int(first[v]) + PRIME
+        while start + horizon <= int(last[v]):
+            specs.append(InstanceSpec(scene=k, start=start, controlled=np.array([v], dtype=np.int64), horizon=horizon))
+            if every_s is None:
+                break
+            start += int(round(every_s / scene.dt))
+    return specs
+
+
+def _at(df: pd.DataFrame, step: int) -> pd.DataFrame:
+    return df[df["step"] == step]
+
+
+def i80_metrics(df: pd.DataFrame, horizon: int = 200) -> dict[str, float]:
+    """The issue's 20 s car-following metrics of one evaluation (one row per step of each follower)."""
+    from sb3_psgail.evaluation import rmse_by_horizon
+
+    out: dict[str, float] = {}
+    marks = [s for s in (5, 10, 15, 20) if s * 10 <= horizon]
+    table = rmse_by_horizon(df, marks)
+    for s, pos, spd in zip(table.index, table["rmse_position"], table["rmse_speed"], strict=True):
+        out[f"rmse_pos_{s:g}s"] = float(pos)
+        out[f"rmse_speed_{s:g}s"] = float(spd)
+    end = _at(df, horizon)
+    out["speed_bias_end"] = float((end["speed"] - end["logged_speed"]).mean())
+    out["collision_frac"] = float(df["is_colliding"].mean())
+    out["offroad_frac"] = float(df["is_offroad"].mean())
+    out["hard_brake_frac"] = float(df["hard_brake"].mean())
+    out["hard_accel_frac"] = float(np.mean(np.abs(df["accel"].to_numpy()) > 3.0))
+    out["n_rollouts"] = int(df.groupby(["rollout"]).ngroups)
+    return out
+
+
+def diagnostics_per_second(df: pd.DataFrame) -> dict[str, list[float]]:
+    """Over the rollout's time, once per second: speed bias, gap to the nearest object (model and log), lateral drift
+    (RMS lane-offset error), and the fractions colliding and off road."""
+    steps = np.arange(10, int(df["step"].max()) + 1, 10)
+    g = df[df["step"].isin(steps)].groupby("step")
+    lat = (df["lane_offset"] - df["logged_lane_offset"]) ** 2
+    return {
+        "t_s": [float(s) / 10 for s in steps],
+        "speed_bias": g.apply(lambda d: float((d["speed"] - d["logged_speed"]).mean())).tolist(),
+        "speed_rmse": g.apply(lambda d: float(np.sqrt(((d["speed"] - d["logged_speed"]) ** 2).mean()))).tolist(),
+        "gap_median": g["distance_to_nearest_object"].median().astype(float).tolist(),
+        "gap_median_log": g["logged_distance_to_nearest_object"].median().astype(float).tolist(),
+        "lateral_rmse": np.sqrt(lat[df["step"].isin(steps)].groupby(df["step"]).mean()).astype(float).tolist(),
+        "colliding": g["is_colliding"].mean().astype(float).tolist(),
+        "offroad": g["is_offroad"].mean().astype(float).tolist(),
+    }
+
+
+def us101_metrics(df: pd.DataFrame, horizon: int = 50) -> dict[str, float]:
+    from sb3_psgail.evaluation import emergent_rates, rmse_by_horizon
+
+    table = rmse_by_horizon(df, [horizon / 10])
+    out = {
+        f"rmse_pos_{horizon / 10:g}s": float(table["rmse_position"].iloc[0]),
+        f"rmse_speed_{horizon / 10:g}s": float(table["rmse_speed"].iloc[0]),
+    }
+    out.update({k: float(v) for k, v in emergent_rates(df).items()})
+    out["hard_accel_frac"] = float(np.mean(np.abs(df["accel"].to_numpy()) > 3.0))
+    out["n_rollouts"] = int(df.groupby(["rollout"]).ngroups)
+    return out
+
+
+@dataclasses.dataclass
+class Validation:
+    """Simulators over the validation data, built once per process."""
+
+    i80: Any
+    us101: Any
+    synthetic: Any | None = None
+
+
+_VAL: dict[bool, Validation] = {}
+
+
+def validation(with_synthetic: bool = False) -> Validation:
+    from sb3_psgail.sim.simulator import Simulator
+
+    if with_synthetic not in _VAL:
+        _, pairs = load_pairs()
+        _, us = load_us101()
+        synth = Simulator(load_synthetic(1)) if with_synthetic else None
+        _VAL[with_synthetic] = Validation(Simulator(pairs), Simulator(us), synth)
+    return _VAL[with_synthetic]
+
+
+def evaluate_all(method: Any, name: str, with_synthetic: bool = False, synth_agents: int = 100) -> dict[str, Any]:
+    """I-80 at 20 s (protocol and every-10-s starts, with per-second diagnostics), US-101 at 5 s all controlled,
+    and (optionally) the synthetic long road with ``synth_agents`` controlled at 20 s."""
+    from sb3_psgail.evaluation import emergent_rates, evaluate, rmse_by_horizon
+
+    val = validation(with_synthetic)
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {}
+    df = evaluate(method, None, instances=i80_instances(val.i80, 200), horizon=200, simulator=val.i80, method=name)
+    out["i80_20s"] = i80_metrics(df)
+    out["i80_20s_diagnostics"] = diagnostics_per_second(df)
+    df_all = evaluate(method, None, instances=i80_instances(val.i80, 200, 10.0), horizon=200, simulator=val.i80, method=name)
+    out["i80_20s_every10s"] = i80_metrics(df_all)
+    df_us = evaluate(
+        method, None, n_controlled="all", n_rollouts=100, horizon=50, seed=0, simulator=val.us101, method=name
+    )
+    out["us101_5s_all"] = us101_metrics(df_us)
+    if with_synthetic and val.synthetic is not None:
+        df_s = evaluate(
+            method, None, n_controlled=synth_agents, n_rollouts=4, horizon=200, seed=0, simulator=val.synthetic, method=name
+        )
+        table = rmse_by_horizon(df_s, [5, 10, 20])
+        res = {f"rmse_pos_{h:g}s": float(v) for h, v in zip(table.index, table["rmse_position"], strict=True)}
+        res["rmse_speed_20s"] = float(table["rmse_speed"].iloc[-1])
+        res.update({k: float(v) for k, v in emergent_rates(df_s).items()})
+        res["hard_accel_frac"] = float(np.mean(np.abs(df_s["accel"].to_numpy()) > 3.0))
+        res["n_controlled"] = synth_agents
+        res["n_rollouts"] = 4
+        out[f"synthetic_20s_{synth_agents}agents"] = res
+    out["eval_s"] = time.perf_counter() - t0
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# provenance and files
+def provenance() -> dict[str, Any]:
+    import stable_baselines3
+    import torch
+
+    import sb3_psgail
+    from provenance import git, machine_info
+    from sb3_psgail.sim import kernels
+
+    return {
+        "command": " ".join([sys.executable, *sys.argv]),
+        "commit": git("rev-parse", "HEAD"),
+        "dirty_files": [ln for ln in git("status", "--porcelain").splitlines() if ln],
+        "machine": machine_info(),
+        "versions": {
+            "sb3_psgail": sb3_psgail.__version__,
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "numpy": np.__version__,
+        },
+        "torch_threads": torch.get_num_threads(),
+        "kernels": {"requested": kernels.requested_backend(), "active": kernels.active_backend()},
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+def json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (tuple, set)):
+        return list(value)
+    return str(value)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write atomically (a temporary file renamed over the target)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=json_default))
+    tmp.replace(path)
