@@ -272,7 +272,48 @@ def aggregate(out: Path) -> tuple[str, dict[str, Any]]:
         seeds = ",".join(str(s) for s in row["seeds"] if s is not None) or "–"
         lines.append(f"| {arm} | {seeds} | " + " | ".join(cells) + f" | {np.mean(train):.0f} |" if train else
                      f"| {arm} | {seeds} | " + " | ".join(cells) + " | – |")  # fmt: skip
-    return "\n".join(lines) + "\n", table
+    text = "\n".join(lines) + "\n"
+    trained = [a for a in arms if a in ARMS]
+    if trained:
+        key = "i80_20s/rmse_pos_20s"
+        best = min(trained, key=lambda a: table[a][key]["mean"])
+        worst = max(trained, key=lambda a: table[a][key]["mean"])
+        for label, arm in (("best", best), ("worst", worst)):
+            text += "\n" + diagnostics_table(by_arm[arm], f"{label} arm by I-80 position RMSE at 20 s: {arm}")
+            table[arm]["diagnostics_mean_over_seeds"] = mean_diagnostics(by_arm[arm])
+    return text, table
+
+
+DIAG_KEYS = ("speed_bias", "speed_rmse", "gap_median", "gap_median_log", "lateral_rmse", "colliding", "offroad")
+
+
+def mean_diagnostics(runs: list[dict[str, Any]]) -> dict[str, list[float]]:
+    """The per-second I-80 diagnostics averaged over the seeds."""
+    diags = [r["evaluation"]["i80_20s_diagnostics"] for r in runs]
+    out = {"t_s": diags[0]["t_s"]}
+    for k in DIAG_KEYS:
+        out[k] = np.mean([d[k] for d in diags], axis=0).tolist()
+    return out
+
+
+def diagnostics_table(runs: list[dict[str, Any]], title: str) -> str:
+    """Markdown: the I-80 validation diagnostics over the rollout's time (every 2 s), mean over seeds."""
+    d = mean_diagnostics(runs)
+    lines = [
+        f"### {title} (I-80 validation pairs, mean over {len(runs)} seeds)",
+        "",
+        "| t [s] | speed bias [m/s] | speed RMSE [m/s] | gap to nearest object, model / log [m] | lateral RMSE [m] "
+        "| colliding | off road |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for i, t in enumerate(d["t_s"]):
+        if int(round(t)) % 2:
+            continue
+        lines.append(
+            f"| {t:g} | {d['speed_bias'][i]:+.2f} | {d['speed_rmse'][i]:.2f} | {d['gap_median'][i]:.1f} / "
+            f"{d['gap_median_log'][i]:.1f} | {d['lateral_rmse'][i]:.2f} | {d['colliding'][i]:.3f} | {d['offroad'][i]:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> None:
