@@ -13,7 +13,8 @@ evaluates the saved model (see ``long_horizon_common.py`` for the data, the spli
 
 Arms (:data:`ARMS`): ``a_4s`` 4 s episodes; ``b_20s`` episodes of up to 20 s following the data (``min_horizon`` 40);
 ``c_rail`` b with RAIL penalties (weight 0.3); ``d_bc`` b with a behaviour-cloning warm start; ``e_lambda`` b with
-GAE lambda 0.95 instead of 1; ``f_recdisc`` b with a recurrent discriminator (only when the library has one). The
+GAE lambda 0.95 instead of 1; ``f_recdisc`` b with a recurrent discriminator (only when the library has one);
+``g_synth`` b with the synthetic long road as a fifth of the controlled vehicles and a curriculum 10 -> 100. The
 no-training references are constant velocity, IDM (+ MOBIL on US-101) and the committed US-101-only models of
 ``benchmarks/results/reproduce_small_v2_full/models``.
 
@@ -70,6 +71,13 @@ ARMS: dict[str, dict[str, Any]] = {
     "d_bc": {"horizon": 200, "min_horizon": 40, "bc_epochs": 5},
     "e_lambda": {"horizon": 200, "min_horizon": 40, "gae_lambda": 0.95},
     "f_recdisc": {"horizon": 200, "min_horizon": 40, "recurrent_discriminator": True},
+    # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
+    "g_synth": {
+        "horizon": 200,
+        "min_horizon": 40,
+        "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
+        "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
+    },
 }
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
@@ -240,7 +248,7 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("us101_5s_all", "collision_rate", "collision", "{:.3f}"),
     ("us101_5s_all", "offroad_rate", "offroad", "{:.3f}"),
     ("us101_5s_all", "hard_brake_rate", "hard brake", "{:.3f}"),
-    ("us101_5s_all", "hard_accel_frac", "|accel|>3", "{:.3f}"),
+    ("us101_5s_all", "hard_accel_frac", "\\|accel\\| > 3", "{:.3f}"),
 )
 
 
@@ -307,7 +315,7 @@ def diagnostics_table(runs: list[dict[str, Any]], title: str) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for i, t in enumerate(d["t_s"]):
-        if int(round(t)) % 2:
+        if round(t) % 2:
             continue
         lines.append(
             f"| {t:g} | {d['speed_bias'][i]:+.2f} | {d['speed_rmse'][i]:.2f} | {d['gap_median'][i]:.1f} / "
@@ -318,7 +326,7 @@ def diagnostics_table(runs: list[dict[str, Any]], title: str) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--arms", default=",".join(a for a in ARMS if a != "f_recdisc"))
+    p.add_argument("--arms", default=",".join(a for a in ARMS if a not in ("f_recdisc", "g_synth")))
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--iterations", type=int, default=BUDGET["iterations"])
     p.add_argument("--workers", type=int, default=2)
@@ -331,7 +339,11 @@ def main(argv: list[str] | None = None) -> None:
     if not ns.table_only:
         seeds = [int(s) for s in ns.seeds.split(",") if s]
         tasks: list[tuple[Any, tuple[Any, ...], str]] = []
-        refs = [] if ns.no_references else ["constant_velocity", "idm_mobil"] + [f"{a}_seed{k}" for a in ("psgail", "gail") for k in seeds]
+        refs = (
+            []
+            if ns.no_references
+            else ["constant_velocity", "idm_mobil"] + [f"{a}_seed{k}" for a in ("psgail", "gail") for k in seeds]
+        )
         for ref in refs:
             tasks.append((evaluate_reference, (ref, str(out)), f"ref_{ref}"))
         # seed-major order: the first seeds of every arm finish first, so a cut-short ablation has all arms

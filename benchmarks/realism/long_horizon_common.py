@@ -195,7 +195,7 @@ def i80_instances(sim: Any, horizon: int, every_s: float | None = None) -> list[
             specs.append(InstanceSpec(scene=k, start=start, controlled=np.array([v], dtype=np.int64), horizon=horizon))
             if every_s is None:
                 break
-            start += int(round(every_s / scene.dt))
+            start += round(every_s / scene.dt)
     return specs
 
 
@@ -291,9 +291,7 @@ def evaluate_all(method: Any, name: str, with_synthetic: bool = False, synth_age
     out["i80_20s_diagnostics"] = diagnostics_per_second(df)
     df_all = evaluate(method, None, instances=i80_instances(val.i80, 200, 10.0), horizon=200, simulator=val.i80, method=name)
     out["i80_20s_every10s"] = i80_metrics(df_all)
-    df_us = evaluate(
-        method, None, n_controlled="all", n_rollouts=100, horizon=50, seed=0, simulator=val.us101, method=name
-    )
+    df_us = evaluate(method, None, n_controlled="all", n_rollouts=100, horizon=50, seed=0, simulator=val.us101, method=name)
     out["us101_5s_all"] = us101_metrics(df_us)
     if with_synthetic and val.synthetic is not None:
         df_s = evaluate(
