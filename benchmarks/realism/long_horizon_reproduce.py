@@ -127,7 +127,7 @@ def targets(t: dict[str, Any]) -> str:
     cv = m("constant_velocity", "us101_5s_all/rmse_pos_5s")
     rows.append(("US-101 5 s: PS-GAIL below constant velocity", m(ps, "us101_5s_all/rmse_pos_5s"), cv, "<"))
     rows.append(("US-101 5 s: PS-GAIL <= GAIL", m(ps, "us101_5s_all/rmse_pos_5s"), m(ga, "us101_5s_all/rmse_pos_5s"), "<="))
-    rows.append(("US-101 5 s: PS-GAIL |accel|>3 < 0.02", m(ps, "us101_5s_all/hard_accel_frac"), 0.02, "<"))
+    rows.append(("US-101 5 s: PS-GAIL \\|accel\\| > 3 below 0.02", m(ps, "us101_5s_all/hard_accel_frac"), 0.02, "<"))
     if "rail" in t:
         for rate in ("collision_rate", "offroad_rate", "hard_brake_rate"):
             rows.append(
