@@ -41,11 +41,11 @@ def _probes(tmp: Path) -> list[tuple[str, tuple[str, ...], Callable[[], object]]
     import pandas as pd
 
     from sb3_psgail.cli.main import main
-    from sb3_psgail.common.envs import make_straight_road_scene
-    from sb3_psgail.common.sweep import run_seed_sweep
-    from sb3_psgail.data.demonstrations import to_imitation_trajectories
     from sb3_psgail.envs.ray_env import make_ray_vec_env
     from sb3_psgail.evaluation import EvaluationResult, plot_emergent_rates, write_video
+    from sb3_psgail.experiments.sweep import run_seed_sweep
+    from sb3_psgail.experts.demonstrations import to_imitation_trajectories
+    from sb3_psgail.testing.scenes import make_straight_road_scene
 
     frames = np.zeros((2, 8, 8, 3), dtype=np.uint8)
     result = EvaluationResult("m", pd.DataFrame(), rates={}, expert_rates={}, mean_rmse={})
@@ -82,7 +82,7 @@ def check(blocked: Sequence[str], installed: bool) -> dict[str, Any]:
         sys.meta_path.insert(0, _Blocker(blocked))
     failures: list[str] = []
     import sb3_psgail
-    from sb3_psgail.common.extras import EXTRAS
+    from sb3_psgail.extras import EXTRAS
 
     location = Path(sb3_psgail.__file__).resolve().parent
     if installed and "site-packages" not in location.parts:

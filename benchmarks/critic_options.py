@@ -34,7 +34,7 @@ import torch as th
 import sb3_psgail
 from provenance import git, machine_info
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
-from sb3_psgail.adversarial.trainer import demonstration_arrays
+from sb3_psgail.adversarial.inputs import demonstration_arrays
 from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 

@@ -12,7 +12,8 @@ import pandas as pd
 import pytest
 import torch as th
 
-from sb3_psgail.cli.main import COMMANDS, main, value_batch_size
+from sb3_psgail.cli.main import COMMANDS, main
+from sb3_psgail.cli.train import value_batch_size
 from sb3_psgail.cli.report import comparison_rows, verdict_lines
 from sb3_psgail.evaluation import EvaluationResult
 

@@ -1,7 +1,8 @@
 """Adversarial imitation: the WGAN-GP critic, its reward wrapper, and the GAIL / PS-GAIL trainers."""
 
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
-from sb3_psgail.adversarial.trainer import AdversarialTrainer, demonstration_arrays, demonstration_sequences
+from sb3_psgail.adversarial.inputs import demonstration_arrays, demonstration_sequences
+from sb3_psgail.adversarial.trainer import AdversarialTrainer
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, gradient_penalty
 from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.presets import PRESETS

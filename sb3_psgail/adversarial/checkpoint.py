@@ -41,7 +41,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
-from sb3_psgail.adversarial.trainer import unwrap_driving_env
+from sb3_psgail.adversarial.inputs import unwrap_driving_env
 
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
@@ -175,12 +175,6 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         th.cuda.set_rng_state_all(state["cuda_rng"])
     np.random.set_state(state["numpy_rng"])
     random.setstate(state["python_rng"])
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path:

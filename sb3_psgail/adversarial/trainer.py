@@ -44,7 +44,6 @@ from sb3_psgail.adversarial.inputs import (
 from sb3_psgail.adversarial.diagnostics import action_statistics, critic_action_sensitivity
 from sb3_psgail.adversarial.presets import apply_preset
 from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
-from sb3_psgail.common.callbacks import CurriculumCallback
 from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
 from sb3_psgail.sim.config import DynamicsConfig
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
@@ -525,4 +524,4 @@ class AdversarialTrainer(RecurrentTRPO):
         return model
 
 
-__all__ = ["AdversarialTrainer", "CurriculumCallback", "check_critic_class", "demonstration_arrays", "unwrap_driving_env"]
+__all__ = ["AdversarialTrainer"]

@@ -33,19 +33,6 @@ from sb3_psgail.cli.config import (
 from sb3_psgail.cli.data_commands import _load, run_data
 from sb3_psgail.cli.train import TrainingInterrupted, resume_args, run_train
 
-# Moved to sb3_psgail.cli.train and sb3_psgail.cli.data_commands; still importable from here.
-from sb3_psgail.cli.data_commands import load_data as load_data
-from sb3_psgail.cli.train import HOLD_OUT_EVERY as HOLD_OUT_EVERY
-from sb3_psgail.cli.train import VERDICT_HORIZON as VERDICT_HORIZON
-from sb3_psgail.cli.train import _asdict as _asdict
-from sb3_psgail.cli.train import _check_fresh_output as _check_fresh_output
-from sb3_psgail.cli.train import _has_progress_bar as _has_progress_bar
-from sb3_psgail.cli.train import _print_verdict as _print_verdict
-from sb3_psgail.cli.train import _SignalGuard as _SignalGuard
-from sb3_psgail.cli.train import _use_tensorboard as _use_tensorboard
-from sb3_psgail.cli.train import held_out_scenes as held_out_scenes
-from sb3_psgail.cli.train import make_env as make_env
-from sb3_psgail.cli.train import value_batch_size as value_batch_size
 
 COMMANDS: dict[str, type] = {
     "train": TrainArgs,

@@ -2,7 +2,6 @@
 
 from sb3_psgail.data.cache import clear_cache, default_cache_dir
 from sb3_psgail.data.commonroad import load_commonroad
-from sb3_psgail._deprecation import moved_module
 from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.data.ngsim.geometry import estimate_roadway, read_ngsim_geometry
 from sb3_psgail.data.loading import (
@@ -39,10 +38,3 @@ __all__ = [
     "synthetic_scenes",
     "unregister_loader",
 ]
-
-# expert extraction moved to sb3_psgail.experts (it stands on the simulator, which loaders must not import)
-__getattr__, _ = moved_module(
-    "sb3_psgail.data",
-    "sb3_psgail.experts",
-    names=("Demonstration", "extract_demonstrations", "stack_demonstrations", "to_imitation_trajectories"),
-)

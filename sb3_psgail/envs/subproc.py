@@ -27,7 +27,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from sb3_psgail.datatypes.scene import Scene
-from sb3_psgail.envs.sharded import ShardedDrivingVecEnv, ShardWorker, derive_worker_seeds, split_slots
+from sb3_psgail.envs.sharded import ShardedDrivingVecEnv, ShardWorker
 from sb3_psgail.envs.vec_env import AgentsPerScene
 from sb3_psgail.sim.simulator import Simulator
 
@@ -209,4 +209,4 @@ class SubprocDrivingVecEnv(ShardedDrivingVecEnv):
         return [p.pid for p in self._processes]
 
 
-__all__ = ["SubprocDrivingVecEnv", "WorkerError", "derive_worker_seeds", "split_slots"]
+__all__ = ["SubprocDrivingVecEnv", "WorkerError"]

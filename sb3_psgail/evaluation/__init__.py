@@ -8,15 +8,13 @@ interface with trained models.
 from sb3_psgail.evaluation.baselines import (
     BASELINES,
     ConstantVelocityDriver,
-    Driver,
     IDMDriver,
     IDMParams,
     LoggedReplayDriver,
-    PolicyDriver,
     RandomDriver,
-    as_driver,
 )
 from sb3_psgail.evaluation.callbacks import ValidationEvalCallback
+from sb3_psgail.evaluation.drivers import Driver, PolicyDriver, as_driver
 from sb3_psgail.evaluation.metrics import (
     METRICS,
     CollisionRateMetric,
@@ -35,7 +33,8 @@ from sb3_psgail.evaluation.metrics import (
 from sb3_psgail.evaluation.plots import plot_all, plot_emergent_rates, plot_rmse_vs_horizon, plot_rmse_vs_n_controlled
 from sb3_psgail.evaluation.realism import RealismConfig, RealismFeature, RealismMetric, realism_likelihoods, realism_scores
 from sb3_psgail.evaluation.results import EvaluationResult, load_results, load_rollouts, save_results, save_rollouts, summarize
-from sb3_psgail.evaluation.rollout import ROLLOUT_METRICS, evaluate, sample_instances
+from sb3_psgail.evaluation.log_table import ROLLOUT_METRICS
+from sb3_psgail.evaluation.rollout import evaluate, sample_instances
 from sb3_psgail.sim.metric_registry import DataFrameMetric, RateMetric, register_metric, unregister_metric
 from sb3_psgail.visualization.rollout_view import render_rollout, render_rollout_video, write_video
 

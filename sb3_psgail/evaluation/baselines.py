@@ -21,7 +21,7 @@ import numpy as np
 from sb3_psgail.agents.idm import idm_acceleration, mobil_incentive, mobil_is_safe
 from sb3_psgail.sim import dynamics
 from sb3_psgail.datatypes.operations import group_table, wrap_angle
-from sb3_psgail.evaluation.drivers import BaseDriver, Driver, PolicyDriver, as_driver, driver_name, follows_log
+from sb3_psgail.evaluation.drivers import BaseDriver
 
 if TYPE_CHECKING:
     from sb3_psgail.sim.simulator import Simulator, SimState
@@ -294,15 +294,9 @@ BASELINES: dict[str, type[BaseDriver]] = {
 
 __all__ = [
     "BASELINES",
-    "BaseDriver",
     "ConstantVelocityDriver",
-    "Driver",
     "IDMDriver",
     "IDMParams",
     "LoggedReplayDriver",
-    "PolicyDriver",
     "RandomDriver",
-    "as_driver",
-    "driver_name",
-    "follows_log",
 ]

@@ -30,7 +30,6 @@ method's probabilities by the same pseudo-counts).
 from __future__ import annotations
 
 import enum
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -248,8 +247,3 @@ class RealismMetric(DataFrameMetric):
     def compute(self, df: pd.DataFrame) -> pd.Series:
         """:return: feature scores, group scores and ``meta_metric``"""
         return realism_scores(df, self.config)
-
-
-def feature_names(config: RealismConfig | None = None) -> Sequence[str]:
-    """Names of the features of a configuration (the default one if None)."""
-    return [f.name for f in (config or RealismConfig()).features]

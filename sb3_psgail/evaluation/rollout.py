@@ -39,7 +39,7 @@ import pandas as pd
 
 from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.drivers import as_driver, driver_name, follows_log
-from sb3_psgail.evaluation.log_table import POSE_COLUMNS, ROLLOUT_METRICS, LogTable, log_table, record_vehicles
+from sb3_psgail.evaluation.log_table import LogTable, log_table, record_vehicles
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.step_metrics import VehicleObservation, observe_vehicles
@@ -48,7 +48,7 @@ from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 if TYPE_CHECKING:
     from sb3_psgail.datatypes.scene import Scene
 
-__all__ = ["ID_COLUMNS", "POSE_COLUMNS", "ROLLOUT_METRICS", "NControlled", "evaluate", "sample_instances"]
+__all__ = ["ID_COLUMNS", "NControlled", "evaluate", "sample_instances"]
 
 NControlled = int | Literal["all"]
 

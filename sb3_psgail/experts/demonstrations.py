@@ -287,15 +287,3 @@ def to_imitation_trajectories(demos: Sequence[Demonstration]) -> list[Any]:
     from imitation.data.types import Trajectory
 
     return [Trajectory(obs=d.observations, acts=d.actions[:-1], infos=None, terminal=True) for d in demos if len(d) >= 2]
-
-
-def from_imitation_trajectories(trajectories: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
-    """Observation-action pairs of ``imitation`` trajectories (each drops its final observation).
-
-    :return: ``(observations (N, obs_dim), actions (N, act_dim))`` float32
-    """
-    obs = [np.asarray(t.obs)[: len(t.acts)] for t in trajectories]
-    acts = [np.asarray(t.acts) for t in trajectories]
-    if not obs:
-        raise ValueError("no trajectories given")
-    return np.concatenate(obs).astype(np.float32), np.concatenate(acts).astype(np.float32)

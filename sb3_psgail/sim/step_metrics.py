@@ -23,11 +23,8 @@ from sb3_psgail.sim.config import MetricsConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, boxes_overlap, compute_features
 from sb3_psgail.sim.metric_registry import (
     MetricClassView,
-    MetricEntry,
     get_metric_class,
-    metric_entries,
     register_metric,
-    unregister_metric,
 )
 
 if TYPE_CHECKING:
@@ -358,7 +355,6 @@ __all__ = [
     "HardBrakeMetric",
     "LaneOffsetMetric",
     "LogDivergenceMetric",
-    "MetricEntry",
     "MetricResult",
     "OffroadMetric",
     "SpeedMetric",
@@ -368,8 +364,5 @@ __all__ = [
     "box_distance",
     "compute_step_metrics",
     "make_step_metric",
-    "metric_entries",
     "observe_vehicles",
-    "register_metric",
-    "unregister_metric",
 ]

@@ -29,13 +29,8 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
-from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
-from sb3_psgail.common.recurrent.parameters import assign_flat_ as _assign_flat_
-from sb3_psgail.common.recurrent.parameters import check_parameter_split as _check_parameter_split
-from sb3_psgail.common.recurrent.sequences import as_obs_tensor as _as_tensor
-from sb3_psgail.common.recurrent.sequences import every_kth_sequence as _every_kth_sequence
-from sb3_psgail.common.recurrent.sequences import masked_mean as _masked_mean
-from sb3_psgail.common.recurrent.sequences import state_pair as _pair
+from sb3_psgail.common.recurrent.parameters import actor_parameters, assign_flat_, check_parameter_split, critic_parameters
+from sb3_psgail.common.recurrent.sequences import as_obs_tensor, every_kth_sequence, masked_mean, state_pair
 from sb3_psgail.trpo_recurrent.policies import MlpGruPolicy
 
 SelfRecurrentTRPO = TypeVar("SelfRecurrentTRPO", bound="RecurrentTRPO")
@@ -222,7 +217,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         self.policy = self.policy.to(self.device)
         if not isinstance(self.policy, RecurrentActorCriticPolicy):
             raise ValueError(f"RecurrentTRPO needs a RecurrentActorCriticPolicy subclass, got {type(self.policy).__name__}")
-        _check_parameter_split(self.policy)
+        check_parameter_split(self.policy)
 
         rnn = self.policy.lstm_actor
         # (n_layers, n_envs, hidden_size); the critic RNN, when there is one, has the same shape (as in contrib)
@@ -292,7 +287,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
 
         while n_steps < n_rollout_steps:
             with th.no_grad():
-                obs_tensor = _as_tensor(self._last_obs, self.device)
+                obs_tensor = as_obs_tensor(self._last_obs, self.device)
                 episode_starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
                 actions, values, log_probs, lstm_states = self.policy(obs_tensor, self._last_lstm_states, episode_starts)
             actions_np = actions.cpu().numpy()
@@ -327,7 +322,9 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         with th.no_grad():
             # Value of the observation after the last step, from the state reached at the end of the rollout
             episode_starts = th.as_tensor(self._last_episode_starts, dtype=th.float32, device=self.device)
-            values = self.policy.predict_values(_as_tensor(self._last_obs, self.device), _pair(lstm_states.vf), episode_starts)
+            values = self.policy.predict_values(
+                as_obs_tensor(self._last_obs, self.device), state_pair(lstm_states.vf), episode_starts
+            )
         rollout_buffer.compute_returns_and_advantage(last_values=values, dones=self._last_episode_starts)  # type: ignore[arg-type]
 
         callback.update_locals(locals())
@@ -382,7 +379,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         states_vf = (lstm_states.vf[0][:, index].contiguous(), lstm_states.vf[1][:, index].contiguous())
         with th.no_grad():
             terminal_values = self.policy.predict_values(
-                _as_tensor(terminal_obs, self.device), states_vf, th.zeros(len(slots), device=self.device)
+                as_obs_tensor(terminal_obs, self.device), states_vf, th.zeros(len(slots), device=self.device)
             )
         rewards = rewards.copy()
         rewards[slots] += self.gamma * terminal_values.flatten().cpu().numpy()
@@ -422,7 +419,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     def _action_distribution(self, rollout_data: RecurrentRolloutBufferSamples) -> Distribution:
         """Action distribution of the current policy on the sequences, from the stored initial states."""
         distribution, _ = self.policy.get_distribution(
-            rollout_data.observations, _pair(rollout_data.lstm_states.pi), rollout_data.episode_starts
+            rollout_data.observations, state_pair(rollout_data.lstm_states.pi), rollout_data.episode_starts
         )
         return distribution
 
@@ -437,7 +434,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         if kl.ndim > 1:
             # (batch, action_dim) -> (batch,): KL of the joint diagonal Gaussian
             kl = kl.sum(dim=-1)
-        return _masked_mean(kl, mask)
+        return masked_mean(kl, mask)
 
     @staticmethod
     def _surrogate(
@@ -445,7 +442,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     ) -> th.Tensor:
         """Masked mean of ``ratio * advantage``, the importance-sampled surrogate objective (scalar)."""
         ratio = th.exp(distribution.log_prob(actions) - old_log_prob)
-        return _masked_mean(ratio * advantages, mask)
+        return masked_mean(ratio * advantages, mask)
 
     def fisher_vector_product(
         self, params: list[nn.Parameter], kl_gradient: th.Tensor, vector: th.Tensor, retain_graph: bool = True
@@ -484,7 +481,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         objective = self._surrogate(distribution, actions, advantages, rollout_data.old_log_prob, mask)
         if self.fisher_sub_sampling_factor > 1:
             # The Fisher matrix is estimated on every k-th sequence only (whole sequences, so the recurrence is kept)
-            fisher_data = _every_kth_sequence(rollout_data, self.fisher_sub_sampling_factor)
+            fisher_data = every_kth_sequence(rollout_data, self.fisher_sub_sampling_factor)
             fisher_mask = fisher_data.mask > 1e-8
             with th.no_grad():
                 fisher_old = copy.copy(self._action_distribution(fisher_data))
@@ -514,7 +511,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         step_coefficient = 1.0
         with th.no_grad():
             for n_tried in range(1, self.line_search_max_iter + 1):
-                _assign_flat_(actor_params, original + step_coefficient * full_step)
+                assign_flat_(actor_params, original + step_coefficient * full_step)
                 candidate = self._action_distribution(rollout_data)
                 new_objective = self._surrogate(candidate, actions, advantages, rollout_data.old_log_prob, mask).item()
                 new_kl = self._mean_kl(old_distribution, candidate, mask).item()
@@ -523,7 +520,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
                     return LineSearchResult(new_objective, new_kl, True, new_objective - objective_before, n_tried)
                 step_coefficient *= self.line_search_shrinking_factor
         # No step size passed: back to the old policy
-        _assign_flat_(actor_params, original)
+        assign_flat_(actor_params, original)
         return LineSearchResult(objective_before, 0.0, False, 0.0, self.line_search_max_iter)
 
     def _critic_is_recurrent(self) -> bool:
@@ -547,8 +544,10 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             for _ in range(self.n_critic_updates):
                 for batch in self.rollout_buffer.get(self.batch_size):
                     batch_mask = batch.mask > 1e-8
-                    values = self.policy.predict_values(batch.observations, _pair(batch.lstm_states.vf), batch.episode_starts)
-                    value_loss = _masked_mean((batch.returns - values.flatten()) ** 2, batch_mask)
+                    values = self.policy.predict_values(
+                        batch.observations, state_pair(batch.lstm_states.vf), batch.episode_starts
+                    )
+                    value_loss = masked_mean((batch.returns - values.flatten()) ** 2, batch_mask)
                     self._critic_step(value_loss, critic_params)
                     value_losses.append(value_loss.item())
             return value_losses
@@ -556,7 +555,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         observations = rollout_data.observations[mask]
         returns = rollout_data.returns[mask]
         # A feedforward critic ignores these state and episode-start arguments of predict_values
-        unused_states = _pair(rollout_data.lstm_states.vf)
+        unused_states = state_pair(rollout_data.lstm_states.vf)
         unused_starts = th.zeros(1, device=self.device)
         for _ in range(self.n_critic_updates):
             for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):

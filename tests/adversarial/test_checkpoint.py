@@ -62,7 +62,7 @@ def assert_same_training(a, b):
     assert a.critic_trainer.n_updates == b.critic_trainer.n_updates
     ea, eb = a.env.unwrapped if hasattr(a.env, "unwrapped") else a.env, b.env
     del ea, eb
-    from sb3_psgail.adversarial.trainer import unwrap_driving_env
+    from sb3_psgail.adversarial.inputs import unwrap_driving_env
 
     assert unwrap_driving_env(a.env)._rng.bit_generator.state == unwrap_driving_env(b.env)._rng.bit_generator.state
     np.testing.assert_array_equal(a._last_obs, b._last_obs)

@@ -12,7 +12,6 @@ from gymnasium import spaces
 from stable_baselines3.common.logger import Logger
 from torch import nn
 
-from sb3_psgail.adversarial import critic as critic_module
 from sb3_psgail.adversarial.critic import fused_gradients as fused_gradients_module
 from sb3_psgail.adversarial.critic import trainer as critic_trainer_module
 from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
@@ -327,7 +326,7 @@ def test_relu_mlp_gradients_match_autograd(
     x_expert = th.as_tensor(np.concatenate(_gaussians(rng, half, 1.0), axis=1), dtype=th.float64)
     x_gen = th.as_tensor(np.concatenate(_gaussians(rng, half, -1.0), axis=1), dtype=th.float64)
     alpha = th.as_tensor(rng.uniform(size=(half, 1)))
-    layers = critic_module._relu_mlp_layers(critic)
+    layers = fused_gradients_module._relu_mlp_layers(critic)
     assert layers is not None
 
     th.manual_seed(7)  # the same dropout masks for both paths
@@ -335,7 +334,7 @@ def test_relu_mlp_gradients_match_autograd(
     th.manual_seed(7)
     with th.no_grad():
         z = critic.normalize_inputs(th.cat([x_expert, x_gen]))
-        grads, scores, penalty = critic_module._relu_mlp_update_grads(*layers, z, alpha, gp_weight, training)
+        grads, scores, penalty = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, gp_weight, training)
 
     assert expected_penalty.item() > 1e-3  # the penalty's gradient is really exercised
     th.testing.assert_close(scores, expected_scores, rtol=1e-12, atol=1e-12)
@@ -430,7 +429,7 @@ def test_relu_mlp_gradients_are_bitwise_the_previous_ones(
 ) -> None:
     th.manual_seed(0)
     critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).to(dtype)
-    layers = critic_module._relu_mlp_layers(critic)
+    layers = fused_gradients_module._relu_mlp_layers(critic)
     assert layers is not None
     z = th.as_tensor(rng.normal(size=(200, OBS_DIM + ACT_DIM)), dtype=dtype)
     alpha = th.as_tensor(rng.uniform(size=(100, 1)), dtype=dtype)
@@ -440,7 +439,7 @@ def test_relu_mlp_gradients_are_bitwise_the_previous_ones(
         with th.no_grad():
             expected = _previous_relu_mlp_update_grads(*layers, z, alpha, 2.0, training)
         th.manual_seed(call)
-        got = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, training, workspace=workspace)
+        got = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, training, workspace=workspace)
         for grad, ref in zip(got[0], expected[0], strict=True):
             assert th.equal(grad, ref)
         assert th.equal(got[1], expected[1]) and th.equal(got[2], expected[2])
@@ -469,12 +468,14 @@ def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
 def test_pcg64_masks_are_the_torch_masks_of_the_uniforms_they_stand_for(rng: np.random.Generator, dtype: th.dtype) -> None:
     th.manual_seed(0)
     critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.3).to(dtype)
-    layers = critic_module._relu_mlp_layers(critic)
+    layers = fused_gradients_module._relu_mlp_layers(critic)
     assert layers is not None
     half = 64
     z = th.as_tensor(rng.normal(size=(2 * half, OBS_DIM + ACT_DIM)), dtype=dtype)
     alpha = th.as_tensor(rng.uniform(size=(half, 1)), dtype=dtype)
-    grads, _, _ = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True, dropout_rng=np.random.default_rng(3))
+    grads, _, _ = fused_gradients_module._relu_mlp_update_grads(
+        *layers, z, alpha, 2.0, True, dropout_rng=np.random.default_rng(3)
+    )
     # The same update with the torch path fed the masks' uniforms: words -> the uniforms they stand for.
     n = 3 * half * 24
     word = np.uint32 if dtype == th.float32 else np.uint64
@@ -482,7 +483,7 @@ def test_pcg64_masks_are_the_torch_masks_of_the_uniforms_they_stand_for(rng: np.
     uniforms = (bits >> 8) / 2**24 if word is np.uint32 else (bits >> 11) / 2**53
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(th.Tensor, "uniform_", lambda self: self.copy_(th.as_tensor(uniforms)))
-        expected, _, _ = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
+        expected, _, _ = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
     for grad, ref in zip(grads, expected, strict=True):
         assert th.equal(grad, ref)
 
@@ -503,14 +504,14 @@ def test_pcg64_dropout_rng_trains_reproducibly_on_its_own_stream(rng: np.random.
 def test_bf16_compute_dtype_is_close_to_the_exact_update(rng: np.random.Generator) -> None:
     th.manual_seed(0)
     critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(64, 64, 32), dropout=0.2)
-    layers = critic_module._relu_mlp_layers(critic)
+    layers = fused_gradients_module._relu_mlp_layers(critic)
     assert layers is not None
     z = th.as_tensor(rng.normal(size=(512, OBS_DIM + ACT_DIM)), dtype=th.float32)
     alpha = th.as_tensor(rng.uniform(size=(256, 1)), dtype=th.float32)
     th.manual_seed(5)
-    exact = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
+    exact = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True)
     th.manual_seed(5)
-    bf16 = critic_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True, compute_dtype=th.bfloat16)
+    bf16 = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, 2.0, True, compute_dtype=th.bfloat16)
     for grad, ref in zip(bf16[0], exact[0], strict=True):
         assert grad.dtype == th.float32
         # bf16 keeps 8 bits and the two loss terms partly cancel (worst here: a bias gradient, ~11 % off); the output
@@ -540,9 +541,9 @@ def test_speed_options_are_validated(rng: np.random.Generator) -> None:
 
 
 def test_relu_mlp_layers_recognises_only_relu_mlps() -> None:
-    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1)) is not None
-    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
-    assert critic_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.LeakyReLU)) is None
+    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1)) is not None
+    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
+    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.LeakyReLU)) is None
 
 
 @pytest.mark.parametrize("activation_fn", [nn.ReLU, nn.Tanh])
@@ -552,7 +553,7 @@ def test_trainer_hand_written_path_matches_autograd_path(
     expert = _gaussians(rng, 600, 1.0)
     batches = [_gaussians(rng, 400, -1.0), _gaussians(rng, 300, -0.5)]
     calls = []
-    real = critic_module._relu_mlp_update_grads
+    real = fused_gradients_module._relu_mlp_update_grads
     monkeypatch.setattr(
         critic_trainer_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
     )
@@ -579,7 +580,7 @@ def test_matmul_precision_is_scoped_to_the_updates(rng: np.random.Generator) -> 
     trainer = _small_trainer(_gaussians(rng, 300, 1.0))
     trainer.matmul_precision = "medium"
     seen = []
-    real = critic_module._relu_mlp_update_grads
+    real = fused_gradients_module._relu_mlp_update_grads
 
     def spy(*args: object, **kwargs: object) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
         seen.append(th.get_float32_matmul_precision())

@@ -31,24 +31,12 @@ def test_no_module_is_over_the_limit_without_a_reason() -> None:
 # old module -> (new module, names that moved there and must still import from the old one)
 MOVED = {
     "sb3_psgail.adversarial.critic": [
-        ("sb3_psgail.adversarial.critic.network", ["WGANGPCritic", "UniformDropout", "gradient_penalty", "_check_samples"]),
-        ("sb3_psgail.adversarial.critic.fused_gradients", ["_relu_mlp_layers", "_relu_mlp_update_grads"]),
-        ("sb3_psgail.adversarial.critic.trainer", ["CriticTrainer", "compute_critic_stats", "_float32_matmul_precision"]),
-    ],
-    "sb3_psgail.trpo_recurrent.trpo_recurrent": [
-        ("sb3_psgail.common.recurrent.parameters", ["actor_parameters", "critic_parameters"]),
-    ],
-    "sb3_psgail.cli.main": [
-        ("sb3_psgail.cli.train", ["run_train", "resume_args", "value_batch_size", "held_out_scenes", "make_env"]),
-        ("sb3_psgail.cli.train", ["TrainingInterrupted", "HOLD_OUT_EVERY", "VERDICT_HORIZON", "_use_tensorboard"]),
-        ("sb3_psgail.cli.data_commands", ["load_data", "run_data", "_load"]),
+        ("sb3_psgail.adversarial.critic.network", ["WGANGPCritic", "UniformDropout", "gradient_penalty"]),
+        ("sb3_psgail.adversarial.critic.trainer", ["CriticTrainer", "compute_critic_stats"]),
     ],
     "sb3_psgail.data.commonroad": [
         ("sb3_psgail.data.commonroad_lanes", ["Lanelet", "lanelet_chains", "build_roadway", "MAX_SUCCESSOR_GAP"]),
         ("sb3_psgail.data.commonroad_lanes", ["JOIN_TOLERANCE"]),
-    ],
-    "sb3_psgail.adversarial.trainer": [
-        ("sb3_psgail.adversarial.inputs", ["demonstration_arrays", "demonstration_sequences", "unwrap_driving_env"]),
     ],
 }
 

@@ -24,7 +24,7 @@ from sb3_psgail.testing.scenes import make_straight_road_scene  # noqa: E402
 from sb3_psgail.experts.demonstrations import extract_demonstrations  # noqa: E402
 from sb3_psgail.envs import DrivingVecEnv  # noqa: E402
 from sb3_psgail.envs.ray_env import RayDrivingVecEnv, restart_seed  # noqa: E402
-from sb3_psgail.envs.subproc import derive_worker_seeds, split_slots  # noqa: E402
+from sb3_psgail.envs.sharded import derive_worker_seeds, split_slots  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV_KWARGS = {"agents_per_scene": 3, "horizon": 30, "prime_steps": 5}

@@ -14,7 +14,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_psgail.testing.scenes import make_straight_road_scene
-from sb3_psgail.envs.subproc import SubprocDrivingVecEnv, WorkerError, derive_worker_seeds, split_slots
+from sb3_psgail.envs.sharded import derive_worker_seeds, split_slots
+from sb3_psgail.envs.subproc import SubprocDrivingVecEnv, WorkerError
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
 HORIZON = 40

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Iterator
 
 import numpy as np
@@ -142,9 +141,3 @@ def test_registration_errors(fast_metric: type[FastMetric]) -> None:
         make_step_metric("fast_rate")  # one name space, but each maker builds its own kind
     with pytest.raises(ValueError, match="unknown metric 'nope'"):
         unregister_metric("nope")
-
-
-def test_sim_metrics_is_a_deprecated_alias() -> None:
-    old = importlib.import_module("sb3_psgail.sim.metrics")
-    with pytest.warns(DeprecationWarning, match="sb3_psgail.sim.metrics.STEP_METRICS moved to sb3_psgail.sim.step_metrics"):
-        assert old.STEP_METRICS is STEP_METRICS

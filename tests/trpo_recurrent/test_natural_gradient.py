@@ -12,7 +12,7 @@ from stable_baselines3.common.distributions import CategoricalDistribution, Diag
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
-from sb3_psgail.trpo_recurrent.trpo_recurrent import actor_parameters
+from sb3_psgail.common.recurrent.parameters import actor_parameters
 
 
 class TwoDimActionEnv(gym.Env):

@@ -17,7 +17,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous, make_pendulum_no_velocity
 from sb3_psgail.trpo_recurrent import MlpGruPolicy, RecurrentTRPO
-from sb3_psgail.trpo_recurrent.trpo_recurrent import _every_kth_sequence, actor_parameters, critic_parameters
+from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
+from sb3_psgail.common.recurrent.sequences import every_kth_sequence
 
 SMALL = {"n_steps": 16, "batch_size": 32, "seed": 0}
 
@@ -288,7 +289,7 @@ def test_fisher_sub_sampling_keeps_whole_sequences() -> None:
     assert any(record["success"] for record in model.records)
     assert all(record["kl"] < 0.005 for record in model.records if record["success"])  # bound checked on all data
     data = model.rollout_buffer.get_env_sequences()
-    kept = _every_kth_sequence(data, 2)
+    kept = every_kth_sequence(data, 2)
     assert kept.lstm_states.pi[0].shape == (1, 3, 64)  # slots 0, 2, 4
     th.testing.assert_close(kept.observations, data.observations.reshape(5, 16, 3)[::2].reshape(-1, 3))
     th.testing.assert_close(kept.lstm_states.pi[0], data.lstm_states.pi[0][:, ::2])

@@ -15,8 +15,7 @@ samples and :math:`\\lambda = 2` (PS-GAIL, both the paper and the code). :math:`
 distributions (Gulrajani et al. 2017, https://arxiv.org/abs/1704.00028, Algorithm 1). How the score becomes the
 policy's reward is in :mod:`sb3_psgail.adversarial.reward_wrapper`.
 
-The package was the module ``critic.py``; every name it held is still importable from here, the private helpers
-included (by their ``X as X`` imports below). Its parts:
+Its parts:
 
 - :mod:`~sb3_psgail.adversarial.critic.network`: :class:`WGANGPCritic`, :class:`UniformDropout`,
   :func:`gradient_penalty`;
@@ -24,13 +23,8 @@ included (by their ``X as X`` imports below). Its parts:
 - :mod:`~sb3_psgail.adversarial.critic.trainer`: :class:`CriticTrainer` and :func:`compute_critic_stats`.
 """
 
-from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers as _relu_mlp_layers
-from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_update_grads as _relu_mlp_update_grads
-from sb3_psgail.adversarial.critic.network import _MIN_STD as _MIN_STD
 from sb3_psgail.adversarial.critic.network import UniformDropout, WGANGPCritic, gradient_penalty
-from sb3_psgail.adversarial.critic.network import _check_samples as _check_samples
 from sb3_psgail.adversarial.critic.trainer import CriticTrainer, compute_critic_stats, critic_optimizer_kwargs
-from sb3_psgail.adversarial.critic.trainer import _float32_matmul_precision as _float32_matmul_precision
 
 __all__ = [
     "CriticTrainer",

@@ -1,5 +1,0 @@
-"""Deprecated alias: moved to :mod:`sb3_psgail.cli.evaluation_commands` (removed in 0.3)."""
-
-from sb3_psgail._deprecation import moved_module
-
-__getattr__, __dir__ = moved_module("sb3_psgail.cli.evaluation", "sb3_psgail.cli.evaluation_commands")

@@ -1,5 +1,0 @@
-"""Deprecated alias: moved to :mod:`sb3_psgail.adversarial.checkpoint` (removed in 0.3)."""
-
-from sb3_psgail._deprecation import moved_module
-
-__getattr__, __dir__ = moved_module("sb3_psgail.common.checkpoint", "sb3_psgail.adversarial.checkpoint")
