@@ -4,13 +4,14 @@ Every cell trains PS-GAIL on the same budget and seeds and evaluates the determi
 instances, every vehicle controlled. A variant is a ``+``-joined list of components:
 
 ==================  ===================================================================================================
-``default``         the defaults before issue 9 (clipped Gaussian, the critic scores the clipped action, expert
+``default``         the defaults before issue 9 (clipped Gaussian, the discriminator scores the clipped action, expert
                     statistics); every variant starts from these, spelled out (``BASE``)
-``sampled``         the critic scores and trains on the raw Gaussian sample (``critic_action="sampled"``)
+``sampled``         the discriminator scores and trains on the raw Gaussian sample (``discriminator_action="sampled"``)
 ``squash``          a tanh-squashed Gaussian policy (``policy_kwargs={"squash_actions": True}``)
-``zscore``          z-scored actions in the critic's input (``critic_normalize_actions=True``)
-``selfnorm``        the policy's observations self-normalised for the critic (``critic_obs_normalization="policy"``)
-``original``        ``preset="original"`` (the critic's epochs and batch are kept at the cell's budget)
+``zscore``          z-scored actions in the discriminator's input (``discriminator_normalize_actions=True``)
+``selfnorm``        the policy's observations self-normalised for the discriminator
+(``discriminator_obs_normalization="policy"``)
+``original``        ``preset="original"`` (the discriminator's epochs and batch are kept at the cell's budget)
 ``bc``              behaviour-cloning warm start (``bc_epochs``)
 ``bconly``          behaviour cloning alone: no adversarial iteration (the BC method)
 ``rail``            reward augmentation (:class:`~sb3_psgail.adversarial.RAIL`, penalty weight 1)
@@ -56,23 +57,23 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 REAL_DATA = REPO / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 HORIZONS = (1, 2, 3, 4)
 
-#: The settings every variant starts from: the library's defaults before issue 9 (clipped Gaussian, the critic on the
+#: The settings every variant starts from: the library's defaults before issue 9 (clipped Gaussian, the discriminator on the
 #: clipped action, expert statistics, raw actions), spelled out so that the table keeps its meaning as defaults move.
 BASE: dict[str, Any] = {
-    "critic_action": "applied",
-    "critic_obs_normalization": "expert",
-    "critic_normalize_actions": False,
+    "discriminator_action": "applied",
+    "discriminator_obs_normalization": "expert",
+    "discriminator_normalize_actions": False,
     "policy_kwargs": {"squash_actions": False},
 }
 
 COMPONENTS: dict[str, dict[str, Any]] = {
     "default": {},
-    "sampled": {"critic_action": "sampled"},
+    "sampled": {"discriminator_action": "sampled"},
     "squash": {"policy_kwargs": {"squash_actions": True}},
-    "zscore": {"critic_normalize_actions": True},
-    "selfnorm": {"critic_obs_normalization": "policy"},
+    "zscore": {"discriminator_normalize_actions": True},
+    "selfnorm": {"discriminator_obs_normalization": "policy"},
     # the preset's own values of the keys BASE spells out (explicit arguments win over a preset)
-    "original": {"preset": "original", "critic_action": "sampled", "critic_obs_normalization": "policy"},
+    "original": {"preset": "original", "discriminator_action": "sampled", "discriminator_obs_normalization": "policy"},
     "bc": {"bc": True},
     "bconly": {"bconly": True},
     "rail": {"rail": True},
@@ -168,7 +169,7 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
         "every_n_iterations": max(1, args.iterations // n_stages),
         "max_agents": top,
     }
-    critic = {**settings.pop("critic_trainer_kwargs", {}), "n_epochs": args.critic_epochs, "batch_size": 1000}
+    discriminator = {**settings.pop("discriminator_trainer_kwargs", {}), "n_epochs": args.disc_epochs, "batch_size": 1000}
     cls: Any = RAIL if rail else PSGAIL
     env.set_agents_per_scene(curriculum["start"])
     model = cls(
@@ -178,7 +179,7 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
         curriculum=curriculum,
         n_steps=args.n_steps,
         batch_size=1000,
-        critic_trainer_kwargs=critic,
+        discriminator_trainer_kwargs=discriminator,
         bc_epochs=args.bc_epochs if bc else 0,
         seed=seed,
         device="cpu",
@@ -197,7 +198,7 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
     progress = log_dir / "progress.csv"
     if progress.exists() and progress.stat().st_size > 0:
         log = pd.read_csv(progress)
-        for key in ("diag/accel_at_bound", "diag/hard_accel_frac", "diag/critic_accel_sensitivity", "diag/action_std_accel"):
+        for key in ("diag/accel_at_bound", "diag/hard_accel_frac", "diag/disc_accel_sensitivity", "diag/action_std_accel"):
             if key in log.columns:
                 curves[key] = [float(v) for v in log[key].dropna().to_numpy()]
     return {
@@ -278,7 +279,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--n-slots", type=int, default=50)
     p.add_argument("--n-steps", type=int, default=40)
     p.add_argument("--horizon", type=int, default=40)
-    p.add_argument("--critic-epochs", type=int, default=10)
+    p.add_argument("--disc-epochs", type=int, default=10)
     p.add_argument("--curriculum-start", type=int, default=10)
     p.add_argument("--curriculum-max", type=int, default=30)
     p.add_argument("--bc-epochs", type=int, default=20)

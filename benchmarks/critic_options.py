@@ -1,13 +1,13 @@
-"""What the critic's speed options cost in quality: seconds per ``train`` call against held-out separation.
+"""What the discriminator's speed options cost in quality: seconds per ``train`` call against held-out separation.
 
-Each configuration trains a fresh default critic (128, 128, 64, ReLU, dropout 0.2, λ = 2, batch 1 000 + 1 000,
+Each configuration trains a fresh default discriminator (128, 128, 64, ReLU, dropout 0.2, λ = 2, batch 1 000 + 1 000,
 replay of 3 iterations) for ``--calls`` ``train`` calls of 10 000 new policy pairs (the paper's iteration), on expert
 pairs from the synthetic scenes and "policy" pairs that are other expert observations with the expert action plus
-N(0, ``--action-noise``) noise (clipped to [-1, 1]): the critic has to learn which action fits an observation, the
+N(0, ``--action-noise``) noise (clipped to [-1, 1]): the discriminator has to learn which action fits an observation, the
 signal the policy gets. Quality, on held-out pairs in eval mode: the Wasserstein estimate
 ``mean D(expert) - mean D(policy)`` and the AUC (probability that an expert pair outscores a policy pair). Each
 configuration runs for ``--seeds`` seeds, so the spread between seeds of the reference says how large a difference
-is noise. This measures the critic, not the policy's learning with that critic.
+is noise. This measures the discriminator, not the policy's learning with that discriminator.
 
 Configurations: ``reference`` (the default: hand-written exact gradients, 40 epochs of ceil(10 000 / 1 000) updates);
 ``bf16_matmul`` (``matmul_precision="medium"``); ``batches_per_epoch_5`` / ``_2`` (``n_batches_per_epoch``: 200 / 80
@@ -33,7 +33,7 @@ import torch as th
 
 import sb3_psgail
 from provenance import git, machine_info
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 from sb3_psgail.adversarial.inputs import demonstration_arrays
 from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
@@ -81,9 +81,9 @@ def main() -> None:
             options = dict(CONFIGS[name])
             precision = options.pop("matmul_precision", None)
             th.manual_seed(seed)
-            critic = WGANGPCritic(obs.shape[1], acts.shape[1])
-            critic.fit_input_normalization(expert_obs, expert_acts)
-            trainer = CriticTrainer(critic, expert_obs, expert_acts, device="cpu", seed=seed, **options)
+            discriminator = WGANGPDiscriminator(obs.shape[1], acts.shape[1])
+            discriminator.fit_input_normalization(expert_obs, expert_acts)
+            trainer = DiscriminatorTrainer(discriminator, expert_obs, expert_acts, device="cpu", seed=seed, **options)
             trainer.matmul_precision = precision
             data_rng = np.random.default_rng(100 + seed)
             cpu = 0.0
@@ -92,8 +92,8 @@ def main() -> None:
                 start = time.process_time()
                 trainer.train(*policy_like(expert_obs[rows], expert_acts[rows], args.action_noise, data_rng))
                 cpu += time.process_time() - start
-            scores_expert = critic.predict_scores(*test_expert)
-            scores_policy = critic.predict_scores(*test_policy)
+            scores_expert = discriminator.predict_scores(*test_expert)
+            scores_policy = discriminator.predict_scores(*test_policy)
             auc = float((scores_expert[:, None] > scores_policy[None, :]).mean())
             runs.setdefault(name, []).append(
                 {

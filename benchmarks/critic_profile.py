@@ -1,7 +1,7 @@
-"""Where one critic update's time goes: a torch profile of ``CriticTrainer.train`` at the paper's settings.
+"""Where one discriminator update's time goes: a torch profile of ``DiscriminatorTrainer.train`` at the paper's settings.
 
 The same update as ``critic_update.py`` (1 000 expert + 1 000 policy pairs of 66 features + 2 actions, the default
-critic, gradient penalty on 1 000 interpolates, Adam), hand-written ReLU gradients (the default path), one torch thread.
+discriminator, gradient penalty on 1 000 interpolates, Adam), hand-written ReLU gradients (the default path), one torch thread.
 The operators are grouped into what an exact speed-up could still remove: matrix products (the arithmetic itself),
 the dropout uniforms (torch's CPU generator draws 3 × 1 000 × 320 of them per update), element-wise mask and
 activation work, and the rest (optimizer, clipping, indexing, statistics). The JSON records the per-update CPU time,
@@ -23,7 +23,7 @@ import torch as th
 from torch.profiler import ProfilerActivity, profile
 
 from provenance import git, machine_info
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
 GROUPS = {
     "matrix_products": ("aten::mm", "aten::addmm"),
@@ -45,7 +45,7 @@ GROUPS = {
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--updates", type=int, default=40, help="critic updates in the profiled call")
+    parser.add_argument("--updates", type=int, default=40, help="discriminator updates in the profiled call")
     parser.add_argument("--out", default="benchmarks/results/critic_profile.json")
     args = parser.parse_args()
     th.set_num_threads(1)
@@ -53,9 +53,11 @@ def main() -> None:
     expert = rng.normal(1.0, 1.0, (20_000, 66)).astype(np.float32), rng.uniform(-1, 1, (20_000, 2)).astype(np.float32)
     policy = rng.normal(-1.0, 1.0, (10_000, 66)).astype(np.float32), rng.uniform(-1, 1, (10_000, 2)).astype(np.float32)
     th.manual_seed(0)
-    critic = WGANGPCritic(66, 2)
-    critic.fit_input_normalization(*expert)
-    trainer = CriticTrainer(critic, *expert, n_epochs=1, n_batches_per_epoch=args.updates, batch_size=2000, seed=0)
+    discriminator = WGANGPDiscriminator(66, 2)
+    discriminator.fit_input_normalization(*expert)
+    trainer = DiscriminatorTrainer(
+        discriminator, *expert, n_epochs=1, n_batches_per_epoch=args.updates, batch_size=2000, seed=0
+    )
     trainer.train(*policy)  # warm-up
     start = time.process_time()
     trainer.train(*policy)

@@ -1,10 +1,11 @@
-"""Critic update speed-ups side by side: the previous code, today's exact default and the two opt-in options.
+"""Discriminator update speed-ups side by side: the previous code, today's exact default and the two opt-in options.
 
-One update at the paper's settings (1 000 expert + 1 000 policy pairs of 66 features + 2 actions, the default critic
+One update at the paper's settings (1 000 expert + 1 000 policy pairs of 66 features + 2 actions, the default discriminator
 128-128-64 ReLU with dropout 0.2, gradient penalty λ = 2 on 1 000 interpolates, clipping, one Adam step), hand-written
-ReLU gradients, one torch thread. Variants, each its own :class:`CriticTrainer` from the same initial critic and seed:
+ReLU gradients, one torch thread. Variants, each its own :class:`DiscriminatorTrainer` from the same initial discriminator
+and seed:
 
-- ``previous``: ``CriticTrainer`` of the base revision (``--base``, default the commit before these speed-ups), its
+- ``previous``: ``DiscriminatorTrainer`` of the base revision (``--base``, default the commit before these speed-ups), its
   module loaded from ``git show`` into this process;
 - ``exact``: today's default (the same maths; reused buffers, fewer element-wise passes for the masks);
 - ``pcg64``: ``dropout_rng="pcg64"`` (the same mask distribution from numpy's PCG64 bits, another stream);
@@ -35,7 +36,7 @@ import torch as th
 
 import sb3_psgail
 from provenance import ROOT, git, machine_info
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "previous": {},
@@ -47,19 +48,23 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 
 def previous_critic_module(revision: str) -> types.ModuleType:
-    """``sb3_psgail/adversarial/critic.py`` of ``revision``, executed as a module of its own."""
+    """``sb3_psgail/adversarial/discriminator.py`` of ``revision``, executed as a module of its own."""
     source = subprocess.run(
-        ["git", "show", f"{revision}:sb3_psgail/adversarial/critic.py"], cwd=ROOT, check=True, capture_output=True, text=True
+        ["git", "show", f"{revision}:sb3_psgail/adversarial/discriminator.py"],
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
     ).stdout
     module = types.ModuleType("previous_critic")
-    exec(compile(source, f"{revision}:sb3_psgail/adversarial/critic.py", "exec"), module.__dict__)
+    exec(compile(source, f"{revision}:sb3_psgail/adversarial/discriminator.py", "exec"), module.__dict__)
     return module
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=6, help="alternating timed rounds per variant")
-    parser.add_argument("--updates", type=int, default=40, help="critic updates per round")
+    parser.add_argument("--updates", type=int, default=40, help="discriminator updates per round")
     parser.add_argument("--base", default="805cfda", help="revision of the 'previous' variant")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
     parser.add_argument("--out", default="benchmarks/results/critic_speed.json")
@@ -74,15 +79,15 @@ def main() -> None:
     trainers: dict[str, Any] = {}
     for name in args.variants:
         th.manual_seed(0)
-        critic = WGANGPCritic(66, 2)
-        critic.fit_input_normalization(*expert)
+        discriminator = WGANGPDiscriminator(66, 2)
+        discriminator.fit_input_normalization(*expert)
         common = {"n_epochs": 1, "n_batches_per_epoch": args.updates, "batch_size": 2000, "device": "cpu", "seed": 0}
         if name == "previous":
-            old_critic = previous.WGANGPCritic(66, 2)
-            old_critic.load_state_dict(critic.state_dict())
-            trainer = previous.CriticTrainer(old_critic, *expert, **common)
+            old_critic = previous.WGANGPDiscriminator(66, 2)
+            old_critic.load_state_dict(discriminator.state_dict())
+            trainer = previous.DiscriminatorTrainer(old_critic, *expert, **common)
         else:
-            trainer = CriticTrainer(critic, *expert, **common, **VARIANTS[name])
+            trainer = DiscriminatorTrainer(discriminator, *expert, **common, **VARIANTS[name])
         trainer.train(*policy)  # warm-up round (not timed)
         trainers[name] = trainer
     wall: dict[str, list[float]] = {name: [] for name in trainers}
@@ -93,7 +98,7 @@ def main() -> None:
             trainer.train(*policy)
             wall[name].append((time.perf_counter() - w) / args.updates * 1e3)
             cpu[name].append((time.process_time() - c) / args.updates * 1e3)
-    params = {name: th.cat([p.detach().flatten() for p in t.critic.parameters()]) for name, t in trainers.items()}
+    params = {name: th.cat([p.detach().flatten() for p in t.discriminator.parameters()]) for name, t in trainers.items()}
     reference = "previous" if "previous" in params else next(iter(params))
 
     def summary(values: list[float]) -> dict[str, float]:

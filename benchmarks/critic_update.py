@@ -1,9 +1,9 @@
-"""Cost of one critic update at the paper's settings: the hand-written ReLU gradients against the autograd reference.
+"""Cost of one discriminator update at the paper's settings: the hand-written ReLU gradients against the autograd reference.
 
-One update: 1 000 expert + 1 000 policy pairs of 66 features + 2 actions, the default critic (128, 128, 64, ReLU,
+One update: 1 000 expert + 1 000 policy pairs of 66 features + 2 actions, the default discriminator (128, 128, 64, ReLU,
 dropout 0.2), gradient penalty λ = 2 on 1 000 interpolates, clipping, one Adam step. Both paths run in the same
 process, in alternating rounds of ``--updates`` updates each (the machine is shared: alternating exposes both to the
-same load), from the same initial critic and seed, so the JSON also records how far apart their parameters end up.
+same load), from the same initial discriminator and seed, so the JSON also records how far apart their parameters end up.
 CPU time (``process_time``) is reported next to wall time because it is far less sensitive to other processes.
 
 Run: ``python benchmarks/critic_update.py [--rounds 6] [--updates 40] [--out benchmarks/results/critic_update.json]``
@@ -23,13 +23,13 @@ import torch as th
 
 import sb3_psgail
 from provenance import git, machine_info
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=6, help="alternating timed rounds per path")
-    parser.add_argument("--updates", type=int, default=40, help="critic updates per round")
+    parser.add_argument("--updates", type=int, default=40, help="discriminator updates per round")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     parser.add_argument("--out", default="benchmarks/results/critic_update.json")
     args = parser.parse_args()
@@ -42,10 +42,10 @@ def main() -> None:
     trainers = {}
     for path in ("autograd", "fused"):
         th.manual_seed(0)
-        critic = WGANGPCritic(66, 2)
-        critic.fit_input_normalization(*expert)
-        trainer = CriticTrainer(
-            critic, *expert, n_epochs=1, n_batches_per_epoch=args.updates, batch_size=2000, device="cpu", seed=0
+        discriminator = WGANGPDiscriminator(66, 2)
+        discriminator.fit_input_normalization(*expert)
+        trainer = DiscriminatorTrainer(
+            discriminator, *expert, n_epochs=1, n_batches_per_epoch=args.updates, batch_size=2000, device="cpu", seed=0
         )
         trainer.fused_relu_gradients = path == "fused"
         trainer.train(*policy)  # warm-up round (not timed)
@@ -58,7 +58,7 @@ def main() -> None:
             trainer.train(*policy)
             wall[path].append((time.perf_counter() - w) / args.updates * 1e3)
             cpu[path].append((time.process_time() - c) / args.updates * 1e3)
-    params = {path: th.cat([p.detach().flatten() for p in t.critic.parameters()]) for path, t in trainers.items()}
+    params = {path: th.cat([p.detach().flatten() for p in t.discriminator.parameters()]) for path, t in trainers.items()}
     n_updates = trainers["fused"].n_updates
 
     def summary(values: list[float]) -> dict[str, float]:

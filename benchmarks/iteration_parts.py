@@ -6,9 +6,10 @@ At the paper's batch (10 000 pairs, 10 scenes x 10 agents, one torch thread), af
   (``common/recurrent/gru.py``) and with ``nn.GRU`` (``USE_STEP_LOOP = False``), alternating; the policy, its
   optimizer and torch's global generator are restored before each call, so every call does the same work, and
   the parameters it reaches are compared bit for bit between the two paths.
-- ``critic``: one ``CriticTrainer.train`` call (40 epochs, 400 updates) on the same critic, data and seed through
+- ``discriminator``: one ``DiscriminatorTrainer.train`` call (40 epochs, 400 updates) on the same discriminator, data and
+seed through
   today's loop and through the loop it replaced (copied below: ``normalize_inputs(cat(...))``, ``clip_grad_norm_``,
-  per-tensor Adam), alternating, each from the same starting state; the critics reached are compared bit for bit.
+  per-tensor Adam), alternating, each from the same starting state; the discriminators reached are compared bit for bit.
 
 Run: ``python benchmarks/iteration_parts.py [--rounds 3] [--out benchmarks/results/iteration_parts.json]``
 """
@@ -32,7 +33,7 @@ import torch as th
 import sb3_psgail
 from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
-from sb3_psgail.adversarial.critic import CriticTrainer, fused_gradients
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, fused_gradients
 from sb3_psgail.common.recurrent import gru as gru_module
 from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 from sb3_psgail.envs import DrivingVecEnv
@@ -40,8 +41,8 @@ from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 
-def previous_critic_train(trainer: CriticTrainer, gen_obs: np.ndarray, gen_acts: np.ndarray) -> None:
-    """``CriticTrainer.train`` before this change, for the default ReLU critic (torch dropout, no logging)."""
+def previous_critic_train(trainer: DiscriminatorTrainer, gen_obs: np.ndarray, gen_acts: np.ndarray) -> None:
+    """``DiscriminatorTrainer.train`` before this change, for the default ReLU discriminator (torch dropout, no logging)."""
     assert trainer.action_space is not None
     trainer.replay.add(gen_obs, np.clip(gen_acts, trainer.action_space.low, trainer.action_space.high))
     union_obs, union_acts = trainer.replay.arrays()
@@ -52,12 +53,12 @@ def previous_critic_train(trainer: CriticTrainer, gen_obs: np.ndarray, gen_acts:
     expert_idx = trainer._expert_indices(n_updates * half).view(n_updates, half)
     alphas = th.rand(n_updates, half, 1, generator=trainer.generator, dtype=trainer._dtype)
     dropout_seed = int(th.randint(0, 2**62, (1,), generator=trainer.generator).item())
-    layers = fused_gradients._relu_mlp_layers(trainer.critic)
+    layers = fused_gradients._relu_mlp_layers(trainer.discriminator)
     assert layers is not None
     hidden, output = layers
     params = [p for linear, _ in hidden for p in (linear.weight, linear.bias)] + [output.weight, output.bias]
     stats = []
-    trainer.critic.train()
+    trainer.discriminator.train()
     with th.random.fork_rng(devices=[]):
         th.random.default_generator.manual_seed(dropout_seed)
         for update in range(n_updates):
@@ -65,7 +66,7 @@ def previous_critic_train(trainer: CriticTrainer, gen_obs: np.ndarray, gen_acts:
             x_gen = th.index_select(gen_inputs, 0, gen_idx[update])
             trainer.optimizer.zero_grad(set_to_none=True)
             with th.no_grad():
-                z = trainer.critic.normalize_inputs(th.cat([x_expert, x_gen]))
+                z = trainer.discriminator.normalize_inputs(th.cat([x_expert, x_gen]))
                 grads, scores, penalty = fused_gradients._relu_mlp_update_grads(
                     hidden, output, z, alphas[update], trainer.gp_weight, training=True, workspace=trainer._workspace
                 )
@@ -73,10 +74,10 @@ def previous_critic_train(trainer: CriticTrainer, gen_obs: np.ndarray, gen_acts:
                     param.grad = grad
                 loss = scores[half:].mean() - scores[:half].mean() + trainer.gp_weight * penalty
             max_norm = trainer.max_grad_norm if trainer.max_grad_norm is not None else math.inf
-            grad_norm = th.nn.utils.clip_grad_norm_(trainer.critic.parameters(), max_norm)
+            grad_norm = th.nn.utils.clip_grad_norm_(trainer.discriminator.parameters(), max_norm)
             trainer.optimizer.step()
             stats.append([loss, penalty, grad_norm])
-    trainer.critic.eval()
+    trainer.discriminator.eval()
 
 
 def timed(fn: Any) -> tuple[float, float]:
@@ -96,7 +97,7 @@ def main() -> None:
     env = DrivingVecEnv(scenes, n_slots=100, agents_per_scene=10, horizon=200, seed=0)
     demos = extract_demonstrations(scenes, simulator=env.sim)
     model = PSGAIL("MlpGruPolicy", env, demos, n_steps=100, batch_size=1000, seed=0)
-    model.learn(10_000)  # warm-up iteration: a real rollout in the buffer, a trained critic
+    model.learn(10_000)  # warm-up iteration: a real rollout in the buffer, a trained discriminator
 
     # --- trust-region step + value fit ---------------------------------------------------------------------------
     policy_state = copy.deepcopy(model.policy.state_dict())
@@ -117,36 +118,43 @@ def main() -> None:
     gru_module.USE_STEP_LOOP = True
     trpo_equal = all(th.equal(a, b) for a, b in zip(reached["step_loop"], reached["nn_gru"], strict=True))
 
-    # --- critic: 40 epochs on the rollout ------------------------------------------------------------------------
-    assert model.critic_trainer is not None and model._expert is not None
+    # --- discriminator: 40 epochs on the rollout ------------------------------------------------------------------------
+    assert model.discriminator_trainer is not None and model._expert is not None
     gen_obs = model.rollout_buffer.observations.reshape(-1, model.observation_space.shape[0])  # type: ignore[index]
     gen_acts = model.rollout_buffer.actions.reshape(-1, model.action_space.shape[0])  # type: ignore[index]
-    critic_state = copy.deepcopy(model.critic.state_dict())
+    critic_state = copy.deepcopy(model.discriminator.state_dict())
 
-    def fresh(foreach: bool) -> CriticTrainer:
-        critic = copy.deepcopy(model.critic)
-        critic.load_state_dict(critic_state)
-        return CriticTrainer(
-            critic, *model._expert, action_space=model.action_space, device="cpu", seed=0,  # type: ignore[arg-type]
+    def fresh(foreach: bool) -> DiscriminatorTrainer:
+        discriminator = copy.deepcopy(model.discriminator)
+        discriminator.load_state_dict(critic_state)
+        return DiscriminatorTrainer(
+            discriminator, *model._expert, action_space=model.action_space, device="cpu", seed=0,  # type: ignore[arg-type]
             optimizer_kwargs={"foreach": foreach},
         )  # fmt: skip
 
-    critic: dict[str, dict[str, list[float]]] = {"today": {"wall_s": [], "cpu_s": []}, "previous": {"wall_s": [], "cpu_s": []}}
-    critics: dict[str, CriticTrainer] = {}
+    discriminator: dict[str, dict[str, list[float]]] = {
+        "today": {"wall_s": [], "cpu_s": []},
+        "previous": {"wall_s": [], "cpu_s": []},
+    }
+    discriminators: dict[str, DiscriminatorTrainer] = {}
     for _ in range(args.rounds):
-        for path in critic:
-            critics[path] = trainer = fresh(foreach=path == "today")
+        for path in discriminator:
+            discriminators[path] = trainer = fresh(foreach=path == "today")
             run = (
                 (lambda t=trainer: t.train(gen_obs, gen_acts))
                 if path == "today"
                 else (lambda t=trainer: previous_critic_train(t, gen_obs, gen_acts))
             )
             wall, cpu = timed(run)
-            critic[path]["wall_s"].append(wall)
-            critic[path]["cpu_s"].append(cpu)
+            discriminator[path]["wall_s"].append(wall)
+            discriminator[path]["cpu_s"].append(cpu)
     critic_equal = all(
         th.equal(a, b)
-        for a, b in zip(critics["today"].critic.parameters(), critics["previous"].critic.parameters(), strict=True)
+        for a, b in zip(
+            discriminators["today"].discriminator.parameters(),
+            discriminators["previous"].discriminator.parameters(),
+            strict=True,
+        )
     )
 
     def summary(record: dict[str, dict[str, list[float]]], new: str, old: str) -> dict[str, Any]:
@@ -165,7 +173,7 @@ def main() -> None:
         "torch_threads": 1,
         "batch_pairs": 10_000,
         "trpo_train": {**summary(trpo, "step_loop", "nn_gru"), "parameters_bitwise_equal": trpo_equal},
-        "critic_train_400_updates": {**summary(critic, "today", "previous"), "parameters_bitwise_equal": critic_equal},
+        "critic_train_400_updates": {**summary(discriminator, "today", "previous"), "parameters_bitwise_equal": critic_equal},
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

@@ -1,10 +1,10 @@
-"""Seconds per PS-GAIL iteration at the paper's batch (10 000 pairs: rollout + 40 critic epochs + TRPO), with breakdown.
+"""Seconds per PS-GAIL iteration at the paper's batch (10 000 pairs: rollout + 40 discriminator epochs + TRPO), with breakdown.
 
 Targets: at most 10 s per iteration on this 2-core machine (issue 4); at most 3 s on one torch thread (issue 10).
-``--critic-path both`` alternates iterations between the critic's hand-written ReLU gradients (``fused``, the
+``--critic-path both`` alternates iterations between the discriminator's hand-written ReLU gradients (``fused``, the
 default) and the autograd reference with the double backward (``autograd``) in one process, so that both are timed
 under the same load; the JSON then has one breakdown per path and their ratio. ``--critic-path options`` alternates the
-exact default (``fused``) with the critic's opt-in speed options on the same model: ``pcg64``
+exact default (``fused``) with the discriminator's opt-in speed options on the same model: ``pcg64``
 (``dropout_rng="pcg64"``), ``bf16`` (``compute_dtype=bfloat16``, changes the maths) and ``bf16_pcg64``.
 ``peak_rss_mib`` is the process's peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair
 fine-tune iteration).
@@ -54,13 +54,15 @@ class Timer:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--iterations", type=int, default=3, help="timed iterations per critic path (after one warm-up)")
+    parser.add_argument(
+        "--iterations", type=int, default=3, help="timed iterations per discriminator path (after one warm-up)"
+    )
     parser.add_argument("--threads", type=int, default=2, help="torch threads")
     parser.add_argument("--n-slots", type=int, default=100)
     parser.add_argument("--n-steps", type=int, default=100)
     parser.add_argument("--agents-per-scene", type=int, default=10)
     parser.add_argument("--critic-path", choices=["fused", "autograd", "both", "options"], default="fused")
-    parser.add_argument("--device", default="cpu", help="torch device of the policy and the critic (cpu, cuda)")
+    parser.add_argument("--device", default="cpu", help="torch device of the policy and the discriminator (cpu, cuda)")
     parser.add_argument("--out", default="benchmarks/results/psgail_iteration.json")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -72,8 +74,8 @@ def main() -> None:
     model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=1000, seed=0, device=args.device)
     timer = Timer()
     model.collect_rollouts = timer.wrap("rollout", model.collect_rollouts)  # type: ignore[method-assign]
-    assert model.critic_trainer is not None
-    trainer = model.critic_trainer
+    assert model.discriminator_trainer is not None
+    trainer = model.discriminator_trainer
     trainer.train = timer.wrap("critic_40_epochs", trainer.train)  # type: ignore[method-assign]
     model.train = timer.wrap("train_total", model.train)  # type: ignore[method-assign]
     batch = args.n_slots * args.n_steps

@@ -17,17 +17,17 @@ whole episodes.
 **Scales.**
 
 - ``--scale small`` (default): batch 4 000 pairs (100 slots x 40 steps), 300 phase-1 iterations with the curriculum
-  10 -> 30 agents (+10 every 100), then 50 fine-tune iterations (gamma 0.99, batch 8 000, 30 agents), 20 critic
-  epochs. Measured with ``--critic-epochs 10``: 34 min for 3 seeds x 2 methods plus evaluation on a shared 2-core
+  10 -> 30 agents (+10 every 100), then 50 fine-tune iterations (gamma 0.99, batch 8 000, 30 agents), 20 discriminator
+  epochs. Measured with ``--disc-epochs 10``: 34 min for 3 seeds x 2 methods plus evaluation on a shared 2-core
   machine (2 workers, load ~2.4); the default 20 epochs take longer, within an hour or two.
 - ``--scale paper``: the paper's settings (REFERENCE section 5, ``PAPER_SCHEDULE``): batch 10 000 (250 x 40), 1000
   iterations at gamma 0.95 with 10 -> 50 agents (+10 every 200), then 200 fine-tune iterations at gamma 0.99 with
-  batch 40 000 and 100 agents, 40 critic epochs of batch 2 000. The real scenes cannot serve 50 or 100 agents per
+  batch 40 000 and 100 agents, 40 discriminator epochs of batch 2 000. The real scenes cannot serve 50 or 100 agents per
   scene over a 4 s window (at most 45 in any training window), so both are capped at the training env's
   ``max_agents_per_scene`` and ``run.json`` records the cap. Meant for a machine with time or a GPU.
 
 Every setting can be overridden by a flag (``--iterations``, ``--seeds``, ``--n-slots``, ``--n-steps``,
-``--critic-epochs``, ...). With ``--curriculum-every`` unset the curriculum's stages are spread evenly over the
+``--disc-epochs``, ...). With ``--curriculum-every`` unset the curriculum's stages are spread evenly over the
 phase-1 iterations (1000 / 5 stages = 200 for the paper). GAIL always controls one vehicle per scene instance, in
 both phases.
 
@@ -91,8 +91,8 @@ SCALES: dict[str, dict[str, Any]] = {
         "n_slots": 100,
         "n_steps": 40,
         "finetune_n_steps": 80,
-        "critic_epochs": 20,
-        "critic_batch_size": 1000,
+        "disc_epochs": 20,
+        "disc_batch_size": 1000,
         "curriculum_start": 10,
         "curriculum_increment": 10,
         "curriculum_max": 30,
@@ -108,8 +108,8 @@ SCALES: dict[str, dict[str, Any]] = {
         "n_slots": 250,
         "n_steps": 40,
         "finetune_n_steps": 160,
-        "critic_epochs": 40,
-        "critic_batch_size": 2000,
+        "disc_epochs": 40,
+        "disc_batch_size": 2000,
         "curriculum_start": 10,
         "curriculum_increment": 10,
         "curriculum_max": 50,
@@ -150,10 +150,10 @@ class Config:
     """steps per episode, training and evaluation (10 Hz)"""
     prime_steps: int
     """logged frames before the start of each episode"""
-    critic_epochs: int
-    """critic epochs per policy iteration"""
-    critic_batch_size: int
-    """critic batch, half expert half policy"""
+    disc_epochs: int
+    """discriminator epochs per policy iteration"""
+    disc_batch_size: int
+    """discriminator batch, half expert half policy"""
     curriculum_start: int
     """PS-GAIL agents per scene at iteration 0"""
     curriculum_increment: int
@@ -254,7 +254,7 @@ def _read_progress(folder: Path) -> dict[str, Any]:
     if not path.is_file():
         return {}
     df = pd.read_csv(path)
-    keys = ["critic/wasserstein", "rollout/ep_rew_wrapped_mean", "train/kl_divergence_loss", "curriculum/agents_per_scene"]
+    keys = ["disc/wasserstein", "rollout/ep_rew_wrapped_mean", "train/kl_divergence_loss", "curriculum/agents_per_scene"]
     out: dict[str, Any] = {"rows": len(df)}
     for k in keys:
         if k in df.columns and df[k].notna().any():
@@ -319,7 +319,7 @@ def train_one(cfg_dict: dict[str, Any], algo: str, seed: int) -> dict[str, Any]:
         "gamma": cfg.gamma,
         "target_kl": cfg.target_kl,
         "batch_size": min(1000, cfg.n_steps * cfg.n_slots),
-        "critic_trainer_kwargs": {"n_epochs": cfg.critic_epochs, "batch_size": cfg.critic_batch_size},
+        "discriminator_trainer_kwargs": {"n_epochs": cfg.disc_epochs, "batch_size": cfg.disc_batch_size},
         "seed": seed,
         "device": "cpu",
         "verbose": 0,

@@ -25,7 +25,7 @@ def main() -> None:
         n_steps=100,
         batch_size=1000,
         curriculum={"start": 10, "increment": 10, "every_n_iterations": 5, "max_agents": 30},
-        critic_trainer_kwargs={"n_epochs": 10},
+        discriminator_trainer_kwargs={"n_epochs": 10},
         seed=0,
         verbose=0,
     )

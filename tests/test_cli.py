@@ -51,7 +51,7 @@ def test_each_command_help_explains_every_option(command, capsys):
 def test_train_evaluate_plot_render_end_to_end(tmp_path):
     run = tmp_path / "run"
     cfg = tmp_path / "train.yaml"
-    cfg.write_text("iterations: 1\nn_slots: 10\nn_steps: 20\nhorizon: 30\nagents_per_scene: 5\ncritic_epochs: 1\n")
+    cfg.write_text("iterations: 1\nn_slots: 10\nn_steps: 20\nhorizon: 30\nagents_per_scene: 5\ndisc_epochs: 1\n")
     train = subprocess.run(
         [*CLI, "train", "--config", str(cfg), "--output", str(run), "--no-progress-bar", "--no-tensorboard", "--verbose", "0",
          "--eval-rollouts", "2"],

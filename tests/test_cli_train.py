@@ -17,7 +17,7 @@ from sb3_psgail.adversarial import PSGAIL
 from sb3_psgail.cli.main import main
 
 TINY = "n_slots: 10\nn_steps: 20\nhorizon: 30\nagents_per_scene: 2\ncurriculum_increment: 2\ncurriculum_every: 1\n"
-TINY += "curriculum_max: 6\ncritic_epochs: 1\ncritic_batch_size: 200\nprogress_bar: false\ntensorboard: false\nverbose: 0\n"
+TINY += "curriculum_max: 6\ndisc_epochs: 1\ndisc_batch_size: 200\nprogress_bar: false\ntensorboard: false\nverbose: 0\n"
 
 
 @pytest.fixture
@@ -29,7 +29,7 @@ def tiny(tmp_path):
 
 def params(path):
     model = PSGAIL.load(path)
-    return {**model.policy.state_dict(), **{f"critic.{k}": v for k, v in model.critic.state_dict().items()}}
+    return {**model.policy.state_dict(), **{f"discriminator.{k}": v for k, v in model.discriminator.state_dict().items()}}
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -107,7 +107,7 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
         ("iterations: 0", "'iterations' in {cfg}: expected a value >= 1, got 0"),
         ("gamma: 1.5", "'gamma' in {cfg}: expected a value <= 1.0, got 1.5"),
         ("smoothing_time: .nan", "'smoothing_time' in {cfg}: expected a finite number, got nan"),
-        ("critic_batch_size: 301", "'critic_batch_size' in {cfg}: expected an even number, got 301"),
+        ("disc_batch_size: 301", "'disc_batch_size' in {cfg}: expected an even number, got 301"),
         ("data: [a, b]", "'data' in {cfg}: expected a string or null, got ['a', 'b']"),
         ("iterations: [", "cannot be parsed"),
     ],

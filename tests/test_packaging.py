@@ -178,7 +178,7 @@ def test_train_writes_tensorboard_logs_by_default_when_installed(tmp_path):
     pytest.importorskip("tensorboard", reason="the 'tensorboard' extra is not installed")
     out = tmp_path / "run"
     tiny = ["--iterations", "1", "--n-slots", "4", "--n-steps", "16", "--horizon", "16", "--agents-per-scene", "2"]
-    tiny += ["--curriculum-max", "4", "--critic-epochs", "1", "--critic-batch-size", "64"]
+    tiny += ["--curriculum-max", "4", "--disc-epochs", "1", "--disc-batch-size", "64"]
     assert cli_main.main(["train", "--output", str(out), *tiny, "--no-progress-bar", "--verbose", "0"]) == 0
     assert json.loads((out / "config.json").read_text())["tensorboard"] is True
     assert list(out.glob("tb/**/events.out.tfevents.*")), "no TensorBoard event file under OUTPUT/tb"

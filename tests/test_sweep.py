@@ -12,7 +12,7 @@ from sb3_psgail.adversarial import GAIL, PSGAIL  # noqa: E402
 from sb3_psgail.testing.scenes import make_straight_road_scene  # noqa: E402
 from sb3_psgail.experiments.sweep import run_seed_sweep, train_one  # noqa: E402
 
-TINY_TRAIN = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 1}}
+TINY_TRAIN = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 1}}
 TINY_ENV = {"n_slots": 10, "agents_per_scene": 5, "horizon": 30}
 
 
@@ -47,10 +47,10 @@ def test_two_methods_two_seeds_give_a_four_row_table_of_saved_models(scene, tmp_
     assert list(zip(table["method"], table["seed"], strict=True)) == [("PSGAIL", 0), ("PSGAIL", 1), ("GAIL", 0), ("GAIL", 1)]
     assert table["error"].isna().all()
     assert (table["n_iterations"] == 1).all() and (table["num_timesteps"] == 200).all()
-    assert np.isfinite(table["critic/wasserstein"]).all() and np.isfinite(table["train/value_loss"]).all()
+    assert np.isfinite(table["disc/wasserstein"]).all() and np.isfinite(table["train/value_loss"]).all()
     assert (table["eval/n_scenes"] == 1).all() and np.isfinite(table["eval/action_norm"]).all()
     # the seeds give different models; each row's model is on disk and loads as its method
-    assert table.loc[table["method"] == "PSGAIL", "critic/wasserstein"].nunique() == 2
+    assert table.loc[table["method"] == "PSGAIL", "disc/wasserstein"].nunique() == 2
     for method, seed, path in zip(table["method"], table["seed"], table["model_path"], strict=True):
         assert path == str(tmp_path.resolve() / f"{method}_seed{seed}" / "model.zip")
         assert {"PSGAIL": PSGAIL, "GAIL": GAIL}[method].load(path).n_iterations == 1

@@ -1,7 +1,7 @@
 """Behaviour cloning of the recurrent policy on the demonstrations: a warm start for GAIL and PS-GAIL.
 
 Adversarial imitation that starts far from the expert spends its first iterations, and sometimes all of them, on a
-critic that separates the two by trivial cues; starting the generator from a behaviour-cloned policy is the standard
+discriminator that separates the two by trivial cues; starting the generator from a behaviour-cloned policy is the standard
 remedy (e.g. Jena et al. 2020, "Augmenting GAIL with BC for sample efficient imitation learning",
 https://arxiv.org/abs/2001.07798). Here the GRU policy is fitted by maximum likelihood of the expert actions along
 each logged vehicle's track, cut into windows of ``seq_len`` steps that start from a zero hidden state, as an

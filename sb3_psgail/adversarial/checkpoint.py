@@ -2,9 +2,9 @@
 
 A checkpoint is a folder ``iter_<n>/`` holding
 
-- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and critic networks with their
+- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and discriminator networks with their
   optimizers, the reward normaliser, the curriculum position, ``num_timesteps``, ``n_iterations``);
-- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the critic's replay memory and its
+- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the discriminator's replay memory and its
   sampling position and generator, the reward wrapper's pending observation and episode returns, the env's sampler
   RNG and simulator state, the last observation and recurrent states of every slot, and torch's, numpy's and
   Python's global RNG states;
@@ -95,7 +95,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
     :param model: a :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer` with its env and demonstrations
     :return: a picklable dict for :func:`set_training_state`
     """
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("a training state needs the model's env and demonstrations")
     driving = unwrap_driving_env(model.env)
     monitor = _monitor(model.env)
@@ -117,7 +117,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
         "cuda_rng": th.cuda.get_rng_state_all() if th.cuda.is_available() else None,
         "numpy_rng": np.random.get_state(),
         "python_rng": random.getstate(),
-        "critic_trainer": model.critic_trainer.training_state(),
+        "discriminator_trainer": model.discriminator_trainer.training_state(),
         "reward_wrapper": model.reward_wrapper.training_state(),
         "monitor": None
         if monitor is None
@@ -139,7 +139,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         raise ValueError(f"training state format {state.get('format')!r} is not {STATE_FORMAT} (written by another version)")
     if state["class"] != type(model).__name__:
         raise ValueError(f"the training state is of a {state['class']} run, the model is a {type(model).__name__}")
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("restoring a training state needs the model's env and demonstrations")
     state = copy.deepcopy(state)
     model.n_iterations = int(state["n_iterations"])
@@ -147,7 +147,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     model._episode_num = state["episode_num"]
     model.ep_info_buffer = state["ep_info_buffer"]
     model.ep_success_buffer = state["ep_success_buffer"]
-    model.critic_trainer.set_training_state(state["critic_trainer"])
+    model.discriminator_trainer.set_training_state(state["discriminator_trainer"])
     model.reward_wrapper.set_training_state(state["reward_wrapper"])
     driving = unwrap_driving_env(model.env)
     if state["env"] is not None and hasattr(driving, "set_state"):
@@ -256,7 +256,7 @@ def load_checkpoint(
     return model
 
 
-class CheckpointCallback(BaseCallback):
+class TrainingCheckpointCallback(BaseCallback):
     """Save a checkpoint every ``save_freq`` policy iterations, and stop training cleanly when asked to.
 
     Like SB3's ``CheckpointCallback``, but counted in policy iterations and writing whole checkpoint folders (see the
@@ -345,7 +345,7 @@ class CheckpointCallback(BaseCallback):
 
 
 __all__ = [
-    "CheckpointCallback",
+    "TrainingCheckpointCallback",
     "find_checkpoints",
     "get_training_state",
     "load_checkpoint",

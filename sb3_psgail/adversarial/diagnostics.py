@@ -1,8 +1,8 @@
-"""Per-iteration diagnostics of adversarial training: is the policy saturating, and does the critic see the action?
+"""Per-iteration diagnostics of adversarial training: is the policy saturating, and does the discriminator see the action?
 
 Two failure modes were measured on this library's first models (issue 9): the policy's acceleration mean drifting
-beyond the action bound, where every sample is clipped to the same action and the critic's score no longer depends
-on it (a dead zone), and a critic that scores the state and ignores the action. Both show in these numbers long
+beyond the action bound, where every sample is clipped to the same action and the discriminator's score no longer depends
+on it (a dead zone), and a discriminator that scores the state and ignores the action. Both show in these numbers long
 before an evaluation does:
 
 - ``diag/accel_at_bound``: fraction of executed accelerations at the bound (|a| ≥ 0.999 in [-1, 1] units);
@@ -10,9 +10,9 @@ before an evaluation does:
 - ``diag/hard_accel_frac``: fraction of executed steps with |accel| > ``hard_accel`` (3 m/s²; the log: ~0.1 %);
 - ``diag/mean_abs_accel``, ``diag/mean_abs_turn_rate`` and their ``expert_`` counterparts (m/s², rad/s);
 - ``diag/action_std_accel``, ``diag/action_std_turn``: the policy's standard deviations (pre-squash units);
-- ``diag/critic_accel_sensitivity``: on fixed expert observations, the mean range of the critic's score as the
+- ``diag/disc_accel_sensitivity``: on fixed expert observations, the mean range of the discriminator's score as the
   acceleration sweeps [-1, 1] (turn rate at its expert value), divided by the standard deviation of the score across
-  those states; near 0 means the critic ignores the action.
+  those states; near 0 means the discriminator ignores the action.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-#: Sweep points of the acceleration for the critic's sensitivity.
+#: Sweep points of the acceleration for the discriminator's sensitivity.
 _SWEEP = np.linspace(-1.0, 1.0, 9, dtype=np.float32)
 
 
@@ -48,12 +48,12 @@ def action_statistics(
     }
 
 
-def critic_action_sensitivity(
+def discriminator_action_sensitivity(
     score_fn: Callable[[np.ndarray, np.ndarray], np.ndarray], expert_obs: np.ndarray, expert_acts: np.ndarray
 ) -> float:
     """Mean score range over an acceleration sweep, relative to the spread of scores across states.
 
-    :param score_fn: ``(obs, acts) -> scores`` of the critic (as the reward sees it)
+    :param score_fn: ``(obs, acts) -> scores`` of the discriminator (as the reward sees it)
     :param expert_obs: (n, obs_dim) expert observations
     :param expert_acts: (n, 2) their actions (the turn rate is kept, the acceleration swept)
     :return: the ratio (0 when the score does not depend on the acceleration)

@@ -1,11 +1,11 @@
 """What the adversarial trainer is given, checked and put in shape: demonstrations in any accepted form, the driving
 env under its wrappers, and a model zip before SB3 reads it.
-
-Moved out of :mod:`sb3_psgail.adversarial.trainer`, which still imports every name.
 """
 
 from __future__ import annotations
 
+import base64
+import io
 import json
 import os
 import zipfile
@@ -97,14 +97,55 @@ def _check_model_zip(path: str, cls: type) -> None:
     except (zipfile.BadZipFile, OSError, ValueError) as exc:
         raise ValueError(f"{path}: not a readable model zip ({exc}); was the save interrupted?") from None
     saved = data.get("_saved_class")
-    if "critic.pth" not in names:
+    if "discriminator.pth" not in names and "critic.pth" not in names:
         policy = data.get("policy_class", {}).get("__module__", "?") if isinstance(data.get("policy_class"), dict) else "?"
         raise ValueError(
-            f"{path}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
+            f"{path}: not a {cls.__name__} model (it has no discriminator; a RecurrentTRPO or other SB3 zip? policy from "
             f"{policy}); load it with its own class"
         )
     if isinstance(saved, str) and saved != cls.__name__:
         raise ValueError(f"{path}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
+
+
+#: zip members and saved attributes of models saved while the discriminator was still called "critic"
+_OLD_MEMBERS = {"critic.pth": "discriminator.pth", "critic_optimizer.pth": "discriminator_optimizer.pth"}
+_OLD_ATTRIBUTES = tuple(
+    f"critic_{name}" for name in ("class", "kwargs", "trainer_kwargs", "action", "obs_normalization", "normalize_actions")
+)
+
+
+def renamed_model_zip(path: str) -> str | io.BytesIO:
+    """``path``, or for a zip saved with the discriminator's old name ("critic"), an in-memory copy with today's names.
+
+    The committed models of ``benchmarks/results`` were saved before the rename: their zip holds ``critic.pth``,
+    ``critic_optimizer.pth`` and ``critic_*`` attributes. This explicit conversion, of names only, lets them load;
+    a class pickled by its old path (``sb3_psgail.adversarial.critic...``), the default network before its rename,
+    is dropped, so that the default :class:`~sb3_psgail.adversarial.discriminator.WGANGPDiscriminator` is built.
+
+    :param path: a model zip that :func:`_check_model_zip` accepted
+    """
+    if not os.path.isfile(path):
+        path += ".zip"
+    with zipfile.ZipFile(path) as z:
+        if "critic.pth" not in z.namelist():
+            return path
+        members = {info.filename: z.read(info) for info in z.infolist()}
+    data = json.loads(members["data"])
+    for old in _OLD_ATTRIBUTES:
+        if old in data:
+            data["discriminator_" + old.removeprefix("critic_")] = data.pop(old)
+    saved_class = data.get("discriminator_class")
+    if isinstance(saved_class, dict) and b"sb3_psgail.adversarial.critic" in base64.b64decode(
+        saved_class.get(":serialized:", "")
+    ):
+        del data["discriminator_class"]
+    members["data"] = json.dumps(data, indent=4).encode()
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name, content in members.items():
+            z.writestr(_OLD_MEMBERS.get(name, name), content)
+    buffer.seek(0)
+    return buffer
 
 
 def _has_monitor(env: VecEnv) -> bool:

@@ -1,16 +1,16 @@
 """Named settings of the adversarial trainers: ``PSGAIL(..., preset="original")``.
 
 A preset is a set of constructor keyword arguments applied before the user's: any argument given explicitly wins, and
-the dict-valued ones (``critic_trainer_kwargs``, ``reward_kwargs``, ``policy_kwargs``) are merged key by key.
+the dict-valued ones (``discriminator_trainer_kwargs``, ``reward_kwargs``, ``policy_kwargs``) are merged key by key.
 :data:`PRESETS` is the registry; add an entry to make a new name available.
 
 - ``"original"``: what the code of the PS-GAIL paper (sisl/ngsim_env with hgail and rllab) did, where it differs from
-  this library's defaults (REFERENCE §5 and issue 9): the critic scores and trains on the raw, unclipped Gaussian
-  sample; the critic sees the policy's observations normalised by the policy's own recent statistics; the reward is
-  the score clipped to ±100 and divided by a running standard deviation (α = 0.01) without centring; RMSprop critic
+  this library's defaults (REFERENCE §5 and issue 9): the discriminator scores and trains on the raw, unclipped Gaussian
+  sample; the discriminator sees the policy's observations normalised by the policy's own recent statistics; the reward is
+  the score clipped to ±100 and divided by a running standard deviation (α = 0.01) without centring; RMSprop discriminator
   (lr 4e-4, 40 epochs, batches of 1 000 + 1 000, replay of 3 iterations); TRPO with KL 0.01, CG damping 1e-5 and up
   to 50 backtracking steps.
-- ``"legacy"``: this library's defaults before the realism ablation (issue 9): a clipped Gaussian policy, the critic
+- ``"legacy"``: this library's defaults before the realism ablation (issue 9): a clipped Gaussian policy, the discriminator
   on the clipped action, expert statistics for every observation, raw actions. Its models drove bang-bang
   (``benchmarks/results/ablation_realism/``, row ``default``).
 """
@@ -24,11 +24,11 @@ import torch as th
 #: The presets by name: each maps constructor arguments to their values.
 PRESETS: dict[str, dict[str, Any]] = {
     "original": {
-        "critic_action": "sampled",
-        "critic_obs_normalization": "policy",
-        "critic_normalize_actions": False,
+        "discriminator_action": "sampled",
+        "discriminator_obs_normalization": "policy",
+        "discriminator_normalize_actions": False,
         "policy_kwargs": {"squash_actions": False},
-        "critic_trainer_kwargs": {
+        "discriminator_trainer_kwargs": {
             "optimizer_class": th.optim.RMSprop,
             "optimizer_kwargs": {"lr": 4e-4},
             "n_epochs": 40,
@@ -41,15 +41,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "line_search_max_iter": 50,
     },
     "legacy": {
-        "critic_action": "applied",
-        "critic_obs_normalization": "expert",
-        "critic_normalize_actions": False,
+        "discriminator_action": "applied",
+        "discriminator_obs_normalization": "expert",
+        "discriminator_normalize_actions": False,
         "policy_kwargs": {"squash_actions": False},
     },
 }
 
 #: Arguments whose values are dicts merged key by key with the preset's.
-_MERGED = ("critic_trainer_kwargs", "critic_kwargs", "reward_kwargs", "policy_kwargs")
+_MERGED = ("discriminator_trainer_kwargs", "discriminator_kwargs", "reward_kwargs", "policy_kwargs")
 
 
 def apply_preset(name: str | None, kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -1,4 +1,4 @@
-"""RAIL: reward-augmented PS-GAIL, the critic's reward plus penalties for collision, going offroad and hard braking."""
+"""RAIL: reward-augmented PS-GAIL, the discriminator's reward plus penalties for collision, going offroad and hard braking."""
 
 from __future__ import annotations
 
@@ -16,11 +16,11 @@ class RAIL(PSGAIL):
     behavior using multi-agent reward augmented imitation learning", ICRA 2019: the future work (i) of PS-GAIL
     Code: sisl/ngsim_env (reward augmentation in the env's reward); here the env reward of
     :class:`~sb3_psgail.envs.DrivingVecEnv`, :math:`-(w_c c_t + w_o o_t + w_h h_t)` with indicators of collision,
-    offroad and hard brake (weights ``reward_weights`` of the env), is added to the normalised critic reward with
-    weight ``penalty_weight``. The critic's term has unit variance after normalisation, so a weight of 1 makes one
+    offroad and hard brake (weights ``reward_weights`` of the env), is added to the normalised discriminator reward with
+    weight ``penalty_weight``. The discriminator's term has unit variance after normalisation, so a weight of 1 makes one
     penalised step cost one standard deviation of the imitation reward.
 
-    :param penalty_weight: weight of the env's penalty reward against the normalised critic reward
+    :param penalty_weight: weight of the env's penalty reward against the normalised discriminator reward
     :param kwargs: see :class:`~sb3_psgail.adversarial.psgail.PSGAIL`; ``reward_kwargs["env_reward_weight"]``, when
         given, must agree with ``penalty_weight``
     """

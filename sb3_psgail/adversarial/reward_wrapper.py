@@ -1,6 +1,6 @@
-"""VecEnv wrapper that replaces the environment's reward by the critic's, and the callback that logs it.
+"""VecEnv wrapper that replaces the environment's reward by the discriminator's, and the callback that logs it.
 
-The critic scores the pair :math:`(o_t, a_t)`: the observation the policy acted on and the action it took there,
+The discriminator scores the pair :math:`(o_t, a_t)`: the observation the policy acted on and the action it took there,
 the same pairing as the expert data (expert actions are the logged accelerations and turn rates *at* ``t``). The
 score becomes the reward of the step :math:`t \\to t+1`:
 
@@ -24,11 +24,11 @@ episode (the pre-reset observation), and the reset observation becomes :math:`o_
 
 Action clipping. SB3 clips Box actions to the action space before ``env.step``, and our environment clips again
 before rescaling to physical units; expert actions lie in [-1, 1]. The wrapper therefore scores the action clipped
-to the action-space bounds, the one the env applies, while passing the actions on unchanged. The critic must be
-trained on clipped policy actions too (``CriticTrainer(action_space=...)``; SB3's rollout buffer keeps the unclipped
+to the action-space bounds, the one the env applies, while passing the actions on unchanged. The discriminator must be
+trained on clipped policy actions too (``DiscriminatorTrainer(action_space=...)``; SB3's rollout buffer keeps the unclipped
 Gaussian sample), or on the pairs this wrapper records (``record_samples=True``).
 
-Wrap the raw environment: the critic compares against raw expert features. An observation-normalising
+Wrap the raw environment: the discriminator compares against raw expert features. An observation-normalising
 ``VecNormalize`` goes *above* this wrapper, with ``norm_reward=False``.
 """
 
@@ -46,28 +46,30 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
-from sb3_psgail.adversarial.critic import WGANGPCritic
+from sb3_psgail.adversarial.discriminator import WGANGPDiscriminator
 
 #: ``reward_fn(obs, acts) -> scores``: obs (num_envs, obs_dim), acts (num_envs, act_dim) -> (num_envs,), expert is high.
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-class VecCriticReward(VecEnvWrapper):
-    """Replace the reward of a VecEnv by the normalised critic score of (observation, action).
+class VecDiscriminatorReward(VecEnvWrapper):
+    """Replace the reward of a VecEnv by the normalised discriminator score of (observation, action).
 
-    ``info["original_env_rew"]`` keeps the env's reward, ``info["critic_score"]`` the raw score and
-    ``info["critic_reward"]`` the normalised, clipped critic term of the emitted reward. See the module docstring for
+    ``info["original_env_rew"]`` keeps the env's reward, ``info["discriminator_score"]`` the raw score and
+    ``info["discriminator_reward"]`` the normalised, clipped discriminator term of the emitted reward. See the module
+    docstring for
     the formula and for which (observation, action) pair is scored.
 
     :param venv: the VecEnv to wrap (raw observations, flat ``Box`` observation and action spaces)
-    :param reward_fn: a :class:`~sb3_psgail.adversarial.critic.WGANGPCritic` (scored in eval mode, without gradients,
+    :param reward_fn: a :class:`~sb3_psgail.adversarial.discriminator.WGANGPDiscriminator` (scored in eval mode, without
+        gradients,
         in one batch over all slots) or any ``reward_fn(obs, acts) -> scores`` callable
-    :param normalize_reward: z-score the critic score with running statistics (otherwise the raw score is used and
+    :param normalize_reward: z-score the discriminator score with running statistics (otherwise the raw score is used and
         not clipped)
     :param update_stats: update the running statistics on every step (turn off for evaluation, like
         ``VecNormalize.training``)
     :param clip_reward: clip the normalised score to ``±clip_reward``
-    :param env_reward_weight: weight ``w`` of the env's own reward added to the critic term
+    :param env_reward_weight: weight ``w`` of the env's own reward added to the discriminator term
     :param clip_actions: score actions clipped to the action-space bounds (what the env applies)
     :param epsilon: added to the variance before the square root
     :param center_reward: subtract the running mean of the score (True: z-score; False: divide by the running
@@ -77,14 +79,14 @@ class VecCriticReward(VecEnvWrapper):
         a value α in (0, 1] keeps exponential moving averages instead, updated once per step batch with weight α
         (the original: α = 0.01)
     :param stats_window_size: episodes kept for ``rollout/ep_rew_wrapped_mean`` (as SB3's ``ep_info_buffer``)
-    :param record_samples: keep every scored (observation, action) pair for :meth:`pop_samples`, so the critic can
+    :param record_samples: keep every scored (observation, action) pair for :meth:`pop_samples`, so the discriminator can
         be trained on exactly what it scored
     """
 
     def __init__(
         self,
         venv: VecEnv,
-        reward_fn: WGANGPCritic | RewardFn,
+        reward_fn: WGANGPDiscriminator | RewardFn,
         *,
         normalize_reward: bool = True,
         update_stats: bool = True,
@@ -101,19 +103,20 @@ class VecCriticReward(VecEnvWrapper):
         super().__init__(venv)
         obs_space, act_space = self.observation_space, self.action_space
         if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
-            raise ValueError(f"VecCriticReward needs a flat Box observation space, got {obs_space}")
+            raise ValueError(f"VecDiscriminatorReward needs a flat Box observation space, got {obs_space}")
         if not isinstance(act_space, spaces.Box) or len(act_space.shape) != 1:
-            raise ValueError(f"VecCriticReward needs a flat Box action space, got {act_space}")
+            raise ValueError(f"VecDiscriminatorReward needs a flat Box action space, got {act_space}")
         if clip_reward <= 0:
             raise ValueError(f"clip_reward must be > 0, got {clip_reward}")
         if score_clip is not None and not score_clip > 0:
             raise ValueError(f"score_clip must be > 0 or None, got {score_clip}")
         if stats_momentum is not None and not 0 < stats_momentum <= 1:
             raise ValueError(f"stats_momentum must be in (0, 1] or None, got {stats_momentum}")
-        if isinstance(reward_fn, WGANGPCritic):
+        if isinstance(reward_fn, WGANGPDiscriminator):
             if (reward_fn.observation_dim, reward_fn.action_dim) != (obs_space.shape[0], act_space.shape[0]):
                 raise ValueError(
-                    f"critic takes obs_dim={reward_fn.observation_dim}, act_dim={reward_fn.action_dim}, but the env has "
+                    f"discriminator takes obs_dim={reward_fn.observation_dim}, act_dim={reward_fn.action_dim}, but the env "
+                    f"has "
                     f"observations {obs_space.shape} and actions {act_space.shape}"
                 )
             self.reward_fn: RewardFn = reward_fn.predict_scores
@@ -167,22 +170,22 @@ class VecCriticReward(VecEnvWrapper):
         self.venv.step_async(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
-        """Step the wrapped env and replace its reward by the critic's (see the module docstring).
+        """Step the wrapped env and replace its reward by the discriminator's (see the module docstring).
 
         :return: observations (num_envs, obs_dim), rewards (num_envs,) float32, dones (num_envs,), infos
         """
         if self._last_obs is None or self._last_actions is None:
-            raise RuntimeError("VecCriticReward: call reset() and step_async() before step_wait()")
+            raise RuntimeError("VecDiscriminatorReward: call reset() and step_async() before step_wait()")
         obs, env_rewards, dones, infos = self.venv.step_wait()
         scores = self._score(self._last_obs, self._last_actions)
         if self.record_samples:
             self._samples.append((self._last_obs, self._last_actions))
-        critic_rewards = self.normalize_score(scores, update=self.update_stats)
-        rewards = (critic_rewards + self.env_reward_weight * env_rewards).astype(np.float32)
+        discriminator_rewards = self.normalize_score(scores, update=self.update_stats)
+        rewards = (discriminator_rewards + self.env_reward_weight * env_rewards).astype(np.float32)
         for i, info in enumerate(infos):
             info["original_env_rew"] = env_rewards[i]
-            info["critic_score"] = float(scores[i])
-            info["critic_reward"] = float(critic_rewards[i])
+            info["discriminator_score"] = float(scores[i])
+            info["discriminator_reward"] = float(discriminator_rewards[i])
 
         # Episode returns of the emitted reward, for rollout/ep_rew_wrapped_mean.
         self._episode_returns += rewards
@@ -200,7 +203,7 @@ class VecCriticReward(VecEnvWrapper):
     # --- scoring and normalisation ----------------------------------------------------------------------------------
 
     def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Critic scores of (obs, actions), checked for NaN on the way in and out.
+        """Discriminator scores of (obs, actions), checked for NaN on the way in and out.
 
         :param obs: (num_envs, obs_dim) observations
         :param actions: (num_envs, act_dim) actions
@@ -211,8 +214,8 @@ class VecCriticReward(VecEnvWrapper):
             if not finite.all():
                 slots = np.flatnonzero(~finite.all(axis=1))
                 raise ValueError(
-                    f"VecCriticReward: non-finite {name} (NaN or inf) in env slots {slots[:10].tolist()}; "
-                    "the critic cannot score it"
+                    f"VecDiscriminatorReward: non-finite {name} (NaN or inf) in env slots {slots[:10].tolist()}; "
+                    "the discriminator cannot score it"
                 )
         scores = np.asarray(self.reward_fn(obs, actions), dtype=np.float64)
         if scores.shape != (self.num_envs,):
@@ -222,7 +225,7 @@ class VecCriticReward(VecEnvWrapper):
         return scores
 
     def normalize_score(self, scores: np.ndarray, update: bool = False) -> np.ndarray:
-        """Turn raw critic scores into the critic term of the reward.
+        """Turn raw discriminator scores into the discriminator term of the reward.
 
         :param scores: (n,) raw scores
         :param update: first update the running statistics with ``scores``
@@ -310,14 +313,14 @@ class VecCriticReward(VecEnvWrapper):
     def reward_stats(self) -> dict[str, float]:
         """Mean and std of the rewards emitted since the last :meth:`reset_reward_stats`.
 
-        :return: ``{"critic/reward_mean", "critic/reward_std", "n"}`` (NaN mean and std when no step was taken)
+        :return: ``{"disc/reward_mean", "disc/reward_std", "n"}`` (NaN mean and std when no step was taken)
         """
         n = self._reward_count
         if n == 0:
-            return {"critic/reward_mean": float("nan"), "critic/reward_std": float("nan"), "n": 0.0}
+            return {"disc/reward_mean": float("nan"), "disc/reward_std": float("nan"), "n": 0.0}
         mean = self._reward_sum / n
         var = max(self._reward_sq_sum / n - mean**2, 0.0)
-        return {"critic/reward_mean": mean, "critic/reward_std": float(np.sqrt(var)), "n": float(n)}
+        return {"disc/reward_mean": mean, "disc/reward_std": float(np.sqrt(var)), "n": float(n)}
 
     def reset_reward_stats(self) -> None:
         """Start a new window for :meth:`reward_stats`."""
@@ -331,7 +334,7 @@ class VecCriticReward(VecEnvWrapper):
         :return: obs (num_steps * num_envs, obs_dim) and the clipped acts (num_steps * num_envs, act_dim), step-major
         """
         if not self.record_samples:
-            raise RuntimeError("pop_samples() needs VecCriticReward(record_samples=True)")
+            raise RuntimeError("pop_samples() needs VecDiscriminatorReward(record_samples=True)")
         if not self._samples:
             raise ValueError("no samples were recorded since the last pop_samples()")
         obs = np.concatenate([o for o, _ in self._samples], axis=0)
@@ -341,9 +344,9 @@ class VecCriticReward(VecEnvWrapper):
 
 
 class WrappedRewardCallback(BaseCallback):
-    """Log the reward :class:`VecCriticReward` emitted during each rollout.
+    """Log the reward :class:`VecDiscriminatorReward` emitted during each rollout.
 
-    Records at the end of every rollout ``critic/reward_mean`` and ``critic/reward_std`` (over the steps of that
+    Records at the end of every rollout ``disc/reward_mean`` and ``disc/reward_std`` (over the steps of that
     rollout) and ``rollout/ep_rew_wrapped_mean`` (mean return of the emitted reward over the last
     ``stats_window_size`` finished episodes, the same window as SB3's ``rollout/ep_rew_mean``).
 
@@ -351,7 +354,7 @@ class WrappedRewardCallback(BaseCallback):
     :param verbose: verbosity
     """
 
-    def __init__(self, venv: VecCriticReward, verbose: int = 0) -> None:
+    def __init__(self, venv: VecDiscriminatorReward, verbose: int = 0) -> None:
         super().__init__(verbose)
         self.venv = venv
 
@@ -364,7 +367,7 @@ class WrappedRewardCallback(BaseCallback):
     def _on_rollout_end(self) -> None:
         stats = self.venv.reward_stats()
         if stats["n"] > 0:
-            self.logger.record("critic/reward_mean", stats["critic/reward_mean"])
-            self.logger.record("critic/reward_std", stats["critic/reward_std"])
+            self.logger.record("disc/reward_mean", stats["disc/reward_mean"])
+            self.logger.record("disc/reward_std", stats["disc/reward_std"])
         if self.venv.episode_rewards:
             self.logger.record("rollout/ep_rew_wrapped_mean", float(np.mean(self.venv.episode_rewards)))

@@ -1,6 +1,6 @@
-"""Replay memory of the policy's (observation, action) samples, for training the critic.
+"""Replay memory of the policy's (observation, action) samples, for training the discriminator.
 
-The critic of PS-GAIL is trained on the samples of the last few policy iterations rather than on the latest
+The discriminator of PS-GAIL is trained on the samples of the last few policy iterations rather than on the latest
 rollout alone, which keeps it from over-fitting to the current policy (the original code keeps 3 iterations in a
 ``KeyValueReplayMemory`` and draws uniformly, with replacement, from their union).
 """

@@ -1,20 +1,21 @@
-"""The adversarial imitation loop shared by GAIL and PS-GAIL: a recurrent TRPO generator against a WGAN-GP critic.
+"""The adversarial imitation loop shared by GAIL and PS-GAIL: a recurrent TRPO generator against a WGAN-GP discriminator.
 
 Each iteration (one ``learn`` round of SB3's on-policy loop):
 
-1. collect ``n_steps`` steps on every env slot; :class:`VecCriticReward` gives each step the critic's (normalised)
+1. collect ``n_steps`` steps on every env slot; :class:`VecDiscriminatorReward` gives each step the discriminator's
+(normalised)
    score of the observation and the action as its reward;
-2. train the critic for ``n_epochs`` on the new policy samples (plus the replay of the last iterations) against the
+2. train the discriminator for ``n_epochs`` on the new policy samples (plus the replay of the last iterations) against the
    expert pairs;
 3. make one trust-region step of the policy on the rewards of step 1 and fit the value function.
 
-The rewards of an iteration come from the critic before that iteration's update, as in imitation's GAIL (the
-original rllab code re-scored the batch after the critic update). Unlike imitation's ``AdversarialTrainer``, which owns
+The rewards of an iteration come from the discriminator before that iteration's update, as in imitation's GAIL (the
+original rllab code re-scored the batch after the discriminator update). Unlike imitation's ``AdversarialTrainer``, which owns
 a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
 ``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
 
 Longer than ~500 lines on purpose: the module is the one :class:`AdversarialTrainer` class, most of it its
-``:param:`` docstring; the helpers around it already live in ``inputs.py``, ``critic_interface.py``,
+``:param:`` docstring; the helpers around it already live in ``inputs.py``, ``discriminator_interface.py``,
 ``diagnostics.py``, ``presets.py`` and ``bc.py``.
 """
 
@@ -32,18 +33,19 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
-from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, critic_optimizer_kwargs
-from sb3_psgail.adversarial.critic_interface import check_critic_class, check_critic_instance
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator, discriminator_optimizer_kwargs
+from sb3_psgail.adversarial.discriminator_interface import check_discriminator_class, check_discriminator_instance
 from sb3_psgail.adversarial.inputs import (
     _check_model_zip,
     _has_monitor,
     demonstration_arrays,
     demonstration_sequences,
+    renamed_model_zip,
     unwrap_driving_env,
 )
-from sb3_psgail.adversarial.diagnostics import action_statistics, critic_action_sensitivity
+from sb3_psgail.adversarial.diagnostics import action_statistics, discriminator_action_sensitivity
 from sb3_psgail.adversarial.presets import apply_preset
-from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
+from sb3_psgail.adversarial.reward_wrapper import VecDiscriminatorReward, WrappedRewardCallback
 from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
 from sb3_psgail.sim.config import DynamicsConfig
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
@@ -60,7 +62,7 @@ def _accepts_squash(policy: str | type) -> bool:
 
 
 class AdversarialTrainer(RecurrentTRPO):
-    """Adversarial imitation with a recurrent TRPO generator and a WGAN-GP critic (see the module docstring).
+    """Adversarial imitation with a recurrent TRPO generator and a WGAN-GP discriminator (see the module docstring).
 
     Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL); https://arxiv.org/abs/1606.03476 (GAIL)
     Code: the original is sisl/ngsim_env (rllab + TensorFlow); the loop follows imitation's ``AdversarialTrainer``.
@@ -68,30 +70,33 @@ class AdversarialTrainer(RecurrentTRPO):
     :param policy: the policy (``"MlpGruPolicy"`` or a class); ``policy_kwargs={"squash_actions": True}`` gives a
         tanh-squashed Gaussian, whose mean cannot leave the action range
     :param env: a :class:`~sb3_psgail.envs.DrivingVecEnv` (or a multi-process one); it is wrapped in ``VecMonitor``
-        and :class:`VecCriticReward` here, so pass it unwrapped
+        and :class:`VecDiscriminatorReward` here, so pass it unwrapped
     :param demonstrations: expert pairs (see :func:`demonstration_arrays`); may be None only when loading a model
         for prediction (:meth:`set_demonstrations` gives them later)
     :param preset: a name of :data:`~sb3_psgail.adversarial.presets.PRESETS` (``"original"``: the paper's code); its
         arguments apply under the ones given here
-    :param critic_class: the critic: :class:`WGANGPCritic` (default), a subclass, or any ``nn.Module`` with its
-        interface (:func:`~sb3_psgail.adversarial.critic_interface.check_critic_class`); built as
-        ``critic_class(obs_dim, act_dim, **critic_kwargs)`` and saved with the model (cloudpickled as SB3 saves
+    :param discriminator_class: the discriminator: :class:`WGANGPDiscriminator` (default), a subclass, or any ``nn.Module``
+        with its
+        interface (:func:`~sb3_psgail.adversarial.discriminator_interface.check_discriminator_class`); built as
+        ``discriminator_class(obs_dim, act_dim, **discriminator_kwargs)`` and saved with the model (cloudpickled as SB3 saves
         the policy class: an importable class by reference)
-    :param critic_kwargs: keyword arguments of ``critic_class`` (net_arch, dropout, ...)
-    :param critic_trainer_kwargs: keyword arguments of :class:`CriticTrainer` (n_epochs, batch_size, gp_weight,
+    :param discriminator_kwargs: keyword arguments of ``discriminator_class`` (net_arch, dropout, ...)
+    :param discriminator_trainer_kwargs: keyword arguments of :class:`DiscriminatorTrainer` (n_epochs, batch_size, gp_weight,
         optimizer_class, optimizer_kwargs, n_replay_iterations, ...)
-    :param reward_kwargs: keyword arguments of :class:`VecCriticReward` (normalize_reward, clip_reward,
+    :param reward_kwargs: keyword arguments of :class:`VecDiscriminatorReward` (normalize_reward, clip_reward,
         env_reward_weight: how much of the env's own penalty reward to add, i.e. reward augmentation)
     :param normalize_observations: z-score the policy's input with the expert statistics (inside the policy)
-    :param critic_action: which action the critic scores and trains on: ``"applied"`` (default), the one the env
+    :param discriminator_action: which action the discriminator scores and trains on: ``"applied"`` (default), the one the env
         applies (squashed, or clipped to the bounds), or ``"sampled"``, the raw Gaussian sample as the original code
         did (the env still clips it; the GRU policy then defaults to ``squash_actions=False``); with a clipped
         Gaussian, ``"applied"`` has a dead zone beyond the bounds where the score, hence the reward, no longer
         depends on the mean. With the GRU policy, ``policy_kwargs["squash_actions"]`` defaults to True here
-    :param critic_obs_normalization: ``"policy"`` (default): the policy's observations are z-scored for the critic
+    :param discriminator_obs_normalization: ``"policy"`` (default): the policy's observations are z-scored for the
+        discriminator
         with the statistics of the policy's previous rollout (expert ones keep the expert statistics), as the
         original's normalised env did; ``"expert"``: every observation is z-scored with the expert statistics
-    :param critic_normalize_actions: z-score the actions in the critic's input with the expert statistics (default
+    :param discriminator_normalize_actions: z-score the actions in the discriminator's input with the expert statistics
+        (default
         True), so that the two action inputs weigh like the ``NUM_FEATURES`` observation features
     :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
         (0: none); see :meth:`pretrain_bc`
@@ -111,14 +116,14 @@ class AdversarialTrainer(RecurrentTRPO):
         demonstrations: Any = None,
         *,
         preset: str | None = None,
-        critic_class: type[WGANGPCritic] | None = None,
-        critic_kwargs: dict[str, Any] | None = None,
-        critic_trainer_kwargs: dict[str, Any] | None = None,
+        discriminator_class: type[WGANGPDiscriminator] | None = None,
+        discriminator_kwargs: dict[str, Any] | None = None,
+        discriminator_trainer_kwargs: dict[str, Any] | None = None,
         reward_kwargs: dict[str, Any] | None = None,
         normalize_observations: bool = True,
-        critic_action: str | None = None,
-        critic_obs_normalization: str | None = None,
-        critic_normalize_actions: bool | None = None,
+        discriminator_action: str | None = None,
+        discriminator_obs_normalization: str | None = None,
+        discriminator_normalize_actions: bool | None = None,
         bc_epochs: int = 0,
         bc_kwargs: dict[str, Any] | None = None,
         log_diagnostics: bool = True,
@@ -126,50 +131,55 @@ class AdversarialTrainer(RecurrentTRPO):
         **kwargs: Any,
     ) -> None:
         given = {
-            "critic_kwargs": critic_kwargs,
-            "critic_trainer_kwargs": critic_trainer_kwargs,
+            "discriminator_kwargs": discriminator_kwargs,
+            "discriminator_trainer_kwargs": discriminator_trainer_kwargs,
             "reward_kwargs": reward_kwargs,
-            "critic_action": critic_action,
-            "critic_obs_normalization": critic_obs_normalization,
-            "critic_normalize_actions": critic_normalize_actions,
+            "discriminator_action": discriminator_action,
+            "discriminator_obs_normalization": discriminator_obs_normalization,
+            "discriminator_normalize_actions": discriminator_normalize_actions,
             **kwargs,
         }
         settings = apply_preset(preset, {k: v for k, v in given.items() if v is not None})
         self.preset = preset
-        self.critic_class = check_critic_class(WGANGPCritic if critic_class is None else critic_class)
-        self.critic_kwargs = dict(settings.pop("critic_kwargs", None) or {})
-        self.critic_trainer_kwargs = dict(settings.pop("critic_trainer_kwargs", None) or {})
+        self.discriminator_class = check_discriminator_class(
+            WGANGPDiscriminator if discriminator_class is None else discriminator_class
+        )
+        self.discriminator_kwargs = dict(settings.pop("discriminator_kwargs", None) or {})
+        self.discriminator_trainer_kwargs = dict(settings.pop("discriminator_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
         # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
-        # critic actions and self-normalised policy observations end the saturation together, none of them alone.
-        self.critic_action = settings.pop("critic_action", "applied")
-        self.critic_obs_normalization = settings.pop("critic_obs_normalization", "policy")
-        self.critic_normalize_actions = bool(settings.pop("critic_normalize_actions", True))
+        # discriminator actions and self-normalised policy observations end the saturation together, none of them alone.
+        self.discriminator_action = settings.pop("discriminator_action", "applied")
+        self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")
+        self.discriminator_normalize_actions = bool(settings.pop("discriminator_normalize_actions", True))
         kwargs = settings
         if _accepts_squash(policy):
             policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
             # the raw sample is what "sampled" scores, so its policy clips (the original's Gaussian) unless told otherwise
-            policy_kwargs.setdefault("squash_actions", self.critic_action == "applied")
+            policy_kwargs.setdefault("squash_actions", self.discriminator_action == "applied")
             kwargs["policy_kwargs"] = policy_kwargs
-        if self.critic_action not in ("applied", "sampled"):
-            raise ValueError(f"critic_action must be 'applied' or 'sampled', got {self.critic_action!r}")
-        if self.critic_obs_normalization not in ("expert", "policy"):
-            raise ValueError(f"critic_obs_normalization must be 'expert' or 'policy', got {self.critic_obs_normalization!r}")
-        if self.critic_action == "sampled" and (kwargs.get("policy_kwargs") or {}).get("squash_actions", False):
+        if self.discriminator_action not in ("applied", "sampled"):
+            raise ValueError(f"discriminator_action must be 'applied' or 'sampled', got {self.discriminator_action!r}")
+        if self.discriminator_obs_normalization not in ("expert", "policy"):
             raise ValueError(
-                "critic_action='sampled' with squash_actions=True: the env applies tanh of the sample, so the critic "
-                "would score a different action than the one driven; use critic_action='applied'"
+                f"discriminator_obs_normalization must be 'expert' or 'policy', got {self.discriminator_obs_normalization!r}"
+            )
+        if self.discriminator_action == "sampled" and (kwargs.get("policy_kwargs") or {}).get("squash_actions", False):
+            raise ValueError(
+                "discriminator_action='sampled' with squash_actions=True: the env applies tanh of the sample, so the "
+                "discriminator "
+                "would score a different action than the one driven; use discriminator_action='applied'"
             )
         if bc_epochs < 0:
             raise ValueError(f"bc_epochs must be >= 0, got {bc_epochs}")
         # the wrapper scores what the env receives: the applied action, or the raw sample (passed on unclipped)
-        self.reward_kwargs.setdefault("clip_actions", self.critic_action == "applied")
+        self.reward_kwargs.setdefault("clip_actions", self.discriminator_action == "applied")
         self.bc_epochs = bc_epochs
         self.bc_kwargs = dict(bc_kwargs or {})
         self.log_diagnostics = log_diagnostics
         self._bc_done = False
         self._expert_sequences: list[tuple[np.ndarray, np.ndarray]] | None = None
-        #: (mean, std) of the policy's observations of the last rollout, for critic_obs_normalization="policy"
+        #: (mean, std) of the policy's observations of the last rollout, for discriminator_obs_normalization="policy"
         self._policy_obs_stats: tuple[np.ndarray, np.ndarray] | None = None
         self._diag_expert: tuple[np.ndarray, np.ndarray] | None = None
         self._expert_action_stats: dict[str, float] = {}
@@ -178,7 +188,7 @@ class AdversarialTrainer(RecurrentTRPO):
         self._saved_agents_per_scene: int | str | None = None
         self._reward_wrapper_state: dict[str, float] | None = None
         self._expert: tuple[np.ndarray, np.ndarray] | None = None
-        self.critic_trainer: CriticTrainer | None = None
+        self.discriminator_trainer: DiscriminatorTrainer | None = None
         if env is not None:
             env = self._wrap_driving_env(env)
         if demonstrations is not None:
@@ -199,9 +209,10 @@ class AdversarialTrainer(RecurrentTRPO):
             self._setup_model()
 
     # ------------------------------------------------------------------------------------------------------------------
-    def _wrap_driving_env(self, env: GymEnv) -> VecCriticReward:
-        """Wrap a driving env in VecMonitor and the critic reward (an already wrapped one is re-wrapped from its base)."""
-        if isinstance(env, VecCriticReward):
+    def _wrap_driving_env(self, env: GymEnv) -> VecDiscriminatorReward:
+        """Wrap a driving env in VecMonitor and the discriminator reward (an already wrapped one is re-wrapped from its "
+        "base)."""
+        if isinstance(env, VecDiscriminatorReward):
             env = env.venv
         if not isinstance(env, VecEnv):
             raise ValueError(f"{type(self).__name__} needs a DrivingVecEnv, got {type(env).__name__}")
@@ -209,7 +220,7 @@ class AdversarialTrainer(RecurrentTRPO):
         if self.fixed_agents_per_scene is not None:
             driving.set_agents_per_scene(self.fixed_agents_per_scene)
         monitored = env if _has_monitor(env) else VecMonitor(env)
-        wrapper = VecCriticReward(monitored, self._critic_scores, **self.reward_kwargs)
+        wrapper = VecDiscriminatorReward(monitored, self._discriminator_scores, **self.reward_kwargs)
         if self._reward_wrapper_state is not None:
             wrapper.set_state(self._reward_wrapper_state)
         return wrapper
@@ -234,42 +245,46 @@ class AdversarialTrainer(RecurrentTRPO):
     def _setup_model(self) -> None:
         super()._setup_model()
         assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
-        critic_class = check_critic_class(self.critic_class)
-        critic = critic_class(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs)
-        check_critic_instance(critic, critic_class, self.observation_space.shape[0], self.action_space.shape[0])
-        self.critic = critic.to(self.device)
-        opt_class = self.critic_trainer_kwargs.get("optimizer_class", th.optim.Adam)
+        discriminator_class = check_discriminator_class(self.discriminator_class)
+        discriminator = discriminator_class(
+            self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs
+        )
+        check_discriminator_instance(
+            discriminator, discriminator_class, self.observation_space.shape[0], self.action_space.shape[0]
+        )
+        self.discriminator = discriminator.to(self.device)
+        opt_class = self.discriminator_trainer_kwargs.get("optimizer_class", th.optim.Adam)
         # lr 4e-4 and, for Adam, the multi-tensor step (bitwise the per-tensor one on CPU, fewer kernel launches)
-        opt_kwargs = critic_optimizer_kwargs(opt_class, self.critic_trainer_kwargs.get("optimizer_kwargs"))
-        self.critic_optimizer = opt_class(self.critic.parameters(), **opt_kwargs)
+        opt_kwargs = discriminator_optimizer_kwargs(opt_class, self.discriminator_trainer_kwargs.get("optimizer_kwargs"))
+        self.discriminator_optimizer = opt_class(self.discriminator.parameters(), **opt_kwargs)
         if self._expert is not None:
-            self._build_critic_trainer(fit_normalization=True)
+            self._build_discriminator_trainer(fit_normalization=True)
 
-    def _build_critic_trainer(self, fit_normalization: bool) -> None:
+    def _build_discriminator_trainer(self, fit_normalization: bool) -> None:
         assert self._expert is not None
         obs, acts = self._expert
         if fit_normalization:
-            self.critic.fit_input_normalization(obs, acts, normalize_actions=self.critic_normalize_actions)
+            self.discriminator.fit_input_normalization(obs, acts, normalize_actions=self.discriminator_normalize_actions)
         trainer_kwargs = {
-            k: v for k, v in self.critic_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
+            k: v for k, v in self.discriminator_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
         }
-        self.critic_trainer = CriticTrainer(
-            self.critic,
+        self.discriminator_trainer = DiscriminatorTrainer(
+            self.discriminator,
             obs,
             acts,
-            # with critic_action="sampled" the policy's samples reach the critic unclipped
+            # with discriminator_action="sampled" the policy's samples reach the discriminator unclipped
             action_space=self.action_space
-            if isinstance(self.action_space, spaces.Box) and self.critic_action == "applied"
+            if isinstance(self.action_space, spaces.Box) and self.discriminator_action == "applied"
             else None,
             device=self.device,
             seed=self.seed,
             **trainer_kwargs,
         )
         # one optimizer object, saved with the model, whatever the trainer's life
-        self.critic_trainer.optimizer = self.critic_optimizer
+        self.discriminator_trainer.optimizer = self.discriminator_optimizer
 
     def set_demonstrations(self, demonstrations: Any) -> None:
-        """Give (or replace) the expert data, e.g. after :meth:`load`; the critic's input normalisation is kept.
+        """Give (or replace) the expert data, e.g. after :meth:`load`; the discriminator's input normalisation is kept.
 
         :param demonstrations: see :func:`demonstration_arrays`
         """
@@ -278,7 +293,7 @@ class AdversarialTrainer(RecurrentTRPO):
         self._diag_expert = None
         if self.env is not None:
             self._check_expert_shapes(self.env)
-        self._build_critic_trainer(fit_normalization=False)
+        self._build_discriminator_trainer(fit_normalization=False)
 
     def pretrain_bc(self, n_epochs: int | None = None, **bc_kwargs: Any) -> BCResult:
         """Behaviour-clone the policy on the demonstrations' tracks (see :func:`~sb3_psgail.adversarial.bc.behavior_clone`).
@@ -302,22 +317,22 @@ class AdversarialTrainer(RecurrentTRPO):
         self._bc_done = True
         return result
 
-    def _critic_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
-        """Critic scores (expert is high) of the policy's observation-action pairs; the reward before normalisation."""
-        return self.critic.predict_scores(self._policy_obs_for_critic(obs), acts)
+    def _discriminator_scores(self, obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        """Discriminator scores (expert is high) of the policy's observation-action pairs; the reward before normalisation."""
+        return self.discriminator.predict_scores(self._policy_obs_for_discriminator(obs), acts)
 
-    def _policy_obs_for_critic(self, obs: np.ndarray) -> np.ndarray:
-        """The policy's observations as the critic takes them (see ``critic_obs_normalization``).
+    def _policy_obs_for_discriminator(self, obs: np.ndarray) -> np.ndarray:
+        """The policy's observations as the discriminator takes them (see ``discriminator_obs_normalization``).
 
         With ``"policy"`` they are z-scored by the policy's own statistics, then mapped back through the expert
-        statistics, so that the critic's fixed expert normalisation turns them into those z-scores.
+        statistics, so that the discriminator's fixed expert normalisation turns them into those z-scores.
         """
-        if self.critic_obs_normalization != "policy" or self._policy_obs_stats is None:
+        if self.discriminator_obs_normalization != "policy" or self._policy_obs_stats is None:
             return obs
         mean, std = self._policy_obs_stats
-        dim = self.critic.observation_dim
-        expert_mean = self.critic.input_mean[:dim].cpu().numpy()
-        expert_std = self.critic.input_std[:dim].cpu().numpy()
+        dim = self.discriminator.observation_dim
+        expert_mean = self.discriminator.input_mean[:dim].cpu().numpy()
+        expert_std = self.discriminator.input_std[:dim].cpu().numpy()
         return ((obs - mean) / std * expert_std + expert_mean).astype(np.float32)
 
     def _update_policy_obs_stats(self, obs: np.ndarray) -> None:
@@ -327,8 +342,8 @@ class AdversarialTrainer(RecurrentTRPO):
         self._policy_obs_stats = (mean.astype(np.float64), std.astype(np.float64))
 
     def _env_actions(self, actions: np.ndarray) -> np.ndarray:
-        # "sampled": the raw sample goes on, so that the critic reward scores it; the driving env clips it itself
-        if self.critic_action == "sampled":
+        # "sampled": the raw sample goes on, so that the discriminator reward scores it; the driving env clips it itself
+        if self.discriminator_action == "sampled":
             return actions
         return super()._env_actions(actions)
 
@@ -341,10 +356,10 @@ class AdversarialTrainer(RecurrentTRPO):
         return self._saved_agents_per_scene
 
     @property
-    def reward_wrapper(self) -> VecCriticReward:
-        """The critic reward wrapper around the training env."""
+    def reward_wrapper(self) -> VecDiscriminatorReward:
+        """The discriminator reward wrapper around the training env."""
         env = self.env
-        while env is not None and not isinstance(env, VecCriticReward):
+        while env is not None and not isinstance(env, VecDiscriminatorReward):
             env = env.venv if isinstance(env, VecEnvWrapper) else None
         if env is None:
             raise RuntimeError("the model has no env; use set_env()")
@@ -356,7 +371,7 @@ class AdversarialTrainer(RecurrentTRPO):
 
     # ------------------------------------------------------------------------------------------------------------------
     def _setup_learn(self, total_timesteps: int, callback: MaybeCallback = None, *args: Any, **kwargs: Any) -> Any:
-        if self.critic_trainer is None:
+        if self.discriminator_trainer is None:
             raise ValueError(f"{type(self).__name__} has no demonstrations: call set_demonstrations() before learn()")
         if self.env is None:
             raise ValueError("the model has no env; use set_env()")
@@ -366,7 +381,7 @@ class AdversarialTrainer(RecurrentTRPO):
         if callback is not None:
             callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
         total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
-        self.critic_trainer.set_logger(self.logger)
+        self.discriminator_trainer.set_logger(self.logger)
         if self.bc_epochs > 0 and not self._bc_done:
             self.pretrain_bc()
         return total, cb
@@ -376,15 +391,15 @@ class AdversarialTrainer(RecurrentTRPO):
         return []
 
     def train(self) -> None:
-        """Train the critic on this iteration's policy samples, then make the trust-region step."""
-        assert self.critic_trainer is not None
+        """Train the discriminator on this iteration's policy samples, then make the trust-region step."""
+        assert self.discriminator_trainer is not None
         buf = self.rollout_buffer
         obs = buf.observations.reshape(-1, buf.observations.shape[-1])  # (n_steps, n_envs, d) -> (n_steps * n_envs, d)
         raw_acts = buf.actions.reshape(-1, buf.actions.shape[-1])
-        # the critic learns on the pairs the reward wrapper scored during this rollout
-        acts = raw_acts if self.critic_action == "sampled" else self._env_actions(raw_acts)
+        # the discriminator learns on the pairs the reward wrapper scored during this rollout
+        acts = raw_acts if self.discriminator_action == "sampled" else self._env_actions(raw_acts)
         try:
-            self.critic_trainer.train(self._policy_obs_for_critic(obs), acts)
+            self.discriminator_trainer.train(self._policy_obs_for_discriminator(obs), acts)
         except FloatingPointError as exc:
             raise FloatingPointError(
                 f"{exc} (iteration {self.n_iterations}): training stopped before the policy step; nothing was saved, "
@@ -392,7 +407,7 @@ class AdversarialTrainer(RecurrentTRPO):
             ) from exc
         if self.log_diagnostics:
             self._record_diagnostics(acts, raw_acts)
-        if self.critic_obs_normalization == "policy":
+        if self.discriminator_obs_normalization == "policy":
             self._update_policy_obs_stats(obs)
         super().train()
         for name in ("train/policy_objective", "train/value_loss"):
@@ -408,9 +423,9 @@ class AdversarialTrainer(RecurrentTRPO):
         self.logger.record("train/n_iterations", self.n_iterations, exclude="tensorboard")
 
     def _record_diagnostics(self, scored: np.ndarray, raw_acts: np.ndarray) -> None:
-        """Log the saturation, magnitude and critic-sensitivity statistics of this iteration (``diag/``).
+        """Log the saturation, magnitude and discriminator-sensitivity statistics of this iteration (``diag/``).
 
-        :param scored: the actions the critic scored (squashed or clipped; raw with ``critic_action="sampled"``):
+        :param scored: the actions the discriminator scored (squashed or clipped; raw with ``discriminator_action="sampled"``):
             ``action_statistics`` clips them to [-1, 1], which is what the env drove with in every case
         :param raw_acts: the policy's samples
         """
@@ -426,7 +441,9 @@ class AdversarialTrainer(RecurrentTRPO):
             self._expert_action_stats = action_statistics(self._expert[1], self._expert[1], accel_bound, turn_bound)
         stats["diag/expert_mean_abs_accel"] = self._expert_action_stats["diag/mean_abs_accel"]
         stats["diag/expert_mean_abs_turn_rate"] = self._expert_action_stats["diag/mean_abs_turn_rate"]
-        stats["diag/critic_accel_sensitivity"] = critic_action_sensitivity(self.critic.predict_scores, *self._diag_expert)
+        stats["diag/disc_accel_sensitivity"] = discriminator_action_sensitivity(
+            self.discriminator.predict_scores, *self._diag_expert
+        )
         log_std = getattr(self.policy, "log_std", None)
         if isinstance(log_std, th.Tensor) and log_std.numel() >= 2:
             std = log_std.detach().exp().cpu().numpy()
@@ -442,19 +459,19 @@ class AdversarialTrainer(RecurrentTRPO):
             "_expert",
             "_expert_sequences",
             "_diag_expert",
-            "critic_trainer",
-            "critic",
-            "critic_optimizer",
+            "discriminator_trainer",
+            "discriminator",
+            "discriminator_optimizer",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts, tensors = super()._get_torch_save_params()
-        return [*state_dicts, "critic", "critic_optimizer"], tensors
+        return [*state_dicts, "discriminator", "discriminator_optimizer"], tensors
 
     def save(  # type: ignore[override]
         self, path: str | os.PathLike, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
     ) -> None:
-        """Save policy, critic, their optimizers, the reward normaliser and the curriculum position, atomically.
+        """Save policy, discriminator, their optimizers, the reward normaliser and the curriculum position, atomically.
 
         The zip is written to a temporary file in the same folder and renamed over ``path``, so an interrupted save
         never leaves a truncated model behind. Expert data is not saved (give it again to :meth:`load`).
@@ -502,7 +519,7 @@ class AdversarialTrainer(RecurrentTRPO):
         """
         _check_model_zip(os.fspath(path), cls)
         model = super().load(
-            os.fspath(path),
+            renamed_model_zip(os.fspath(path)),  # type: ignore[arg-type]
             env=env,
             device=device,
             custom_objects=custom_objects,

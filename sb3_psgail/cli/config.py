@@ -56,7 +56,7 @@ class TrainArgs:
     algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail"))
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
-        20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
+        20, "policy iterations (one rollout of n_slots x n_steps pairs, one discriminator and one TRPO update each)", min=1
     )
     n_slots: int = _opt(50, "env slots = controlled vehicles in total", min=1)
     n_steps: int = _opt(100, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
@@ -69,8 +69,8 @@ class TrainArgs:
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
-    critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
-    critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
+    disc_epochs: int = _opt(40, "discriminator epochs per policy iteration", min=1)
+    disc_batch_size: int = _opt(2000, "discriminator batch, half expert half policy", min=2, even=True)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)

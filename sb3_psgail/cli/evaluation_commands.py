@@ -46,9 +46,14 @@ def load_method(name: str) -> tuple[Any, str]:
     with zipfile.ZipFile(path) as z:
         data = z.read("data").decode()
     # the saved class is not recorded by SB3; try ours from the most specific
+    # ("critic_kwargs": a model saved before the discriminator was renamed; its load converts the names)
+    markers = {
+        "PSGAIL": ('"curriculum"',),
+        "GAIL": ('"discriminator_kwargs"', '"critic_kwargs"'),
+        "RecurrentTRPO": ('"cg_max_steps"',),
+    }
     for cls in (PSGAIL, GAIL, RecurrentTRPO):
-        marker = {"PSGAIL": '"curriculum"', "GAIL": '"critic_kwargs"', "RecurrentTRPO": '"cg_max_steps"'}[cls.__name__]
-        if marker in data:
+        if any(marker in data for marker in markers[cls.__name__]):
             return cls.load(path, device="cpu"), path.parent.name or path.stem
     raise SystemExit(f"{name}: not a model saved by sb3-psgail")
 

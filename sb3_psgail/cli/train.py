@@ -196,7 +196,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     """
     from sb3_psgail.adversarial import GAIL, PSGAIL
-    from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
+    from sb3_psgail.adversarial.checkpoint import MODEL_FILE, TrainingCheckpointCallback, load_checkpoint
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
 
@@ -237,7 +237,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                 "gamma": args.gamma,
                 "target_kl": args.target_kl,
                 "batch_size": value_batch_size(batch),
-                "critic_trainer_kwargs": {"n_epochs": args.critic_epochs, "batch_size": args.critic_batch_size},
+                "discriminator_trainer_kwargs": {"n_epochs": args.disc_epochs, "batch_size": args.disc_batch_size},
                 "tensorboard_log": str(out / "tb") if args.tensorboard else None,
                 "seed": args.seed,
                 "device": args.device,
@@ -261,7 +261,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                 f"{args.iterations - model.n_iterations} iterations of {batch} pairs"
             )
         config = _asdict(args)
-        ckpt = CheckpointCallback(
+        ckpt = TrainingCheckpointCallback(
             out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config, verbose=args.verbose
         )
         guard.on_signal = ckpt.request_stop

@@ -43,7 +43,8 @@ class DrivingVecEnv(VecEnv):
     the other instances' slots, and the recurrent states tied to them, stay where they are.
 
     The environment reward is the negative sum of ``reward_weights`` times (collision, offroad, hard brake)
-    indicators; GAIL replaces it with the critic's reward (see ``VecCriticReward``), and reward augmentation adds it back.
+    indicators; GAIL replaces it with the discriminator's reward (see ``VecDiscriminatorReward``), and reward augmentation
+    adds it back.
 
     :param scenes: the recordings to sample from
     :param n_slots: number of env slots (controlled vehicles in total), fixed for the life of the env

@@ -37,7 +37,7 @@ logger = logging.getLogger(__name__)
 METHODS: tuple[str, ...] = ("PSGAIL", "GAIL")
 
 #: Logger namespaces whose last values (those of the final training iteration) are recorded for each run.
-FINAL_STAT_PREFIXES: tuple[str, ...] = ("critic/", "train/", "curriculum/")
+FINAL_STAT_PREFIXES: tuple[str, ...] = ("discriminator/", "train/", "curriculum/")
 
 #: The metrics a run reports: a callable ``evaluate_fn(model, scenes) -> {name: scalar}``.
 EvaluateFn = Callable[["BaseAlgorithm", Sequence["Scene"]], Mapping[str, Any]]
@@ -51,11 +51,11 @@ def _trainer_class(method: str) -> type:
 
 
 def final_training_stats(model: BaseAlgorithm) -> dict[str, float]:
-    """The statistics of the last training iteration (``critic/wasserstein``, ``train/value_loss``, ...).
+    """The statistics of the last training iteration (``disc/wasserstein``, ``train/value_loss``, ...).
 
     SB3 dumps the logger after each rollout and before ``train()``, so the values ``train()`` recorded last are still
     held by the logger when ``learn`` returns. The mean episode return of the last 100 episodes is added as
-    ``rollout/ep_rew_mean`` (the env's own penalty reward, not the critic's).
+    ``rollout/ep_rew_mean`` (the env's own penalty reward, not the discriminator's).
 
     :param model: a model after ``learn``
     :return: metric name -> value
@@ -100,12 +100,12 @@ def train_one(
     """Train, save and evaluate one model: the work of one sweep task.
 
     :param method: ``"PSGAIL"`` or ``"GAIL"``
-    :param seed: seed of the env sampling, the model (networks, critic batches) and nothing else
+    :param seed: seed of the env sampling, the model (networks, discriminator batches) and nothing else
     :param scenes: the recordings (training env and demonstrations)
     :param total_timesteps: env steps to train for (all slots counted)
     :param output_dir: the run's folder: ``model.zip`` and ``progress.csv`` go there
     :param train_kwargs: keyword arguments of the trainer (``policy`` picks the policy, default ``"MlpGruPolicy"``;
-        ``n_steps``, ``critic_trainer_kwargs``, ``curriculum``, ...); not ``seed``
+        ``n_steps``, ``discriminator_trainer_kwargs``, ``curriculum``, ...); not ``seed``
     :param env_kwargs: keyword arguments of the DrivingVecEnv (``n_slots``, ``agents_per_scene``, ``horizon``, ...)
     :param evaluate_fn: ``evaluate_fn(model, scenes) -> {name: scalar}`` run after training, or None
     :param n_threads: torch threads (the CPUs the task was given)

@@ -85,6 +85,9 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     :param n_steps: Steps collected per env slot per update; the batch is ``n_steps * n_envs`` (with 100 slots the
         default gives the original's 10 000 observation-action pairs)
     :param batch_size: Minibatch size (in steps) of the value-function fit
+    :param rollout_buffer_class: Rollout buffer class to use: :class:`RecurrentSequenceRolloutBuffer` (default, when
+        None) or a subclass, since :meth:`train` takes the whole rollout as one sequence per env slot
+    :param rollout_buffer_kwargs: Keyword arguments to pass to the rollout buffer on creation
     :param gamma: Discount factor (0.95 in the original code)
     :param gae_lambda: GAE factor (1.0 in the original code, i.e. Monte-Carlo returns minus the baseline)
     :param cg_max_steps: Conjugate-gradient iterations (10, as in the original code)
@@ -120,6 +123,8 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         learning_rate: float | Schedule = 1e-3,
         n_steps: int = 100,
         batch_size: int = 128,
+        rollout_buffer_class: type[RecurrentSequenceRolloutBuffer] | None = None,
+        rollout_buffer_kwargs: dict[str, Any] | None = None,
         gamma: float = 0.95,
         gae_lambda: float = 1.0,
         cg_max_steps: int = 10,
@@ -150,6 +155,8 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             max_grad_norm=0.0,  # no gradient clipping: the step size comes from the trust region
             use_sde=False,
             sde_sample_freq=-1,
+            rollout_buffer_class=rollout_buffer_class,
+            rollout_buffer_kwargs=rollout_buffer_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
             policy_kwargs=policy_kwargs,
@@ -226,7 +233,17 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             (th.zeros(state_shape, device=self.device), th.zeros(state_shape, device=self.device)),
             (th.zeros(state_shape, device=self.device), th.zeros(state_shape, device=self.device)),
         )
-        self.rollout_buffer = RecurrentSequenceRolloutBuffer(
+        if self.rollout_buffer_class is None:
+            self.rollout_buffer_class = RecurrentSequenceRolloutBuffer
+        if not (
+            isinstance(self.rollout_buffer_class, type)
+            and issubclass(self.rollout_buffer_class, RecurrentSequenceRolloutBuffer)
+        ):
+            raise TypeError(
+                "RecurrentTRPO: rollout_buffer_class must be RecurrentSequenceRolloutBuffer or a subclass (train() takes "
+                f"the rollout as one sequence per env slot), got {self.rollout_buffer_class!r}"
+            )
+        self.rollout_buffer = self.rollout_buffer_class(
             self.n_steps,
             self.observation_space,
             self.action_space,
@@ -235,6 +252,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             gamma=self.gamma,
             gae_lambda=self.gae_lambda,
             n_envs=self.n_envs,
+            **self.rollout_buffer_kwargs,
         )
 
     def _check_batch_size(self) -> None:
@@ -576,15 +594,19 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         total_timesteps: int,
         callback: MaybeCallback = None,
         log_interval: int = 1,
-        tb_log_name: str = "RecurrentTRPO",
+        tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfRecurrentTRPO:
+        """SB3's ``learn``; ``tb_log_name`` defaults to the class name (``"PSGAIL"`` for a PSGAIL model).
+
+        :param tb_log_name: the name of the run for TensorBoard logging (None: the algorithm's class name)
+        """
         return super().learn(
             total_timesteps=total_timesteps,
             callback=callback,
             log_interval=log_interval,
-            tb_log_name=tb_log_name,
+            tb_log_name=type(self).__name__ if tb_log_name is None else tb_log_name,
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )

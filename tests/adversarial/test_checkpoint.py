@@ -9,7 +9,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.adversarial.checkpoint import (
-    CheckpointCallback,
+    TrainingCheckpointCallback,
     find_checkpoints,
     load_checkpoint,
     save_checkpoint,
@@ -20,7 +20,7 @@ from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 
 # horizon 30 against rollouts of 20 steps: every checkpoint falls in the middle of episodes
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 3}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 3}
 CURRICULUM = {"start": 2, "increment": 2, "every_n_iterations": 1, "max_agents": 6}
 BATCH = 10 * 20
 N, K = 4, 2
@@ -48,18 +48,18 @@ def make_model(algo, scene, demos):
 def assert_same_training(a, b):
     """Every parameter and optimizer moment, the counters, the reward normaliser and the env sampler agree exactly."""
     assert (a.n_iterations, a.num_timesteps, a.agents_per_scene) == (b.n_iterations, b.num_timesteps, b.agents_per_scene)
-    for name in ("policy", "critic"):
+    for name in ("policy", "discriminator"):
         sa, sb = getattr(a, name).state_dict(), getattr(b, name).state_dict()
         assert sa.keys() == sb.keys()
         for key in sa:
             assert th.equal(sa[key], sb[key]), f"{name}.{key} differs"
-    for name in ("critic_optimizer",):
+    for name in ("discriminator_optimizer",):
         sa, sb = getattr(a, name).state_dict()["state"], getattr(b, name).state_dict()["state"]
         for key in sa:
             for field in ("exp_avg", "exp_avg_sq"):
                 assert th.equal(sa[key][field], sb[key][field]), f"{name} {key} {field} differs"
     assert a.reward_wrapper.get_state() == b.reward_wrapper.get_state()
-    assert a.critic_trainer.n_updates == b.critic_trainer.n_updates
+    assert a.discriminator_trainer.n_updates == b.discriminator_trainer.n_updates
     ea, eb = a.env.unwrapped if hasattr(a.env, "unwrapped") else a.env, b.env
     del ea, eb
     from sb3_psgail.adversarial.inputs import unwrap_driving_env
@@ -71,7 +71,7 @@ def assert_same_training(a, b):
 @pytest.mark.parametrize("algo", [PSGAIL, GAIL])
 def test_resume_from_a_periodic_checkpoint_equals_the_straight_run(algo, scene, demos, tmp_path):
     straight = make_model(algo, scene, demos)
-    straight.learn(N * BATCH, callback=CheckpointCallback(tmp_path / "ckpt", save_freq=K, keep=None))
+    straight.learn(N * BATCH, callback=TrainingCheckpointCallback(tmp_path / "ckpt", save_freq=K, keep=None))
     assert [p.name for p in find_checkpoints(tmp_path / "ckpt")] == ["iter_000002", "iter_000004"]
 
     resumed = load_checkpoint(tmp_path / "ckpt" / "iter_000002", make_env(scene), demos)
@@ -81,9 +81,9 @@ def test_resume_from_a_periodic_checkpoint_equals_the_straight_run(algo, scene, 
 
 
 def test_a_zip_alone_does_not_resume_exactly(scene, demos, tmp_path):
-    """The control: without the training state (the critic replay, the env sampler, ...) the runs part ways."""
+    """The control: without the training state (the discriminator replay, the env sampler, ...) the runs part ways."""
     straight = make_model(PSGAIL, scene, demos)
-    straight.learn(N * BATCH, callback=CheckpointCallback(tmp_path / "ckpt", save_freq=K, keep=None))
+    straight.learn(N * BATCH, callback=TrainingCheckpointCallback(tmp_path / "ckpt", save_freq=K, keep=None))
     zip_only = PSGAIL.load(tmp_path / "ckpt" / "iter_000002" / "model.zip", env=make_env(scene), demonstrations=demos)
     zip_only.learn((N - K) * BATCH, reset_num_timesteps=False)
     with pytest.raises(AssertionError):
@@ -93,7 +93,7 @@ def test_a_zip_alone_does_not_resume_exactly(scene, demos, tmp_path):
 class StopAfter(BaseCallback):
     """Asks the checkpoint callback to stop a few steps into iteration ``k`` (as the CLI's SIGINT handler does)."""
 
-    def __init__(self, ckpt: CheckpointCallback, k: int) -> None:
+    def __init__(self, ckpt: TrainingCheckpointCallback, k: int) -> None:
         super().__init__()
         self.ckpt, self.k, self.steps = ckpt, k, 0
 
@@ -110,7 +110,7 @@ def test_stop_mid_rollout_saves_the_last_boundary_and_resumes_exactly(scene, dem
     straight.learn(N * BATCH)
 
     stopped = make_model(PSGAIL, scene, demos)
-    ckpt = CheckpointCallback(tmp_path / "ckpt", save_freq=0)
+    ckpt = TrainingCheckpointCallback(tmp_path / "ckpt", save_freq=0)
     stopped.learn(N * BATCH, callback=[StopAfter(ckpt, K), ckpt])
     assert stopped.n_iterations == K and stopped.num_timesteps == K * BATCH + 7 * 10
     assert ckpt.restore_last_boundary()
@@ -125,7 +125,7 @@ def test_stop_mid_rollout_saves_the_last_boundary_and_resumes_exactly(scene, dem
 
 def test_keep_deletes_the_oldest_checkpoints(scene, demos, tmp_path):
     model = make_model(PSGAIL, scene, demos)
-    model.learn(N * BATCH, callback=CheckpointCallback(tmp_path / "ckpt", save_freq=1, keep=2))
+    model.learn(N * BATCH, callback=TrainingCheckpointCallback(tmp_path / "ckpt", save_freq=1, keep=2))
     assert [p.name for p in find_checkpoints(tmp_path / "ckpt")] == ["iter_000003", "iter_000004"]
 
 
@@ -171,7 +171,7 @@ def test_load_names_the_file_and_checks_the_class(scene, demos, tmp_path):
         PSGAIL.load(tmp_path / "gail.zip")
     assert type(GAIL.load(tmp_path / "gail.zip")) is GAIL
     RecurrentTRPO("MlpGruPolicy", make_env(scene), n_steps=20, batch_size=100).save(tmp_path / "trpo.zip")
-    with pytest.raises(ValueError, match=r"trpo\.zip: not a PSGAIL model \(it has no critic"):
+    with pytest.raises(ValueError, match=r"trpo\.zip: not a PSGAIL model \(it has no discriminator"):
         PSGAIL.load(tmp_path / "trpo.zip")
     with pytest.raises(FileNotFoundError, match=r"nope\.zip: no such model file"):
         PSGAIL.load(tmp_path / "nope.zip")  # not "nope.zip.zip"

@@ -19,17 +19,17 @@ def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes(seed: 
     Not covered: deterministic rollouts (the Gaussian's mean). They do not improve at this budget: measured with the
     same settings, seeds 0 / 1, their lane-offset RMSE goes from 0.605 / 0.610 m to 0.894 / 0.973 m after 20
     iterations while their offroad rate stays near 0.01 (0.013 -> 0.009 / 0.012). What this test shows is that the
-    critic's signal reaches the policy, not that the policy's mean drives better.
+    discriminator's signal reaches the policy, not that the policy's mean drives better.
 
     Run with ``preset="legacy"`` (the defaults before the realism ablation), which these figures were measured with.
-    Under today's defaults the critic sees the policy's observations self-normalised, which hides the lane-offset
+    Under today's defaults the discriminator sees the policy's observations self-normalised, which hides the lane-offset
     shift it learns first here: 20 iterations then move the offroad rate by a few percent only (0.096 -> 0.094, seed
     0), too little for a test; the realism ablation measures those defaults instead.
 
     Measured here (one torch thread), seeds 0 / 1 of the trainer: offroad rate 0.112 / 0.114 untrained, 0.048 / 0.056
     after 20 iterations, 0.000 / 0.012 after 60; lane-offset RMSE 1.73 / 1.75 m, then 1.28 / 1.41 m, then 0.76 / 0.92 m;
     collision rate 0.052 / 0.054, then 0.089 / 0.059, then 0.030 / 0.024. Speed RMSE rises meanwhile (1.69 -> 2.0-2.2 m/s
-    after 60 iterations): lane keeping is what the critic teaches first. The assertions keep about half the measured
+    after 60 iterations): lane keeping is what the discriminator teaches first. The assertions keep about half the measured
     improvement after 20 iterations as margin.
     """
     scenes = synthetic_scenes(SyntheticConfig.small())
@@ -41,7 +41,7 @@ def test_short_psgail_training_keeps_vehicles_closer_to_the_experts_lanes(seed: 
         demos,
         n_steps=50,
         batch_size=500,
-        critic_trainer_kwargs={"n_epochs": 5, "batch_size": 500},
+        discriminator_trainer_kwargs={"n_epochs": 5, "batch_size": 500},
         preset="legacy",
         seed=seed,
     )

@@ -5,19 +5,36 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common import utils as sb3_utils
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_psgail.adversarial import GAIL, PSGAIL
+from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.common.callbacks import CurriculumCallback
 from sb3_psgail.envs import DrivingVecEnv
 
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
 
 def make_env(scene, agents=5, seed=0):
     return DrivingVecEnv([scene], n_slots=10, agents_per_scene=agents, horizon=30, seed=seed)
+
+
+@pytest.mark.parametrize("algo", [PSGAIL, GAIL, RAIL])
+def test_learn_names_the_tensorboard_run_after_the_algorithm(algo, scene, demos, monkeypatch):
+    names = []
+    configure_logger = sb3_utils.configure_logger
+
+    def spy(verbose, tensorboard_log, tb_log_name, reset_num_timesteps=True):
+        names.append(tb_log_name)
+        return configure_logger(verbose, tensorboard_log, tb_log_name, reset_num_timesteps)
+
+    monkeypatch.setattr(sb3_utils, "configure_logger", spy)
+    model = algo("MlpGruPolicy", make_env(scene), demos, **TINY)
+    model.learn(0)
+    model.learn(0, tb_log_name="mine")
+    assert names == [algo.__name__, "mine"]
 
 
 @pytest.mark.parametrize("algo", [PSGAIL, GAIL])
@@ -29,13 +46,13 @@ def test_learn_logs_every_quantity(algo, scene, demos, tmp_path):
 
     log = pd.read_csv(tmp_path / "progress.csv")
     for key in (
-        "critic/loss",
-        "critic/gradient_penalty",
-        "critic/wasserstein",
-        "critic/score_expert_mean",
-        "critic/score_gen_mean",
-        "critic/reward_mean",
-        "critic/reward_std",
+        "disc/loss",
+        "disc/gradient_penalty",
+        "disc/wasserstein",
+        "disc/score_expert_mean",
+        "disc/score_gen_mean",
+        "disc/reward_mean",
+        "disc/reward_std",
         "train/policy_objective",
         "train/kl_divergence_loss",
         "train/is_line_search_success",
@@ -134,7 +151,7 @@ def test_save_load_identical_then_continue(algo, scene, demos, tmp_path):
     model.learn(400)
     model.save(tmp_path / "model.zip")
     loaded = algo.load(tmp_path / "model.zip", env=make_env(scene), demonstrations=demos)
-    for name in ("policy", "critic"):
+    for name in ("policy", "discriminator"):
         a, b = getattr(model, name).state_dict(), getattr(loaded, name).state_dict()
         assert a.keys() == b.keys()
         for k in a:
@@ -220,8 +237,8 @@ def test_nan_in_critic_stops_training_with_a_message(scene, demos, tmp_path):
     model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
     model.save(tmp_path / "good")
     with th.no_grad():
-        next(model.critic.parameters()).fill_(float("nan"))
+        next(model.discriminator.parameters()).fill_(float("nan"))
     with pytest.raises((FloatingPointError, ValueError), match=r"(?i)nan|non-finite"):
         model.learn(400)
     reloaded = PSGAIL.load(tmp_path / "good", env=make_env(scene), demonstrations=demos)
-    assert all(th.isfinite(p).all() for p in reloaded.critic.parameters())
+    assert all(th.isfinite(p).all() for p in reloaded.discriminator.parameters())

@@ -1,4 +1,4 @@
-"""The realism options of the adversarial trainers: bounded actions, the action the critic sees, its normalisation,
+"""The realism options of the adversarial trainers: bounded actions, the action the discriminator sees, its normalisation,
 presets, behaviour cloning, reward augmentation and the per-iteration diagnostics."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 
 REAL = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad" / "USA_US101-10_1_T-1.xml"
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
 
 def make_env(scene, agents=5, seed=0):
@@ -31,13 +31,13 @@ def record_scored(model):
 
 def test_defaults_are_the_ablations_choice(scene, demos):
     model = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
-    assert model.policy.squash_actions and model.critic_action == "applied"
-    assert model.critic_normalize_actions and model.critic_obs_normalization == "policy"
-    original = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", **TINY)
+    assert model.policy.squash_actions and model.discriminator_action == "applied"
+    assert model.discriminator_normalize_actions and model.discriminator_obs_normalization == "policy"
+    original = PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_action="sampled", **TINY)
     assert not original.policy.squash_actions  # the raw sample is scored: a clipped Gaussian, as the original
     legacy = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="legacy", **TINY)
-    assert not legacy.policy.squash_actions and legacy.critic_obs_normalization == "expert"
-    assert not legacy.critic_normalize_actions
+    assert not legacy.policy.squash_actions and legacy.discriminator_obs_normalization == "expert"
+    assert not legacy.discriminator_normalize_actions
 
 
 def test_clipped_policy_critic_sees_the_clipped_action_and_trains_on_it(scene, demos):
@@ -47,24 +47,31 @@ def test_clipped_policy_critic_sees_the_clipped_action_and_trains_on_it(scene, d
     assert (np.abs(raw) > 1).any(), "std 1 at init: some samples fall beyond the bounds"
     _, scored = model.reward_wrapper.pop_samples()
     np.testing.assert_array_equal(scored, np.clip(raw, -1, 1))
-    _, trained = model.critic_trainer.replay.arrays()
+    _, trained = model.discriminator_trainer.replay.arrays()
     np.testing.assert_array_equal(trained, np.clip(raw, -1, 1))
 
 
 def test_sampled_critic_action_scores_and_trains_on_the_raw_sample(scene, demos):
-    # raw critic actions: z-scored ones are clipped at 10 expert std, 0.05 on this straight road's tiny accelerations
+    # raw discriminator actions: z-scored ones are clipped at 10 expert std, 0.05 on this straight road's tiny accelerations
     model = record_scored(
-        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", critic_normalize_actions=False, **TINY)
+        PSGAIL(
+            "MlpGruPolicy",
+            make_env(scene),
+            demos,
+            discriminator_action="sampled",
+            discriminator_normalize_actions=False,
+            **TINY,
+        )
     )
     model.learn(200)
     raw = model.rollout_buffer.actions.reshape(-1, 2)
     _, scored = model.reward_wrapper.pop_samples()
     np.testing.assert_array_equal(scored, raw)
-    _, trained = model.critic_trainer.replay.arrays()
+    _, trained = model.discriminator_trainer.replay.arrays()
     np.testing.assert_array_equal(trained, raw)
     # the score depends on the action beyond the bound (no dead zone)
     obs = np.repeat(demos[0].observations[:1], 3, axis=0)
-    scores = model.critic.predict_scores(obs, np.array([[1.0, 0.0], [1.5, 0.0], [2.0, 0.0]], np.float32))
+    scores = model.discriminator.predict_scores(obs, np.array([[1.0, 0.0], [1.5, 0.0], [2.0, 0.0]], np.float32))
     assert len(np.unique(scores)) == 3
 
 
@@ -83,42 +90,47 @@ def test_squashed_policy_drives_tanh_of_its_gaussian_sample(scene, demos):
 
 
 def test_squash_needs_unit_bounds_and_excludes_sampled_critic_action(scene, demos):
-    with pytest.raises(ValueError, match="critic_action='sampled' with squash_actions"):
-        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", policy_kwargs={"squash_actions": True})
-    with pytest.raises(ValueError, match="critic_action must be"):
-        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_action="clipped")
+    with pytest.raises(ValueError, match="discriminator_action='sampled' with squash_actions"):
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_action="sampled", policy_kwargs={"squash_actions": True})
+    with pytest.raises(ValueError, match="discriminator_action must be"):
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_action="clipped")
 
 
 def test_policy_self_normalisation_maps_policy_obs_to_their_own_z_scores(scene, demos):
     model = PSGAIL(
-        "MlpGruPolicy", make_env(scene), demos, critic_obs_normalization="policy", critic_normalize_actions=False, **TINY
+        "MlpGruPolicy",
+        make_env(scene),
+        demos,
+        discriminator_obs_normalization="policy",
+        discriminator_normalize_actions=False,
+        **TINY,
     )
     assert model._policy_obs_stats is None
     model.learn(200)
-    obs = model.rollout_buffer.observations.reshape(-1, model.critic.observation_dim)
+    obs = model.rollout_buffer.observations.reshape(-1, model.discriminator.observation_dim)
     mean, std = model._policy_obs_stats
     np.testing.assert_allclose(mean, obs.mean(axis=0), rtol=1e-5, atol=1e-5)
-    mapped = model._policy_obs_for_critic(obs)
-    z = model.critic.normalize_inputs(th.as_tensor(np.concatenate([mapped, np.zeros((len(obs), 2), np.float32)], 1)))
+    mapped = model._policy_obs_for_discriminator(obs)
+    z = model.discriminator.normalize_inputs(th.as_tensor(np.concatenate([mapped, np.zeros((len(obs), 2), np.float32)], 1)))
     expected = np.clip((obs - mean) / std, -10, 10)
     np.testing.assert_allclose(z[:, : obs.shape[1]].numpy(), expected, atol=2e-3)
 
 
 def test_critic_action_z_scoring_uses_expert_statistics(scene, demos):
-    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_normalize_actions=True, **TINY)
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_normalize_actions=True, **TINY)
     acts = np.concatenate([d.actions for d in demos])
     std = acts.std(axis=0)
     expected = np.where(std < 1e-6, 1.0, std)  # the straight road has no turning: a constant input is only centred
-    np.testing.assert_allclose(model.critic.input_std[-2:].numpy(), expected, rtol=1e-4)
-    legacy = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_normalize_actions=False, **TINY)
-    np.testing.assert_array_equal(legacy.critic.input_std[-2:].numpy(), [1.0, 1.0])
+    np.testing.assert_allclose(model.discriminator.input_std[-2:].numpy(), expected, rtol=1e-4)
+    legacy = PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_normalize_actions=False, **TINY)
+    np.testing.assert_array_equal(legacy.discriminator.input_std[-2:].numpy(), [1.0, 1.0])
 
 
 def test_original_preset_and_explicit_arguments_win(scene, demos):
     model = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="original", seed=0)
-    assert isinstance(model.critic_optimizer, th.optim.RMSprop)
+    assert isinstance(model.discriminator_optimizer, th.optim.RMSprop)
     assert (model.target_kl, model.cg_damping, model.line_search_max_iter) == (0.01, 1e-5, 50)
-    assert model.critic_action == "sampled" and model.critic_obs_normalization == "policy"
+    assert model.discriminator_action == "sampled" and model.discriminator_obs_normalization == "policy"
     wrapper = model.reward_wrapper
     assert (wrapper.center_reward, wrapper.score_clip, wrapper.stats_momentum, wrapper.clip_actions) == (
         False,
@@ -126,12 +138,14 @@ def test_original_preset_and_explicit_arguments_win(scene, demos):
         0.01,
         False,
     )
-    assert model.critic_trainer.n_epochs == 40 and model.critic_trainer.batch_size == 2000
+    assert model.discriminator_trainer.n_epochs == 40 and model.discriminator_trainer.batch_size == 2000
     custom = PSGAIL(
-        "MlpGruPolicy", make_env(scene), demos, preset="original", target_kl=0.05, critic_trainer_kwargs={"n_epochs": 3}
+        "MlpGruPolicy", make_env(scene), demos, preset="original", target_kl=0.05, discriminator_trainer_kwargs={"n_epochs": 3}
     )
     assert custom.target_kl == 0.05
-    assert custom.critic_trainer.n_epochs == 3 and custom.critic_trainer.batch_size == 2000  # merged, not replaced
+    assert (
+        custom.discriminator_trainer.n_epochs == 3 and custom.discriminator_trainer.batch_size == 2000
+    )  # merged, not replaced
     with pytest.raises(ValueError, match="unknown preset 'paper'"):
         PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="paper")
     assert "original" in PRESETS
@@ -206,7 +220,7 @@ def test_diagnostics_are_logged_every_iteration(scene, demos, tmp_path):
         "diag/hard_accel_frac",
         "diag/mean_abs_accel",
         "diag/expert_mean_abs_accel",
-        "diag/critic_accel_sensitivity",
+        "diag/disc_accel_sensitivity",
         "diag/action_std_accel",
     ):
         # SB3 dumps the logs before train() of each iteration: 2 iterations leave 1 dumped row of train-time values
@@ -223,17 +237,17 @@ def test_new_settings_survive_save_and_load(scene, demos, tmp_path):
         "MlpGruPolicy",
         make_env(scene),
         demos,
-        critic_obs_normalization="policy",
-        critic_normalize_actions=True,
+        discriminator_obs_normalization="policy",
+        discriminator_normalize_actions=True,
         policy_kwargs={"squash_actions": True},
         **TINY,
     )
     model.learn(200)
     model.save(tmp_path / "m.zip")
     loaded = PSGAIL.load(tmp_path / "m.zip", env=make_env(scene), demonstrations=demos)
-    assert loaded.policy.squash_actions and loaded.critic_obs_normalization == "policy"
+    assert loaded.policy.squash_actions and loaded.discriminator_obs_normalization == "policy"
     np.testing.assert_array_equal(loaded._policy_obs_stats[0], model._policy_obs_stats[0])
-    np.testing.assert_array_equal(loaded.critic.input_std.numpy(), model.critic.input_std.numpy())
+    np.testing.assert_array_equal(loaded.discriminator.input_std.numpy(), model.discriminator.input_std.numpy())
     obs = demos[0].observations[:4]
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
 

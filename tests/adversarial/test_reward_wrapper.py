@@ -1,4 +1,4 @@
-"""Tests of VecCriticReward (critic reward, normalisation, scored pair, info keys) and WrappedRewardCallback."""
+"""Tests of VecDiscriminatorReward (discriminator reward, normalisation, scored pair, info keys) and WrappedRewardCallback."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_psgail.adversarial.critic import WGANGPCritic
-from sb3_psgail.adversarial.reward_wrapper import VecCriticReward, WrappedRewardCallback
+from sb3_psgail.adversarial.discriminator import WGANGPDiscriminator
+from sb3_psgail.adversarial.reward_wrapper import VecDiscriminatorReward, WrappedRewardCallback
 
 EPISODE_LENGTH = 4
 
@@ -55,7 +55,7 @@ def constant_actions(num_envs: int, first: float = 0.5) -> np.ndarray:
 
 
 def test_reward_is_replaced_and_original_kept() -> None:
-    venv = VecCriticReward(make_venv(), stub_reward, normalize_reward=False)
+    venv = VecDiscriminatorReward(make_venv(), stub_reward, normalize_reward=False)
     venv.reset()
     actions = constant_actions(3)
     for t in range(EPISODE_LENGTH - 1):
@@ -63,13 +63,13 @@ def test_reward_is_replaced_and_original_kept() -> None:
         np.testing.assert_allclose(rewards, 10.0 * t + actions[:, 0], rtol=1e-6)
         assert rewards.dtype == np.float32 and not dones.any()
         assert [info["original_env_rew"] for info in infos] == [100.0 + t + 1] * 3
-        np.testing.assert_allclose([info["critic_score"] for info in infos], rewards, rtol=1e-6)
-        np.testing.assert_allclose([info["critic_reward"] for info in infos], rewards, rtol=1e-6)
+        np.testing.assert_allclose([info["discriminator_score"] for info in infos], rewards, rtol=1e-6)
+        np.testing.assert_allclose([info["discriminator_reward"] for info in infos], rewards, rtol=1e-6)
         np.testing.assert_array_equal(obs[:, 0], t + 1)
 
 
 def test_done_step_scores_the_pre_reset_observation() -> None:
-    venv = VecCriticReward(make_venv(), stub_reward, normalize_reward=False)
+    venv = VecDiscriminatorReward(make_venv(), stub_reward, normalize_reward=False)
     venv.reset()
     actions = constant_actions(3)
     for _ in range(EPISODE_LENGTH - 1):
@@ -87,7 +87,7 @@ def test_done_step_scores_the_pre_reset_observation() -> None:
 
 @pytest.mark.parametrize("clip_actions, expected", [(True, 1.0), (False, 3.0)])
 def test_scored_action_is_clipped_but_passed_on_unchanged(clip_actions: bool, expected: float) -> None:
-    venv = VecCriticReward(make_venv(1), stub_reward, normalize_reward=False, clip_actions=clip_actions)
+    venv = VecDiscriminatorReward(make_venv(1), stub_reward, normalize_reward=False, clip_actions=clip_actions)
     venv.reset()
     _, rewards, _, infos = venv.step(np.array([[3.0, -7.0]], dtype=np.float32))
     assert rewards[0] == pytest.approx(expected)
@@ -101,7 +101,7 @@ def test_normalisation_gives_zero_mean_unit_variance() -> None:
     def noisy_reward(obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
         return rng.normal(5.0, 3.0, size=len(obs))
 
-    venv = VecCriticReward(make_venv(num_envs), noisy_reward)
+    venv = VecDiscriminatorReward(make_venv(num_envs), noisy_reward)
     venv.reset()
     actions = constant_actions(num_envs)
     rewards = np.stack([venv.step(actions)[1] for _ in range(1500)])  # (num_steps, num_envs)
@@ -111,12 +111,12 @@ def test_normalisation_gives_zero_mean_unit_variance() -> None:
     assert venv.get_state()["mean"] == pytest.approx(5.0, abs=0.1)
 
     stats = venv.reward_stats()
-    assert stats["critic/reward_mean"] == pytest.approx(rewards.mean(), abs=1e-6)
-    assert stats["critic/reward_std"] == pytest.approx(rewards.std(), rel=1e-4)
+    assert stats["disc/reward_mean"] == pytest.approx(rewards.mean(), abs=1e-6)
+    assert stats["disc/reward_std"] == pytest.approx(rewards.std(), rel=1e-4)
 
 
 def test_normalised_reward_is_clipped_and_stats_update_toggles() -> None:
-    venv = VecCriticReward(make_venv(1), stub_reward, clip_reward=2.0)
+    venv = VecDiscriminatorReward(make_venv(1), stub_reward, clip_reward=2.0)
     venv.set_state({"mean": 0.0, "var": 1.0, "count": 1e6})
     venv.update_stats = False
     venv.reset()
@@ -124,7 +124,7 @@ def test_normalised_reward_is_clipped_and_stats_update_toggles() -> None:
         venv.step(np.array([[0.5, 0.0]], dtype=np.float32))  # scores 0.5, 10.5, 20.5
     _, rewards, _, infos = venv.step(np.array([[0.5, 0.0]], dtype=np.float32))  # score 30.5 -> clipped
     assert rewards[0] == pytest.approx(2.0)
-    assert infos[0]["critic_score"] == pytest.approx(30.5)
+    assert infos[0]["discriminator_score"] == pytest.approx(30.5)
     assert venv.get_state() == {"mean": 0.0, "var": 1.0, "count": 1e6}
     venv.update_stats = True
     venv.step(np.array([[0.5, 0.0]], dtype=np.float32))
@@ -132,23 +132,23 @@ def test_normalised_reward_is_clipped_and_stats_update_toggles() -> None:
 
 
 def test_env_reward_weight_adds_the_env_reward() -> None:
-    venv = VecCriticReward(make_venv(2), stub_reward, normalize_reward=False, env_reward_weight=0.5)
+    venv = VecDiscriminatorReward(make_venv(2), stub_reward, normalize_reward=False, env_reward_weight=0.5)
     venv.reset()
     actions = constant_actions(2)
     _, rewards, _, infos = venv.step(actions)
-    critic = np.array([info["critic_reward"] for info in infos])
-    np.testing.assert_allclose(critic, actions[:, 0], rtol=1e-6)
-    np.testing.assert_allclose(rewards, critic + 0.5 * 101.0, rtol=1e-6)
+    discriminator = np.array([info["discriminator_reward"] for info in infos])
+    np.testing.assert_allclose(discriminator, actions[:, 0], rtol=1e-6)
+    np.testing.assert_allclose(rewards, discriminator + 0.5 * 101.0, rtol=1e-6)
 
 
 def test_normaliser_state_round_trip() -> None:
     rng = np.random.default_rng(1)
-    source = VecCriticReward(make_venv(2), lambda o, a: rng.normal(3.0, 2.0, len(o)))
+    source = VecDiscriminatorReward(make_venv(2), lambda o, a: rng.normal(3.0, 2.0, len(o)))
     source.reset()
     for _ in range(50):
         source.step(constant_actions(2))
     state = source.get_state()
-    target = VecCriticReward(make_venv(2), stub_reward)
+    target = VecDiscriminatorReward(make_venv(2), stub_reward)
     target.set_state(state)
     scores = np.array([-1.0, 0.0, 4.0])
     np.testing.assert_array_equal(target.normalize_score(scores), source.normalize_score(scores))
@@ -160,19 +160,19 @@ def test_normaliser_state_round_trip() -> None:
 
 def test_critic_module_as_reward_fn() -> None:
     th.manual_seed(0)
-    critic = WGANGPCritic(3, 2, net_arch=(8,)).train()
-    venv = VecCriticReward(make_venv(2), critic, normalize_reward=False)
+    discriminator = WGANGPDiscriminator(3, 2, net_arch=(8,)).train()
+    venv = VecDiscriminatorReward(make_venv(2), discriminator, normalize_reward=False)
     obs = venv.reset()
     actions = np.array([[0.2, 2.0], [-0.4, -0.1]], dtype=np.float32)
     _, rewards, _, _ = venv.step(actions)
-    np.testing.assert_allclose(rewards, critic.predict_scores(obs, np.clip(actions, -1, 1)), rtol=1e-6)
-    assert critic.training  # scored in eval mode, previous mode restored
-    with pytest.raises(ValueError, match="critic takes obs_dim=4"):
-        VecCriticReward(make_venv(2), WGANGPCritic(4, 2))
+    np.testing.assert_allclose(rewards, discriminator.predict_scores(obs, np.clip(actions, -1, 1)), rtol=1e-6)
+    assert discriminator.training  # scored in eval mode, previous mode restored
+    with pytest.raises(ValueError, match="discriminator takes obs_dim=4"):
+        VecDiscriminatorReward(make_venv(2), WGANGPDiscriminator(4, 2))
 
 
 def test_bad_inputs_raise_clear_errors() -> None:
-    venv = VecCriticReward(make_venv(2), stub_reward)
+    venv = VecDiscriminatorReward(make_venv(2), stub_reward)
     with pytest.raises(RuntimeError, match="call reset"):
         venv.step(constant_actions(2))
     venv.reset()
@@ -185,21 +185,21 @@ def test_bad_inputs_raise_clear_errors() -> None:
     venv.reset()
     with pytest.raises(ValueError, match="expected actions of shape"):
         venv.step(np.zeros((3, 2), dtype=np.float32))
-    bad_shape = VecCriticReward(make_venv(2), lambda o, a: np.zeros(3))
+    bad_shape = VecDiscriminatorReward(make_venv(2), lambda o, a: np.zeros(3))
     bad_shape.reset()
     with pytest.raises(ValueError, match=r"must return shape \(2,\)"):
         bad_shape.step(constant_actions(2))
-    nan_scores = VecCriticReward(make_venv(2), lambda o, a: np.array([0.0, np.nan]))
+    nan_scores = VecDiscriminatorReward(make_venv(2), lambda o, a: np.array([0.0, np.nan]))
     nan_scores.reset()
     with pytest.raises(ValueError, match="non-finite scores"):
         nan_scores.step(constant_actions(2))
     discrete = DummyVecEnv([lambda: gym.make("CartPole-v1")])
     with pytest.raises(ValueError, match="flat Box action space"):
-        VecCriticReward(discrete, stub_reward)
+        VecDiscriminatorReward(discrete, stub_reward)
 
 
 def test_record_samples_returns_the_scored_pairs() -> None:
-    venv = VecCriticReward(make_venv(2), stub_reward, normalize_reward=False, record_samples=True)
+    venv = VecDiscriminatorReward(make_venv(2), stub_reward, normalize_reward=False, record_samples=True)
     venv.reset()
     for _ in range(3):
         venv.step(np.array([[0.25, 0.0], [5.0, 0.0]], dtype=np.float32))
@@ -223,7 +223,7 @@ class CaptureWriter(KVWriter):
 
 
 def test_wrapped_reward_callback_logs_with_sb3() -> None:
-    venv = VecCriticReward(make_venv(2), stub_reward, normalize_reward=False)
+    venv = VecDiscriminatorReward(make_venv(2), stub_reward, normalize_reward=False)
     writer = CaptureWriter()
     model = PPO("MlpPolicy", venv, n_steps=8, batch_size=16, n_epochs=1, seed=0, device="cpu")
     model.set_logger(Logger(folder=None, output_formats=[writer]))
@@ -235,14 +235,14 @@ def test_wrapped_reward_callback_logs_with_sb3() -> None:
     assert last["rollout/ep_rew_wrapped_mean"] == pytest.approx(np.mean(episodes))
     # Each episode scores t = 0..3 plus the (clipped) first action component at each step.
     assert 60.0 - 4 <= min(episodes) and max(episodes) <= 60.0 + 4
-    assert {"critic/reward_mean", "critic/reward_std"} <= last.keys()
-    assert last["critic/reward_mean"] == pytest.approx(15.0, abs=1.0)
+    assert {"disc/reward_mean", "disc/reward_std"} <= last.keys()
+    assert last["disc/reward_mean"] == pytest.approx(15.0, abs=1.0)
 
 
 def test_original_reward_handling_clips_the_score_and_divides_by_a_moving_std() -> None:
     """The original: clip the score at ±c, divide by an EMA standard deviation, no centring."""
     scores = iter([np.array([1.0, 2.0, 300.0]), np.array([4.0, 5.0, 6.0])])
-    venv = VecCriticReward(
+    venv = VecDiscriminatorReward(
         make_venv(),
         lambda obs, acts: next(scores),
         center_reward=False,
@@ -266,6 +266,6 @@ def test_original_reward_handling_clips_the_score_and_divides_by_a_moving_std() 
     var1 = 0.5 * var0 + 0.5 * np.mean((batch - mean1) ** 2)
     np.testing.assert_allclose(second, batch / np.sqrt(var1 + 1e-8), rtol=1e-4)  # not centred
     with pytest.raises(ValueError, match="stats_momentum"):
-        VecCriticReward(make_venv(), stub_reward, stats_momentum=0.0)
+        VecDiscriminatorReward(make_venv(), stub_reward, stats_momentum=0.0)
     with pytest.raises(ValueError, match="score_clip"):
-        VecCriticReward(make_venv(), stub_reward, score_clip=-1.0)
+        VecDiscriminatorReward(make_venv(), stub_reward, score_clip=-1.0)

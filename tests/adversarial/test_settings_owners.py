@@ -1,4 +1,5 @@
-"""One owner per setting: ``critic_class`` next to ``critic_kwargs``, and ``agents_per_scene`` held by the env only."""
+"""One owner per setting: ``discriminator_class`` next to ``discriminator_kwargs``, and ``agents_per_scene`` held by the "
+"env only."""
 
 from __future__ import annotations
 
@@ -7,19 +8,19 @@ import pytest
 import torch as th
 from torch import nn
 
-from sb3_psgail.adversarial import GAIL, PSGAIL, WGANGPCritic
+from sb3_psgail.adversarial import GAIL, PSGAIL, WGANGPDiscriminator
 from sb3_psgail.common.callbacks import CurriculumCallback
 from sb3_psgail.envs import DrivingVecEnv
 
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
 
 def make_env(scene, agents=5, seed=0):  # type: ignore[no-untyped-def]
     return DrivingVecEnv([scene], n_slots=10, agents_per_scene=agents, horizon=30, seed=seed)
 
 
-class ScaledCritic(WGANGPCritic):
-    """A custom critic: the WGAN-GP critic with its score multiplied by a constructor argument."""
+class ScaledDiscriminator(WGANGPDiscriminator):
+    """A custom discriminator: the WGAN-GP discriminator with its score multiplied by a constructor argument."""
 
     def __init__(self, observation_dim: int, action_dim: int, scale: float = 1.0, **kwargs) -> None:  # type: ignore[no-untyped-def]
         super().__init__(observation_dim, action_dim, **kwargs)
@@ -32,50 +33,63 @@ class ScaledCritic(WGANGPCritic):
 
 
 # ----------------------------------------------------------------------------------------------------------------------
-# critic_class
+# discriminator_class
 def test_custom_critic_class_trains_saves_and_loads(scene, demos, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_class=ScaledCritic, critic_kwargs={"scale": 3.0}, **TINY)
-    assert type(model.critic) is ScaledCritic and model.critic.scale == 3.0
+    model = PSGAIL(
+        "MlpGruPolicy",
+        make_env(scene),
+        demos,
+        discriminator_class=ScaledDiscriminator,
+        discriminator_kwargs={"scale": 3.0},
+        **TINY,
+    )
+    assert type(model.discriminator) is ScaledDiscriminator and model.discriminator.scale == 3.0
     model.learn(200)
-    assert model.critic.n_scored > 0  # the custom score was what trained and rewarded
+    assert model.discriminator.n_scored > 0  # the custom score was what trained and rewarded
     obs, acts = demos[0].observations[:5], demos[0].actions[:5]
-    base = WGANGPCritic(obs.shape[1], acts.shape[1])
-    base.load_state_dict(model.critic.state_dict())
-    np.testing.assert_allclose(model.critic.predict_scores(obs, acts), 3.0 * base.predict_scores(obs, acts), rtol=1e-5)
+    base = WGANGPDiscriminator(obs.shape[1], acts.shape[1])
+    base.load_state_dict(model.discriminator.state_dict())
+    np.testing.assert_allclose(model.discriminator.predict_scores(obs, acts), 3.0 * base.predict_scores(obs, acts), rtol=1e-5)
     model.save(tmp_path / "m")
     loaded = PSGAIL.load(tmp_path / "m", env=make_env(scene), demonstrations=demos)
-    assert loaded.critic_class is ScaledCritic and type(loaded.critic) is ScaledCritic and loaded.critic.scale == 3.0
-    np.testing.assert_array_equal(loaded.critic.predict_scores(obs, acts), model.critic.predict_scores(obs, acts))
+    assert (
+        loaded.discriminator_class is ScaledDiscriminator
+        and type(loaded.discriminator) is ScaledDiscriminator
+        and loaded.discriminator.scale == 3.0
+    )
+    np.testing.assert_array_equal(
+        loaded.discriminator.predict_scores(obs, acts), model.discriminator.predict_scores(obs, acts)
+    )
 
 
 def test_default_critic_class_is_wgan_gp(scene, demos) -> None:  # type: ignore[no-untyped-def]
     model = GAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
-    assert model.critic_class is WGANGPCritic and type(model.critic) is WGANGPCritic
+    assert model.discriminator_class is WGANGPDiscriminator and type(model.discriminator) is WGANGPDiscriminator
 
 
-class NotACritic(nn.Module):
+class NotADiscriminator(nn.Module):
     def forward(self, x: th.Tensor) -> th.Tensor:
         return x
 
 
-class WrongDims(WGANGPCritic):
+class WrongDims(WGANGPDiscriminator):
     def __init__(self, observation_dim: int, action_dim: int) -> None:
         super().__init__(observation_dim + 1, action_dim)
 
 
 @pytest.mark.parametrize(
-    ("critic_class", "error", "match"),
+    ("discriminator_class", "error", "match"),
     [
-        (WGANGPCritic(3, 2), TypeError, "critic_class must be a class"),
-        (dict, TypeError, "critic_class must subclass WGANGPCritic"),
-        (NotACritic, TypeError, r"lacks its methods \['fit_input_normalization'"),
-        (WrongDims, ValueError, "critic_class WrongDims built a critic of observation_dim=67"),
+        (WGANGPDiscriminator(3, 2), TypeError, "discriminator_class must be a class"),
+        (dict, TypeError, "discriminator_class must subclass WGANGPDiscriminator"),
+        (NotADiscriminator, TypeError, r"lacks its methods \['fit_input_normalization'"),
+        (WrongDims, ValueError, "discriminator_class WrongDims built a discriminator of observation_dim=67"),
     ],
     ids=["instance", "not-a-module", "module-without-the-interface", "wrong-dims"],
 )
-def test_bad_critic_class(scene, demos, critic_class, error, match) -> None:  # type: ignore[no-untyped-def]
+def test_bad_critic_class(scene, demos, discriminator_class, error, match) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(error, match=match):
-        PSGAIL("MlpGruPolicy", make_env(scene), demos, critic_class=critic_class, **TINY)
+        PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_class=discriminator_class, **TINY)
 
 
 # ----------------------------------------------------------------------------------------------------------------------

@@ -30,9 +30,9 @@ def test_no_module_is_over_the_limit_without_a_reason() -> None:
 
 # old module -> (new module, names that moved there and must still import from the old one)
 MOVED = {
-    "sb3_psgail.adversarial.critic": [
-        ("sb3_psgail.adversarial.critic.network", ["WGANGPCritic", "UniformDropout", "gradient_penalty"]),
-        ("sb3_psgail.adversarial.critic.trainer", ["CriticTrainer", "compute_critic_stats"]),
+    "sb3_psgail.adversarial.discriminator": [
+        ("sb3_psgail.adversarial.discriminator.network", ["WGANGPDiscriminator", "UniformDropout", "gradient_penalty"]),
+        ("sb3_psgail.adversarial.discriminator.trainer", ["DiscriminatorTrainer", "compute_discriminator_stats"]),
     ],
     "sb3_psgail.data.commonroad": [
         ("sb3_psgail.data.commonroad_lanes", ["Lanelet", "lanelet_chains", "build_roadway", "MAX_SUCCESSOR_GAP"]),

@@ -34,7 +34,7 @@ def test_trajectories_hold_the_demonstrations(demos):
 
 
 def test_psgail_accepts_imitation_trajectories(demos):
-    """Trajectories train PS-GAIL exactly as the pairs they hold would: same expert data, same critic and policy after
+    """Trajectories train PS-GAIL exactly as the pairs they hold would: same expert data, same discriminator and policy after
     an iteration (the last action of each demonstration has no place in a Trajectory, so those pairs are not in it)."""
     trajs = to_imitation_trajectories(demos)
     obs, acts = demonstration_arrays(trajs)
@@ -45,11 +45,11 @@ def test_psgail_accepts_imitation_trajectories(demos):
     models = []
     for expert in (trajs, pairs):  # one after the other: each seeds the global torch generator
         env = DrivingVecEnv([scene], n_slots=4, agents_per_scene=2, horizon=20, seed=0)
-        kwargs = {"n_steps": 10, "batch_size": 40, "critic_trainer_kwargs": {"n_epochs": 1, "batch_size": 20}}
+        kwargs = {"n_steps": 10, "batch_size": 40, "discriminator_trainer_kwargs": {"n_epochs": 1, "batch_size": 20}}
         models.append(PSGAIL("MlpGruPolicy", env, expert, seed=0, **kwargs))
         models[-1].learn(40)
         assert models[-1].n_iterations == 1
-    for name in ("critic", "policy"):
+    for name in ("discriminator", "policy"):
         a, b = (getattr(m, name).state_dict() for m in models)
         for key in a:
             assert th.equal(a[key], b[key]), f"{name}.{key}"

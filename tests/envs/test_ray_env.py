@@ -116,13 +116,13 @@ def test_psgail_learns_on_ray_env_and_curriculum_reaches_every_actor(env2, scene
         extract_demonstrations([scene]),
         n_steps=20,
         batch_size=100,
-        critic_trainer_kwargs={"n_epochs": 1},
+        discriminator_trainer_kwargs={"n_epochs": 1},
         curriculum=curriculum,
         seed=0,
     )
     model.learn(400)
     assert model.n_iterations == 2
-    assert np.isfinite(model.logger.name_to_value["critic/wasserstein"])
+    assert np.isfinite(model.logger.name_to_value["disc/wasserstein"])
     # set_agents_per_scene went to both actors, not only to the one owning slot 0
     assert [ray.get(a.get_attr.remote("agents_per_scene")) for a in env2.actors] == [4, 4]
 

@@ -13,7 +13,7 @@ from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.evaluation import BASELINES, ValidationEvalCallback, evaluate, rmse_by_horizon
 
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
 
 def test_callback_logs_the_model_and_constant_velocity_on_the_same_instances(tmp_path):

@@ -110,7 +110,11 @@ def test_psgail_model(straight_scene) -> None:
         warnings.simplefilter("ignore")
         env = DrivingVecEnv([straight_scene], n_slots=10, agents_per_scene=5, horizon=30)
         model = PSGAIL(
-            "MlpGruPolicy", env, extract_demonstrations([straight_scene]), n_steps=30, critic_trainer_kwargs=dict(n_epochs=1)
+            "MlpGruPolicy",
+            env,
+            extract_demonstrations([straight_scene]),
+            n_steps=30,
+            discriminator_trainer_kwargs=dict(n_epochs=1),
         )
     spy = PredictSpy(model)
     df = evaluate(spy, [straight_scene], n_controlled=5, n_rollouts=2, n_samples=2, horizon=30, deterministic=False)

@@ -10,11 +10,14 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from stable_baselines3.common import utils as sb3_utils
+from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.distributions import kl_divergence
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous, make_pendulum_no_velocity
 from sb3_psgail.trpo_recurrent import MlpGruPolicy, RecurrentTRPO
 from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
@@ -313,3 +316,44 @@ def test_learning_improves_the_return_on_masked_cartpole() -> None:
     model.learn(6144)
     after, _ = evaluate_policy(model, evaluation, n_eval_episodes=10, deterministic=True)
     assert before < 12.0 and after > before + 8.0, (before, after)
+
+
+class CountingBuffer(RecurrentSequenceRolloutBuffer):
+    """A buffer subclass with one extra keyword argument, counting its resets."""
+
+    def __init__(self, *args: Any, label: str = "", **kwargs: Any) -> None:
+        self.label = label
+        self.resets = 0
+        super().__init__(*args, **kwargs)
+
+    def reset(self) -> None:
+        self.resets = getattr(self, "resets", 0) + 1
+        super().reset()
+
+
+def test_rollout_buffer_class_and_kwargs_are_used() -> None:
+    model = RecurrentTRPO(
+        "MlpGruPolicy", pendulum(), rollout_buffer_class=CountingBuffer, rollout_buffer_kwargs={"label": "mine"}, **SMALL
+    )
+    assert type(model.rollout_buffer) is CountingBuffer and model.rollout_buffer.label == "mine"
+    resets = model.rollout_buffer.resets
+    model.learn(16 * 2 * 2)
+    assert model.rollout_buffer.resets > resets  # the algorithm collected into it
+    assert type(RecurrentTRPO("MlpGruPolicy", pendulum(), **SMALL).rollout_buffer) is RecurrentSequenceRolloutBuffer
+    with pytest.raises(TypeError, match="rollout_buffer_class must be RecurrentSequenceRolloutBuffer or a subclass"):
+        RecurrentTRPO("MlpGruPolicy", pendulum(), rollout_buffer_class=RolloutBuffer, **SMALL)
+
+
+def test_learn_names_the_tensorboard_run_after_the_class(monkeypatch: pytest.MonkeyPatch) -> None:
+    names: list[str] = []
+    configure_logger = sb3_utils.configure_logger
+
+    def spy(verbose: int, tensorboard_log: Any, tb_log_name: str, reset_num_timesteps: bool = True) -> Any:
+        names.append(tb_log_name)
+        return configure_logger(verbose, tensorboard_log, tb_log_name, reset_num_timesteps)
+
+    monkeypatch.setattr(sb3_utils, "configure_logger", spy)
+    model = RecurrentTRPO("MlpGruPolicy", pendulum(), **SMALL)
+    model.learn(0)
+    model.learn(0, tb_log_name="mine")
+    assert names == ["RecurrentTRPO", "mine"]

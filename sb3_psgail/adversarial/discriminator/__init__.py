@@ -1,6 +1,6 @@
-"""The WGAN-GP critic of (PS-)GAIL, its gradient penalty and the loop that trains it.
+"""The WGAN-GP discriminator of (PS-)GAIL, its gradient penalty and the loop that trains it.
 
-The critic scores an (observation, action) pair; the score is high on expert pairs
+The discriminator scores an (observation, action) pair; the score is high on expert pairs
 (``scores_expert_is_high``). It is trained as a Wasserstein critic with a gradient penalty, minimising
 
 .. math::
@@ -17,20 +17,24 @@ policy's reward is in :mod:`sb3_psgail.adversarial.reward_wrapper`.
 
 Its parts:
 
-- :mod:`~sb3_psgail.adversarial.critic.network`: :class:`WGANGPCritic`, :class:`UniformDropout`,
+- :mod:`~sb3_psgail.adversarial.discriminator.network`: :class:`WGANGPDiscriminator`, :class:`UniformDropout`,
   :func:`gradient_penalty`;
-- :mod:`~sb3_psgail.adversarial.critic.fused_gradients`: the hand-written gradients of one update of a ReLU MLP;
-- :mod:`~sb3_psgail.adversarial.critic.trainer`: :class:`CriticTrainer` and :func:`compute_critic_stats`.
+- :mod:`~sb3_psgail.adversarial.discriminator.fused_gradients`: the hand-written gradients of one update of a ReLU MLP;
+- :mod:`~sb3_psgail.adversarial.discriminator.trainer`: :class:`DiscriminatorTrainer` and :func:`compute_discriminator_stats`.
 """
 
-from sb3_psgail.adversarial.critic.network import UniformDropout, WGANGPCritic, gradient_penalty
-from sb3_psgail.adversarial.critic.trainer import CriticTrainer, compute_critic_stats, critic_optimizer_kwargs
+from sb3_psgail.adversarial.discriminator.network import UniformDropout, WGANGPDiscriminator, gradient_penalty
+from sb3_psgail.adversarial.discriminator.trainer import (
+    DiscriminatorTrainer,
+    compute_discriminator_stats,
+    discriminator_optimizer_kwargs,
+)
 
 __all__ = [
-    "CriticTrainer",
+    "DiscriminatorTrainer",
     "UniformDropout",
-    "WGANGPCritic",
-    "compute_critic_stats",
-    "critic_optimizer_kwargs",
+    "WGANGPDiscriminator",
+    "compute_discriminator_stats",
+    "discriminator_optimizer_kwargs",
     "gradient_penalty",
 ]

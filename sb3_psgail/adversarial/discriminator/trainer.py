@@ -1,4 +1,4 @@
-"""The loop that trains the WGAN-GP critic once per policy iteration, and the statistics it records."""
+"""The loop that trains the WGAN-GP discriminator once per policy iteration, and the statistics it records."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.utils import get_device
 from torch import nn
 
-from sb3_psgail.adversarial.critic.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads, _workspace_buffer
-from sb3_psgail.adversarial.critic.network import WGANGPCritic, _check_samples, gradient_penalty
+from sb3_psgail.adversarial.discriminator.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads, _workspace_buffer
+from sb3_psgail.adversarial.discriminator.network import WGANGPDiscriminator, _check_samples, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
 
@@ -38,14 +38,14 @@ def _float32_matmul_precision(precision: str | None) -> Iterator[None]:
         th.set_float32_matmul_precision(previous)
 
 
-def critic_optimizer_kwargs(
+def discriminator_optimizer_kwargs(
     optimizer_class: type[th.optim.Optimizer], optimizer_kwargs: dict[str, Any] | None
 ) -> dict[str, Any]:
-    """Keyword arguments of the critic optimizer: ``lr`` 4e-4 unless given, and ``foreach=True`` for Adam unless given.
+    """Keyword arguments of the discriminator optimizer: ``lr`` 4e-4 unless given, and ``foreach=True`` for Adam unless given.
 
     Adam's multi-tensor (``foreach``) step is torch's default on CUDA only; on CPU it computes the same parameters
     bit for bit as the per-tensor loop (``tests/adversarial/test_critic.py``) with fewer kernel launches (0.26 ->
-    0.21 ms per step for the default critic, ``benchmarks/results/critic_speed.json``), so it is asked for on
+    0.21 ms per step for the default discriminator, ``benchmarks/results/critic_speed.json``), so it is asked for on
     every device.
 
     :param optimizer_class: the optimizer class
@@ -76,33 +76,33 @@ def _clip_grad_norm(grads: list[th.Tensor], max_norm: float | None) -> th.Tensor
     return total_norm
 
 
-def compute_critic_stats(
+def compute_discriminator_stats(
     scores_expert: th.Tensor, scores_gen: th.Tensor, penalty: th.Tensor, loss: th.Tensor, grad_norm: th.Tensor
 ) -> dict[str, th.Tensor]:
-    """Statistics of one critic update, as detached tensors (kept on the device: no sync per update).
+    """Statistics of one discriminator update, as detached tensors (kept on the device: no sync per update).
 
     :param scores_expert: (half_batch,) scores of the expert half
     :param scores_gen: (half_batch,) scores of the policy half
     :param penalty: scalar gradient penalty, without λ
     :param loss: scalar total loss
     :param grad_norm: scalar L2 norm of the parameter gradients before clipping
-    :return: ``critic/...`` key -> scalar tensor
+    :return: ``discriminator/...`` key -> scalar tensor
     """
     expert_mean, gen_mean = scores_expert.detach().mean(), scores_gen.detach().mean()
     return {
-        "critic/loss": loss.detach(),
-        "critic/gradient_penalty": penalty.detach(),
-        "critic/wasserstein": expert_mean - gen_mean,
-        "critic/score_expert_mean": expert_mean,
-        "critic/score_gen_mean": gen_mean,
-        "critic/grad_norm": grad_norm.detach(),
+        "disc/loss": loss.detach(),
+        "disc/gradient_penalty": penalty.detach(),
+        "disc/wasserstein": expert_mean - gen_mean,
+        "disc/score_expert_mean": expert_mean,
+        "disc/score_gen_mean": gen_mean,
+        "disc/grad_norm": grad_norm.detach(),
     }
 
 
-class CriticTrainer:
-    """Trains a :class:`WGANGPCritic` once per policy iteration on expert data and replayed policy samples.
+class DiscriminatorTrainer:
+    """Trains a :class:`WGANGPDiscriminator` once per policy iteration on expert data and replayed policy samples.
 
-    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL, critic paragraph of the experiments)
+    Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL, discriminator paragraph of the experiments)
     Code: https://github.com/sisl/hgail (``Critic.train``, ``CriticDataset.batches``)
 
     **What an epoch is.** As in the original ``CriticDataset``: one epoch is as many updates as it takes to see as
@@ -110,7 +110,7 @@ class CriticTrainer:
     update uses ``batch_size / 2`` policy pairs drawn uniformly, with replacement, from the union of the replay
     memory (the last ``n_replay_iterations`` iterations) and ``batch_size / 2`` expert pairs taken in order from a
     shuffled copy of the expert data, reshuffled whenever it runs out. With 10 000 new samples and the default batch
-    of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The critic is in ``train()`` mode (dropout on)
+    of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The discriminator is in ``train()`` mode (dropout on)
     during the updates and is left in ``eval()`` mode afterwards, ready to score rewards.
 
     Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
@@ -130,8 +130,8 @@ class CriticTrainer:
     random stream. With ``dropout_rng="pcg64"`` the masks come from a numpy PCG64 stream seeded from the same
     generator, equally reproducible.
 
-    :param critic: the critic to train; moved to ``device``
-    :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the critic normalises them)
+    :param discriminator: the discriminator to train; moved to ``device``
+    :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the discriminator normalises them)
     :param expert_acts: (num_expert, act_dim) expert actions, in the policy's [-1, 1] units
     :param n_epochs: epochs per :meth:`train` call (40 in PS-GAIL)
     :param n_batches_per_epoch: updates per epoch; None (default) sizes the epoch as the original does, from the
@@ -145,7 +145,7 @@ class CriticTrainer:
     :param max_grad_norm: clip the global gradient norm to this value (None: no clipping)
     :param n_replay_iterations: policy iterations kept in the replay memory (3; 1 trains on the latest samples only)
     :param action_space: if given, policy actions are clipped to its bounds before training (the env applies the
-        clipped action and :class:`~sb3_psgail.adversarial.reward_wrapper.VecCriticReward` scores it; SB3's rollout
+        clipped action and :class:`~sb3_psgail.adversarial.reward_wrapper.VecDiscriminatorReward` scores it; SB3's rollout
         buffer stores the unclipped Gaussian sample), and expert actions outside the bounds raise a ValueError
     :param device: torch device ("auto": CUDA when available)
     :param seed: seed of the trainer's generator (None: nondeterministic)
@@ -163,7 +163,7 @@ class CriticTrainer:
 
     def __init__(
         self,
-        critic: WGANGPCritic,
+        discriminator: WGANGPDiscriminator,
         expert_obs: np.ndarray,
         expert_acts: np.ndarray,
         *,
@@ -201,7 +201,7 @@ class CriticTrainer:
         if max_grad_norm is not None and max_grad_norm <= 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
         expert_obs, expert_acts = np.asarray(expert_obs), np.asarray(expert_acts)
-        _check_samples(expert_obs, expert_acts, critic.observation_dim, critic.action_dim, "expert data")
+        _check_samples(expert_obs, expert_acts, discriminator.observation_dim, discriminator.action_dim, "expert data")
         if len(expert_obs) == 0:
             raise ValueError("expert data is empty")
         if action_space is not None:
@@ -220,9 +220,9 @@ class CriticTrainer:
         self.action_space = action_space
         self.logger = logger
         self.device = get_device(device)
-        self.critic = critic.to(self.device)
+        self.discriminator = discriminator.to(self.device)
         self.optimizer = optimizer_class(
-            self.critic.parameters(), **critic_optimizer_kwargs(optimizer_class, optimizer_kwargs)
+            self.discriminator.parameters(), **discriminator_optimizer_kwargs(optimizer_class, optimizer_kwargs)
         )
         self.replay = PolicySampleReplay(n_replay_iterations)
         self.generator = th.Generator(device=self.device)
@@ -230,7 +230,7 @@ class CriticTrainer:
             self.generator.seed()
         else:
             self.generator.manual_seed(seed)
-        self._dtype = self.critic.input_mean.dtype
+        self._dtype = self.discriminator.input_mean.dtype
         self._expert_inputs = th.as_tensor(
             np.concatenate([expert_obs, expert_acts], axis=1), dtype=self._dtype, device=self.device
         )  # (num_expert, input_dim)
@@ -249,7 +249,7 @@ class CriticTrainer:
 
     @property
     def n_updates(self) -> int:
-        """Critic updates done so far, over all :meth:`train` calls."""
+        """Discriminator updates done so far, over all :meth:`train` calls."""
         return self._n_updates
 
     def set_logger(self, logger: Logger) -> None:
@@ -276,7 +276,7 @@ class CriticTrainer:
             n -= take
         return th.cat(pieces)
 
-    #: Train a ReLU-MLP critic with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
+    #: Train a ReLU-MLP discriminator with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
     #: 1.3-1.4x faster on CPU, see ``benchmarks/critic_update.py``); False: autograd and the double backward, the
     #: reference formulation.
     fused_relu_gradients: bool = True
@@ -299,8 +299,8 @@ class CriticTrainer:
         """
         half = x_expert.shape[0]
         # One forward pass for both halves; dropout masks stay independent per row.
-        scores = self.critic(th.cat([x_expert, x_gen]))
-        penalty = gradient_penalty(self.critic, x_expert, x_gen, alpha=alpha)
+        scores = self.discriminator(th.cat([x_expert, x_gen]))
+        penalty = gradient_penalty(self.discriminator, x_expert, x_gen, alpha=alpha)
         loss = scores[half:].mean() - scores[:half].mean() + self.gp_weight * penalty
         loss.backward()
         return scores, penalty, loss
@@ -314,7 +314,7 @@ class CriticTrainer:
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
 
-        :param layers: what :func:`_relu_mlp_layers` returned for the critic
+        :param layers: what :func:`_relu_mlp_layers` returned for the discriminator
         :param z: (2 * half, input_dim) normalised inputs, expert half first
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
         :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
@@ -329,7 +329,7 @@ class CriticTrainer:
                 z,
                 alpha,
                 self.gp_weight,
-                training=self.critic.training,
+                training=self.discriminator.training,
                 dropout_rng=dropout_rng,
                 compute_dtype=self.compute_dtype,
                 workspace=self._workspace,
@@ -341,29 +341,30 @@ class CriticTrainer:
         return scores, penalty, loss
 
     def _normalize_in_place(self, inputs: th.Tensor) -> th.Tensor:
-        """:meth:`WGANGPCritic.normalize_inputs` written into ``inputs`` (the same operations, so the same values).
+        """:meth:`WGANGPDiscriminator.normalize_inputs` written into ``inputs`` (the same operations, so the same values).
 
         :param inputs: (batch, input_dim) raw inputs, overwritten
         :return: ``inputs``, now the normalised inputs ``z``
         """
-        critic = self.critic
-        inputs.sub_(critic.input_mean).div_(critic.input_std)
-        return inputs.clamp_(-critic.input_clip, critic.input_clip)
+        discriminator = self.discriminator
+        inputs.sub_(discriminator.input_mean).div_(discriminator.input_std)
+        return inputs.clamp_(-discriminator.input_clip, discriminator.input_clip)
 
     def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
-        """Add one iteration of policy samples to the replay memory and train the critic for ``n_epochs`` epochs.
+        """Add one iteration of policy samples to the replay memory and train the discriminator for ``n_epochs`` epochs.
 
         :param gen_obs: (num_new, obs_dim) observations of the policy's latest rollout (raw features)
         :param gen_acts: (num_new, act_dim) actions taken at them
-        :return: ``critic/...`` key -> mean over this call's updates, measured on the training batches (dropout on)
-            before each step; ``critic/n_updates`` is the running total
+        :return: ``discriminator/...`` key -> mean over this call's updates, measured on the training batches (dropout on)
+            before each step; ``disc/n_updates`` is the running total
         """
         gen_obs, gen_acts = np.asarray(gen_obs), np.asarray(gen_acts)
-        _check_samples(gen_obs, gen_acts, self.critic.observation_dim, self.critic.action_dim, "policy samples")
+        _check_samples(gen_obs, gen_acts, self.discriminator.observation_dim, self.discriminator.action_dim, "policy samples")
         if len(gen_obs) == 0:
             raise ValueError("policy samples are empty")
         if self.action_space is not None:
-            # The env applies, and VecCriticReward scores, the clipped action: the critic must learn on the same one.
+            # The env applies, and VecDiscriminatorReward scores, the clipped action: the discriminator must learn on the
+            # same one.
             gen_acts = np.clip(gen_acts, self.action_space.low, self.action_space.high)
         self.replay.add(gen_obs, gen_acts)
         union_obs, union_acts = self.replay.arrays()
@@ -378,12 +379,13 @@ class CriticTrainer:
         alphas = th.rand(n_updates, half, 1, generator=self.generator, device=self.device, dtype=self._dtype)
         dropout_seed = int(th.randint(0, 2**62, (1,), generator=self.generator, device=self.device).item())
 
-        # A ReLU MLP (the default critic) is differentiated by hand, without autograd's double backward.
-        relu_mlp = _relu_mlp_layers(self.critic) if self.fused_relu_gradients else None
+        # A ReLU MLP (the default discriminator) is differentiated by hand, without autograd's double backward.
+        relu_mlp = _relu_mlp_layers(self.discriminator) if self.fused_relu_gradients else None
         if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
             raise ValueError(
                 f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
-                "ReLU MLP critic (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this critic is trained "
+                "ReLU MLP discriminator (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this discriminator is "
+                "trained "
                 "through autograd: leave them at 'torch' and None"
             )
         # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
@@ -397,9 +399,9 @@ class CriticTrainer:
                 self._workspace, "batch", (2 * half, gen_inputs.shape[1]), gen_inputs.dtype, gen_inputs.device
             )  # (2 * half, input_dim) raw inputs, expert half first
             # A subclass's own normalisation is called as it is.
-            normalize_in_place = type(self.critic).normalize_inputs is WGANGPCritic.normalize_inputs
+            normalize_in_place = type(self.discriminator).normalize_inputs is WGANGPDiscriminator.normalize_inputs
         stats: list[dict[str, th.Tensor]] = []
-        self.critic.train()
+        self.discriminator.train()
         with (
             th.random.fork_rng(devices=fork_devices, device_type=self.device.type),
             _float32_matmul_precision(self.matmul_precision),
@@ -416,7 +418,7 @@ class CriticTrainer:
                     # same values as normalize_inputs(cat([x_expert, x_gen])) without three temporaries per update.
                     th.index_select(self._expert_inputs, 0, expert_idx[update], out=batch[:half])
                     th.index_select(gen_inputs, 0, gen_idx[update], out=batch[half:])
-                    z = self._normalize_in_place(batch) if normalize_in_place else self.critic.normalize_inputs(batch)
+                    z = self._normalize_in_place(batch) if normalize_in_place else self.discriminator.normalize_inputs(batch)
                     scores, penalty, loss = self._relu_mlp_update(relu_mlp, z, alphas[update], mask_rng)
                     # the same operations as clip_grad_norm_ (one device, one dtype), without its per-call grouping
                     grad_norm = _clip_grad_norm([p.grad for p in relu_params], self.max_grad_norm)  # type: ignore[misc]
@@ -426,13 +428,13 @@ class CriticTrainer:
                     x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
                     grad_norm = th.nn.utils.clip_grad_norm_(
-                        self.critic.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
+                        self.discriminator.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
                     )
                 scores_expert, scores_gen = scores[:half], scores[half:]
                 self.optimizer.step()
-                stats.append(compute_critic_stats(scores_expert, scores_gen, penalty, loss, grad_norm))
+                stats.append(compute_discriminator_stats(scores_expert, scores_gen, penalty, loss, grad_norm))
         # Scoring rewards happens next, and it must be deterministic (no dropout).
-        self.critic.eval()
+        self.discriminator.eval()
         self._n_updates += n_updates
 
         # A single device -> host copy for the whole call.
@@ -441,22 +443,22 @@ class CriticTrainer:
         result = {key: float(value) for key, value in zip(keys, means, strict=True)}
         if not np.isfinite(means).all():
             raise FloatingPointError(
-                f"critic training diverged: non-finite statistics {result} after {self._n_updates} updates "
+                f"discriminator training diverged: non-finite statistics {result} after {self._n_updates} updates "
                 "(inputs were checked finite; try a lower learning rate or a smaller max_grad_norm)"
             )
-        result["critic/n_updates"] = float(self._n_updates)
+        result["disc/n_updates"] = float(self._n_updates)
         if self.logger is not None:
             for key, value in result.items():
-                self.logger.record(key, value, exclude="tensorboard" if key == "critic/n_updates" else None)
+                self.logger.record(key, value, exclude="tensorboard" if key == "disc/n_updates" else None)
         return result
 
     def state_dict(self) -> dict[str, Any]:
-        """Critic, optimizer, update counter and generator state, for ``th.save`` (the replay memory is not saved).
+        """Discriminator, optimizer, update counter and generator state, for ``th.save`` (the replay memory is not saved).
 
         :return: state dictionary
         """
         return {
-            "critic": self.critic.state_dict(),
+            "discriminator": self.discriminator.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "n_updates": self._n_updates,
             "generator": self.generator.get_state(),
@@ -467,7 +469,7 @@ class CriticTrainer:
 
         :param state: state dictionary
         """
-        self.critic.load_state_dict(state["critic"])
+        self.discriminator.load_state_dict(state["discriminator"])
         self.optimizer.load_state_dict(state["optimizer"])
         self._n_updates = int(state["n_updates"])
         self.generator.set_state(state["generator"])
@@ -496,7 +498,8 @@ class CriticTrainer:
         perm = state["expert_perm"]
         if len(perm) not in (0, self.num_expert):
             raise ValueError(
-                f"the saved critic trainer state was taken over {len(perm)} expert pairs, this trainer has {self.num_expert}: "
+                f"the saved discriminator trainer state was taken over {len(perm)} expert pairs, this trainer has "
+                f"{self.num_expert}: "
                 "give the same demonstrations to resume exactly"
             )
         self.replay.set_state(state["replay"])

@@ -1,4 +1,4 @@
-"""Tests of the WGAN-GP critic, its gradient penalty, the critic trainer and the policy-sample replay memory."""
+"""Tests of the WGAN-GP discriminator, its gradient penalty, the discriminator trainer and the policy-sample replay memory."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from gymnasium import spaces
 from stable_baselines3.common.logger import Logger
 from torch import nn
 
-from sb3_psgail.adversarial.critic import fused_gradients as fused_gradients_module
-from sb3_psgail.adversarial.critic import trainer as critic_trainer_module
-from sb3_psgail.adversarial.critic import CriticTrainer, UniformDropout, WGANGPCritic, gradient_penalty
+from sb3_psgail.adversarial.discriminator import fused_gradients as fused_gradients_module
+from sb3_psgail.adversarial.discriminator import trainer as discriminator_trainer_module
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, UniformDropout, WGANGPDiscriminator, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
 
 OBS_DIM, ACT_DIM = 4, 2
@@ -27,10 +27,10 @@ def _gaussians(rng: np.random.Generator, n: int, shift: float) -> tuple[np.ndarr
     return obs, acts
 
 
-def _small_trainer(expert: tuple[np.ndarray, np.ndarray], seed: int = 0, **kwargs) -> CriticTrainer:
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+def _small_trainer(expert: tuple[np.ndarray, np.ndarray], seed: int = 0, **kwargs) -> DiscriminatorTrainer:
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(32, 32))
     params = {"n_epochs": 2, "batch_size": 256, "device": "cpu", "seed": seed, **kwargs}
-    return CriticTrainer(critic, *expert, **params)
+    return DiscriminatorTrainer(discriminator, *expert, **params)
 
 
 # --- gradient penalty --------------------------------------------------------------------------------------------------
@@ -40,18 +40,18 @@ def _small_trainer(expert: tuple[np.ndarray, np.ndarray], seed: int = 0, **kwarg
 @pytest.mark.parametrize("alpha", [0.3, "per_row"])
 def test_gradient_penalty_matches_finite_differences(rng: np.random.Generator, fitted: bool, alpha: float | str) -> None:
     batch = 6
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.0).double().eval()
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.0).double().eval()
     expert = np.concatenate(_gaussians(rng, batch, 1.0), axis=1).astype(np.float64)
     generated = np.concatenate(_gaussians(rng, batch, -1.0), axis=1).astype(np.float64)
     mean, std = np.zeros(OBS_DIM + ACT_DIM), np.ones(OBS_DIM + ACT_DIM)
     if fitted:
         fit_obs, fit_acts = _gaussians(rng, 500, 3.0)
-        critic.fit_input_normalization(fit_obs * 2.0, fit_acts)
-        mean, std = critic.input_mean.numpy(), critic.input_std.numpy()
+        discriminator.fit_input_normalization(fit_obs * 2.0, fit_acts)
+        mean, std = discriminator.input_mean.numpy(), discriminator.input_std.numpy()
     coef = rng.uniform(size=(batch, 1)) if alpha == "per_row" else np.full((batch, 1), alpha)
 
     penalty = gradient_penalty(
-        critic, th.as_tensor(expert), th.as_tensor(generated), alpha=th.as_tensor(coef) if alpha == "per_row" else alpha
+        discriminator, th.as_tensor(expert), th.as_tensor(generated), alpha=th.as_tensor(coef) if alpha == "per_row" else alpha
     )
 
     # Central differences of the score, in the normalised space where the penalty is defined.
@@ -61,94 +61,98 @@ def test_gradient_penalty_matches_finite_differences(rng: np.random.Generator, f
     plus = th.as_tensor((z_hat[:, None, :] + eye).reshape(-1, OBS_DIM + ACT_DIM))  # (batch * dim, dim)
     minus = th.as_tensor((z_hat[:, None, :] - eye).reshape(-1, OBS_DIM + ACT_DIM))
     with th.no_grad():
-        grad = ((critic.score_normalized(plus) - critic.score_normalized(minus)) / (2 * h)).numpy().reshape(batch, -1)
+        grad = (
+            ((discriminator.score_normalized(plus) - discriminator.score_normalized(minus)) / (2 * h))
+            .numpy()
+            .reshape(batch, -1)
+        )
     expected = np.mean((np.linalg.norm(grad, axis=1) - 1.0) ** 2)
     assert penalty.item() == pytest.approx(expected, rel=1e-6, abs=1e-9)
 
 
 @pytest.mark.parametrize("weight_norm, expected", [(1.0, 0.0), (3.0, 4.0), (0.5, 0.25)])
 def test_gradient_penalty_of_linear_critic(weight_norm: float, expected: float) -> None:
-    """A linear critic has the same slope everywhere: GP = (||w|| - 1)^2, whatever the inputs."""
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(), dropout=0.0)
+    """A linear discriminator has the same slope everywhere: GP = (||w|| - 1)^2, whatever the inputs."""
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(), dropout=0.0)
     with th.no_grad():
         weight = th.arange(1.0, OBS_DIM + ACT_DIM + 1).unsqueeze(0)
-        critic.net[0].weight.copy_(weight / weight.norm() * weight_norm)
-    penalty = gradient_penalty(critic, th.randn(50, OBS_DIM + ACT_DIM), th.randn(50, OBS_DIM + ACT_DIM))
+        discriminator.net[0].weight.copy_(weight / weight.norm() * weight_norm)
+    penalty = gradient_penalty(discriminator, th.randn(50, OBS_DIM + ACT_DIM), th.randn(50, OBS_DIM + ACT_DIM))
     assert penalty.item() == pytest.approx(expected, abs=1e-5)
     assert penalty.requires_grad  # differentiable into the parameters (create_graph)
 
 
 def test_gradient_penalty_rejects_mismatched_batches() -> None:
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM)
     with pytest.raises(ValueError, match="same shape"):
-        gradient_penalty(critic, th.zeros(4, OBS_DIM + ACT_DIM), th.zeros(3, OBS_DIM + ACT_DIM))
+        gradient_penalty(discriminator, th.zeros(4, OBS_DIM + ACT_DIM), th.zeros(3, OBS_DIM + ACT_DIM))
 
 
-# --- critic module -----------------------------------------------------------------------------------------------------
+# --- discriminator module ---
 
 
 def test_critic_architecture_defaults() -> None:
-    critic = WGANGPCritic(66, 2)
-    linears = [m for m in critic.net if isinstance(m, th.nn.Linear)]
+    discriminator = WGANGPDiscriminator(66, 2)
+    linears = [m for m in discriminator.net if isinstance(m, th.nn.Linear)]
     assert [(m.in_features, m.out_features) for m in linears] == [(68, 128), (128, 128), (128, 64), (64, 1)]
-    assert [m.p for m in critic.net if isinstance(m, UniformDropout)] == [0.2, 0.2, 0.2]
-    assert critic(th.zeros(5, 68)).shape == (5,)
-    custom = WGANGPCritic(3, 1, net_arch=(7,), activation_fn=th.nn.Tanh, dropout=0.0)
+    assert [m.p for m in discriminator.net if isinstance(m, UniformDropout)] == [0.2, 0.2, 0.2]
+    assert discriminator(th.zeros(5, 68)).shape == (5,)
+    custom = WGANGPDiscriminator(3, 1, net_arch=(7,), activation_fn=th.nn.Tanh, dropout=0.0)
     assert isinstance(custom.net[1], th.nn.Tanh) and len(custom.net) == 3
     with pytest.raises(ValueError, match="dropout"):
-        WGANGPCritic(3, 1, dropout=1.0)
+        WGANGPDiscriminator(3, 1, dropout=1.0)
     with pytest.raises(ValueError, match="expects inputs"):
-        critic(th.zeros(5, 67))
+        discriminator(th.zeros(5, 67))
 
 
 def test_fit_input_normalization(rng: np.random.Generator) -> None:
     obs, acts = _gaussians(rng, 2000, 5.0)
     obs[:, 1] *= 30.0
     obs[:, 2] = 7.0  # constant in the expert data: centred, not scaled
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM)
     raw = th.as_tensor(np.concatenate([obs, acts], axis=1))
-    assert th.equal(critic.normalize_inputs(raw), raw)  # identity (and no clipping) before fitting
+    assert th.equal(discriminator.normalize_inputs(raw), raw)  # identity (and no clipping) before fitting
 
-    critic.fit_input_normalization(obs, acts)
-    z = critic.normalize_inputs(raw).numpy()
+    discriminator.fit_input_normalization(obs, acts)
+    z = discriminator.normalize_inputs(raw).numpy()
     np.testing.assert_allclose(z[:, [0, 1, 3]].mean(axis=0), 0.0, atol=1e-5)
     np.testing.assert_allclose(z[:, [0, 1, 3]].std(axis=0), 1.0, atol=1e-4)
     np.testing.assert_array_equal(z[:, 2], 0.0)
     np.testing.assert_allclose(z[:, OBS_DIM:], acts)  # actions are left as they are by default
     outlier = raw[:1].clone()
     outlier[0, 0] = 1e6
-    assert critic.normalize_inputs(outlier)[0, 0].item() == pytest.approx(10.0)
+    assert discriminator.normalize_inputs(outlier)[0, 0].item() == pytest.approx(10.0)
 
-    critic.fit_input_normalization(obs, acts, normalize_actions=True)
-    np.testing.assert_allclose(critic.normalize_inputs(raw).numpy()[:, OBS_DIM:].std(axis=0), 1.0, atol=1e-4)
+    discriminator.fit_input_normalization(obs, acts, normalize_actions=True)
+    np.testing.assert_allclose(discriminator.normalize_inputs(raw).numpy()[:, OBS_DIM:].std(axis=0), 1.0, atol=1e-4)
 
 
 def test_predict_scores_is_eval_mode_and_restores_mode(rng: np.random.Generator) -> None:
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM).train()
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM).train()
     obs, acts = _gaussians(rng, 64, 0.0)
-    first, second = critic.predict_scores(obs, acts), critic.predict_scores(obs, acts)
+    first, second = discriminator.predict_scores(obs, acts), discriminator.predict_scores(obs, acts)
     np.testing.assert_array_equal(first, second)  # no dropout
     assert first.shape == (64,) and first.dtype == np.float32
-    assert critic.training
+    assert discriminator.training
     with th.no_grad():
         np.testing.assert_allclose(
-            critic.eval().scores_expert_is_high(th.as_tensor(obs), th.as_tensor(acts)).numpy(), first, rtol=1e-6
+            discriminator.eval().scores_expert_is_high(th.as_tensor(obs), th.as_tensor(acts)).numpy(), first, rtol=1e-6
         )
 
 
 def test_save_load_state_dict_reproduces_scores(rng: np.random.Generator) -> None:
     expert = _gaussians(rng, 1000, 1.0)
     trainer = _small_trainer(expert)
-    trainer.critic.fit_input_normalization(*expert)
+    trainer.discriminator.fit_input_normalization(*expert)
     trainer.train(*_gaussians(rng, 512, -1.0))
     held_out = _gaussians(rng, 100, 0.0)
     buffer = io.BytesIO()
-    th.save(trainer.critic.state_dict(), buffer)
+    th.save(trainer.discriminator.state_dict(), buffer)
     buffer.seek(0)
 
-    restored = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    restored = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(32, 32))
     restored.load_state_dict(th.load(buffer))
-    np.testing.assert_array_equal(restored.predict_scores(*held_out), trainer.critic.predict_scores(*held_out))
+    np.testing.assert_array_equal(restored.predict_scores(*held_out), trainer.discriminator.predict_scores(*held_out))
     assert restored.input_clip.item() == 10.0  # normalisation buffers travel with the state_dict
 
 
@@ -156,13 +160,13 @@ def test_save_load_state_dict_reproduces_scores(rng: np.random.Generator) -> Non
 def test_nan_inputs_raise(rng: np.random.Generator, where: str) -> None:
     obs, acts = _gaussians(rng, 10, 0.0)
     (obs if where == "obs" else acts)[3, 1] = np.nan
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM)
     with pytest.raises(ValueError, match=rf"non-finite {where} .*rows \[3\]"):
-        critic.predict_scores(obs, acts)
+        discriminator.predict_scores(obs, acts)
     with pytest.raises(ValueError, match="non-finite"):
-        critic.fit_input_normalization(obs, acts)
+        discriminator.fit_input_normalization(obs, acts)
     with pytest.raises(ValueError, match="expert data: non-finite"):
-        CriticTrainer(critic, obs, acts, device="cpu")
+        DiscriminatorTrainer(discriminator, obs, acts, device="cpu")
     trainer = _small_trainer(_gaussians(rng, 100, 1.0))
     with pytest.raises(ValueError, match="policy samples: non-finite"):
         trainer.train(obs, acts)
@@ -171,20 +175,20 @@ def test_nan_inputs_raise(rng: np.random.Generator, where: str) -> None:
 def test_non_finite_training_raises(rng: np.random.Generator) -> None:
     trainer = _small_trainer(_gaussians(rng, 300, 1.0))
     with th.no_grad():
-        trainer.critic.net[0].weight[0, 0] = np.nan
-    with pytest.raises(FloatingPointError, match="critic training diverged"):
+        trainer.discriminator.net[0].weight[0, 0] = np.nan
+    with pytest.raises(FloatingPointError, match="discriminator training diverged"):
         trainer.train(*_gaussians(rng, 300, -1.0))
 
 
 def test_bad_shapes_and_arguments_raise(rng: np.random.Generator) -> None:
     expert = _gaussians(rng, 100, 1.0)
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM)
     with pytest.raises(ValueError, match=r"expected obs \(n, 4\)"):
-        CriticTrainer(critic, expert[0][:, :3], expert[1], device="cpu")
+        DiscriminatorTrainer(discriminator, expert[0][:, :3], expert[1], device="cpu")
     with pytest.raises(ValueError, match="even number"):
-        CriticTrainer(critic, *expert, batch_size=1001, device="cpu")
+        DiscriminatorTrainer(discriminator, *expert, batch_size=1001, device="cpu")
     with pytest.raises(ValueError, match="outside the action bounds"):
-        CriticTrainer(critic, expert[0], expert[1] * 2, action_space=spaces.Box(-1, 1, (ACT_DIM,)), device="cpu")
+        DiscriminatorTrainer(discriminator, expert[0], expert[1] * 2, action_space=spaces.Box(-1, 1, (ACT_DIM,)), device="cpu")
 
 
 # --- trainer -----------------------------------------------------------------------------------------------------------
@@ -195,11 +199,11 @@ def test_critic_learns_to_rank_separable_gaussians(rng: np.random.Generator) -> 
     trainer = _small_trainer(expert, n_epochs=3)
     history = [trainer.train(*_gaussians(rng, 2000, -1.0)) for _ in range(4)]
 
-    assert history[-1]["critic/wasserstein"] > history[0]["critic/wasserstein"] + 0.5
-    assert history[-1]["critic/loss"] < history[0]["critic/loss"] - 0.5
-    assert not trainer.critic.training  # left ready to score rewards
-    scores_expert = trainer.critic.predict_scores(*_gaussians(rng, 500, 1.0))
-    scores_gen = trainer.critic.predict_scores(*_gaussians(rng, 500, -1.0))
+    assert history[-1]["disc/wasserstein"] > history[0]["disc/wasserstein"] + 0.5
+    assert history[-1]["disc/loss"] < history[0]["disc/loss"] - 0.5
+    assert not trainer.discriminator.training  # left ready to score rewards
+    scores_expert = trainer.discriminator.predict_scores(*_gaussians(rng, 500, 1.0))
+    scores_gen = trainer.discriminator.predict_scores(*_gaussians(rng, 500, -1.0))
     assert scores_expert.mean() > scores_gen.mean() + 1.0
     # Held-out ranking: an expert pair outscores a policy pair almost always (AUC).
     assert (scores_expert[:, None] > scores_gen[None, :]).mean() > 0.95
@@ -208,23 +212,23 @@ def test_critic_learns_to_rank_separable_gaussians(rng: np.random.Generator) -> 
 def test_trainer_counts_updates_per_epoch_as_the_original(rng: np.random.Generator) -> None:
     trainer = _small_trainer(_gaussians(rng, 300, 1.0), n_epochs=2, batch_size=200)
     stats = trainer.train(*_gaussians(rng, 250, -1.0))
-    assert stats["critic/n_updates"] == 2 * math.ceil(250 / 100)
+    assert stats["disc/n_updates"] == 2 * math.ceil(250 / 100)
     stats = trainer.train(*_gaussians(rng, 100, -1.0))  # the epoch follows the *new* samples, not the replay union
-    assert stats["critic/n_updates"] == 6 + 2 * 1
+    assert stats["disc/n_updates"] == 6 + 2 * 1
     fixed = _small_trainer(_gaussians(rng, 300, 1.0), n_epochs=3, n_batches_per_epoch=1)
-    assert fixed.train(*_gaussians(rng, 5000, -1.0))["critic/n_updates"] == 3
+    assert fixed.train(*_gaussians(rng, 5000, -1.0))["disc/n_updates"] == 3
 
 
 def test_trainer_is_reproducible_and_keeps_global_rng(rng: np.random.Generator) -> None:
     expert, gen = _gaussians(rng, 600, 1.0), _gaussians(rng, 400, -1.0)
     results = []
     for seed in (0, 0, 1):
-        th.manual_seed(1234)  # the critic's initial weights
+        th.manual_seed(1234)  # the discriminator's initial weights
         trainer = _small_trainer(expert, seed=seed)
         global_state = th.get_rng_state()
         stats = trainer.train(*gen)
         assert th.equal(th.get_rng_state(), global_state)
-        results.append((stats, th.cat([p.detach().flatten() for p in trainer.critic.parameters()])))
+        results.append((stats, th.cat([p.detach().flatten() for p in trainer.discriminator.parameters()])))
     assert results[0][0] == results[1][0]
     assert th.equal(results[0][1], results[1][1])
     assert not th.equal(results[0][1], results[2][1])
@@ -235,21 +239,21 @@ def test_trainer_records_to_logger(rng: np.random.Generator) -> None:
     trainer = _small_trainer(_gaussians(rng, 300, 1.0), logger=logger)
     stats = trainer.train(*_gaussians(rng, 300, -1.0))
     expected_keys = {
-        "critic/loss",
-        "critic/gradient_penalty",
-        "critic/wasserstein",
-        "critic/score_expert_mean",
-        "critic/score_gen_mean",
-        "critic/grad_norm",
-        "critic/n_updates",
+        "disc/loss",
+        "disc/gradient_penalty",
+        "disc/wasserstein",
+        "disc/score_expert_mean",
+        "disc/score_gen_mean",
+        "disc/grad_norm",
+        "disc/n_updates",
     }
     assert set(stats) == expected_keys
     assert logger.name_to_value.keys() >= expected_keys
-    assert logger.name_to_value["critic/wasserstein"] == pytest.approx(
-        stats["critic/score_expert_mean"] - stats["critic/score_gen_mean"], abs=1e-5
+    assert logger.name_to_value["disc/wasserstein"] == pytest.approx(
+        stats["disc/score_expert_mean"] - stats["disc/score_gen_mean"], abs=1e-5
     )
-    assert "tensorboard" in logger.name_to_excluded["critic/n_updates"]
-    assert stats["critic/gradient_penalty"] >= 0 and stats["critic/grad_norm"] > 0
+    assert "tensorboard" in logger.name_to_excluded["disc/n_updates"]
+    assert stats["disc/gradient_penalty"] >= 0 and stats["disc/grad_norm"] > 0
 
 
 def test_trainer_clips_policy_actions_and_accepts_rmsprop(rng: np.random.Generator) -> None:
@@ -274,42 +278,48 @@ def test_trainer_state_dict_round_trip(rng: np.random.Generator) -> None:
     clone.load_state_dict(state)
     assert clone.n_updates == trainer.n_updates
     held_out = _gaussians(rng, 50, 0.0)
-    np.testing.assert_array_equal(clone.critic.predict_scores(*held_out), trainer.critic.predict_scores(*held_out))
+    np.testing.assert_array_equal(
+        clone.discriminator.predict_scores(*held_out), trainer.discriminator.predict_scores(*held_out)
+    )
 
 
 @pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
 def test_trainer_on_cuda(rng: np.random.Generator) -> None:
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
-    trainer = CriticTrainer(critic, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    trainer = DiscriminatorTrainer(
+        discriminator, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0
+    )
     stats = trainer.train(*_gaussians(rng, 512, -1.0))
-    assert trainer.critic.device.type == "cuda" and np.isfinite(list(stats.values())).all()
-    assert trainer.critic.predict_scores(*_gaussians(rng, 10, 0.0)).shape == (10,)
+    assert trainer.discriminator.device.type == "cuda" and np.isfinite(list(stats.values())).all()
+    assert trainer.discriminator.predict_scores(*_gaussians(rng, 10, 0.0)).shape == (10,)
 
 
 @pytest.mark.skipif(not th.cuda.is_available(), reason="needs a CUDA device")
 @pytest.mark.parametrize("options", [{"dropout_rng": "pcg64"}, {"compute_dtype": "bfloat16"}], ids=["pcg64", "bf16"])
 def test_trainer_speed_options_on_cuda(rng: np.random.Generator, options: dict) -> None:
     # the opt-in speed options: pcg64 draws the masks on the host and copies them over; bf16 products on the device
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32))
-    trainer = CriticTrainer(critic, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0, **options)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(32, 32))
+    trainer = DiscriminatorTrainer(
+        discriminator, *_gaussians(rng, 1000, 1.0), n_epochs=2, batch_size=256, device="cuda", seed=0, **options
+    )
     stats = trainer.train(*_gaussians(rng, 512, -1.0))
-    assert trainer.critic.device.type == "cuda" and np.isfinite(list(stats.values())).all()
+    assert trainer.discriminator.device.type == "cuda" and np.isfinite(list(stats.values())).all()
 
 
-# --- hand-written gradients of a ReLU critic ---------------------------------------------------------------------------
+# --- hand-written gradients of a ReLU discriminator ---
 
 
 def _reference_update_grads(
-    critic: WGANGPCritic, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor, gp_weight: float
+    discriminator: WGANGPDiscriminator, x_expert: th.Tensor, x_gen: th.Tensor, alpha: th.Tensor, gp_weight: float
 ) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
-    """The critic update as it was written before the hand-written path: autograd with the double backward."""
+    """The discriminator update as it was written before the hand-written path: autograd with the double backward."""
     half = len(x_expert)
-    critic.zero_grad(set_to_none=True)
-    scores = critic(th.cat([x_expert, x_gen]))
-    penalty = gradient_penalty(critic, x_expert, x_gen, alpha=alpha)
+    discriminator.zero_grad(set_to_none=True)
+    scores = discriminator(th.cat([x_expert, x_gen]))
+    penalty = gradient_penalty(discriminator, x_expert, x_gen, alpha=alpha)
     loss = scores[half:].mean() - scores[:half].mean() + gp_weight * penalty
     loss.backward()
-    return [p.grad.clone() for p in critic.parameters()], scores.detach(), penalty.detach()
+    return [p.grad.clone() for p in discriminator.parameters()], scores.detach(), penalty.detach()
 
 
 @pytest.mark.parametrize("net_arch", [(16, 8, 4), (8,), ()], ids=["3_hidden", "1_hidden", "linear"])
@@ -320,20 +330,20 @@ def test_relu_mlp_gradients_match_autograd(
 ) -> None:
     half, gp_weight = 64, 2.0
     th.manual_seed(0)
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).double().train(training)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).double().train(training)
     fit_obs, fit_acts = _gaussians(rng, 500, 3.0)
-    critic.fit_input_normalization(fit_obs * 2.0, fit_acts)
+    discriminator.fit_input_normalization(fit_obs * 2.0, fit_acts)
     x_expert = th.as_tensor(np.concatenate(_gaussians(rng, half, 1.0), axis=1), dtype=th.float64)
     x_gen = th.as_tensor(np.concatenate(_gaussians(rng, half, -1.0), axis=1), dtype=th.float64)
     alpha = th.as_tensor(rng.uniform(size=(half, 1)))
-    layers = fused_gradients_module._relu_mlp_layers(critic)
+    layers = fused_gradients_module._relu_mlp_layers(discriminator)
     assert layers is not None
 
     th.manual_seed(7)  # the same dropout masks for both paths
-    expected, expected_scores, expected_penalty = _reference_update_grads(critic, x_expert, x_gen, alpha, gp_weight)
+    expected, expected_scores, expected_penalty = _reference_update_grads(discriminator, x_expert, x_gen, alpha, gp_weight)
     th.manual_seed(7)
     with th.no_grad():
-        z = critic.normalize_inputs(th.cat([x_expert, x_gen]))
+        z = discriminator.normalize_inputs(th.cat([x_expert, x_gen]))
         grads, scores, penalty = fused_gradients_module._relu_mlp_update_grads(*layers, z, alpha, gp_weight, training)
 
     assert expected_penalty.item() > 1e-3  # the penalty's gradient is really exercised
@@ -428,13 +438,13 @@ def test_relu_mlp_gradients_are_bitwise_the_previous_ones(
     rng: np.random.Generator, net_arch: tuple[int, ...], dropout: float, dtype: th.dtype, training: bool
 ) -> None:
     th.manual_seed(0)
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).to(dtype)
-    layers = fused_gradients_module._relu_mlp_layers(critic)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=net_arch, dropout=dropout).to(dtype)
+    layers = fused_gradients_module._relu_mlp_layers(discriminator)
     assert layers is not None
     z = th.as_tensor(rng.normal(size=(200, OBS_DIM + ACT_DIM)), dtype=dtype)
     alpha = th.as_tensor(rng.uniform(size=(100, 1)), dtype=dtype)
     workspace: dict[str, th.Tensor] = {}
-    for call in range(3):  # the workspace is reused across calls, as in CriticTrainer
+    for call in range(3):  # the workspace is reused across calls, as in DiscriminatorTrainer
         th.manual_seed(call)
         with th.no_grad():
             expected = _previous_relu_mlp_update_grads(*layers, z, alpha, 2.0, training)
@@ -467,8 +477,8 @@ def test_pcg64_keep_test_has_torch_float32_keep_probability() -> None:
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
 def test_pcg64_masks_are_the_torch_masks_of_the_uniforms_they_stand_for(rng: np.random.Generator, dtype: th.dtype) -> None:
     th.manual_seed(0)
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.3).to(dtype)
-    layers = fused_gradients_module._relu_mlp_layers(critic)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(16, 8), dropout=0.3).to(dtype)
+    layers = fused_gradients_module._relu_mlp_layers(discriminator)
     assert layers is not None
     half = 64
     z = th.as_tensor(rng.normal(size=(2 * half, OBS_DIM + ACT_DIM)), dtype=dtype)
@@ -496,15 +506,15 @@ def test_pcg64_dropout_rng_trains_reproducibly_on_its_own_stream(rng: np.random.
         trainer = _small_trainer(expert, seed=seed, dropout_rng=option)
         stats = trainer.train(*policy)
         assert np.isfinite(list(stats.values())).all()
-        params[name] = th.cat([p.detach().flatten() for p in trainer.critic.parameters()])
+        params[name] = th.cat([p.detach().flatten() for p in trainer.discriminator.parameters()])
     assert th.equal(params["a"], params["b"])
     assert not th.equal(params["a"], params["torch"]) and not th.equal(params["a"], params["seed1"])
 
 
 def test_bf16_compute_dtype_is_close_to_the_exact_update(rng: np.random.Generator) -> None:
     th.manual_seed(0)
-    critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(64, 64, 32), dropout=0.2)
-    layers = fused_gradients_module._relu_mlp_layers(critic)
+    discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(64, 64, 32), dropout=0.2)
+    layers = fused_gradients_module._relu_mlp_layers(discriminator)
     assert layers is not None
     z = th.as_tensor(rng.normal(size=(512, OBS_DIM + ACT_DIM)), dtype=th.float32)
     alpha = th.as_tensor(rng.uniform(size=(256, 1)), dtype=th.float32)
@@ -533,17 +543,23 @@ def test_speed_options_are_validated(rng: np.random.Generator) -> None:
     trainer = _small_trainer(expert, compute_dtype="bfloat16", dropout_rng="pcg64")
     assert trainer.compute_dtype is th.bfloat16
     assert np.isfinite(list(trainer.train(*_gaussians(rng, 300, -1.0)).values())).all()
-    tanh = CriticTrainer(
-        WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8,), activation_fn=nn.Tanh), *expert, batch_size=64, compute_dtype="bfloat16"
+    tanh = DiscriminatorTrainer(
+        WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(8,), activation_fn=nn.Tanh),
+        *expert,
+        batch_size=64,
+        compute_dtype="bfloat16",
     )
     with pytest.raises(ValueError, match="need the hand-written path"):
         tanh.train(*_gaussians(rng, 100, -1.0))
 
 
 def test_relu_mlp_layers_recognises_only_relu_mlps() -> None:
-    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1)) is not None
-    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
-    assert fused_gradients_module._relu_mlp_layers(WGANGPCritic(OBS_DIM, ACT_DIM, activation_fn=nn.LeakyReLU)) is None
+    assert (
+        fused_gradients_module._relu_mlp_layers(WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(8, 8), dropout=0.1))
+        is not None
+    )
+    assert fused_gradients_module._relu_mlp_layers(WGANGPDiscriminator(OBS_DIM, ACT_DIM, activation_fn=nn.Tanh)) is None
+    assert fused_gradients_module._relu_mlp_layers(WGANGPDiscriminator(OBS_DIM, ACT_DIM, activation_fn=nn.LeakyReLU)) is None
 
 
 @pytest.mark.parametrize("activation_fn", [nn.ReLU, nn.Tanh])
@@ -555,18 +571,20 @@ def test_trainer_hand_written_path_matches_autograd_path(
     calls = []
     real = fused_gradients_module._relu_mlp_update_grads
     monkeypatch.setattr(
-        critic_trainer_module, "_relu_mlp_update_grads", lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs)
+        discriminator_trainer_module,
+        "_relu_mlp_update_grads",
+        lambda *args, **kwargs: calls.append(1) or real(*args, **kwargs),
     )
     results = {}
     for fused in (True, False):
         th.manual_seed(1234)
-        critic = WGANGPCritic(OBS_DIM, ACT_DIM, net_arch=(32, 32), activation_fn=activation_fn)
-        critic.fit_input_normalization(*expert)
-        trainer = CriticTrainer(critic, *expert, n_epochs=3, batch_size=256, device="cpu", seed=0)
+        discriminator = WGANGPDiscriminator(OBS_DIM, ACT_DIM, net_arch=(32, 32), activation_fn=activation_fn)
+        discriminator.fit_input_normalization(*expert)
+        trainer = DiscriminatorTrainer(discriminator, *expert, n_epochs=3, batch_size=256, device="cpu", seed=0)
         trainer.fused_relu_gradients = fused
         stats = [trainer.train(*batch) for batch in batches]
-        results[fused] = stats, th.cat([p.detach().flatten() for p in trainer.critic.parameters()])
-    # Only the ReLU critic with fused_relu_gradients takes the hand-written path: 3 epochs x (4 + 3) updates.
+        results[fused] = stats, th.cat([p.detach().flatten() for p in trainer.discriminator.parameters()])
+    # Only the ReLU discriminator with fused_relu_gradients takes the hand-written path: 3 epochs x (4 + 3) updates.
     assert len(calls) == (21 if activation_fn is nn.ReLU else 0)
     (stats_fused, params_fused), (stats_ref, params_ref) = results[True], results[False]
     th.testing.assert_close(params_fused, params_ref, rtol=1e-5, atol=1e-6)
@@ -588,7 +606,7 @@ def test_matmul_precision_is_scoped_to_the_updates(rng: np.random.Generator) -> 
 
     before = th.get_float32_matmul_precision()
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(critic_trainer_module, "_relu_mlp_update_grads", spy)
+        patch.setattr(discriminator_trainer_module, "_relu_mlp_update_grads", spy)
         stats = trainer.train(*_gaussians(rng, 300, -1.0))
     assert seen and set(seen) == {"medium"}
     assert th.get_float32_matmul_precision() == before and np.isfinite(list(stats.values())).all()

@@ -1,6 +1,6 @@
-"""Hand-written parameter gradients of one WGAN-GP update for a ReLU-MLP critic (no autograd double backward).
+"""Hand-written parameter gradients of one WGAN-GP update for a ReLU-MLP discriminator (no autograd double backward).
 
-:class:`~sb3_psgail.adversarial.critic.trainer.CriticTrainer` uses them for the default critic
+:class:`~sb3_psgail.adversarial.discriminator.trainer.DiscriminatorTrainer` uses them for the default discriminator
 (``fused_relu_gradients``); they equal autograd's up to floating-point rounding (``tests/adversarial/test_critic.py``).
 """
 
@@ -12,21 +12,21 @@ import numpy as np
 import torch as th
 from torch import nn
 
-from sb3_psgail.adversarial.critic.network import UniformDropout, WGANGPCritic
+from sb3_psgail.adversarial.discriminator.network import UniformDropout, WGANGPDiscriminator
 
 
-def _relu_mlp_layers(critic: WGANGPCritic) -> tuple[list[tuple[nn.Linear, float]], nn.Linear] | None:
-    """The critic's layers if its network is ``(Linear, ReLU[, UniformDropout]) * k, Linear``, else None.
+def _relu_mlp_layers(discriminator: WGANGPDiscriminator) -> tuple[list[tuple[nn.Linear, float]], nn.Linear] | None:
+    """The discriminator's layers if its network is ``(Linear, ReLU[, UniformDropout]) * k, Linear``, else None.
 
     That structure is what :func:`_relu_mlp_update_grads` differentiates by hand; any other network (another
     activation, a subclass with its own ``score_normalized``) is trained through autograd.
 
-    :param critic: the critic
+    :param discriminator: the discriminator
     :return: ([(hidden linear, dropout probability), ...], output linear), or None
     """
-    if type(critic).score_normalized is not WGANGPCritic.score_normalized:
+    if type(discriminator).score_normalized is not WGANGPDiscriminator.score_normalized:
         return None
-    modules = list(critic.net)
+    modules = list(discriminator.net)
     hidden: list[tuple[nn.Linear, float]] = []
     i = 0
     while i < len(modules) - 1:
@@ -167,9 +167,9 @@ def _relu_mlp_update_grads(
     compute_dtype: th.dtype | None = None,
     workspace: dict[str, th.Tensor] | None = None,
 ) -> tuple[list[th.Tensor], th.Tensor, th.Tensor]:
-    """Parameter gradients of one WGAN-GP critic update, by hand, for a ReLU MLP (no autograd, no double backward).
+    """Parameter gradients of one WGAN-GP discriminator update, by hand, for a ReLU MLP (no autograd, no double backward).
 
-    Computes what ``loss.backward()`` computes in :meth:`CriticTrainer._autograd_update` for
+    Computes what ``loss.backward()`` computes in :meth:`DiscriminatorTrainer._autograd_update` for
     ``loss = mean(D(z_gen)) - mean(D(z_expert)) + gp_weight * gradient_penalty`` and returns the same gradients up
     to floating-point rounding. Exact because a ReLU network is piecewise linear: with ``c_l`` the combined
     ReLU-and-dropout mask of hidden layer ``l`` (``1 / (1 - p)`` where kept and active, else 0), the input gradient
@@ -191,7 +191,7 @@ def _relu_mlp_update_grads(
     :param z: (2 * half, input_dim) normalised inputs, expert half first
     :param alpha: (half, 1) interpolation coefficients of the gradient penalty
     :param gp_weight: λ
-    :param training: whether dropout is on (the critic's mode)
+    :param training: whether dropout is on (the discriminator's mode)
     :param dropout_rng: draw the keep masks from this numpy generator's raw bits (see
         :func:`_pcg64_keep_fractions`) instead of torch's global generator: the same distribution, another stream
     :param compute_dtype: dtype of the matrix products' operands and of the activations and masks (e.g.

@@ -1,7 +1,7 @@
-"""The WGAN-GP critic network: input normalisation, the MLP, its dropout and the gradient penalty.
+"""The WGAN-GP discriminator network: input normalisation, the MLP, its dropout and the gradient penalty.
 
-The loss it is trained with is in :mod:`sb3_psgail.adversarial.critic`; the training loop in
-:mod:`sb3_psgail.adversarial.critic.trainer`.
+The loss it is trained with is in :mod:`sb3_psgail.adversarial.discriminator`; the training loop in
+:mod:`sb3_psgail.adversarial.discriminator.trainer`.
 """
 
 from __future__ import annotations
@@ -37,9 +37,9 @@ def _check_samples(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int
 class UniformDropout(nn.Module):
     """Inverted dropout whose mask is ``uniform >= p``: the same Bernoulli(1 - p) keep mask as ``nn.Dropout``.
 
-    Drawing uniforms and comparing is faster on CPU than ``bernoulli_`` (about 15 % of a critic update measured
-    here), and the mask is exact, not an approximation of p. The default ReLU critic's training does not call this
-    module: :func:`~sb3_psgail.adversarial.critic.fused_gradients._relu_mlp_update_grads` draws the same masks itself.
+    Drawing uniforms and comparing is faster on CPU than ``bernoulli_`` (about 15 % of a discriminator update measured
+    here), and the mask is exact, not an approximation of p. The default ReLU discriminator's training does not call this
+    module: :func:`~sb3_psgail.adversarial.discriminator.fused_gradients._relu_mlp_update_grads` draws the same masks itself.
 
     :param p: probability of zeroing an element
     """
@@ -62,7 +62,7 @@ class UniformDropout(nn.Module):
         return f"p={self.p}"
 
 
-class WGANGPCritic(nn.Module):
+class WGANGPDiscriminator(nn.Module):
     """Wasserstein critic D(o, a) of PS-GAIL: an MLP on observation ⊕ action with a scalar score, expert is high.
 
     Paper: https://arxiv.org/abs/1803.01044 (PS-GAIL), https://arxiv.org/abs/1704.00028 (WGAN-GP)
@@ -142,7 +142,7 @@ class WGANGPCritic(nn.Module):
             the original left them as they were
         """
         obs, acts = np.asarray(obs, dtype=np.float64), np.asarray(acts, dtype=np.float64)
-        _check_samples(obs, acts, self.observation_dim, self.action_dim, "expert data for the critic normalisation")
+        _check_samples(obs, acts, self.observation_dim, self.action_dim, "expert data for the discriminator normalisation")
         if len(obs) < 2:
             raise ValueError(f"need at least 2 expert samples to fit the normalisation, got {len(obs)}")
         if clip_std <= 0:
@@ -179,7 +179,7 @@ class WGANGPCritic(nn.Module):
         :return: (batch,) scores, expert is high
         """
         if inputs.shape[-1] != self.input_dim:
-            raise ValueError(f"critic expects inputs (batch, {self.input_dim}), got {tuple(inputs.shape)}")
+            raise ValueError(f"discriminator expects inputs (batch, {self.input_dim}), got {tuple(inputs.shape)}")
         return self.score_normalized(self.normalize_inputs(inputs))
 
     def scores_expert_is_high(self, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:
@@ -201,7 +201,7 @@ class WGANGPCritic(nn.Module):
         :return: (batch,) float32 scores, expert is high
         """
         obs, acts = np.asarray(obs), np.asarray(acts)
-        _check_samples(obs, acts, self.observation_dim, self.action_dim, "critic input")
+        _check_samples(obs, acts, self.observation_dim, self.action_dim, "discriminator input")
         was_training = self.training
         self.eval()
         try:
@@ -215,7 +215,7 @@ class WGANGPCritic(nn.Module):
 
 
 def gradient_penalty(
-    critic: WGANGPCritic,
+    discriminator: WGANGPDiscriminator,
     expert: th.Tensor,
     generated: th.Tensor,
     *,
@@ -229,11 +229,11 @@ def gradient_penalty(
         GP = \\mathbb{E}_{\\hat z}\\left[(\\lVert \\nabla_{\\hat z} D(\\hat z) \\rVert_2 - 1)^2\\right],
         \\qquad \\hat z = \\alpha z_E + (1 - \\alpha) z_\\pi,
 
-    where ``z`` are the critic's normalised inputs and α is drawn per pair from U[0, 1] unless given. The result keeps
-    its graph (``create_graph=True``), so it can be back-propagated into the critic's parameters. Dropout follows the
-    critic's mode (in ``train()`` mode the penalised function is the dropped-out network, as in the original).
+    where ``z`` are the discriminator's normalised inputs and α is drawn per pair from U[0, 1] unless given. The result keeps
+    its graph (``create_graph=True``), so it can be back-propagated into the discriminator's parameters. Dropout follows the
+    discriminator's mode (in ``train()`` mode the penalised function is the dropped-out network, as in the original).
 
-    :param critic: the critic
+    :param discriminator: the discriminator
     :param expert: (batch, input_dim) raw expert observation ⊕ action
     :param generated: (batch, input_dim) raw policy observation ⊕ action, same shape as ``expert``
     :param generator: torch generator (on the inputs' device) for α
@@ -249,9 +249,9 @@ def gradient_penalty(
         alpha = th.rand(expert.shape[0], 1, generator=generator, device=expert.device, dtype=expert.dtype)
     elif isinstance(alpha, th.Tensor):
         alpha = alpha.reshape(-1, 1) if alpha.ndim > 0 else alpha
-    z_hat = alpha * critic.normalize_inputs(expert) + (1 - alpha) * critic.normalize_inputs(generated)
+    z_hat = alpha * discriminator.normalize_inputs(expert) + (1 - alpha) * discriminator.normalize_inputs(generated)
     z_hat = z_hat.detach().requires_grad_(True)
-    scores = critic.score_normalized(z_hat)
+    scores = discriminator.score_normalized(z_hat)
     (grads,) = th.autograd.grad(scores.sum(), z_hat, create_graph=True)
     # The tiny offset keeps the backward pass finite where the gradient vanishes (sqrt'(0) is infinite).
     slopes = th.sqrt(grads.pow(2).sum(dim=1) + 1e-12)
