@@ -147,7 +147,7 @@ def targets(t: dict[str, Any]) -> str:
     lines = ["| target (seed means) | value | bound | met | margin |", "|---|---|---|---|---|"]
     for name, value, bound, op in rows:
         ok = value <= bound if op == "<=" else value < bound
-        lines.append(f"| {name} | {value:.3f} | {bound:.3f} | {'yes' if ok else 'NO'} | {bound - value:+.3f} |")
+        lines.append(f"| {name} | {value:.4f} | {bound:.4f} | {'yes' if ok else 'NO'} | {bound - value:+.4f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -132,8 +132,8 @@ class DrivingVecEnv(VecEnv):
         self._scene_weights = self._check_scene_weights(scene_weights)
         #: True where sampling follows the old fixed-horizon, all-vehicles, uniform-window rule exactly
         self._plain = self.min_horizon is None and controllable is None and scene_weights is None
-        # per number of vehicles k: (horizon per scene, start frames per scene that serve k over that horizon)
-        self._served: dict[int, tuple[np.ndarray, list[np.ndarray]]] = {}
+        # per (vehicles asked for, exact): (vehicles, horizon and serving start frames of each scene)
+        self._served: dict[tuple[int, bool], tuple[np.ndarray, np.ndarray, list[np.ndarray]]] = {}
         self._spans = [scene.present_span() for scene in self.scenes]
         self._candidate_counts = self._count_candidates()
         self.agents_per_scene: AgentsPerScene = self._check_agents(agents_per_scene)
