@@ -42,6 +42,11 @@ THREADS_HELP = (
 )
 SHORT_TRACKS_HELP = "NGSIM: a track shorter than the minimum stops the load (unset, error) or is dropped and counted (drop)"
 IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
+UNITS_HELP = (
+    "NGSIM: the file's unit, ft (as published) or m; auto takes the one in which every vehicle's length and width "
+    "fit its v_Class (motorcycle, auto, truck)"
+)
+UNITS_CHOICES = ("auto", "ft", "m")
 
 
 @dataclass
@@ -73,6 +78,7 @@ class TrainArgs:
     critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     eval_rollouts: int = _opt(
         10,
@@ -126,6 +132,7 @@ class EvaluateArgs:
     seed: int = _opt(0, "random seed")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -154,6 +161,7 @@ class RenderArgs:
     fps: int = _opt(10, "frames per second", min=1)
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -175,6 +183,7 @@ class DataArgs:
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 

@@ -15,7 +15,12 @@ from sb3_psgail.cli.config import DataArgs
 
 
 def load_data(
-    path: str | None, smoothing_time: float = 0.5, *, short_tracks: str | None = None, ignore_unknown: bool = False
+    path: str | None,
+    smoothing_time: float = 0.5,
+    *,
+    short_tracks: str | None = None,
+    ignore_unknown: bool = False,
+    units: str = "auto",
 ) -> list[Any]:
     """Scenes of a path, or the embedded synthetic traffic when ``path`` is None.
 
@@ -23,6 +28,7 @@ def load_data(
     :param smoothing_time: trajectory smoothing of the loaders. Units: s
     :param short_tracks: NGSIM ``short_tracks`` option (None: the loader's default)
     :param ignore_unknown: skip entries of a folder that are not recordings
+    :param units: NGSIM ``units`` option (``"auto"``: the loader's default, which other formats do not take)
     :return: the scenes
     """
     if path is None:
@@ -34,6 +40,8 @@ def load_data(
     options: dict[str, Any] = {"smoothing_time": smoothing_time}
     if short_tracks is not None:
         options["short_tracks"] = short_tracks
+    if units != "auto":
+        options["units"] = units
     try:
         return list(load_scenes(path, ignore_unknown=ignore_unknown, **options))
     except TypeError as err:  # an option the loader of one of the files does not take: bad input, not a bug
@@ -44,7 +52,9 @@ def load_data(
 
 def _load(args: Any) -> list[Any]:
     """The scenes named by a command's ``--data`` and loader options."""
-    return load_data(args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown)
+    return load_data(
+        args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown, units=args.units
+    )
 
 
 def run_data(args: DataArgs) -> None:

@@ -138,15 +138,18 @@ def test_ngsim_vehicle_id_beyond_2_to_the_53_names_its_line_and_value(tmp_path):
         load_ngsim(path)
 
 
-def test_ngsim_file_in_metres_is_refused_unless_units_m(tmp_path):
+def test_ngsim_file_in_metres_is_refused_as_feet_and_loads_as_metres(tmp_path):
     df = traffic(4, 60, np.random.default_rng(0))
     ft = 0.3048
     for col in ("Local_X", "Local_Y", "Global_X", "Global_Y", "v_Length", "v_Width", "v_Vel"):
         df[col] = df[col] * ft  # the same traffic, already in metres
     path = write_txt(df, tmp_path / "metric.txt")
     with pytest.raises(ColumnError, match=r"metric\.txt: median v_Length 4\.57 ft .* is the file in metres\? pass units='m'"):
-        load_ngsim(path)
+        load_ngsim(path, units="ft")
     (scene,) = load_ngsim(path, units="m")
+    (auto,) = load_ngsim(path)  # the default: every vehicle is a car in metres, none in feet
+    assert auto.meta["units"] == "m"
+    np.testing.assert_array_equal(auto.x, scene.x)
     (feet,) = load_ngsim(write_txt(traffic(4, 60, np.random.default_rng(0)), tmp_path / "feet.txt"))
     np.testing.assert_allclose(scene.length, feet.length, rtol=1e-3)
     np.testing.assert_allclose(scene.x[scene.present], feet.x[feet.present], atol=2e-3)

@@ -6,13 +6,14 @@
                                                columns, value checks) and ``tracks`` (recordings, tracks, smoothing)
 :mod:`~sb3_psgail.data.ngsim.geometry`         the NGSIM.jl centreline / boundary files, or lanes estimated from
                                                ``Lane_ID`` (:func:`read_ngsim_geometry`, :func:`estimate_roadway`)
-:mod:`~sb3_psgail.data.ngsim.constants`        :data:`FEET`, the 18 columns :data:`TXT_COLUMNS`, class codes
+:mod:`~sb3_psgail.data.ngsim.constants`        :data:`FEET`, the 18 columns :data:`TXT_COLUMNS`, class codes          
 :mod:`~sb3_psgail.data.ngsim.writer`           :func:`write_ngsim_txt`: rows back into the raw txt layout
 =============================================  =======================================================================
 """
 
 from sb3_psgail.data.ngsim.constants import (
     CLASS_CAR,
+    CLASS_MOTORCYCLE,
     CLASS_TRUCK,
     CSV_REQUIRED,
     FEET,
@@ -37,7 +38,7 @@ from sb3_psgail.data.ngsim.reader import (
     geometry_files,
     load_ngsim,
 )
-from sb3_psgail.data.ngsim.rows import MAX_ID, PLAUSIBLE_MEDIAN_SIZE_M, Layout, sniff_ngsim_layout
+from sb3_psgail.data.ngsim.rows import MAX_ID, PLAUSIBLE_ANY_SIZE_M, PLAUSIBLE_SIZE_M, Layout, Units, sniff_ngsim_layout
 from sb3_psgail.data.ngsim.tracks import CHUNK_CELLS, MAX_STEP, REUSE_GAP_FRAMES, TRACK_ID_STRIDE
 from sb3_psgail.data.ngsim.writer import write_ngsim_txt
 
@@ -45,6 +46,7 @@ __all__ = [
     "CHECK_SAMPLE",
     "CHUNK_CELLS",
     "CLASS_CAR",
+    "CLASS_MOTORCYCLE",
     "CLASS_TRUCK",
     "CSV_REQUIRED",
     "DEFAULT_LANE_WIDTH",
@@ -55,12 +57,14 @@ __all__ = [
     "MAX_MEDIAN_OFFSET",
     "MAX_STEP",
     "NO_TIME_HEADWAY",
-    "PLAUSIBLE_MEDIAN_SIZE_M",
+    "PLAUSIBLE_ANY_SIZE_M",
+    "PLAUSIBLE_SIZE_M",
     "REUSE_GAP_FRAMES",
     "SPEED_DISAGREEMENT_WARN",
     "TRACK_ID_STRIDE",
     "TXT_COLUMNS",
     "Layout",
+    "Units",
     "build_roadway_from_centerlines",
     "estimate_roadway",
     "geometry_files",

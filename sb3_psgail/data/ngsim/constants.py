@@ -47,5 +47,5 @@ CSV_REQUIRED = (
 INT_COLUMNS = ("Vehicle_ID", "Frame_ID", "Total_Frames", "Global_Time", "v_Class", "Lane_ID", "Preceding", "Following")
 #: NGSIM's Time_Headway where the follower is stopped (infinite headway). Units: s
 NO_TIME_HEADWAY = 9999.99
-#: NGSIM v_Class codes.
-CLASS_CAR, CLASS_TRUCK = 2, 3
+#: NGSIM v_Class codes: 1 motorcycle, 2 auto, 3 truck.
+CLASS_MOTORCYCLE, CLASS_CAR, CLASS_TRUCK = 1, 2, 3

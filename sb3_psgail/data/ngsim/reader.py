@@ -11,7 +11,11 @@ Two layouts are accepted, told apart from the first line (:func:`sniff_ngsim_lay
 
 Conversions and decisions, in the order they are applied:
 
-* **Units.** Feet → metres and ft/s → m/s (× 0.3048) for positions, sizes and ``v_Vel``.
+* **Units.** Feet → metres and ft/s → m/s (× 0.3048) for positions, sizes and ``v_Vel`` (NGSIM's unit). Every
+  row's v_Length and v_Width must be the size of its ``v_Class`` (motorcycle, auto, truck; any road vehicle without
+  one) in the file's unit (:data:`~sb3_psgail.data.ngsim.rows.PLAUSIBLE_SIZE_M`); with ``units="auto"`` (the default)
+  the file's unit is the one in which every row is plausible (a file in metres loads as metres), reported in
+  ``meta["units"]``. A vehicle that is plausible only in the other unit is an error naming it and its line.
 * **Recordings in one file.** The portal export mixes locations (``Location``) and, per location, recording
   periods whose Vehicle_ID and Frame_ID both restart. A period is recognised by its clock offset
   ``Global_Time - ticks_per_frame * Frame_ID``, which is constant within a period. Each (location, period) is loaded
@@ -64,7 +68,7 @@ import numpy as np
 
 from sb3_psgail.data.ngsim.constants import TXT_COLUMNS
 from sb3_psgail.data.ngsim.geometry import DEFAULT_LANE_WIDTH, estimate_roadway, lateral_offsets, read_ngsim_geometry
-from sb3_psgail.data.ngsim.rows import _check_units, _check_values, _first_line, _read_rows, sniff_ngsim_layout
+from sb3_psgail.data.ngsim.rows import Units, _check_units, _check_values, _first_line, _read_rows, sniff_ngsim_layout
 from sb3_psgail.data.ngsim.tracks import _global_time, _make_tracks, _smooth_tracks
 from sb3_psgail.data.plausibility import OnImplausible, check_plausibility
 from sb3_psgail.data.smoothing import DEFAULT_SMOOTHING_TIME
@@ -183,7 +187,7 @@ def load_ngsim(
     lane_width: float = DEFAULT_LANE_WIDTH,
     sort_rows: bool | None = None,
     implausible: OnImplausible = "error",
-    units: Literal["ft", "m"] = "ft",
+    units: Units = "auto",
 ) -> list[Scene]:
     """Load a raw NGSIM file (txt or portal csv) into scenes; the module docstring lists every decision.
 
@@ -202,8 +206,10 @@ def load_ngsim(
         False for txt, whose frames must then increase in file order)
     :param implausible: ``"error"`` raises on a vehicle moving beyond physical limits (speed, step or acceleration;
         see :func:`~sb3_psgail.data.plausibility.check_plausibility`), ``"drop"`` drops and counts it
-    :param units: ``"ft"`` (NGSIM's unit) or ``"m"`` for a file already in metres; the median vehicle length and
-        width must be plausible in that unit, so a metric file is not loaded as feet by mistake (or the reverse)
+    :param units: ``"ft"`` (NGSIM's unit), ``"m"`` for a file already in metres, or ``"auto"``: the one of the two in
+        which every vehicle's length and width are plausible for its ``v_Class``. In any case every vehicle must be
+        plausible in the unit used, so a metric file is not loaded as feet by mistake (or the reverse), nor a single
+        metric vehicle inside a file in feet
     :return: the scenes, in recording then time order
     :raises DataError: (ColumnError, FrameError, GeometryError) naming the file, line or vehicle
     """
@@ -211,8 +217,8 @@ def load_ngsim(
     _check_options(gaps, short_tracks, min_track_frames, max_frames_per_scene, smoothing_time)
     if implausible not in ("error", "drop"):
         raise ValueError(f"implausible must be 'error' or 'drop', got {implausible!r}")
-    if units not in ("ft", "m"):
-        raise ValueError(f"units must be 'ft' or 'm', got {units!r}")
+    if units not in ("auto", "ft", "m"):
+        raise ValueError(f"units must be 'auto', 'ft' or 'm', got {units!r}")
     if not Path(src).is_file():
         raise DataError("no such file", src)
     layout = sniff_ngsim_layout(src)
@@ -226,7 +232,7 @@ def load_ngsim(
     given, geo_info = _resolve_geometry(geometry, lane_width) if geometry is not None else (None, {})
     rows = _read_rows(src, layout)
     _check_values(rows, src)
-    scale = _check_units(rows, units, src)
+    used_units, scale = _check_units(rows, units, src)
     c = rows.columns
     period, gt_info = _global_time(rows, src)
     n_periods = int(period.max()) + 1
@@ -281,6 +287,7 @@ def load_ngsim(
         "loader": "ngsim",
         "layout": layout,
         "options": options,
+        "units": used_units,
         "rows_read": len(rows.line),
         "rows_used": len(o),
         "global_time": gt_info,
@@ -343,7 +350,7 @@ def _window_scenes(
     width: np.ndarray,
     values: tuple[np.ndarray, ...],
     implausible: OnImplausible = "error",
-    units: Literal["ft", "m"] = "ft",
+    units: Units = "auto",
 ) -> list[Scene]:
     """Cut one recording's rows into scenes of at most ``max_frames`` frames.
 

@@ -12,15 +12,26 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from sb3_psgail.data.ngsim.constants import CSV_REQUIRED, FEET, TXT_COLUMNS
+from sb3_psgail.data.ngsim.constants import CLASS_CAR, CLASS_MOTORCYCLE, CLASS_TRUCK, CSV_REQUIRED, FEET, TXT_COLUMNS
 from sb3_psgail.datatypes.errors import ColumnError, DataError
 
 #: Layout names returned by :func:`sniff_ngsim_layout`.
 Layout = Literal["txt", "csv"]
-#: Plausible ranges of the median vehicle (length, width), as ((low length, low width), (high length, high width)):
-#: NGSIM's median car is 4.6 m by 1.8 m (15 ft by 6 ft); a metric file read as feet gives about 1.4 m by 0.55 m.
+#: ``units`` of :func:`~sb3_psgail.data.ngsim.load_ngsim`: NGSIM's feet, metres, or decided from the vehicle sizes.
+Units = Literal["auto", "ft", "m"]
+#: Plausible vehicle sizes by NGSIM ``v_Class``, as ((lowest length, lowest width), (highest length, highest width)):
+#: motorcycles from 1.2 m, semi-trailers up to 26 m. Each class's range of widths (and of lengths for motorcycles)
+#: spans less than the factor 3.28 between a foot and a metre, so a vehicle of a known class is plausible in at most
+#: one of the two readings. Units: m
+PLAUSIBLE_SIZE_M: dict[int, tuple[tuple[float, float], tuple[float, float]]] = {
+    CLASS_MOTORCYCLE: ((1.2, 0.4), (3.5, 1.5)),
+    CLASS_CAR: ((1.8, 1.0), (12.0, 3.0)),
+    CLASS_TRUCK: ((3.5, 1.5), (26.0, 3.2)),
+}
+#: Plausible sizes of a vehicle without a known class (no v_Class column, or another code): any road vehicle.
 #: Units: m
-PLAUSIBLE_MEDIAN_SIZE_M = ((2.5, 1.2), (12.0, 3.0))
+PLAUSIBLE_ANY_SIZE_M = ((1.2, 0.4), (26.0, 3.2))
+_CLASS_NAMES = {CLASS_MOTORCYCLE: "a motorcycle", CLASS_CAR: "an auto", CLASS_TRUCK: "a truck"}
 #: Ids (Vehicle_ID, Frame_ID, Lane_ID) must be below this: integers are exact in float64 up to 2^53.
 MAX_ID = 2.0**53
 
@@ -97,7 +108,8 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
             )
         wanted = [lower[c.lower()] for c in CSV_REQUIRED]
         loc_col = lower.get("location")
-        usecols = [*wanted, loc_col] if loc_col else wanted
+        class_col = lower.get("v_class")  # optional: it tells motorcycles and trucks from cars (units check)
+        usecols = [*wanted, *([class_col] if class_col else []), *([loc_col] if loc_col else [])]
         kwargs = {"usecols": usecols, "skipinitialspace": True, "dtype": {loc_col: "category"} if loc_col else None}
         first = 2
     try:
@@ -112,6 +124,8 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         columns = {c: _as_float(df[c], c, first, path) for c in TXT_COLUMNS}
     else:
         columns = {c: _as_float(df[lower[c.lower()]], c, first, path) for c in CSV_REQUIRED}
+        if class_col:
+            columns["v_Class"] = _as_float(df[class_col], "v_Class", first, path)
     for name, values in columns.items():
         bad = np.isnan(values)
         if bad.any():
@@ -157,21 +171,92 @@ def _check_values(rows: _Rows, path: str) -> None:
         raise ColumnError(f"line {rows.line[i]}: Vehicle_ID must be >= 0, got {c['Vehicle_ID'][i]}", path)
 
 
-def _check_units(rows: _Rows, units: str, path: str) -> float:
-    """The factor to metres, after checking that the median vehicle size is plausible in ``units``.
+def _size_ranges(v_class: np.ndarray | None, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: the plausible (lowest length, highest length, lowest width, highest width) of its class. Units: m"""
+    (l0, w0), (l1, w1) = PLAUSIBLE_ANY_SIZE_M
+    ranges = [np.full(n, v) for v in (l0, l1, w0, w1)]
+    if v_class is not None:
+        for code, ((cl0, cw0), (cl1, cw1)) in PLAUSIBLE_SIZE_M.items():
+            m = v_class == code
+            for r, v in zip(ranges, (cl0, cl1, cw0, cw1), strict=True):
+                r[m] = v
+    return ranges[0], ranges[1], ranges[2], ranges[3]
 
-    :return: metres per file unit
+
+def _class_name(code: float | None) -> str:
+    if code is None:
+        return "a vehicle of unknown class (no v_Class column)"
+    if int(code) in _CLASS_NAMES and code == int(code):
+        return f"{_CLASS_NAMES[int(code)]} (v_Class {int(code)})"
+    return f"a vehicle of unknown class (v_Class {code:g})"
+
+
+def _check_units(rows: _Rows, units: str, path: str) -> tuple[float, str]:
+    """The file's unit and its factor to metres, after checking every row's vehicle size in that unit.
+
+    Each row's v_Length and v_Width must be plausible for its ``v_Class`` (:data:`PLAUSIBLE_SIZE_M`) in the unit:
+    ``"auto"`` takes the one unit in which every row is plausible; with ``"ft"`` or ``"m"`` every row must be
+    plausible in the unit given. A vehicle that fits only the other unit, inside a file that does not, is named with
+    its line: the file mixes units, and no setting would load it right.
+
+    :param units: ``"auto"``, ``"ft"`` or ``"m"``
+    :return: ``(unit used, metres per file unit)``
+    :raises ColumnError: naming the first implausible row (its line and vehicle), or the units that would fit
     """
-    scale = FEET if units == "ft" else 1.0
-    length = float(np.median(rows.columns["v_Length"])) * scale
-    width = float(np.median(rows.columns["v_Width"])) * scale
-    low, high = PLAUSIBLE_MEDIAN_SIZE_M
-    if not (low[0] <= length <= high[0] and low[1] <= width <= high[1]):
-        other = "m" if units == "ft" else "ft"
-        raise ColumnError(
-            f"median v_Length {length / scale:.3g} {units} and v_Width {width / scale:.3g} {units} are {length:.2g} m by "
-            f"{width:.2g} m, not the size of road vehicles ({low[0]:g}-{high[0]:g} m by {low[1]:g}-{high[1]:g} m): "
-            f"is the file in {'metres' if units == 'ft' else 'feet'}? pass units={other!r} to load it so",
-            path,
+    c = rows.columns
+    length, width = c["v_Length"], c["v_Width"]
+    v_class = c.get("v_Class")
+    l0, l1, w0, w1 = _size_ranges(v_class, len(length))
+    scales = {"ft": FEET, "m": 1.0}
+    ok = {
+        u: (l0 <= length * k) & (length * k <= l1) & (w0 <= width * k) & (width * k <= w1) for u, k in scales.items()
+    }
+    fits = {u: bool(ok[u].all()) for u in scales}
+    if units == "auto":
+        if fits["ft"] and fits["m"]:
+            # only possible without a known class: a metric car read in feet is motorcycle-sized
+            raise ColumnError(
+                "the vehicle sizes are plausible both in feet and in metres, and the file has no v_Class to tell "
+                "motorcycles from cars: pass units='ft' or units='m' (--units ft or --units m) for the unit it is in",
+                path,
+            )
+        if fits["ft"] or fits["m"]:
+            used = "ft" if fits["ft"] else "m"
+            return used, scales[used]
+        # neither fits: the reading that fits more rows is the file's, and its first misfit is named
+        base = "ft" if ok["ft"].sum() >= ok["m"].sum() else "m"
+    else:
+        base = units
+        if fits[base]:
+            return base, scales[base]
+        other = "m" if base == "ft" else "ft"
+        if fits[other]:
+            k = scales[base]
+            raise ColumnError(
+                f"median v_Length {float(np.median(length)):.3g} {base} and v_Width {float(np.median(width)):.3g} {base} "
+                f"are {float(np.median(length)) * k:.2g} m by {float(np.median(width)) * k:.2g} m, and "
+                f"{int((~ok[base]).sum())} of {len(length)} rows are not the size of their vehicle class in {base}, "
+                f"while all are in {other}: is the file in {'metres' if base == 'ft' else 'feet'}? pass units={other!r} "
+                f"(--units {other}) or units='auto' to load it so",
+                path,
+            )
+    bad = ~ok[base]
+    i = int(np.flatnonzero(bad)[0])
+    k, other = scales[base], "m" if base == "ft" else "ft"
+    (cl0, cw0), (cl1, cw1) = (l0[i], w0[i]), (l1[i], w1[i])
+    n_bad = len(np.unique(c["Vehicle_ID"][bad]))
+    code = None if v_class is None else float(v_class[i])
+    message = (
+        f"line {rows.line[i]}: vehicle {int(c['Vehicle_ID'][i])}: v_Length {length[i]:g} {base} and v_Width "
+        f"{width[i]:g} {base} are {length[i] * k:.3g} m by {width[i] * k:.3g} m, not the size of {_class_name(code)} "
+        f"({cl0:g}-{cl1:g} m by {cw0:g}-{cw1:g} m)"
+    )
+    if ok[other][i]:
+        message += (
+            f"; in {'metres' if other == 'm' else 'feet'} it would be {length[i] * scales[other]:.3g} m by "
+            f"{width[i] * scales[other]:.3g} m: is this vehicle in {'metres' if other == 'm' else 'feet'} while the "
+            f"file is in {'feet' if base == 'ft' else 'metres'}? (no units setting loads a file that mixes them)"
         )
-    return scale
+    if n_bad > 1:
+        message += f" ({n_bad} vehicles in all)"
+    raise ColumnError(message, path)
