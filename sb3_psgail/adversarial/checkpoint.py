@@ -42,6 +42,7 @@ from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
 from sb3_psgail.adversarial.trainer import unwrap_driving_env
+from sb3_psgail.common.files import partial_path, remove_stale_partials
 
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
@@ -177,12 +178,6 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     random.setstate(state["python_rng"])
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path:
     """Write a folder under a temporary name and rename it to ``target`` (replacing an older one), so that readers
     see either the old folder or the complete new one.
@@ -192,19 +187,21 @@ def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path
     :return: ``target``
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.partial")
-    old = target.with_name(f".{target.name}.old")
-    for leftover in (tmp, old):  # from a save that was killed
-        if leftover.exists():
-            shutil.rmtree(leftover)
+    remove_stale_partials(target)  # left by a save that was killed
+    # names of this process and call: a second process saving the same target never writes into these
+    tmp, old = partial_path(target), partial_path(target, ".old")
     tmp.mkdir()
-    write(tmp)
-    if target.exists():
-        os.replace(target, old)
-        os.replace(tmp, target)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, target)
+    try:
+        write(tmp)
+        if target.exists():
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 

@@ -31,6 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
+from sb3_psgail.common.files import partial_path, remove_stale_partials
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
 from sb3_psgail.adversarial.critic import CriticTrainer, WGANGPCritic, critic_optimizer_kwargs
 from sb3_psgail.adversarial.critic_interface import check_critic_class, check_critic_instance
@@ -471,9 +472,10 @@ class AdversarialTrainer(RecurrentTRPO):
             target += ".zip"
         folder = os.path.dirname(os.path.abspath(target))
         os.makedirs(folder, exist_ok=True)
-        # named after the target, so that a save killed half-way is overwritten (and removed) by the next one; created
-        # by open(), so the zip gets the umask's mode (mkstemp's was 0600)
-        tmp = os.path.join(folder, f".{os.path.basename(target)}.partial")
+        # unique to this process (two processes saving to one folder never share it), created by open(), so the zip
+        # gets the umask's mode (mkstemp's was 0600); a killed save's leftover is removed by the next save
+        remove_stale_partials(target)
+        tmp = os.fspath(partial_path(target))
         try:
             super().save(tmp, exclude=exclude, include=include)
             os.replace(tmp, target)

@@ -10,11 +10,13 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
+
+from sb3_psgail.common.files import atomic_write_text
+from sb3_psgail.datatypes.errors import describe_not_utf8
 
 T = TypeVar("T")
 
@@ -196,7 +198,10 @@ def load_config_file(path: str) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"config file {path} does not exist")
-    text = p.read_text()
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is {describe_not_utf8(p)}") from None
     try:
         if p.suffix in (".yaml", ".yml"):
             import yaml
@@ -340,6 +345,4 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
 def dump_args(args: Any, path: Path) -> None:
     """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))

@@ -6,12 +6,14 @@ Moved out of :mod:`sb3_psgail.cli.main`, which still imports every name.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sb3_psgail.cli.config import DataArgs
+from sb3_psgail.common.files import partial_path
 
 
 def load_data(
@@ -75,5 +77,10 @@ def run_data(args: DataArgs) -> None:
         demos, report = extract_demonstrations(scenes, return_report=True)
         obs, acts = stack_demonstrations(demos)
         out = Path(args.output or "demos.npz")
-        np.savez_compressed(out, observations=obs, actions=acts)
+        tmp = partial_path(out).with_suffix(".npz")  # numpy adds .npz to a name without it
+        try:  # atomically: SIGINT or a full disk leaves the old file or none, not a truncated one
+            np.savez_compressed(tmp, observations=obs, actions=acts)
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
         print(f"wrote {len(obs)} pairs of {len(demos)} vehicles to {out}; {json.dumps(report.as_dict())}")

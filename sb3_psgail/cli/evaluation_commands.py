@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +57,22 @@ def load_method(name: str) -> tuple[Any, str]:
     raise SystemExit(f"{name}: not a model saved by sb3-psgail")
 
 
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """SIGINT while the results are written takes effect after the last file, so the folder is complete or absent."""
+    if threading.current_thread() is not threading.main_thread():  # signal handlers can only be set there
+        yield
+        return
+    got: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if got:
+        print("SIGINT while the results were written: wrote them all first", file=sys.stderr)
+
+
 def _n_controlled(value: str) -> Any:
     if value == "all":
         return value
@@ -97,10 +117,10 @@ def compare_with_baselines(
 
 
 def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
-    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines."""
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables and ``config.json``) and print a table of the method and
+    the baselines. Nothing is written before every result is computed, so a run stopped by SIGINT leaves nothing."""
     method, name = load_method(args.model)
     out = Path(args.output)
-    dump_args(args, out / "config.json")
     kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
     n_controlled = _n_controlled(args.n_controlled)
     results, _ = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
@@ -111,7 +131,10 @@ def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
-    save_results(results, out)
+    # written only once everything is computed: SIGINT before this leaves no folder, none with only a config.json
+    with _sigint_deferred():
+        save_results(results, out)
+        dump_args(args, out / "config.json")
     data = "the embedded synthetic traffic" if args.data is None else args.data
     print_comparison(results, f"{name} on {data}: {args.n_rollouts} rollouts of {args.horizon} steps")
     print(f"wrote {out / 'results.json'}")

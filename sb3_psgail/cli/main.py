@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -127,8 +128,9 @@ def _hint(message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sb3-psgail`` console script.
 
-    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError`` or missing file) is reported as one line
-    on stderr with exit code 2; ``--debug`` shows the traceback instead.
+    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError``, missing file or unreachable Ray
+    address) is reported as one line on stderr with exit code 2; SIGINT (Ctrl-C) as one line with exit code 130.
+    ``--debug`` shows the traceback instead.
     """
     parser = build_parser()
     ns = parser.parse_args(argv)
@@ -163,7 +165,7 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             raise
         # one line naming the extra, not a traceback: the user's install, not the code, is what needs changing
         raise SystemExit(f"sb3-psgail {ns.command}: {err}") from err
-    except (ConfigError, DataError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, DataError, ValueError, FileNotFoundError, ConnectionError) as exc:
         if debug:
             raise
         message = str(exc)
@@ -172,6 +174,12 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
     except TrainingInterrupted as exc:
         print(f"sb3-psgail train: {exc}", file=sys.stderr)
         return 128 + exc.signum
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        # Ctrl-C outside train's own handling: the commands write their outputs only once complete
+        print(f"sb3-psgail {ns.command}: interrupted (SIGINT) before its output was written", file=sys.stderr)
+        return 128 + signal.SIGINT
     except SystemExit as exc:  # the CLI's own checks (model path) exit with their message
         if debug or not isinstance(exc.code, str):
             raise

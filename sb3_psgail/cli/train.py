@@ -21,6 +21,7 @@ from typing import Any
 
 from sb3_psgail.cli.config import RESUME_OVERRIDES, ConfigError, TrainArgs, build_args, dump_args, load_config_file
 from sb3_psgail.cli.data_commands import _load
+from sb3_psgail.common.files import OutputInUseError, OutputLock, partial_path
 from sb3_psgail.extras import MissingExtraError, is_available
 
 #: every 4th scene (sorted index i with i % 4 == 3) is held back from training for the verdict, as in
@@ -119,6 +120,45 @@ class _SignalGuard:
         self.on_signal()
 
 
+def _check_writable(out: Path, tensorboard: bool) -> None:
+    """Create the output folders a run writes to and write a file in each, so that an unwritable ``--output`` stops
+    the run before it trains, not at its first checkpoint.
+
+    :param out: the output folder
+    :param tensorboard: whether the run writes TensorBoard logs (under ``OUTPUT/tb``)
+    :raises ConfigError: naming the folder that cannot be written and why
+    """
+    folders = [out, out / "checkpoints", *([out / "tb"] if tensorboard else [])]
+    for folder in folders:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            probe = partial_path(folder / "write-check")
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            reason = exc.strerror or type(exc).__name__
+            where = f" ({exc.filename})" if exc.filename and Path(exc.filename) != folder else ""
+            raise ConfigError(f"--output {out}: cannot write to {folder}: {reason}{where}") from exc
+
+
+def _lock_output(out: Path) -> OutputLock:
+    """Take the lock of the output folder, so that no other run writes there while this one does.
+
+    :raises ConfigError: naming the run that holds it
+    """
+    lock = OutputLock(out)
+    try:
+        lock.acquire()
+    except OutputInUseError as exc:
+        raise ConfigError(f"--output {exc}") from exc
+    except OSError as exc:
+        raise ConfigError(f"--output {out}: cannot write the lock file {lock.path}: {exc.strerror or exc}") from exc
+    note = lock.stale_note()
+    if note:
+        print(note, file=sys.stderr)
+    return lock
+
+
 def _check_fresh_output(out: Path) -> None:
     """Refuse to start over the checkpoints of an unfinished run; clear those of a finished one."""
     from sb3_psgail.adversarial.checkpoint import CONFIG_FILE, find_checkpoints
@@ -190,20 +230,38 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     """Train and save ``OUTPUT/model.zip`` with its ``config.json``; returns the model's path.
 
     A checkpoint goes to ``OUTPUT/checkpoints/iter_<n>/`` every ``checkpoint_every`` iterations, at the end, and when
-    SIGINT or SIGTERM stops the run (then :class:`TrainingInterrupted` is raised after the save).
+    SIGINT or SIGTERM stops the run (then :class:`TrainingInterrupted` is raised after the save). The output folder
+    (with its ``checkpoints`` and ``tb`` folders) is checked to be writable first, and locked for the whole run
+    (:class:`~sb3_psgail.common.files.OutputLock`).
 
     :param args: the configuration
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
+    :raises ConfigError: before anything is trained, when the output folder cannot be written or another run holds it
     """
+
+    out = Path(args.output)
+    args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
+    _check_writable(out, args.tensorboard)
+    if args.ray and args.ray_address:  # before loading anything: an unreachable cluster fails in seconds
+        from sb3_psgail.envs.ray_env import check_ray_address
+
+        check_ray_address(args.ray_address)
+    lock = _lock_output(out)  # held to the end of the run: a second run on this folder is refused
+    try:
+        return _train_locked(args, out, checkpoint)
+    finally:
+        lock.release()
+
+
+def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
+    """:func:`run_train` once the output folder is checked and locked."""
     from sb3_psgail.adversarial import GAIL, PSGAIL
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
 
-    out = Path(args.output)
     if checkpoint is None:
         _check_fresh_output(out)
-    args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
     if args.verbose:
         print(f"sb3-psgail train: {json.dumps(_asdict(args))}")
     t0 = time.perf_counter()
@@ -277,9 +335,12 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
         folder = ckpt.save()
         # the model and the configuration that describes it, each replaced atomically, the model first
         path = out / "model.zip"
-        tmp = out / ".model.zip.partial"
-        shutil.copyfile(folder / MODEL_FILE, tmp)
-        os.replace(tmp, path)
+        tmp = partial_path(path)
+        try:
+            shutil.copyfile(folder / MODEL_FILE, tmp)
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         dump_args(args, out / "config.json")
         env.close()
     if guard.signum is not None and model.n_iterations < args.iterations:

@@ -6,6 +6,8 @@ vehicle or row, and what was expected, so that a bad recording is fixed at its s
 
 from __future__ import annotations
 
+import os
+
 
 class DataError(ValueError):
     """A recording could not be turned into scenes.
@@ -29,3 +31,38 @@ class FrameError(DataError):
 
 class GeometryError(DataError):
     """Lane geometry could not be read or is degenerate."""
+
+
+def describe_not_utf8(path: str | os.PathLike) -> str:
+    """Where a file stops being UTF-8 text, for the message of a loader or config reader that expects UTF-8.
+
+    :param path: the file (read in blocks, so a large recording is not held in memory)
+    :return: e.g. ``"not UTF-8 text: byte 0xe9 at line 2, byte 7 of the line (offset 130); save it as UTF-8"``
+    """
+    offset, line, carry = 0, 1, b""
+    with open(path, "rb") as f:
+        while True:
+            block = f.read(1 << 20)
+            data = carry + block
+            if not data:
+                break
+            try:
+                data.decode("utf-8")
+                good = len(data)
+            except UnicodeDecodeError as exc:
+                if block and exc.end == len(data) and exc.reason == "unexpected end of data":
+                    good = exc.start  # a character cut by the block's end: decoded with the next block
+                else:
+                    before = data[: exc.start]
+                    line += before.count(b"\n")
+                    column = exc.start - (before.rfind(b"\n") + 1) + 1
+                    return (
+                        f"not UTF-8 text: byte 0x{data[exc.start]:02x} at line {line}, byte {column} of the line "
+                        f"(offset {offset + exc.start}); save it as UTF-8"
+                    )
+            line += data[:good].count(b"\n")
+            offset += good
+            carry = data[good:]
+            if not block:
+                break
+    return "not UTF-8 text; save it as UTF-8"

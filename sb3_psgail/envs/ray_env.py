@@ -26,6 +26,8 @@ Ray runs its workers at niceness 15 by default; on a machine that others load, s
 from __future__ import annotations
 
 import logging
+import socket
+import time
 import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -64,6 +66,48 @@ def restart_seed(seed: int | None, n_workers: int, worker: int, n_restarts: int)
     return int(child.spawn(n_restarts)[n_restarts - 1].generate_state(1, dtype=np.uint32)[0])
 
 
+#: How long :func:`check_ray_address` tries to reach a cluster's address before giving up. Units: s
+RAY_CONNECT_TIMEOUT_S = 10.0
+
+
+class RayConnectionError(ConnectionError):
+    """The Ray cluster at the address given cannot be reached."""
+
+
+def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+    """Check that a ``host:port`` (or ``ray://host:port``) Ray address accepts TCP connections, retrying for
+    ``timeout_s``: ``ray.init`` itself retries an unreachable address for minutes.
+
+    ``"auto"`` and ``"local"`` are left to ``ray.init``, which fails at once when no cluster runs.
+
+    :param address: the address given to ``ray.init``
+    :param timeout_s: how long to keep trying. Units: s
+    :raises RayConnectionError: naming the address, when nothing answers there within ``timeout_s``
+    :raises ValueError: for an address that is not ``host:port``
+    """
+    if address in ("auto", "local"):
+        return
+    hostport = address.split("://", 1)[1] if "://" in address else address
+    host, sep, port_text = hostport.rpartition(":")
+    host = host.strip("[]")  # an IPv6 literal in brackets
+    if not (sep and host and port_text.isdigit() and 0 < int(port_text) < 65536):
+        raise ValueError(f"Ray address {address!r}: expected 'auto' or host:port (e.g. 10.0.0.5:6379)")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        try:
+            with socket.create_connection((host, int(port_text)), timeout=max(0.1, min(left, 2.0))):
+                return
+        except OSError as exc:
+            reason = exc.strerror or type(exc).__name__
+            if time.monotonic() + 0.5 >= deadline:
+                raise RayConnectionError(
+                    f"cannot reach the Ray cluster at {address} ({reason}, tried for {timeout_s:g} s): is a Ray head "
+                    "running there ('ray start --head')?"
+                ) from None
+        time.sleep(0.5)
+
+
 def ensure_ray(num_cpus: int | None = None, address: str | None = None) -> bool:
     """Connect to Ray unless this process already is: a local Ray by default, a running cluster with ``address``.
 
@@ -76,6 +120,8 @@ def ensure_ray(num_cpus: int | None = None, address: str | None = None) -> bool:
 
     if ray.is_initialized():
         return False
+    if address is not None:
+        check_ray_address(address)
     # quiet: no dashboard, and only errors from Ray's own loggers in this process
     options: dict[str, Any] = {"include_dashboard": False, "logging_level": logging.ERROR}
     if address is None:
@@ -379,4 +425,13 @@ def make_ray_vec_env(
     return RayDrivingVecEnv(scenes, n_slots, n_workers=n_workers, address=address, **env_kwargs)
 
 
-__all__ = ["DrivingWorker", "RayDrivingVecEnv", "ensure_ray", "make_ray_vec_env", "restart_seed"]
+__all__ = [
+    "RAY_CONNECT_TIMEOUT_S",
+    "DrivingWorker",
+    "RayConnectionError",
+    "RayDrivingVecEnv",
+    "check_ray_address",
+    "ensure_ray",
+    "make_ray_vec_env",
+    "restart_seed",
+]

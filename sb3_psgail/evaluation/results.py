@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail._version import __version__
+from sb3_psgail.common.files import atomic_write_text, partial_path
 from sb3_psgail.evaluation.metrics import mean_rmse, rmse_by_horizon, summary_scalars
 from sb3_psgail.evaluation.realism import RealismConfig, realism_scores
 
@@ -165,7 +166,7 @@ def _plain(value: Any) -> Any:
 
 
 def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder: str | os.PathLike) -> dict[str, Path]:
-    """Write summaries to a folder (created if needed), overwriting earlier files of the same names.
+    """Write summaries to a folder (created if needed), overwriting earlier files of the same names, each atomically.
 
     :param results: one summary or several (method names must be unique)
     :param folder: target folder
@@ -182,7 +183,7 @@ def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder:
     paths: dict[str, Path] = {}
     payload = {"sb3_psgail_version": __version__, "results": [r.to_dict() for r in items]}
     paths["json"] = out / RESULTS_FILE
-    paths["json"].write_text(json.dumps(payload, indent=2, allow_nan=False))
+    atomic_write_text(paths["json"], json.dumps(payload, indent=2, allow_nan=False))
     rmse = pd.concat([r.rmse_by_horizon.reset_index().assign(method=r.method) for r in items], ignore_index=True)
     paths["rmse_by_horizon"] = _write_csv(rmse, out / "rmse_by_horizon.csv")
     rates = pd.DataFrame(
@@ -204,7 +205,12 @@ def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder:
 
 def _write_csv(df: pd.DataFrame, path: Path) -> Path:
     cols = ["method", *[c for c in df.columns if c != "method"]]
-    df[cols].to_csv(path, index=False)
+    tmp = partial_path(path)
+    try:
+        df[cols].to_csv(tmp, index=False)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -6,7 +6,7 @@
                                                columns, value checks) and ``tracks`` (recordings, tracks, smoothing)
 :mod:`~sb3_psgail.data.ngsim.geometry`         the NGSIM.jl centreline / boundary files, or lanes estimated from
                                                ``Lane_ID`` (:func:`read_ngsim_geometry`, :func:`estimate_roadway`)
-:mod:`~sb3_psgail.data.ngsim.constants`        :data:`FEET`, the 18 columns :data:`TXT_COLUMNS`, class codes          
+:mod:`~sb3_psgail.data.ngsim.constants`        :data:`FEET`, the 18 columns :data:`TXT_COLUMNS`, class codes
 :mod:`~sb3_psgail.data.ngsim.writer`           :func:`write_ngsim_txt`: rows back into the raw txt layout
 =============================================  =======================================================================
 """

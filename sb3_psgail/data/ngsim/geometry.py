@@ -44,7 +44,7 @@ from scipy.ndimage import median_filter
 from scipy.spatial import cKDTree
 
 from sb3_psgail.data.ngsim.constants import FEET
-from sb3_psgail.datatypes.errors import GeometryError
+from sb3_psgail.datatypes.errors import GeometryError, describe_not_utf8
 from sb3_psgail.datatypes.roadway import Lane, Roadway
 
 logger = logging.getLogger(__name__)
@@ -77,8 +77,8 @@ class _Lines:
                 raw = f.read().splitlines()
         except OSError as e:
             raise GeometryError(f"cannot read geometry file: {e}", path) from e
-        except UnicodeDecodeError as e:
-            raise GeometryError("geometry file is not text", path) from e
+        except UnicodeDecodeError:
+            raise GeometryError(f"geometry file is {describe_not_utf8(path)}", path) from None
         self.items = [(i + 1, s.strip()) for i, s in enumerate(raw) if s.strip()]
         self.pos = 0
 

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail.data.ngsim.constants import CLASS_CAR, CLASS_MOTORCYCLE, CLASS_TRUCK, CSV_REQUIRED, FEET, TXT_COLUMNS
-from sb3_psgail.datatypes.errors import ColumnError, DataError
+from sb3_psgail.datatypes.errors import ColumnError, DataError, describe_not_utf8
 
 #: Layout names returned by :func:`sniff_ngsim_layout`.
 Layout = Literal["txt", "csv"]
@@ -116,6 +116,8 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         df = pd.read_csv(path, engine="c", **kwargs)
     except pd.errors.EmptyDataError:
         raise DataError("file is empty (expected NGSIM rows)", path) from None
+    except UnicodeDecodeError:
+        raise DataError(describe_not_utf8(path), path) from None
     except pd.errors.ParserError as e:
         raise ColumnError(f"malformed row: {str(e).strip()} (expected {len(TXT_COLUMNS)} fields per row)", path) from None
     if len(df) == 0:
@@ -208,9 +210,7 @@ def _check_units(rows: _Rows, units: str, path: str) -> tuple[float, str]:
     v_class = c.get("v_Class")
     l0, l1, w0, w1 = _size_ranges(v_class, len(length))
     scales = {"ft": FEET, "m": 1.0}
-    ok = {
-        u: (l0 <= length * k) & (length * k <= l1) & (w0 <= width * k) & (width * k <= w1) for u, k in scales.items()
-    }
+    ok = {u: (l0 <= length * k) & (length * k <= l1) & (w0 <= width * k) & (width * k <= w1) for u, k in scales.items()}
     fits = {u: bool(ok[u].all()) for u in scales}
     if units == "auto":
         if fits["ft"] and fits["m"]:
