@@ -74,14 +74,14 @@ class RayConnectionError(ConnectionError):
     """The Ray cluster at the address given cannot be reached."""
 
 
-def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
+def check_ray_address(address: str, timeout_s: float | None = None) -> None:
     """Check that a ``host:port`` (or ``ray://host:port``) Ray address accepts TCP connections, retrying for
     ``timeout_s``: ``ray.init`` itself retries an unreachable address for minutes.
 
     ``"auto"`` and ``"local"`` are left to ``ray.init``, which fails at once when no cluster runs.
 
     :param address: the address given to ``ray.init``
-    :param timeout_s: how long to keep trying. Units: s
+    :param timeout_s: how long to keep trying (None: :data:`RAY_CONNECT_TIMEOUT_S`). Units: s
     :raises RayConnectionError: naming the address, when nothing answers there within ``timeout_s``
     :raises ValueError: for an address that is not ``host:port``
     """
@@ -92,6 +92,7 @@ def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) ->
     host = host.strip("[]")  # an IPv6 literal in brackets
     if not (sep and host and port_text.isdigit() and 0 < int(port_text) < 65536):
         raise ValueError(f"Ray address {address!r}: expected 'auto' or host:port (e.g. 10.0.0.5:6379)")
+    timeout_s = RAY_CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
@@ -100,12 +101,12 @@ def check_ray_address(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) ->
                 return
         except OSError as exc:
             reason = exc.strerror or type(exc).__name__
-            if time.monotonic() + 0.5 >= deadline:
-                raise RayConnectionError(
-                    f"cannot reach the Ray cluster at {address} ({reason}, tried for {timeout_s:g} s): is a Ray head "
-                    "running there ('ray start --head')?"
-                ) from None
-        time.sleep(0.5)
+        if time.monotonic() >= deadline:
+            raise RayConnectionError(
+                f"cannot reach the Ray cluster at {address} ({reason}, tried for {timeout_s:g} s): is a Ray head "
+                "running there ('ray start --head')?"
+            )
+        time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
 
 
 def ensure_ray(num_cpus: int | None = None, address: str | None = None) -> bool:
