@@ -232,6 +232,18 @@ def test_ngsim_csv_that_is_not_utf8_is_named(tmp_path, capsys):
     assert err.startswith(f"sb3-psgail data: error: {path}: not UTF-8 text: byte 0xe9 at line 5, byte ")
 
 
+def test_geometry_file_that_is_not_utf8_is_named(tmp_path):
+    from sb3_psgail.data.ngsim import read_ngsim_centerlines
+    from sb3_psgail.datatypes.errors import GeometryError
+
+    path = tmp_path / "centerlines80.txt"
+    path.write_bytes(b"CENTERLINES\n1\nCENTERLINE\nlane \xe91\n")
+    with pytest.raises(
+        GeometryError, match=r"centerlines80\.txt: geometry file is not UTF-8 text: byte 0xe9 at line 4, byte 6"
+    ):
+        read_ngsim_centerlines(path)
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # --units
 def test_units_flag_reaches_the_ngsim_loader(tmp_path, capsys):

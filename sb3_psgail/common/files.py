@@ -63,7 +63,8 @@ def pid_alive(pid: int) -> bool:
 def remove_stale_partials(target: str | os.PathLike) -> list[Path]:
     """Remove the temporary files and folders of ``target`` left by killed processes of this host.
 
-    Those of running processes, and of other hosts (which this one cannot check), are kept.
+    Those of running processes, and of other hosts (which this one cannot check), are kept. The names without an
+    owner that earlier versions used (``.<name>.partial``, ``.<name>.old``) are removed too.
 
     :param target: the target of atomic saves
     :return: the paths removed
@@ -80,10 +81,12 @@ def remove_stale_partials(target: str | os.PathLike) -> list[Path]:
             continue
         owner, _, suffix = p.name[len(prefix) :].rpartition(".")
         parts = owner.split("-")
-        if f".{suffix}" not in (PARTIAL_SUFFIX, ".old") or len(parts) != 3 or parts[0] != host or not parts[1].isdigit():
-            continue
-        if pid_alive(int(parts[1])):
-            continue
+        legacy = owner == "" and suffix in ("partial", "old")
+        if not legacy:
+            if f".{suffix}" not in (PARTIAL_SUFFIX, ".old") or len(parts) != 3 or parts[0] != host or not parts[1].isdigit():
+                continue
+            if pid_alive(int(parts[1])):
+                continue
         if p.is_dir() and not p.is_symlink():
             shutil.rmtree(p, ignore_errors=True)
         else:

@@ -96,10 +96,11 @@ def test_partial_names_are_unique_and_only_dead_owners_leftovers_are_removed(tmp
     stale = tmp_path / f".model.zip.{host}-{dead_pid}-deadbeef.partial"
     live = tmp_path / f".model.zip.{host}-{os.getpid()}-0badf00d.partial"
     other = tmp_path / ".model.zip.otherhost-1-12345678.partial"
-    for p in (stale, live, other):
+    legacy = tmp_path / ".model.zip.partial"  # the name without an owner of earlier versions
+    for p in (stale, live, other, legacy):
         p.write_text("x")
-    assert remove_stale_partials(target) == [stale]
-    assert not stale.exists() and live.exists() and other.exists()
+    assert sorted(remove_stale_partials(target)) == sorted([stale, legacy])
+    assert not stale.exists() and not legacy.exists() and live.exists() and other.exists()
     atomic_write_text(target, "done")
     assert target.read_text() == "done"
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, live.name, other.name])
