@@ -238,7 +238,6 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     :raises ConfigError: before anything is trained, when the output folder cannot be written or another run holds it
     """
-
     out = Path(args.output)
     args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
     _check_writable(out, args.tensorboard)

@@ -142,3 +142,21 @@ def test_portal_csv_with_trucks_loads_and_without_v_class_metric_cars_are_ambigu
 def test_bad_units_option():
     with pytest.raises(ValueError, match="units must be 'auto', 'ft' or 'm', got 'yd'"):
         load_ngsim(PAIR, units="yd")  # type: ignore[arg-type]
+
+
+def test_portal_csv_with_an_empty_v_class_treats_the_vehicle_as_of_unknown_class(tmp_path):
+    needs(PEACHTREE)
+    portal = pd.read_csv(PEACHTREE).head(200)
+    portal["v_Class"] = portal["v_Class"].astype(float)
+    portal.loc[portal["Vehicle_ID"] == portal["Vehicle_ID"].iloc[0], "v_Class"] = np.nan
+    portal.to_csv(tmp_path / "empty_class.csv", index=False)
+    scenes = load_ngsim(tmp_path / "empty_class.csv", short_tracks="drop")
+    assert {s.meta["units"] for s in scenes} == {"ft"}
+    # and a size no road vehicle has is named as one of unknown class
+    portal.loc[portal["Vehicle_ID"] == portal["Vehicle_ID"].iloc[0], "v_length"] = 150.0
+    portal.to_csv(tmp_path / "huge.csv", index=False)
+    vid = int(portal["Vehicle_ID"].iloc[0])
+    with pytest.raises(
+        ColumnError, match=rf"line 2: vehicle {vid}: .* not the size of a vehicle of unknown class \(no v_Class\)"
+    ):
+        load_ngsim(tmp_path / "huge.csv", short_tracks="drop")

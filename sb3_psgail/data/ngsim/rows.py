@@ -95,6 +95,7 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
     """Read the used columns with pandas' C parser (all 18 txt columns, so malformed rows are caught)."""
     # dtypes are inferred (integers parse faster than floats) and checked per column afterwards
     kwargs: dict[str, Any]
+    class_col: str | None = None  # the csv layout's optional v_Class (the txt layout always has it)
     if layout == "txt":
         kwargs = {"sep": r"\s+", "header": None, "names": list(TXT_COLUMNS), "index_col": False}
         first = 1
@@ -108,7 +109,7 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
             )
         wanted = [lower[c.lower()] for c in CSV_REQUIRED]
         loc_col = lower.get("location")
-        class_col = lower.get("v_class")  # optional: it tells motorcycles and trucks from cars (units check)
+        class_col = lower.get("v_class")  # it tells motorcycles and trucks from cars (units check)
         usecols = [*wanted, *([class_col] if class_col else []), *([loc_col] if loc_col else [])]
         kwargs = {"usecols": usecols, "skipinitialspace": True, "dtype": {loc_col: "category"} if loc_col else None}
         first = 2
@@ -126,8 +127,6 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         columns = {c: _as_float(df[c], c, first, path) for c in TXT_COLUMNS}
     else:
         columns = {c: _as_float(df[lower[c.lower()]], c, first, path) for c in CSV_REQUIRED}
-        if class_col:
-            columns["v_Class"] = _as_float(df[class_col], "v_Class", first, path)
     for name, values in columns.items():
         bad = np.isnan(values)
         if bad.any():
@@ -137,6 +136,8 @@ def _read_rows(path: str, layout: Layout) -> _Rows:
         if bad.any():  # named here: further on it would look like a position jump or a short track
             i = int(np.flatnonzero(bad)[0])
             raise ColumnError(f"line {first + i}: {name} is {values[i]} (expected a finite number)", path)
+    if class_col:  # after the checks above: an empty v_Class is a vehicle of unknown class
+        columns["v_Class"] = _as_float(df[class_col], "v_Class", first, path)
     if layout == "csv" and loc_col:
         loc = df[loc_col]
         if loc.isna().any():
@@ -188,12 +189,14 @@ def _size_ranges(v_class: np.ndarray | None, n: int) -> tuple[np.ndarray, np.nda
 def _class_name(code: float | None) -> str:
     if code is None:
         return "a vehicle of unknown class (no v_Class column)"
-    if int(code) in _CLASS_NAMES and code == int(code):
+    if not np.isfinite(code):
+        return "a vehicle of unknown class (no v_Class)"
+    if code in _CLASS_NAMES:
         return f"{_CLASS_NAMES[int(code)]} (v_Class {int(code)})"
     return f"a vehicle of unknown class (v_Class {code:g})"
 
 
-def _check_units(rows: _Rows, units: str, path: str) -> tuple[float, str]:
+def _check_units(rows: _Rows, units: str, path: str) -> tuple[str, float]:
     """The file's unit and its factor to metres, after checking every row's vehicle size in that unit.
 
     Each row's v_Length and v_Width must be plausible for its ``v_Class`` (:data:`PLAUSIBLE_SIZE_M`) in the unit:
