@@ -72,7 +72,7 @@ def remove_stale_partials(target: str | os.PathLike) -> list[Path]:
     import shutil
 
     target = Path(target)
-    removed = []
+    removed: list[Path] = []
     if not target.parent.is_dir():
         return removed
     prefix, host = f".{target.name}.", _host()
