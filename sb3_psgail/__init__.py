@@ -1,7 +1,8 @@
 """sb3-psgail: PS-GAIL and GAIL driver models for highway traffic simulation, built on Stable-Baselines3.
 
 The algorithms and environments are loaded on first use (PEP 562), so ``import sb3_psgail.sim`` or
-``import sb3_psgail.data`` needs neither torch nor Stable-Baselines3.
+``import sb3_psgail.data`` needs neither torch nor Stable-Baselines3. The gymnasium ids (``sb3_psgail/NGSIM-v0``,
+``sb3_psgail/Traffic-v0``) are registered on import, by their string entry points.
 """
 
 from __future__ import annotations
@@ -9,7 +10,11 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from sb3_psgail._registration import register_envs
 from sb3_psgail._version import __version__
+
+# string entry points only: gymnasium.make("sb3_psgail/NGSIM-v0") works after `import sb3_psgail`, without torch
+register_envs()
 
 # public name -> the module that defines it
 _LAZY = {
@@ -22,6 +27,8 @@ _LAZY = {
     "DrivingVecEnv": "sb3_psgail.envs",
     "MlpGruPolicy": "sb3_psgail.trpo_recurrent",
     "NGSIMEnv": "sb3_psgail.envs",
+    "TrafficEnv": "sb3_psgail.traffic",
+    "TrafficVecEnv": "sb3_psgail.traffic",
     "RecurrentTRPO": "sb3_psgail.trpo_recurrent",
 }
 
@@ -30,6 +37,7 @@ if TYPE_CHECKING:
     from sb3_psgail.common.callbacks import PAPER_SCHEDULE, CurriculumCallback
     from sb3_psgail.envs import DrivingVecEnv, NGSIMEnv
     from sb3_psgail.sim.features import FEATURE_NAMES
+    from sb3_psgail.traffic import TrafficEnv, TrafficVecEnv
     from sb3_psgail.trpo_recurrent import MlpGruPolicy, RecurrentTRPO
 
 
@@ -56,5 +64,7 @@ __all__ = [
     "MlpGruPolicy",
     "NGSIMEnv",
     "RecurrentTRPO",
+    "TrafficEnv",
+    "TrafficVecEnv",
     "__version__",
 ]
