@@ -190,6 +190,10 @@ class LearnedTraffic(TrafficDriver):
         self.name = name or "learned"
         self._policy = _recurrent_policy(model)
         self._hidden: Any = None
+        # deterministic actions of our GRU policies skip the distribution objects (the same numbers; see the test)
+        self._fast = deterministic and self._policy is not None and _has_fast_mode(self._policy)
+        if self._policy is not None:
+            self._policy.set_training_mode(False)
 
     def reset(self, num_vehicles: int, rng: np.random.Generator) -> None:
         super().reset(num_vehicles, rng)
@@ -233,9 +237,55 @@ class LearnedTraffic(TrafficDriver):
 
         idx = th.as_tensor(vehicles, dtype=th.long)
         h = self._hidden[:, idx]
-        actions, (h_new, _) = _predict_recurrent(self._policy, obs, (h, h), entered, self.deterministic)
+        if self._fast:
+            actions, h_new = _mode_recurrent(self._policy, obs, h, entered)
+        else:
+            actions, (h_new, _) = _predict_recurrent(self._policy, obs, (h, h), entered, self.deterministic)
         self._hidden[:, idx] = h_new
         return np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
+
+
+def _has_fast_mode(policy: Any) -> bool:
+    """Whether :func:`_mode_recurrent` gives ``predict``'s deterministic actions for this policy: a GRU actor with a
+    diagonal Gaussian head over a flat Box (the policies of sb3-psgail), without SB3's own output squashing."""
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from torch import nn
+
+    return (
+        isinstance(getattr(policy, "lstm_actor", None), nn.GRU)
+        and isinstance(getattr(policy, "action_dist", None), DiagGaussianDistribution)
+        and not policy.squash_output
+        and len(policy.observation_space.shape) == 1
+    )
+
+
+def _mode_recurrent(policy: Any, obs: np.ndarray, hidden: Any, episode_start: np.ndarray) -> tuple[np.ndarray, Any]:
+    """The deterministic action of a GRU policy in one step, without building the action distribution.
+
+    The same layers as contrib's ``get_distribution`` (features extractor, GRU with the state zeroed where an episode
+    starts, actor MLP, ``action_net``); the mode of a diagonal Gaussian is its mean, then ``tanh`` where the policy
+    squashes its actions, and the clip to the action space that ``predict`` applies.
+
+    :param policy: a policy for which :func:`_has_fast_mode` holds
+    :param obs: (n, obs_dim) float32
+    :param hidden: (n_layers, n, hidden) GRU state
+    :param episode_start: (n,) bool
+    :return: (n, action_dim) actions and the next (n_layers, n, hidden) state
+    """
+    import torch as th
+
+    if policy.training:
+        policy.set_training_mode(False)
+    with th.inference_mode():
+        x = th.as_tensor(obs, device=policy.device)
+        features = policy.pi_features_extractor(x)
+        keep = th.as_tensor(~episode_start, dtype=th.float32, device=policy.device).view(1, -1, 1)
+        out, h_new = policy.lstm_actor(features.unsqueeze(0), keep * hidden)
+        mean = policy.action_net(policy.mlp_extractor.forward_actor(out[0]))
+        if getattr(policy, "squash_actions", False):
+            mean = th.tanh(mean)
+        actions = mean.cpu().numpy()
+    return np.clip(actions, policy.action_space.low, policy.action_space.high), h_new
 
 
 #: the traffic drivers by name

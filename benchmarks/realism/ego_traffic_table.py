@@ -1,0 +1,262 @@
+"""The ego × traffic table: PPO egos trained against replay, IDM and PS-GAIL traffic, each evaluated against all three.
+
+**Training.** For each traffic (``replay``, ``idm``, the PS-GAIL model) and seed, a PPO ego (SB3 ``MlpPolicy``, default
+hyperparameters except ``n_steps``) is trained on ``TrafficVecEnv`` over the training scenes of US-101 (the split of
+``benchmarks/reproduce_paper.py``: sorted file names, every 4th to validation), with the kinematics observation, the
+default ``TrafficReward`` and episodes ending on a collision or offroad. Every training has the same budget of env steps.
+
+**Evaluation.** Every ego is evaluated against every traffic on the validation scenes: the same sampled instances
+(egos and windows, from one seed) for every cell, deterministic ego actions, full-horizon episodes (no early end, so
+every contact is counted). Per cell, means over the episodes of the three seeds:
+
+- ``collisions_per_episode``: contact onsets of the ego, split into ``rear_ended`` (the other vehicle struck the ego's
+  rear) and ``at_fault`` (front or side contacts; see ``TrafficVecEnv``);
+- ``progress_m``: distance the ego travels along its lane per episode;
+- ``caused_hard_brakes_per_episode``: hard brakes (≤ -3 m/s²) of traffic vehicles whose leader was the ego;
+- ``offroad_rate``: fraction of ego steps offroad.
+
+**Sanity row.** The ego replays its own log (``ego_follows_log``) among log-replay traffic and among PS-GAIL (and IDM)
+traffic: collision and offroad rates of the ego and of the traffic.
+
+Run (about 15 CPU-minutes at the default budget)::
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/realism/ego_traffic_table.py \
+        --data ../shared/data/ngsim_us101_commonroad \
+        --traffic-model benchmarks/results/reproduce_small_v2_full/models/psgail_seed0.zip \
+        --out benchmarks/results/ego_traffic_table
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # benchmarks/: provenance, reproduce_paper's split
+
+from provenance import git, machine_info  # noqa: E402
+
+
+def split(data: str) -> tuple[list[Any], list[Any]]:
+    from reproduce_paper import load_split
+
+    return load_split(data)
+
+
+def train_ego(scenes: list[Any], traffic: Any, seed: int, args: argparse.Namespace, path: Path) -> dict[str, Any]:
+    """Train one PPO ego and save it; returns the training's wall time and final episode statistics."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from sb3_psgail.traffic import TrafficVecEnv
+
+    env = VecMonitor(
+        TrafficVecEnv(
+            scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
+            observation="kinematics", seed=seed,
+        )  # fmt: skip
+    )
+    start = time.process_time()
+    wall = time.perf_counter()
+    model = PPO("MlpPolicy", env, n_steps=args.n_steps, seed=seed, device="cpu", verbose=0)
+    model.learn(args.timesteps)
+    model.save(path)
+    ep = list(model.ep_info_buffer)
+    return {
+        "cpu_s": time.process_time() - start,
+        "wall_s": time.perf_counter() - wall,
+        "timesteps": int(model.num_timesteps),
+        "ep_rew_mean_last_100": float(np.mean([e["r"] for e in ep])) if ep else None,
+        "ep_len_mean_last_100": float(np.mean([e["l"] for e in ep])) if ep else None,
+    }
+
+
+def evaluate_cell(
+    scenes: list[Any], traffic: Any, ego: Any, args: argparse.Namespace, follows_log: bool = False
+) -> dict[str, float]:
+    """Run ``args.eval_rounds`` rounds of ``args.n_envs`` full-horizon episodes and sum the outcomes."""
+    from sb3_psgail.traffic import TrafficVecEnv
+
+    env = TrafficVecEnv(
+        scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
+        observation="kinematics", terminate_on_collision=False, terminate_on_offroad=False,
+        ego_follows_log=follows_log, seed=args.eval_seed,
+    )  # fmt: skip
+    obs = env.reset()
+    tot = dict.fromkeys(
+        ("episodes", "ego_steps", "ego_colliding_steps", "ego_offroad_steps", "rear_ended", "front", "side", "progress_m",
+         "traffic_steps", "traffic_colliding_steps", "traffic_offroad_steps", "traffic_hard_brakes", "caused_hard_brakes",
+         "episodes_with_collision"),
+        0.0,
+    )  # fmt: skip
+    hit = np.zeros(args.n_envs, dtype=bool)
+    for _ in range(args.eval_rounds * args.horizon):  # every slot ends at the same step (fixed horizon, no early end)
+        actions = np.zeros((args.n_envs, 2), np.float32) if ego is None else ego.predict(obs, deterministic=True)[0]
+        obs, _, dones, infos = env.step(actions)
+        for i, info in enumerate(infos):
+            tot["ego_steps"] += 1
+            tot["ego_colliding_steps"] += info["is_colliding"]
+            tot["ego_offroad_steps"] += info["is_offroad"]
+            tot["progress_m"] += info["progress"]
+            if info["collision_kind"] is not None:
+                tot[info["collision_kind"]] += 1
+                hit[i] = True
+            tot["traffic_steps"] += info["n_traffic"]
+            tot["traffic_colliding_steps"] += info["traffic_colliding"]
+            tot["traffic_offroad_steps"] += info["traffic_offroad"]
+            tot["traffic_hard_brakes"] += info["traffic_hard_brakes"]
+            tot["caused_hard_brakes"] += info["traffic_hard_brakes_caused"]
+            if dones[i]:
+                tot["episodes"] += 1
+                tot["episodes_with_collision"] += hit[i]
+                hit[i] = False
+    n = tot["episodes"]
+    return {
+        **{k: float(v) for k, v in tot.items()},
+        "collisions_per_episode": (tot["rear_ended"] + tot["front"] + tot["side"]) / n,
+        "rear_ended_per_episode": tot["rear_ended"] / n,
+        "at_fault_per_episode": (tot["front"] + tot["side"]) / n,
+        "episode_collision_rate": tot["episodes_with_collision"] / n,
+        "ego_collision_rate": tot["ego_colliding_steps"] / tot["ego_steps"],
+        "ego_offroad_rate": tot["ego_offroad_steps"] / tot["ego_steps"],
+        "progress_m": tot["progress_m"] / n,
+        "caused_hard_brakes_per_episode": tot["caused_hard_brakes"] / n,
+        "traffic_collision_rate": tot["traffic_colliding_steps"] / max(tot["traffic_steps"], 1),
+        "traffic_offroad_rate": tot["traffic_offroad_steps"] / max(tot["traffic_steps"], 1),
+        "traffic_hard_brake_rate": tot["traffic_hard_brakes"] / max(tot["traffic_steps"], 1),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default="../shared/data/ngsim_us101_commonroad")
+    p.add_argument("--traffic-model", default="benchmarks/results/reproduce_small_v2_full/models/psgail_seed0.zip")
+    p.add_argument("--out", default="benchmarks/results/ego_traffic_table")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--timesteps", type=int, default=20_480, help="PPO env steps per ego")
+    p.add_argument("--n-envs", type=int, default=8)
+    p.add_argument("--n-steps", type=int, default=256)
+    p.add_argument("--horizon", type=int, default=40, help="steps per episode (4 s, as the traffic model was trained)")
+    p.add_argument("--prime-steps", type=int, default=5)
+    p.add_argument("--eval-rounds", type=int, default=8, help="rounds of n_envs episodes per evaluation cell")
+    p.add_argument("--eval-seed", type=int, default=1000)
+    args = p.parse_args()
+    import torch as th
+
+    th.set_num_threads(1)
+    out = Path(args.out)
+    (out / "models").mkdir(parents=True, exist_ok=True)
+    run: dict[str, Any] = {
+        "command": " ".join([Path(sys.executable).name, *sys.argv]),
+        "cwd": os.getcwd(),
+        "git_commit": git("rev-parse", "HEAD"),
+        "git_dirty": [ln for ln in git("status", "--porcelain").splitlines() if ln],
+        "machine": machine_info(torch=th.__version__, torch_threads=th.get_num_threads()),
+        "args": vars(args),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    import gymnasium
+    import stable_baselines3
+
+    import sb3_psgail
+
+    run["machine"].update(sb3_psgail=sb3_psgail.__version__, stable_baselines3=stable_baselines3.__version__,
+                          gymnasium=gymnasium.__version__)  # fmt: skip
+    train, val = split(args.data)
+    run["split"] = {"train": [s.scene_id for s in train], "validation": [s.scene_id for s in val]}
+    from sb3_psgail.traffic import make_traffic
+
+    traffics = {"replay": "replay", "idm": "idm", "psgail": args.traffic_model}
+    drivers = {name: make_traffic(spec) for name, spec in traffics.items()}  # the model file is read once
+    run["training"] = {}
+    for name, driver in drivers.items():
+        for seed in range(args.seeds):
+            key = f"{name}_seed{seed}"
+            run["training"][key] = train_ego(train, driver, seed, args, out / "models" / f"ppo_vs_{key}.zip")
+            print(key, run["training"][key], flush=True)
+    from stable_baselines3 import PPO
+
+    cells: dict[str, Any] = {}
+    for trained in drivers:
+        for seed in range(args.seeds):
+            ego = PPO.load(out / "models" / f"ppo_vs_{trained}_seed{seed}.zip", device="cpu")
+            for name, driver in drivers.items():
+                cells[f"{trained}_seed{seed}|{name}"] = evaluate_cell(val, driver, ego, args)
+                print(trained, seed, name, {k: round(v, 4) for k, v in cells[f"{trained}_seed{seed}|{name}"].items()
+                                            if "per_episode" in k or k == "progress_m"}, flush=True)  # fmt: skip
+    sanity = {name: evaluate_cell(val, driver, None, args, follows_log=True) for name, driver in drivers.items()}
+    run["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    run["load_average_end"] = os.getloadavg()
+    table = summarise(cells, list(drivers), args.seeds)
+    result = {"run": run, "cells": cells, "table": table, "sanity": sanity}
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out / "results.json")
+    (out / "table.md").write_text(markdown(table, sanity, list(drivers)))
+    print(markdown(table, sanity, list(drivers)))
+
+
+METRICS = (
+    "collisions_per_episode", "rear_ended_per_episode", "at_fault_per_episode", "progress_m",
+    "caused_hard_brakes_per_episode", "ego_offroad_rate", "traffic_collision_rate",
+)  # fmt: skip
+
+
+def summarise(cells: dict[str, Any], names: list[str], seeds: int) -> dict[str, Any]:
+    """Mean and standard deviation over the seeds of each (trained against, evaluated against) cell."""
+    table: dict[str, Any] = {}
+    for trained in names:
+        for name in names:
+            rows = [cells[f"{trained}_seed{s}|{name}"] for s in range(seeds)]
+            table[f"{trained}|{name}"] = {
+                m: {"mean": float(np.mean([r[m] for r in rows])), "std": float(np.std([r[m] for r in rows])),
+                    "per_seed": [r[m] for r in rows]}
+                for m in METRICS
+            }  # fmt: skip
+    return table
+
+
+def markdown(table: dict[str, Any], sanity: dict[str, Any], names: list[str]) -> str:
+    lines = [
+        "| ego trained vs | evaluated vs | collisions / ep | rear-ended / ep | at fault / ep | progress [m] | "
+        "caused hard brakes / ep | ego offroad |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for trained in names:
+        for name in names:
+            c = table[f"{trained}|{name}"]
+
+            def f(m: str, digits: int = 3, c: dict[str, Any] = c) -> str:
+                return f"{c[m]['mean']:.{digits}f} ± {c[m]['std']:.{digits}f}"
+
+            lines.append(
+                f"| {trained} | {name} | {f('collisions_per_episode')} | {f('rear_ended_per_episode')} | "
+                f"{f('at_fault_per_episode')} | {f('progress_m', 1)} | {f('caused_hard_brakes_per_episode')} | "
+                f"{f('ego_offroad_rate')} |"
+            )
+    lines += [
+        "",
+        "Sanity: the ego replays its own log.",
+        "",
+        "| traffic | ego collision rate | ego offroad rate | ego collisions / ep | traffic collision rate | "
+        "traffic offroad rate | traffic hard-brake rate |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in names:
+        s = sanity[name]
+        lines.append(
+            f"| {name} | {s['ego_collision_rate']:.4f} | {s['ego_offroad_rate']:.4f} | {s['collisions_per_episode']:.3f} | "
+            f"{s['traffic_collision_rate']:.4f} | {s['traffic_offroad_rate']:.4f} | {s['traffic_hard_brake_rate']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
