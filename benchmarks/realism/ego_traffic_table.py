@@ -59,9 +59,14 @@ def train_ego(scenes: list[Any], traffic: Any, seed: int, args: argparse.Namespa
 
     env = VecMonitor(
         TrafficVecEnv(
-            scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
-            observation="kinematics", seed=seed,
-        )  # fmt: skip
+            scenes,
+            traffic=traffic,
+            n_envs=args.n_envs,
+            horizon=args.horizon,
+            prime_steps=args.prime_steps,
+            observation="kinematics",
+            seed=seed,
+        )
     )
     start = time.process_time()
     wall = time.perf_counter()
@@ -147,6 +152,13 @@ def main() -> None:
     p.add_argument("--prime-steps", type=int, default=5)
     p.add_argument("--eval-rounds", type=int, default=8, help="rounds of n_envs episodes per evaluation cell")
     p.add_argument("--eval-seed", type=int, default=1000)
+    p.add_argument(
+        "--stage",
+        choices=("all", "train", "evaluate"),
+        default="all",
+        help="train: only the egos (skipping saved ones); evaluate: only the table, from the saved egos",
+    )
+    p.add_argument("--train-against", default="replay,idm,psgail", help="traffics to train egos against (train stage)")
     args = p.parse_args()
     import torch as th
 
@@ -176,11 +188,23 @@ def main() -> None:
     traffics = {"replay": "replay", "idm": "idm", "psgail": args.traffic_model}
     drivers = {name: make_traffic(spec) for name, spec in traffics.items()}  # the model file is read once
     run["training"] = {}
-    for name, driver in drivers.items():
+    if args.stage in ("all", "train"):
+        for name in args.train_against.split(","):
+            for seed in range(args.seeds):
+                key = f"{name}_seed{seed}"
+                if (out / "models" / f"ppo_vs_{key}.zip").exists() and (out / "training" / f"{key}.json").exists():
+                    continue  # trained by an earlier (interrupted or parallel) run
+                info = train_ego(train, drivers[name], seed, args, out / "models" / f"ppo_vs_{key}.zip")
+                info["command"] = run["command"]
+                (out / "training").mkdir(exist_ok=True)
+                (out / "training" / f"{key}.json").write_text(json.dumps(info, indent=2))
+                print(key, info, flush=True)
+        if args.stage == "train":
+            return
+    for name in drivers:
         for seed in range(args.seeds):
             key = f"{name}_seed{seed}"
-            run["training"][key] = train_ego(train, driver, seed, args, out / "models" / f"ppo_vs_{key}.zip")
-            print(key, run["training"][key], flush=True)
+            run["training"][key] = json.loads((out / "training" / f"{key}.json").read_text())
     from stable_baselines3 import PPO
 
     cells: dict[str, Any] = {}

@@ -159,6 +159,26 @@ class RenderArgs:
 
 
 @dataclass
+class SimulateArgs:
+    """Drive an ego among traffic (a trained model, IDM, constant velocity or the log), render it and print the rates."""
+
+    traffic: str = _opt("idm", "what drives the other vehicles: a model zip, or replay, idm, constant_velocity (cv)")
+    ego: str = _opt("idm", "the ego: idm, constant_velocity (cv), replay (its own log), or a model zip")
+    data: str | None = _opt(None, "recordings (default: the embedded synthetic traffic)")
+    output: str | None = _opt("simulate.gif", "video of the first episode (.gif or .mp4); 'none' renders nothing")
+    episodes: int = _opt(1, "episodes to run (the rates are over all of them; the first is rendered)", min=1)
+    horizon: int = _opt(100, "steps per episode", min=1)
+    prime_steps: int = _opt(5, "logged frames the ego must have before the start", min=2)
+    ego_id: str | None = _opt(None, "vehicle id of the ego (default: a random vehicle present over the whole episode)")
+    seed: int = _opt(0, "random seed of the sampled episodes")
+    fps: int = _opt(10, "frames per second of the video", min=1)
+    smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
+    short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    threads: int = _opt(1, THREADS_HELP, min=1)
+
+
+@dataclass
 class DataArgs:
     """Inspect a recording, convert it to the cached scene format, or extract expert demonstrations."""
 

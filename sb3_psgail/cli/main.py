@@ -1,8 +1,8 @@
-"""The ``sb3-psgail`` command: train, evaluate, plot, render and inspect data.
+"""The ``sb3-psgail`` command: train, evaluate, plot, render, simulate an ego in traffic, and inspect data.
 
 This module holds the parser and the dispatch; ``train`` is in :mod:`sb3_psgail.cli.train`, loading the recordings
 and ``data`` in :mod:`sb3_psgail.cli.data_commands`, ``evaluate`` / ``plot`` / ``render`` in
-:mod:`sb3_psgail.cli.evaluation_commands`.
+:mod:`sb3_psgail.cli.evaluation_commands`, ``simulate`` in :mod:`sb3_psgail.cli.simulate`.
 
 ``sb3-psgail train`` with no ``--data`` trains PS-GAIL on the embedded synthetic traffic and finishes in minutes;
 ``sb3-psgail <command> --help`` explains every option. Options may also come from ``--config file.yaml|.toml``.
@@ -26,6 +26,7 @@ from sb3_psgail.cli.config import (
     EvaluateArgs,
     PlotArgs,
     RenderArgs,
+    SimulateArgs,
     TrainArgs,
     add_arguments,
     build_args,
@@ -52,6 +53,7 @@ COMMANDS: dict[str, type] = {
     "evaluate": EvaluateArgs,
     "plot": PlotArgs,
     "render": RenderArgs,
+    "simulate": SimulateArgs,
     "data": DataArgs,
 }
 
@@ -95,7 +97,20 @@ def run_render(args: RenderArgs) -> None:
     render_command(args, _load(args))
 
 
-RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "render": run_render, "data": run_data}
+def run_simulate(args: SimulateArgs) -> None:
+    from sb3_psgail.cli.simulate import simulate_command
+
+    simulate_command(args, _load(args))
+
+
+RUNNERS = {
+    "train": run_train,
+    "evaluate": run_evaluate,
+    "plot": run_plot,
+    "render": run_render,
+    "simulate": run_simulate,
+    "data": run_data,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

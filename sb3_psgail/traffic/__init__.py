@@ -20,15 +20,18 @@ from sb3_psgail.traffic.drivers import (
     load_policy,
     make_traffic,
 )
+from sb3_psgail.traffic.ego import EGO_NAMES, Ego
 from sb3_psgail.traffic.ego_observation import KINEMATICS_COLUMNS, KinematicsConfig, kinematics_table
 from sb3_psgail.traffic.env import TrafficEnv
 from sb3_psgail.traffic.vec_env import COLLISION_KINDS, TrafficReward, TrafficVecEnv
 
 __all__ = [
     "COLLISION_KINDS",
+    "EGO_NAMES",
     "KINEMATICS_COLUMNS",
     "TRAFFIC_DRIVERS",
     "ConstantVelocityTraffic",
+    "Ego",
     "IDMTraffic",
     "KinematicsConfig",
     "LearnedTraffic",

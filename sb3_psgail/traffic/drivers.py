@@ -219,8 +219,10 @@ class LearnedTraffic(TrafficDriver):
 
             old_of_new = np.asarray(old_of_new, dtype=np.int64)
             src = th.as_tensor(np.where(old_of_new >= 0, old_of_new, 0), dtype=th.long)
-            self._hidden = self._hidden[:, src] if self._hidden.shape[1] else self._hidden.new_zeros(
-                (self._hidden.shape[0], len(old_of_new), self._hidden.shape[2])
+            self._hidden = (
+                self._hidden[:, src]
+                if self._hidden.shape[1]
+                else self._hidden.new_zeros((self._hidden.shape[0], len(old_of_new), self._hidden.shape[2]))
             )
         super().remap(old_of_new)
 

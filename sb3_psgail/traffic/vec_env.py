@@ -26,7 +26,7 @@ from sb3_psgail.sim import dynamics, kernels
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, NUM_FEATURES, boxes_overlap, compute_features, find_leaders
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
-from sb3_psgail.traffic.drivers import TrafficDriver, make_traffic
+from sb3_psgail.traffic.drivers import make_traffic
 from sb3_psgail.traffic.ego_observation import KINEMATICS_COLUMNS, KinematicsConfig, kinematics_table
 
 EgoObservation = Literal["features", "kinematics"]
@@ -142,7 +142,9 @@ class TrafficVecEnv(VecEnv):
         if not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
         if not isinstance(prime_steps, (int, np.integer)) or prime_steps < 2:
-            raise ValueError(f"prime_steps must be an integer >= 2 (the temporal features need two frames), got {prime_steps!r}")
+            raise ValueError(
+                f"prime_steps must be an integer >= 2 (the temporal features need two frames), got {prime_steps!r}"
+            )
         if observation not in ("features", "kinematics"):
             raise ValueError(f"observation must be 'features' or 'kinematics', got {observation!r}")
         if not caused_brake_distance > 0:
@@ -192,8 +194,10 @@ class TrafficVecEnv(VecEnv):
             raise ValueError(f"ego must be 'sampled' or an integer vehicle id, got {vehicle_id!r}")
         holders = [i for i, s in enumerate(self.scenes) if int(vehicle_id) in set(s.vehicle_ids.tolist())]
         if scene is not None:
-            index = scene if isinstance(scene, (int, np.integer)) else next(
-                (i for i, s in enumerate(self.scenes) if s.scene_id == scene), None
+            index = (
+                scene
+                if isinstance(scene, (int, np.integer))
+                else next((i for i, s in enumerate(self.scenes) if s.scene_id == scene), None)
             )
             if index is None or not 0 <= int(index) < len(self.scenes):
                 raise ValueError(f"scene {scene!r} is not among the recordings ({[s.scene_id for s in self.scenes]})")
@@ -281,7 +285,7 @@ class TrafficVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
-    def step_wait(self) -> VecEnvStepReturn:  # noqa: C901 (one pass: traffic, advance, metrics, resets)
+    def step_wait(self) -> VecEnvStepReturn:
         st = self._state
         if st is None:
             raise RuntimeError("call reset() before step()")
@@ -458,7 +462,9 @@ class TrafficVecEnv(VecEnv):
         self._indices(indices)
         setattr(self, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         idx = self._indices(indices)
         result = getattr(self, method_name)(*method_args, **method_kwargs)
         return [result for _ in idx]
@@ -503,6 +509,11 @@ class TrafficVecEnv(VecEnv):
         if self._state is None:
             raise RuntimeError("call reset() before current_state()")
         return self._state
+
+    @property
+    def ego_vehicles(self) -> np.ndarray:
+        """(n_envs,) flat indices of the egos, slot by slot."""
+        return self._ego
 
     @property
     def traffic_vehicles(self) -> np.ndarray:

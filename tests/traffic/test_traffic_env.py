@@ -116,7 +116,7 @@ def test_a_vehicle_is_new_exactly_at_its_first_step(road):
     env.reset()
     for _ in range(29):
         env.step(np.zeros((1, 2), np.float32))
-    first_frame, first_new = spy.calls[0]
+    _, first_new = spy.calls[0]
     assert 7 not in first_new and len(first_new) == 7  # every present traffic vehicle, the ego excepted
     later = {f: new for f, new in spy.calls[1:] if new}
     assert later == {ENTERS: {7}}
