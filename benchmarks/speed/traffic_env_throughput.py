@@ -1,6 +1,8 @@
 """Env steps per second of Traffic-v0 / TrafficVecEnv with learned traffic (one process, one torch thread).
 
-An env step is one step of one ego (a VecEnv step of ``n_envs`` slots counts ``n_envs``); every traffic vehicle of
+Rates are given per second of this process's CPU time (one thread: what one free core gives) and per second of
+wall time (what the shared machine gave while it ran; see the load average). An env step is one step of one ego (a
+VecEnv step of ``n_envs`` slots counts ``n_envs``); every traffic vehicle of
 every slot is driven by the PS-GAIL model in one batched forward pass per VecEnv step. Each configuration records the
 mean number of traffic vehicles per ego (the target is at least 30). The ego sends zero actions. Also timed, for
 reference on the same recordings: IDM and replay traffic.
@@ -36,18 +38,20 @@ def measure(scenes: list[Any], traffic: Any, n_envs: int, steps: int, horizon: i
     for _ in range(20):  # warm-up: compiled kernels, torch's first calls
         env.step(actions)
     n_traffic = []
-    best = np.inf
+    best = best_cpu = np.inf
     for _ in range(3):  # the fastest of three repeats: the machine is shared
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         for _ in range(steps):
             infos = env.step(actions)[3]
             n_traffic.append(np.mean([i["n_traffic"] for i in infos]))
         best = min(best, time.perf_counter() - start)
+        best_cpu = min(best_cpu, time.process_time() - start_cpu)
     return {
         "n_envs": n_envs,
         "vec_steps": steps,
-        "env_steps_per_s": steps * n_envs / best,
-        "vec_steps_per_s": steps / best,
+        "env_steps_per_cpu_s": steps * n_envs / best_cpu,
+        "env_steps_per_wall_s": steps * n_envs / best,
+        "vec_steps_per_cpu_s": steps / best_cpu,
         "traffic_vehicles_per_ego_mean": float(np.mean(n_traffic)),
         "traffic_vehicles_per_ego_min": float(np.min(n_traffic)),
     }
@@ -57,8 +61,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", default="benchmarks/results/reproduce_small_v2_full/models/psgail_seed0.zip")
     p.add_argument("--out", default="benchmarks/results/traffic_env_throughput/throughput.json")
-    p.add_argument("--steps", type=int, default=200, help="VecEnv steps per repeat")
-    p.add_argument("--n-envs", default="1,8,32")
+    p.add_argument("--steps", type=int, default=100, help="VecEnv steps per repeat")
+    p.add_argument("--n-envs", default="1,16")
     args = p.parse_args()
     import torch as th
 
