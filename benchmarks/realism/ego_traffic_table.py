@@ -201,15 +201,26 @@ def main() -> None:
                 print(key, info, flush=True)
         if args.stage == "train":
             return
+    # the egos trained so far (a stage-train run may have been cut short): each row says how many seeds it has
+    seeds = {
+        name: [
+            s
+            for s in range(args.seeds)
+            if (out / "models" / f"ppo_vs_{name}_seed{s}.zip").exists()
+            and (out / "training" / f"{name}_seed{s}.json").exists()
+        ]
+        for name in drivers
+    }
+    run["seeds_evaluated"] = seeds
     for name in drivers:
-        for seed in range(args.seeds):
+        for seed in seeds[name]:
             key = f"{name}_seed{seed}"
             run["training"][key] = json.loads((out / "training" / f"{key}.json").read_text())
     from stable_baselines3 import PPO
 
     cells: dict[str, Any] = {}
     for trained in drivers:
-        for seed in range(args.seeds):
+        for seed in seeds[trained]:
             ego = PPO.load(out / "models" / f"ppo_vs_{trained}_seed{seed}.zip", device="cpu")
             for name, driver in drivers.items():
                 cells[f"{trained}_seed{seed}|{name}"] = evaluate_cell(val, driver, ego, args)
@@ -218,13 +229,13 @@ def main() -> None:
     sanity = {name: evaluate_cell(val, driver, None, args, follows_log=True) for name, driver in drivers.items()}
     run["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     run["load_average_end"] = os.getloadavg()
-    table = summarise(cells, list(drivers), args.seeds)
+    table = summarise(cells, list(drivers), seeds)
     result = {"run": run, "cells": cells, "table": table, "sanity": sanity}
     tmp = out / "results.json.tmp"
     tmp.write_text(json.dumps(result, indent=2))
     tmp.replace(out / "results.json")
-    (out / "table.md").write_text(markdown(table, sanity, list(drivers)))
-    print(markdown(table, sanity, list(drivers)))
+    (out / "table.md").write_text(markdown(table, sanity, list(drivers), seeds))
+    print(markdown(table, sanity, list(drivers), seeds))
 
 
 METRICS = (
@@ -233,12 +244,14 @@ METRICS = (
 )  # fmt: skip
 
 
-def summarise(cells: dict[str, Any], names: list[str], seeds: int) -> dict[str, Any]:
+def summarise(cells: dict[str, Any], names: list[str], seeds: dict[str, list[int]]) -> dict[str, Any]:
     """Mean and standard deviation over the seeds of each (trained against, evaluated against) cell."""
     table: dict[str, Any] = {}
     for trained in names:
+        if not seeds[trained]:
+            continue
         for name in names:
-            rows = [cells[f"{trained}_seed{s}|{name}"] for s in range(seeds)]
+            rows = [cells[f"{trained}_seed{s}|{name}"] for s in seeds[trained]]
             table[f"{trained}|{name}"] = {
                 m: {"mean": float(np.mean([r[m] for r in rows])), "std": float(np.std([r[m] for r in rows])),
                     "per_seed": [r[m] for r in rows]}
@@ -247,13 +260,16 @@ def summarise(cells: dict[str, Any], names: list[str], seeds: int) -> dict[str, 
     return table
 
 
-def markdown(table: dict[str, Any], sanity: dict[str, Any], names: list[str]) -> str:
+def markdown(table: dict[str, Any], sanity: dict[str, Any], names: list[str], seeds: dict[str, list[int]]) -> str:
     lines = [
-        "| ego trained vs | evaluated vs | collisions / ep | rear-ended / ep | at fault / ep | progress [m] | "
+        "| ego trained vs (seeds) | evaluated vs | collisions / ep | rear-ended / ep | at fault / ep | progress [m] | "
         "caused hard brakes / ep | ego offroad |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for trained in names:
+        if not seeds[trained]:
+            lines.append(f"| {trained} (0) | — | not trained in the budget | | | | | |")
+            continue
         for name in names:
             c = table[f"{trained}|{name}"]
 
@@ -261,7 +277,8 @@ def markdown(table: dict[str, Any], sanity: dict[str, Any], names: list[str]) ->
                 return f"{c[m]['mean']:.{digits}f} ± {c[m]['std']:.{digits}f}"
 
             lines.append(
-                f"| {trained} | {name} | {f('collisions_per_episode')} | {f('rear_ended_per_episode')} | "
+                f"| {trained} ({len(seeds[trained])}) | {name} | {f('collisions_per_episode')} | "
+                f"{f('rear_ended_per_episode')} | "
                 f"{f('at_fault_per_episode')} | {f('progress_m', 1)} | {f('caused_hard_brakes_per_episode')} | "
                 f"{f('ego_offroad_rate')} |"
             )
