@@ -84,9 +84,12 @@ def train_ego(scenes: list[Any], traffic: Any, seed: int, args: argparse.Namespa
 
 
 def evaluate_cell(
-    scenes: list[Any], traffic: Any, ego: Any, args: argparse.Namespace, follows_log: bool = False
+    scenes: list[Any], traffic: Any, ego: Any, args: argparse.Namespace, follows_log: bool = False, simulator: Any = None
 ) -> dict[str, float]:
-    """Run ``args.eval_rounds`` rounds of ``args.n_envs`` full-horizon episodes and sum the outcomes."""
+    """Run ``args.eval_rounds`` rounds of ``args.n_envs`` full-horizon episodes and sum the outcomes.
+
+    :param simulator: a simulator over ``scenes`` shared by the cells (its log projections are computed once)
+    """
     from sb3_psgail.traffic import TrafficVecEnv
 
     env = TrafficVecEnv(
@@ -218,15 +221,20 @@ def main() -> None:
             run["training"][key] = json.loads((out / "training" / f"{key}.json").read_text())
     from stable_baselines3 import PPO
 
+    from sb3_psgail.sim.simulator import Simulator
+
+    sim = Simulator(val)
     cells: dict[str, Any] = {}
     for trained in drivers:
         for seed in seeds[trained]:
             ego = PPO.load(out / "models" / f"ppo_vs_{trained}_seed{seed}.zip", device="cpu")
             for name, driver in drivers.items():
-                cells[f"{trained}_seed{seed}|{name}"] = evaluate_cell(val, driver, ego, args)
+                cells[f"{trained}_seed{seed}|{name}"] = evaluate_cell(val, driver, ego, args, simulator=sim)
                 print(trained, seed, name, {k: round(v, 4) for k, v in cells[f"{trained}_seed{seed}|{name}"].items()
                                             if "per_episode" in k or k == "progress_m"}, flush=True)  # fmt: skip
-    sanity = {name: evaluate_cell(val, driver, None, args, follows_log=True) for name, driver in drivers.items()}
+    sanity = {
+        name: evaluate_cell(val, driver, None, args, follows_log=True, simulator=sim) for name, driver in drivers.items()
+    }
     run["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     run["load_average_end"] = os.getloadavg()
     table = summarise(cells, list(drivers), seeds)
