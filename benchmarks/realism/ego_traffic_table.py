@@ -95,7 +95,7 @@ def evaluate_cell(
     env = TrafficVecEnv(
         scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
         observation="kinematics", terminate_on_collision=False, terminate_on_offroad=False,
-        ego_follows_log=follows_log, seed=args.eval_seed,
+        ego_follows_log=follows_log, seed=args.eval_seed, simulator=simulator,
     )  # fmt: skip
     obs = env.reset()
     tot = dict.fromkeys(
