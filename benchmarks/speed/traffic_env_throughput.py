@@ -67,6 +67,7 @@ def main() -> None:
     import torch as th
 
     th.set_num_threads(1)
+    commit = git("rev-parse", "HEAD")  # at the start: the code that is timed
     from sb3_psgail.data.synthetic import synthetic_scenes
     from sb3_psgail.traffic import make_traffic
 
@@ -80,7 +81,7 @@ def main() -> None:
             results.append(r)
     out = {
         "command": " ".join(["python", *sys.argv]),
-        "git_commit": git("rev-parse", "HEAD"),
+        "git_commit": commit,
         "git_dirty": [ln for ln in git("status", "--porcelain").splitlines() if ln],
         "machine": machine_info(torch=th.__version__, torch_threads=th.get_num_threads()),
         "load_average_end": os.getloadavg(),
