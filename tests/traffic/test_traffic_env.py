@@ -276,11 +276,12 @@ def test_synthetic_inflow_lasts_the_whole_episode():
     from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 
     scenes = synthetic_scenes(SyntheticConfig.small())
-    env = TrafficVecEnv(scenes, traffic="idm", horizon=150, seed=0, terminate_on_collision=False, terminate_on_offroad=False)
+    # a vehicle crosses the small config's 300 m road in about 12 s: 8 s episodes
+    env = TrafficVecEnv(scenes, traffic="idm", horizon=80, seed=0, terminate_on_collision=False, terminate_on_offroad=False)
     env.reset()
     entries = []
-    for _ in range(149):
+    for _ in range(79):
         before = env.current_state().present.copy()
         env.step(np.zeros((1, 2), np.float32))
         entries.append(int((env.current_state().present & ~before).sum()))
-    assert sum(entries[-37:]) > 0  # vehicles still enter in the last quarter
+    assert sum(entries[-20:]) > 0  # vehicles still enter in the last quarter
