@@ -60,7 +60,7 @@ class StepBatch(NamedTuple):
                     values += column.T.tolist()
                 else:
                     widths.append(None)
-                    values.append(column.tolist())
+                    values.append(_listed(column))
             infos = _rows_maker(tuple(self.columns), tuple(widths))(len(self.done), *values)
         else:
             infos = [{} for _ in self.done]
@@ -73,6 +73,25 @@ class StepBatch(NamedTuple):
     def unpack(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         """``(obs, rewards, dones, infos)`` as :meth:`VecEnv.step_wait` returns them."""
         return self.observation, self.reward, self.done, self.infos()
+
+
+#: id of a frozen column -> (the column, its tolist()): the identity columns (vehicle and scene ids, instance sizes)
+#: are the same read-only arrays on every step between two re-packs
+_LISTS: dict[int, tuple[np.ndarray, list[Any]]] = {}
+
+
+def _listed(column: np.ndarray) -> list[Any]:
+    """``column.tolist()``, kept for a column that owns its read-only data (it cannot change under the cache)."""
+    if column.flags.writeable or column.base is not None:  # writable, or a view of someone else's buffer
+        return column.tolist()  # type: ignore[no-any-return]
+    hit = _LISTS.get(id(column))
+    if hit is not None and hit[0] is column:
+        return hit[1]
+    if len(_LISTS) >= 64:
+        _LISTS.clear()
+    listed = column.tolist()
+    _LISTS[id(column)] = (column, listed)
+    return listed  # type: ignore[no-any-return]
 
 
 @functools.lru_cache(maxsize=16)

@@ -104,6 +104,10 @@ class DrivingVecEnv(VecEnv):
             )
         self.render_mode = render_mode
         self._candidate_counts = self._count_candidates()
+        self._window_cache: tuple[list[np.ndarray], dict[int, tuple[list[np.ndarray], np.ndarray]]] = (
+            self._candidate_counts,
+            {},
+        )
         self.agents_per_scene: AgentsPerScene = self._check_agents(agents_per_scene)
         observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(NUM_FEATURES,), dtype=np.float32)
         action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -162,18 +166,31 @@ class DrivingVecEnv(VecEnv):
     def _sample_spec(self, want: int | None) -> InstanceSpec:
         """A random instance controlling ``want`` vehicles (None: all candidates of the window)."""
         need = 1 if want is None else want
-        windows = [np.flatnonzero(c >= need) for c in self._candidate_counts]
-        sizes = np.array([len(w) for w in windows])
-        if sizes.sum() == 0:
+        windows, ends = self._windows_for(need)
+        if ends[-1] == 0:
             raise ValueError(f"no window of any recording has {need} vehicles present throughout")
         # uniform over all (recording, start frame) windows that can serve the request
-        pick = int(self._rng.integers(sizes.sum()))
-        scene = int(np.searchsorted(np.cumsum(sizes), pick, side="right"))
-        start = int(windows[scene][pick - (np.cumsum(sizes)[scene] - sizes[scene])])
+        pick = int(self._rng.integers(ends[-1]))
+        scene = int(np.searchsorted(ends, pick, side="right"))
+        start = int(windows[scene][pick - (ends[scene] - len(windows[scene]))])
         cand = self.sim.window_candidates(scene, start, self.horizon, self.prime_steps)
         n = len(cand) if want is None else want
         chosen = np.sort(self._rng.choice(cand, size=n, replace=False))
         return InstanceSpec(scene=scene, start=start, controlled=chosen.astype(np.int64), horizon=self.horizon)
+
+    def _windows_for(self, need: int) -> tuple[list[np.ndarray], np.ndarray]:
+        """Per recording, the start frames whose window has ``need`` vehicles, and the running total of their counts.
+
+        Built once per ``need`` (every re-pack asks the same few) for the candidate counts it was built from.
+        """
+        cache = self._window_cache
+        if cache[0] is not self._candidate_counts:
+            cache = self._window_cache = (self._candidate_counts, {})
+        hit = cache[1].get(need)
+        if hit is None:
+            windows = [np.flatnonzero(c >= need) for c in self._candidate_counts]
+            hit = cache[1][need] = (windows, np.cumsum([len(w) for w in windows]))
+        return hit
 
     def _pack(self) -> list[InstanceSpec]:
         """Instances filling all slots: each controls ``agents_per_scene`` (or all its candidates), the last fewer."""

@@ -9,7 +9,7 @@ the VecEnv keeps the current one.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -83,8 +83,7 @@ class SimState:
     @property
     def frame(self) -> np.ndarray:
         """(num_vehicles,) current frame (column index into the scene) of each vehicle's instance."""
-        starts = np.array([s.start for s in self.specs], dtype=np.int64)
-        return (starts + self.t)[self.inst]
+        return (_spec_columns(self.specs)[0] + self.t)[self.inst]
 
     def snapshot(self) -> VehicleSnapshot:
         """Every vehicle now, as the feature extractor reads it (instances are the interaction groups)."""
@@ -106,7 +105,7 @@ class SimState:
     @property
     def done(self) -> np.ndarray:
         """(num_instances,) True where the instance reached its horizon."""
-        return self.t >= np.array([s.horizon for s in self.specs], dtype=np.int64)
+        return self.t >= _spec_columns(self.specs)[1]
 
 
 class StepResult(NamedTuple):
@@ -164,6 +163,9 @@ class Simulator:
         self.scene_offset_vehicles = np.concatenate([[0], np.cumsum([s.num_vehicles for s in self.scenes])[:-1]]).astype(
             np.int64
         )
+        #: per-vehicle lengths and widths of all scenes in that numbering
+        self._vehicle_length = np.concatenate([s.length for s in self.scenes]).astype(np.float64)
+        self._vehicle_width = np.concatenate([s.width for s in self.scenes]).astype(np.float64)
         self._build_log_bank()
 
     @property
@@ -264,32 +266,107 @@ class Simulator:
         return self._assemble(tuple(new_specs), state, fresh)
 
     def _assemble(self, specs: tuple[InstanceSpec, ...], old: SimState | None, fresh: list[bool]) -> SimState:
-        """Flat state of all instances: fresh ones built from the log, the others copied from ``old``."""
-        parts: list[dict[str, np.ndarray]] = []
-        t = np.zeros(len(specs), dtype=np.int64)
-        for k, spec in enumerate(specs):  # once per instance at reset, not on the step path
-            if fresh[k]:
-                parts.append(self._instance_block(k, spec))
-            else:
-                assert old is not None
-                rows = np.flatnonzero(old.inst == k)
-                block = {name: getattr(old, name)[rows] for name in _VEHICLE_FIELDS}
-                block["frenet"] = np.stack([np.asarray(f[rows], dtype=np.float64) for f in old.frenet], axis=1)
-                parts.append(block)
-                t[k] = old.t[k]
-        cat = {name: np.concatenate([p[name] for p in parts]) for name in (*_VEHICLE_FIELDS, "frenet")}
-        fr = cat.pop("frenet")
-        frenet = Frenet(fr[:, 0].astype(np.int64), *(fr[:, i] for i in range(1, 8)))
-        controlled = np.concatenate(
-            [
-                np.flatnonzero(cat["inst"] == k)[_order_of(cat["vid"][cat["inst"] == k], spec.controlled)]
-                for k, spec in enumerate(specs)
-            ]
-        ).astype(np.int64)
+        """Flat state of all instances: fresh ones built from the log, the others copied from ``old``.
+
+        Vectorised over instances: the fresh instances' rows are gathered from the bank in one pass per field, and each
+        kept instance is a contiguous slice of ``old`` (its vehicles are ordered by instance).
+        """
+        n_inst = len(specs)
+        t = np.zeros(n_inst, dtype=np.int64)
+        fresh_idx = [k for k in range(n_inst) if fresh[k]]
+        blocks = [self._fresh_rows(spec) for spec in (specs[k] for k in fresh_idx)]
+        sizes = np.zeros(n_inst, dtype=np.int64)
+        for k, (vid, _) in zip(fresh_idx, blocks, strict=True):
+            sizes[k] = len(vid)
+        bounds = None
+        if len(fresh_idx) < n_inst:
+            assert old is not None
+            bounds = np.searchsorted(old.inst, np.arange(old.num_instances + 1))
+            for k in range(n_inst):
+                if not fresh[k]:
+                    sizes[k] = bounds[k + 1] - bounds[k]
+                    t[k] = old.t[k]
+        # the fresh rows of all fresh instances, in instance order
+        scene_of = np.array([specs[k].scene for k in fresh_idx], dtype=np.int64)
+        counts = np.array([len(v) for v, _ in blocks], dtype=np.int64)
+        vid_f = np.concatenate([v for v, _ in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+        row_f = np.concatenate([r for _, r in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+        at = row_f + np.repeat(np.array([specs[k].start for k in fresh_idx], dtype=np.int64), counts)
+        prev_at = np.stack([at - 1, at - 2], axis=1)
+        veh = np.repeat(self.scene_offset_vehicles[scene_of], counts) + vid_f
+        new_fields: dict[str, np.ndarray] = {
+            "inst": np.repeat(np.asarray(fresh_idx, dtype=np.int64), counts),
+            "vid": vid_f,
+            "log_row": row_f,
+            "road": np.repeat(self.scene_road[scene_of], counts).astype(np.int64),
+            "length": self._vehicle_length[veh],
+            "width": self._vehicle_width[veh],
+            "present": self.bank_present[at],
+            "x": self.bank_x[at],
+            "y": self.bank_y[at],
+            "heading": self.bank_heading[at],
+            "speed": self.bank_speed[at],
+            "phi": self.bank_phi[at],
+            "prev_speed": self.bank_speed[prev_at],
+            "prev_heading": self.bank_heading[prev_at],
+            "prev_phi": self.bank_phi[prev_at],
+            "prev_valid": self.bank_present[prev_at],
+        }
+        new_frenet = [np.asarray(a[at], dtype=dt) for a, dt in zip(self.bank_frenet, _FRENET_DTYPES, strict=True)]
+        if bounds is None:  # all fresh (a re-pack): the gathered rows are the state
+            cat = new_fields
+            frenet = Frenet(*new_frenet)
+        else:
+            assert old is not None
+            # instance-ordered segments: a slice of the fresh rows or of the old state
+            lo_f = np.concatenate([[0], np.cumsum(counts)])
+            segments: list[tuple[bool, int, int]] = []
+            j = 0
+            for k in range(n_inst):
+                if fresh[k]:
+                    segments.append((True, int(lo_f[j]), int(lo_f[j + 1])))
+                    j += 1
+                else:
+                    segments.append((False, int(bounds[k]), int(bounds[k + 1])))
+
+            def merged(new: np.ndarray, kept: np.ndarray) -> np.ndarray:
+                return np.concatenate([new[a:b] if is_new else kept[a:b] for is_new, a, b in segments])
+
+            cat = {name: merged(new_fields[name], getattr(old, name)) for name in new_fields}
+            frenet = Frenet(
+                *(merged(n, np.asarray(o, dtype=dt)) for n, o, dt in zip(new_frenet, old.frenet, _FRENET_DTYPES, strict=True))
+            )
+        controlled = self._controlled_rows(specs, cat["inst"], cat["vid"], sizes)
+        is_controlled = np.zeros(len(cat["inst"]), dtype=bool)
+        is_controlled[controlled] = True
+        cat["is_controlled"] = is_controlled
         return SimState(specs=specs, t=t, frenet=frenet, controlled=controlled, **cat)
 
-    def _instance_block(self, k: int, spec: InstanceSpec) -> dict[str, np.ndarray]:
-        """Rows of one fresh instance: every vehicle present at some frame of its window, at the start frame."""
+    @staticmethod
+    def _controlled_rows(specs: tuple[InstanceSpec, ...], inst: np.ndarray, vid: np.ndarray, sizes: np.ndarray) -> np.ndarray:
+        """Flat rows of every instance's controlled vehicles, instance-major, in each spec's order."""
+        ctrl = [np.asarray(spec.controlled, dtype=np.int64) for spec in specs]
+        wanted_vid = np.concatenate(ctrl) if ctrl else np.zeros(0, dtype=np.int64)
+        wanted_inst = np.repeat(np.arange(len(specs), dtype=np.int64), [len(c) for c in ctrl])
+        # (instance, vehicle) as one key: sorted over the flat rows when each instance's vehicles are in id order
+        span = int(max(int(vid.max(initial=0)), int(wanted_vid.max(initial=0)))) + 1
+        keys = inst * span + vid
+        if len(keys) > 1 and not bool(np.all(keys[1:] > keys[:-1])):  # not in id order: match instance by instance
+            starts = np.concatenate([[0], np.cumsum(sizes)])
+            return np.concatenate(
+                [int(starts[k]) + _order_of(vid[starts[k] : starts[k + 1]], c) for k, c in enumerate(ctrl)]
+            ).astype(np.int64)
+        want = wanted_inst * span + wanted_vid
+        pos = np.searchsorted(keys, want)
+        if len(want) and (int(pos.max()) >= len(keys) or not np.array_equal(keys[pos], want)):
+            raise ValueError("controlled vehicles are not among the instance's vehicles")
+        return pos.astype(np.int64)
+
+    def _fresh_rows(self, spec: InstanceSpec) -> tuple[np.ndarray, np.ndarray]:
+        """Checked vehicles of one fresh instance (every one present at some frame of its window) and their bank rows.
+
+        :return: ``(vid, row)``: vehicle indices in the scene, in id order, and the bank offset of each one's log row
+        """
         scene = self.scenes[spec.scene]
         end = spec.start + spec.horizon
         if spec.start < 2 or end >= scene.num_frames:
@@ -311,32 +388,8 @@ class Simulator:
                 f"scene {scene.scene_id!r}: controlled vehicles must be present over frames {spec.start - 2}..{end}, "
                 f"but vehicle index {int(controlled[absent][0])} (id {int(scene.vehicle_ids[controlled[absent][0]])}) is not"
             )
-        vid = np.flatnonzero(scene.present[:, spec.start : end + 1].any(axis=1))
-        n = len(vid)
-        row = self.scene_offset[spec.scene] + vid * scene.num_frames
-        f = spec.start
-        is_ctrl = np.isin(vid, controlled)
-        block = {
-            "inst": np.full(n, k, dtype=np.int64),
-            "vid": vid.astype(np.int64),
-            "log_row": row.astype(np.int64),
-            "road": np.full(n, self.scene_road[spec.scene], dtype=np.int64),
-            "length": scene.length[vid].astype(np.float64),
-            "width": scene.width[vid].astype(np.float64),
-            "is_controlled": is_ctrl,
-            "present": self.bank_present[row + f],
-            "x": self.bank_x[row + f],
-            "y": self.bank_y[row + f],
-            "heading": self.bank_heading[row + f],
-            "speed": self.bank_speed[row + f],
-            "phi": self.bank_phi[row + f],
-            "prev_speed": np.stack([self.bank_speed[row + f - 1], self.bank_speed[row + f - 2]], axis=1),
-            "prev_heading": np.stack([self.bank_heading[row + f - 1], self.bank_heading[row + f - 2]], axis=1),
-            "prev_phi": np.stack([self.bank_phi[row + f - 1], self.bank_phi[row + f - 2]], axis=1),
-            "prev_valid": np.stack([self.bank_present[row + f - 1], self.bank_present[row + f - 2]], axis=1),
-            "frenet": np.stack([np.asarray(a[row + f], dtype=np.float64) for a in self.bank_frenet], axis=1),
-        }
-        return block
+        vid = np.flatnonzero(scene.present[:, spec.start : end + 1].any(axis=1)).astype(np.int64)
+        return vid, (self.scene_offset[spec.scene] + vid * scene.num_frames).astype(np.int64)
 
     # --------------------------------------------------------------------------------------------------------------
     def step(self, state: SimState, accel: np.ndarray, turn_rate: np.ndarray) -> tuple[SimState, StepResult]:
@@ -354,8 +407,7 @@ class Simulator:
             k = int(np.flatnonzero(done)[0])
             raise ValueError(f"instance {k} reached its horizon of {state.specs[k].horizon} steps: reset it before stepping")
         t = state.t + 1
-        starts = np.array([s.start for s in state.specs], dtype=np.int64)
-        idx = state.log_row + (starts + t)[state.inst]
+        idx = state.log_row + (_spec_columns(state.specs)[0] + t)[state.inst]
         # logged vehicles replay the recording
         present = self.bank_present[idx]
         x = self.bank_x[idx]
@@ -372,7 +424,7 @@ class Simulator:
         for arr, val in zip(frenet, cf, strict=True):
             arr[c] = val
         phi[c] = wrap_angle(ch - cf.lane_heading)
-        new = replace(
+        new = _evolve(
             state,
             t=t,
             x=x,
@@ -381,10 +433,10 @@ class Simulator:
             speed=speed,
             present=present,
             phi=phi,
-            prev_speed=np.stack([state.speed, state.prev_speed[:, 0]], axis=1),
-            prev_heading=np.stack([state.heading, state.prev_heading[:, 0]], axis=1),
-            prev_phi=np.stack([state.phi, state.prev_phi[:, 0]], axis=1),
-            prev_valid=np.stack([state.present, state.prev_valid[:, 0]], axis=1),
+            prev_speed=_shifted(state.speed, state.prev_speed),
+            prev_heading=_shifted(state.heading, state.prev_heading),
+            prev_phi=_shifted(state.phi, state.prev_phi),
+            prev_valid=_shifted(state.present, state.prev_valid),
             frenet=Frenet(*frenet),
         )
         return new, self._observe(new, accel)
@@ -423,25 +475,43 @@ class Simulator:
         }
 
 
-_VEHICLE_FIELDS = (
-    "inst",
-    "vid",
-    "log_row",
-    "road",
-    "length",
-    "width",
-    "is_controlled",
-    "present",
-    "x",
-    "y",
-    "heading",
-    "speed",
-    "phi",
-    "prev_speed",
-    "prev_heading",
-    "prev_phi",
-    "prev_valid",
-)
+#: dtypes of the Frenet fields in a state (the lane index, then the seven float fields)
+_FRENET_DTYPES = (np.int64,) + (np.float64,) * 7
+
+#: id of a specs tuple -> (the tuple, its starts, its horizons): a state's specs live as long as its instances, and
+#: every step and info read these (the tuple is held, so its id cannot be reused while it is cached)
+_SPEC_CACHE: dict[int, tuple[tuple[InstanceSpec, ...], np.ndarray, np.ndarray]] = {}
+
+
+def _spec_columns(specs: tuple[InstanceSpec, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """``(starts, horizons)`` of the instances as read-only (num_instances,) int64 arrays, built once per specs tuple."""
+    hit = _SPEC_CACHE.get(id(specs))
+    if hit is not None and hit[0] is specs:
+        return hit[1], hit[2]
+    starts = np.array([s.start for s in specs], dtype=np.int64)
+    horizons = np.array([s.horizon for s in specs], dtype=np.int64)
+    starts.flags.writeable = horizons.flags.writeable = False
+    if len(_SPEC_CACHE) >= 16:  # a few envs alternate at most (training, evaluation)
+        _SPEC_CACHE.clear()
+    _SPEC_CACHE[id(specs)] = (specs, starts, horizons)
+    return starts, horizons
+
+
+def _shifted(now: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """``np.stack([now, prev[:, 0]], axis=1)``: the (n, 2) history one step on, filled in place (cheaper at n ~ 1 000)."""
+    out = np.empty((len(now), 2), dtype=np.result_type(now, prev))
+    out[:, 0] = now
+    out[:, 1] = prev[:, 0]
+    return out
+
+
+def _evolve(state: SimState, **changes: np.ndarray) -> SimState:
+    """``dataclasses.replace(state, **changes)`` without re-running the frozen ``__init__`` (a step's fixed cost)."""
+    new = object.__new__(SimState)
+    new.__dict__.update(state.__dict__)
+    new.__dict__.update(changes)
+    return new
+
 
 
 def _order_of(vids: np.ndarray, wanted: np.ndarray) -> np.ndarray:
