@@ -51,17 +51,28 @@ class StepBatch(NamedTuple):
         """
         if self.columns:
             # whole columns through tolist() once (Python scalars; an (n, d) column as its d component lists), then one
-            # generated comprehension of dict displays (a loop here, not a helper per column: this runs every step)
+            # generated loop or comprehension (not a helper per column: this runs every step)
+            keys = tuple(self.columns)
+            frozen = tuple(_is_frozen(c) for c in self.columns.values())
             widths: list[int | None] = []
             values: list[list[Any]] = []
-            for column in self.columns.values():
+            for column, fixed in zip(self.columns.values(), frozen, strict=True):
+                if fixed:
+                    continue
                 if column.ndim == 2:
                     widths.append(column.shape[1])
                     values += column.T.tolist()
                 else:
                     widths.append(None)
-                    values.append(_listed(column))
-            infos = _rows_maker(tuple(self.columns), tuple(widths))(len(self.done), *values)
+                    values.append(column.tolist())
+            if any(frozen):
+                # the frozen columns (the slots' identity, the same arrays from one re-pack to the next) sit in per-slot
+                # templates: copying one and setting the rest beats building each dict from all its items
+                changing = tuple(k for k, f in zip(keys, frozen, strict=True) if not f)
+                templates = _templates(self.columns, frozen, len(self.done))
+                infos = _rows_filler(changing, tuple(widths))(templates, *values)
+            else:
+                infos = _rows_maker(keys, tuple(widths))(len(self.done), *values)
         else:
             infos = [{} for _ in self.done]
         if self.done.any():
@@ -75,23 +86,77 @@ class StepBatch(NamedTuple):
         return self.observation, self.reward, self.done, self.infos()
 
 
-#: id of a frozen column -> (the column, its tolist()): the identity columns (vehicle and scene ids, instance sizes)
-#: are the same read-only arrays on every step between two re-packs
-_LISTS: dict[int, tuple[np.ndarray, list[Any]]] = {}
+def _is_frozen(column: np.ndarray) -> bool:
+    """A read-only (n,) column that owns its data: nobody can change it while a cache holds it."""
+    return column.ndim == 1 and not column.flags.writeable and column.base is None and column.flags.owndata
 
 
-def _listed(column: np.ndarray) -> list[Any]:
-    """``column.tolist()``, kept for a column that owns its read-only data (it cannot change under the cache)."""
-    if column.flags.writeable or column.base is not None:  # writable, or a view of someone else's buffer
-        return column.tolist()  # type: ignore[no-any-return]
-    hit = _LISTS.get(id(column))
-    if hit is not None and hit[0] is column:
+#: (keys, ids of the frozen columns) -> (those columns, the templates): a handful of sets of slots at once at most
+_TEMPLATES: dict[tuple[Any, ...], tuple[tuple[np.ndarray, ...], list[dict[str, Any]]]] = {}
+
+
+def _templates(columns: dict[str, np.ndarray], frozen: tuple[bool, ...], n: int) -> list[dict[str, Any]]:
+    """Per slot, a dict of every key in column order: the frozen columns' values, None for the others (to be set).
+
+    Built once per set of frozen arrays (the columns are held, so their ids cannot be reused while cached).
+    """
+    fixed = tuple(c for c, f in zip(columns.values(), frozen, strict=True) if f)
+    key = (tuple(columns), frozen, tuple(id(c) for c in fixed))
+    hit = _TEMPLATES.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], fixed, strict=True)):
         return hit[1]
-    if len(_LISTS) >= 64:
-        _LISTS.clear()
-    listed = column.tolist()
-    _LISTS[id(column)] = (column, listed)
-    return listed  # type: ignore[no-any-return]
+    names = list(columns)
+    lists = {k: c.tolist() for (k, c), f in zip(columns.items(), frozen, strict=True) if f}
+    templates = []
+    for i in range(n):
+        row = dict.fromkeys(names)
+        for k, values in lists.items():
+            row[k] = values[i]
+        templates.append(row)
+    if len(_TEMPLATES) >= 16:
+        _TEMPLATES.clear()
+    _TEMPLATES[key] = (fixed, templates)
+    return templates
+
+
+@functools.lru_cache(maxsize=16)
+def _rows_filler(keys: tuple[str, ...], widths: tuple[int | None, ...]) -> Callable[..., list[dict[str, Any]]]:
+    """Like :func:`_rows_maker`, from per-slot templates: copy each and set ``keys`` from the columns' lists.
+
+    ``_rows_filler(("a", "p"), (None, 2))(templates, c0, c1_0, c1_1)`` returns, per slot, ``templates[i].copy()``
+    with ``"a"`` set to ``c0[i]`` and ``"p"`` to ``(c1_0[i], c1_1[i])``; the keys keep the templates' order.
+    """
+    if not all(isinstance(k, str) for k in keys):
+        raise TypeError(f"info keys must be strings, got {keys!r}")
+    lists, values, sets = [], [], []
+    for i, (key, width) in enumerate(zip(keys, widths, strict=True)):
+        if width is None:
+            lists.append(f"c{i}")
+            values.append(f"v{i}")
+            sets.append(f"d[{key!r}] = v{i}")
+        else:
+            parts = [f"v{i}_{j}" for j in range(width)]
+            lists += [f"c{i}_{j}" for j in range(width)]
+            values += parts
+            sets.append(f"d[{key!r}] = ({''.join(p + ',' for p in parts)})")
+    source = (
+        f"def fill(templates{''.join(', ' + c for c in lists)}):\n"
+        "    out = []\n"
+        "    append = out.append\n"
+        + (  # zip() of the templates alone would give 1-tuples
+            f"    for t, {', '.join(values)} in zip(templates, {', '.join(lists)}, strict=True):\n"
+            if lists
+            else "    for t in templates:\n"
+        )
+        +
+        "        d = t.copy()\n"
+        + "".join(f"        {line}\n" for line in sets)
+        + "        append(d)\n"
+        "    return out\n"
+    )
+    namespace: dict[str, Any] = {}
+    exec(source, namespace)  # only repr()-quoted string keys and generated names reach the source
+    return namespace["fill"]  # type: ignore[no-any-return]
 
 
 @functools.lru_cache(maxsize=16)
