@@ -10,14 +10,18 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+from stable_baselines3.common import utils as sb3_utils
+from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.distributions import kl_divergence
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous, make_pendulum_no_velocity
 from sb3_psgail.trpo_recurrent import MlpGruPolicy, RecurrentTRPO
-from sb3_psgail.trpo_recurrent.trpo_recurrent import _every_kth_sequence, actor_parameters, critic_parameters
+from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
+from sb3_psgail.common.recurrent.sequences import every_kth_sequence
 
 SMALL = {"n_steps": 16, "batch_size": 32, "seed": 0}
 
@@ -288,7 +292,7 @@ def test_fisher_sub_sampling_keeps_whole_sequences() -> None:
     assert any(record["success"] for record in model.records)
     assert all(record["kl"] < 0.005 for record in model.records if record["success"])  # bound checked on all data
     data = model.rollout_buffer.get_env_sequences()
-    kept = _every_kth_sequence(data, 2)
+    kept = every_kth_sequence(data, 2)
     assert kept.lstm_states.pi[0].shape == (1, 3, 64)  # slots 0, 2, 4
     th.testing.assert_close(kept.observations, data.observations.reshape(5, 16, 3)[::2].reshape(-1, 3))
     th.testing.assert_close(kept.lstm_states.pi[0], data.lstm_states.pi[0][:, ::2])
@@ -312,3 +316,44 @@ def test_learning_improves_the_return_on_masked_cartpole() -> None:
     model.learn(6144)
     after, _ = evaluate_policy(model, evaluation, n_eval_episodes=10, deterministic=True)
     assert before < 12.0 and after > before + 8.0, (before, after)
+
+
+class CountingBuffer(RecurrentSequenceRolloutBuffer):
+    """A buffer subclass with one extra keyword argument, counting its resets."""
+
+    def __init__(self, *args: Any, label: str = "", **kwargs: Any) -> None:
+        self.label = label
+        self.resets = 0
+        super().__init__(*args, **kwargs)
+
+    def reset(self) -> None:
+        self.resets = getattr(self, "resets", 0) + 1
+        super().reset()
+
+
+def test_rollout_buffer_class_and_kwargs_are_used() -> None:
+    model = RecurrentTRPO(
+        "MlpGruPolicy", pendulum(), rollout_buffer_class=CountingBuffer, rollout_buffer_kwargs={"label": "mine"}, **SMALL
+    )
+    assert type(model.rollout_buffer) is CountingBuffer and model.rollout_buffer.label == "mine"
+    resets = model.rollout_buffer.resets
+    model.learn(16 * 2 * 2)
+    assert model.rollout_buffer.resets > resets  # the algorithm collected into it
+    assert type(RecurrentTRPO("MlpGruPolicy", pendulum(), **SMALL).rollout_buffer) is RecurrentSequenceRolloutBuffer
+    with pytest.raises(TypeError, match="rollout_buffer_class must be RecurrentSequenceRolloutBuffer or a subclass"):
+        RecurrentTRPO("MlpGruPolicy", pendulum(), rollout_buffer_class=RolloutBuffer, **SMALL)
+
+
+def test_learn_names_the_tensorboard_run_after_the_class(monkeypatch: pytest.MonkeyPatch) -> None:
+    names: list[str] = []
+    configure_logger = sb3_utils.configure_logger
+
+    def spy(verbose: int, tensorboard_log: Any, tb_log_name: str, reset_num_timesteps: bool = True) -> Any:
+        names.append(tb_log_name)
+        return configure_logger(verbose, tensorboard_log, tb_log_name, reset_num_timesteps)
+
+    monkeypatch.setattr(sb3_utils, "configure_logger", spy)
+    model = RecurrentTRPO("MlpGruPolicy", pendulum(), **SMALL)
+    model.learn(0)
+    model.learn(0, tb_log_name="mine")
+    assert names == ["RecurrentTRPO", "mine"]
