@@ -48,16 +48,6 @@ ARMS: dict[str, dict[str, Any]] = {
 }
 
 
-def trainer_kwargs_name() -> str:
-    """The constructor argument of the discriminator trainer's settings (renamed from the critic's)."""
-    import inspect
-
-    from sb3_psgail.adversarial.trainer import AdversarialTrainer
-
-    params = inspect.signature(AdversarialTrainer.__init__).parameters
-    return "discriminator_trainer_kwargs" if "discriminator_trainer_kwargs" in params else "critic_trainer_kwargs"
-
-
 def evaluate_rmse(args: argparse.Namespace, method: Any, sim: Any) -> dict[str, float]:
     from ablation_realism import evaluation_row
 
@@ -91,7 +81,7 @@ def run_one(args: argparse.Namespace, arm: str, seed: int, data: Any) -> dict[st
         batch_size=1000,
         seed=seed,
         device="cpu",
-        **{trainer_kwargs_name(): dict(ARMS[arm])},
+        discriminator_trainer_kwargs=dict(ARMS[arm]),
     )
     batch = args.n_slots * args.n_steps
     train_cpu = train_wall = 0.0
@@ -108,7 +98,10 @@ def run_one(args: argparse.Namespace, arm: str, seed: int, data: Any) -> dict[st
             row = evaluate_rmse(args, model, val_sim)
             eval_cpu += time.process_time() - c
             curve.append({"train_cpu_s": train_cpu, "train_wall_s": train_wall, "iterations": int(model.n_iterations), **row})
-            print(f"{arm} seed {seed}: {train_cpu:.0f} s CPU, it {model.n_iterations}, RMSE@4s {row['rmse_pos_4s']:.2f}", flush=True)
+            print(
+                f"{arm} seed {seed}: {train_cpu:.0f} s CPU, it {model.n_iterations}, RMSE@4s {row['rmse_pos_4s']:.2f}",
+                flush=True,
+            )
             next_eval += args.eval_every
     return {
         "arm": arm,
@@ -139,8 +132,9 @@ def summarise(out: Path, baseline: dict[str, float]) -> dict[str, Any]:
             entry["final"][k].append(rec["final"][k])
         hit = next((p for p in rec["curve"] if p["rmse_pos_4s"] < cv), None)
         entry["time_to_beat_cv"].append(
-            None if hit is None else {"train_cpu_s": hit["train_cpu_s"], "train_wall_s": hit["train_wall_s"],
-                                      "iterations": hit["iterations"]}  # fmt: skip
+            None
+            if hit is None
+            else {"train_cpu_s": hit["train_cpu_s"], "train_wall_s": hit["train_wall_s"], "iterations": hit["iterations"]}
         )
     for entry in table.values():
         entry["mean_std"] = {k: [float(np.mean(v)), float(np.std(v))] for k, v in entry["final"].items()}

@@ -28,14 +28,14 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
-import torch as th  # noqa: E402
+import numpy as np
+import torch as th
 
-from provenance import git, machine_info  # noqa: E402
-from sb3_psgail.adversarial import PSGAIL  # noqa: E402
-from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes  # noqa: E402
-from sb3_psgail.envs import DrivingVecEnv  # noqa: E402
-from sb3_psgail.experts.demonstrations import extract_demonstrations  # noqa: E402
+from provenance import git, machine_info
+from sb3_psgail.adversarial import PSGAIL
+from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
+from sb3_psgail.envs import DrivingVecEnv
+from sb3_psgail.experts.demonstrations import extract_demonstrations
 
 SETTABLE = ("n_epochs", "n_batches_per_epoch", "compute_dtype", "dropout_rng")
 
@@ -50,10 +50,6 @@ def parse_candidate(text: str) -> tuple[str, dict[str, Any]]:
             raise SystemExit(f"candidate {text!r}: unknown key {key!r}; known: {SETTABLE}")
         settings[key] = None if value == "None" else (int(value) if value.isdigit() else value)
     return name, settings
-
-
-def trainer_of(model: Any) -> Any:
-    return getattr(model, "discriminator_trainer", None) or model.critic_trainer
 
 
 def main() -> None:
@@ -73,7 +69,7 @@ def main() -> None:
     env = DrivingVecEnv(scenes, n_slots=args.n_slots, agents_per_scene=10, horizon=200, seed=0)
     demos = extract_demonstrations(scenes, simulator=env.sim)
     model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=1000, seed=0, device="cpu")
-    trainer = trainer_of(model)
+    trainer = model.discriminator_trainer
     defaults = {key: getattr(trainer, key) for key in SETTABLE}
     cpu: dict[str, float] = {}
 

@@ -148,8 +148,7 @@ def _rows_filler(keys: tuple[str, ...], widths: tuple[int | None, ...]) -> Calla
             if lists
             else "    for t in templates:\n"
         )
-        +
-        "        d = t.copy()\n"
+        + "        d = t.copy()\n"
         + "".join(f"        {line}\n" for line in sets)
         + "        append(d)\n"
         "    return out\n"

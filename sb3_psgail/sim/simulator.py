@@ -513,7 +513,6 @@ def _evolve(state: SimState, **changes: np.ndarray) -> SimState:
     return new
 
 
-
 def _order_of(vids: np.ndarray, wanted: np.ndarray) -> np.ndarray:
     """Positions in ``vids`` of each id of ``wanted``, in ``wanted`` order (every id must be there)."""
     sorter = np.argsort(vids)
