@@ -172,13 +172,15 @@ def main() -> None:
     (out / "runs").mkdir(parents=True, exist_ok=True)
     with (out / "commands.txt").open("a") as fh:
         fh.write(shlex.join(["python", "benchmarks/realism/iteration_defaults.py", *sys.argv[1:]]) + "\n")
-    from ablation_realism import load_data
-
-    from sb3_psgail.sim.simulator import Simulator
-
-    train, val = load_data("real")
-    data = (train, val, Simulator(train), Simulator(val))
     base_path = out / "baseline_constant_velocity.json"
+    data: Any = None
+    if not args.table_only or not base_path.exists():
+        from ablation_realism import load_data
+
+        from sb3_psgail.sim.simulator import Simulator
+
+        train, val = load_data("real")
+        data = (train, val, Simulator(train), Simulator(val))
     if not base_path.exists():
         from sb3_psgail.evaluation import BASELINES
 

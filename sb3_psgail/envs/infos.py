@@ -101,11 +101,14 @@ def _templates(columns: dict[str, np.ndarray], frozen: tuple[bool, ...], n: int)
     Built once per set of frozen arrays (the columns are held, so their ids cannot be reused while cached).
     """
     fixed = tuple(c for c, f in zip(columns.values(), frozen, strict=True) if f)
-    key = (tuple(columns), frozen, tuple(id(c) for c in fixed))
+    key = (n, tuple(columns), frozen, tuple(id(c) for c in fixed))
     hit = _TEMPLATES.get(key)
     if hit is not None and all(a is b for a, b in zip(hit[0], fixed, strict=True)):
         return hit[1]
     names = list(columns)
+    for name, column, f in zip(names, columns.values(), frozen, strict=True):
+        if f and len(column) != n:
+            raise ValueError(f"info column {name!r} has {len(column)} rows, not one per slot ({n})")
     lists = {k: c.tolist() for (k, c), f in zip(columns.items(), frozen, strict=True) if f}
     templates = []
     for i in range(n):

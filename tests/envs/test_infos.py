@@ -96,3 +96,52 @@ def test_identity_columns_follow_set_state() -> None:
         env.step(np.zeros((4, 2), np.float32))
     env.set_state(saved)
     assert [i["vehicle_id"] for i in env.step(np.zeros((4, 2), np.float32))[3]] == first
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = a.copy()
+    a.flags.writeable = False
+    return a
+
+
+def _without_terminal(infos: list[dict[str, object]]) -> list[dict[str, object]]:
+    return [{k: v for k, v in i.items() if k != "terminal_observation"} for i in infos]
+
+
+def test_infos_from_templates_of_frozen_columns_equal_the_plain_dicts() -> None:
+    rng = np.random.default_rng(0)
+    plain = {
+        "id": np.array([7, 8, 9]),
+        "name": np.array(["a", "bb", "c"]),
+        "step": np.array([1, 2, 3]),
+        "pos": rng.random((3, 2)),
+        "none": np.zeros((3, 0)),
+        "x": rng.random(3),
+    }
+    frozen = {**plain, "id": _frozen(plain["id"]), "name": _frozen(plain["name"])}
+    done = np.array([True, False, False])
+    expected = _batch(plain, done).infos()
+    for _ in range(2):  # built, then from the cached templates
+        got = _batch(frozen, done).infos()
+        assert _without_terminal(got) == _without_terminal(expected)
+        assert [list(g) for g in got] == [list(e) for e in expected]  # same key order
+        assert [[type(v) for v in g.values()] for g in got] == [[type(v) for v in e.values()] for e in expected]
+        np.testing.assert_array_equal(got[0]["terminal_observation"], expected[0]["terminal_observation"])
+        got[1]["id"] = -1  # a caller's change to its dicts must not reach the next step's
+    all_frozen = {k: _frozen(v) for k, v in plain.items() if v.ndim == 1}
+    assert _batch(all_frozen, done).infos()[2] == {"id": 9, "name": "c", "step": 3, "x": plain["x"][2]}
+
+
+def test_infos_templates_follow_new_frozen_arrays() -> None:
+    done = np.zeros(2, dtype=bool)
+    first = _batch({"id": _frozen(np.array([1, 2])), "v": np.array([0.5, 1.5])}, done).infos()
+    second = _batch({"id": _frozen(np.array([3, 4])), "v": np.array([0.5, 1.5])}, done).infos()
+    assert [i["id"] for i in first] == [1, 2] and [i["id"] for i in second] == [3, 4]
+    view = np.array([5, 6, 7, 8])[::2]
+    view.flags.writeable = False  # a read-only view (a transport's buffer) is read afresh, never cached
+    assert [i["id"] for i in _batch({"id": view}, done).infos()] == [5, 7]
+
+
+def test_infos_reject_a_frozen_column_of_another_length() -> None:
+    with pytest.raises(ValueError, match="'id' has 2 rows, not one per slot \\(3\\)"):
+        _batch({"id": _frozen(np.arange(2)), "v": np.arange(3.0)}, np.zeros(3, bool)).infos()

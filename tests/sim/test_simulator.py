@@ -14,7 +14,7 @@ from sb3_psgail.experts.demonstrations import Demonstration, extract_demonstrati
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.features import FEATURE_INDEX
-from sb3_psgail.sim.simulator import InstanceSpec, Simulator
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
 
 DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 # a real scene of moderate size (27 vehicles, 76 frames); the biggest, US101-23, is replayed once on its own
@@ -178,6 +178,24 @@ class TestInstances:
         after_old, res_old = sim.step(state, acc[:3], turn[:3])
         np.testing.assert_array_equal(res_new.observation[:2], res_old.observation[:2])
         np.testing.assert_array_equal(after_new.x[keep_new], after_old.x[keep_old])
+
+    def test_a_replaced_instance_is_assembled_as_a_fresh_reset_field_by_field(self, synthetic: Scene):
+        sim = Simulator([synthetic])
+        a, b = InstanceSpec(0, 2, np.array([1, 0]), 40), InstanceSpec(0, 20, np.array([9, 6]), 25)
+        state, _ = sim.reset([a, InstanceSpec(0, 10, np.array([4]), 30), a])
+        replaced = sim.reset_instances(state, [1], [b])
+        fresh, _ = sim.reset([a, b, a])
+        for field in dataclasses.fields(SimState):
+            got, want = getattr(replaced, field.name), getattr(fresh, field.name)
+            if field.name == "specs":
+                assert got == want
+                continue
+            for g, w in zip(got, want, strict=True) if field.name == "frenet" else [(got, want)]:
+                assert g.dtype == w.dtype, field.name
+                np.testing.assert_array_equal(g, w, err_msg=field.name)
+        # the controlled rows follow each spec's order, not the vehicles' index order
+        np.testing.assert_array_equal(fresh.vid[fresh.controlled], [1, 0, 9, 6, 1, 0])
+        np.testing.assert_array_equal(fresh.inst[fresh.controlled], [0, 0, 1, 1, 2, 2])
 
     @pytest.mark.parametrize("k, start", [(0, 7), (1, 30)], ids=["synthetic", "real"])
     def test_observation_at_reset_equals_expert_features(self, sim_both: Simulator, demos_both, k: int, start: int):
