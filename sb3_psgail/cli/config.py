@@ -10,11 +10,13 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
+
+from sb3_psgail.common.files import atomic_write_text
+from sb3_psgail.datatypes.errors import describe_not_utf8
 
 T = TypeVar("T")
 
@@ -42,6 +44,11 @@ THREADS_HELP = (
 )
 SHORT_TRACKS_HELP = "NGSIM: a track shorter than the minimum stops the load (unset, error) or is dropped and counted (drop)"
 IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
+UNITS_HELP = (
+    "NGSIM: the file's unit, ft (as published) or m; auto takes the one in which every vehicle's length and width "
+    "fit its v_Class (motorcycle, auto, truck)"
+)
+UNITS_CHOICES = ("auto", "ft", "m")
 
 
 @dataclass
@@ -73,6 +80,7 @@ class TrainArgs:
     disc_batch_size: int = _opt(2000, "discriminator batch, half expert half policy", min=2, even=True)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     eval_rollouts: int = _opt(
         10,
@@ -126,6 +134,7 @@ class EvaluateArgs:
     seed: int = _opt(0, "random seed")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -154,6 +163,7 @@ class RenderArgs:
     fps: int = _opt(10, "frames per second", min=1)
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -175,6 +185,7 @@ class DataArgs:
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -187,7 +198,10 @@ def load_config_file(path: str) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"config file {path} does not exist")
-    text = p.read_text()
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is {describe_not_utf8(p)}") from None
     try:
         if p.suffix in (".yaml", ".yml"):
             import yaml
@@ -331,6 +345,4 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
 def dump_args(args: Any, path: Path) -> None:
     """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
