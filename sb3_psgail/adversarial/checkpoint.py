@@ -297,9 +297,16 @@ class CheckpointCallback(BaseCallback):
         self.stop_requested = False
         self._boundary: dict[str, Any] | None = None
         self._last_saved: int | None = None
+        #: the folder the last :meth:`save` wrote (None before the first)
+        self.last_path: Path | None = None
 
     def _iteration(self) -> int:
         return int(getattr(self.model, "n_iterations", 0))
+
+    @property
+    def last_saved(self) -> int | None:
+        """The iteration of the last checkpoint written (None before the first)."""
+        return self._last_saved
 
     def request_stop(self) -> None:
         """Stop the training at the next env step (safe to call from a signal handler)."""
@@ -342,6 +349,7 @@ class CheckpointCallback(BaseCallback):
         n = self._iteration()
         path = save_checkpoint(self.model, self.save_path / checkpoint_name(n), self.config, state)
         self._last_saved = n
+        self.last_path = path
         if self.keep is not None:
             for old in find_checkpoints(self.save_path)[: -self.keep]:
                 shutil.rmtree(old)

@@ -23,7 +23,15 @@ T = TypeVar("T")
 _CHECKS = ("min", "max", "min_open", "even")
 
 #: train options that may differ from the checkpoint's configuration on ``--resume``
-RESUME_OVERRIDES = ("iterations", "verbose", "progress_bar", "checkpoint_every", "keep_checkpoints", "threads")
+RESUME_OVERRIDES = (
+    "iterations",
+    "verbose",
+    "progress_bar",
+    "log_every",
+    "checkpoint_every",
+    "keep_checkpoints",
+    "threads",
+)
 
 
 class ConfigError(ValueError):
@@ -46,14 +54,19 @@ IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead o
 
 @dataclass
 class TrainArgs:
-    """Train PS-GAIL (or GAIL) on recordings; with no --data, on the embedded synthetic traffic."""
+    """Train PS-GAIL, GAIL or RAIL on recordings; with no --data, on the embedded synthetic traffic (dense, with an
+    on-ramp). --recipe NAME starts from a named configuration ('sb3-psgail recipes' lists them)."""
 
     data: str | None = _opt(
         None,
-        "file or folder of recordings (NGSIM trajectories-*.txt / portal CSV, CommonRoad XML); "
-        "default: the embedded synthetic IDM+MOBIL highway traffic",
+        "file or folder of recordings (NGSIM trajectories-*.txt / portal CSV, CommonRoad XML), several separated by "
+        "commas, or 'synthetic[:SEED]'; when not given: the embedded synthetic traffic (dense, with an on-ramp)",
     )
-    algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail"))
+    recipe: str | None = _opt(
+        None, "start from this recipe's options ('sb3-psgail recipes' lists them); flags and --config win over it"
+    )
+    algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail", "rail"))
+    label: str | None = _opt(None, "name of the model in results and figures; when not given: ALGO/OUTPUT-FOLDER-NAME")
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
         20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
@@ -64,35 +77,65 @@ class TrainArgs:
     agents_per_scene: int = _opt(10, "controlled vehicles per scene at the start (PS-GAIL; GAIL always uses 1)", min=1)
     curriculum_increment: int = _opt(10, "PS-GAIL curriculum: agents added per stage (0 disables the curriculum)", min=0)
     curriculum_every: int = _opt(10, "PS-GAIL curriculum: iterations per stage (200 in the paper)", min=1)
-    curriculum_max: int = _opt(50, "PS-GAIL curriculum: most agents per scene", min=1)
+    curriculum_max: int = _opt(
+        50, "PS-GAIL curriculum: most agents per scene (capped at what the recordings hold over one window)", min=1
+    )
     gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)", min=0.0, max=1.0)
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
     critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
     critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
+    finetune_iterations: int = _opt(
+        0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0
+    )
+    finetune_gamma: float = _opt(0.99, "discount factor of the fine-tune", min=0.0, max=1.0)
+    finetune_n_steps: int = _opt(0, "steps per slot per fine-tune iteration (0: --n-steps)", min=0)
+    finetune_agents: int = _opt(
+        0, "controlled vehicles per scene in the fine-tune, no curriculum (PS-GAIL, RAIL; 0: --curriculum-max)", min=0
+    )
+    penalty_weight: float = _opt(1.0, "RAIL: weight of the collision, offroad and hard-brake penalties", min=0.0)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
+    val_data: str | None = _opt(
+        None,
+        "recordings of the verdict (validation), never trained on; when not given: the --val-split of --data "
+        "(a fresh synthetic recording for the synthetic traffic)",
+    )
+    val_split: float = _opt(
+        0.25,
+        "share of the --data scenes held out for the verdict, evenly in load order (0.25: every 4th); 0 trains on all "
+        "and gives no verdict unless --val-data is given",
+        min=0.0,
+        max=0.5,
+    )
     eval_rollouts: int = _opt(
         10,
-        "rollouts of the verdict printed at the end: the saved model against constant velocity and IDM (0: skip)",
+        "rollouts of the verdict printed at the end: the saved model against constant velocity and IDM on the "
+        "validation scenes (0: skip it; the training scenes stay the same)",
         min=0,
     )
+    eval_horizon: int = _opt(50, "steps per rollout of the verdict (at most --horizon)", min=1)
     seed: int = _opt(0, "random seed")
     device: str = _opt("auto", "torch device (auto, cpu, cuda)")
     threads: int = _opt(1, THREADS_HELP, min=1)
     num_workers: int = _opt(1, "worker processes for the env (2 uses both cores); with --ray, Ray actors", min=1)
     ray: bool = _opt(False, "simulate in Ray actors (needs the 'ray' extra)")
     ray_address: str | None = _opt(
-        None, "address of an existing Ray cluster ('auto' or host:port); default: start a local Ray"
+        None, "address of an existing Ray cluster ('auto' or host:port); when not given: start a local Ray"
     )
     tensorboard: bool | None = _opt(
         None,
-        "write TensorBoard logs under OUTPUT/tb (needs the 'tensorboard' extra); default: when tensorboard is installed",
+        "write TensorBoard logs under OUTPUT/tb (needs the 'tensorboard' extra); when not given: when tensorboard is "
+        "installed",
     )
     progress_bar: bool = _opt(True, "show a progress bar")
-    verbose: int = _opt(1, "0 quiet, 1 training tables", min=0)
+    log_every: int = _opt(
+        10, "print one line (pairs, validation RMSE against constant velocity, accel realism) every N iterations; 0: none",
+        min=0,
+    )
+    verbose: int = _opt(0, "0: progress bar and the compact lines; 1: also SB3's training tables", min=0)
     checkpoint_every: int = _opt(
         10,
         "write a checkpoint to OUTPUT/checkpoints every N iterations (0: only at the end and on SIGINT/SIGTERM, "
@@ -108,22 +151,44 @@ class TrainArgs:
     )
 
 
+MODEL_HELP = (
+    "model zip, a pretrained driver's name (sb3_psgail.pretrained lists them: us101-psgail, us101-gail), or a baseline: "
+    "logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random"
+)
+
+
 @dataclass
 class EvaluateArgs:
-    """Evaluate a trained model (or a baseline) against the log: RMSE at each horizon, emergent rates, realism."""
+    """Evaluate a trained model (or a baseline) against the log: RMSE at each horizon, emergent rates, realism.
 
-    model: str = _opt(
-        "runs/psgail/model.zip",
-        "model zip, or a baseline: logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random",
+    With no --data, a model trained by 'sb3-psgail train' is evaluated on the validation scenes its config.json
+    records, with the protocol of train's verdict (rollouts, horizon, seed), unless given here."""
+
+    model: str = _opt("runs/psgail/model.zip", MODEL_HELP)
+    data: str | None = _opt(
+        None,
+        "recordings to evaluate on (as train's --data); when not given: the model's validation scenes from its "
+        "config.json, else the embedded synthetic traffic",
     )
-    data: str | None = _opt(None, "recordings to evaluate on (default: the embedded synthetic traffic)")
+    val_split: float = _opt(
+        0.0,
+        "evaluate only on this share of the --data scenes, the ones train --val-split holds out (0: all of them)",
+        min=0.0,
+        max=0.5,
+    )
+    allow_overlap: bool = _opt(False, "evaluate even on scenes the model was trained on (its config.json lists them)")
+    label: str | None = _opt(None, "name of the method in the results and figures; when not given: the model's label")
     output: str = _opt("runs/psgail/eval", "output folder for results (CSV + JSON)")
     n_controlled: str = _opt("all", "controlled vehicles per rollout: an integer or 'all'")
-    n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)", min=1)
-    horizon: int = _opt(100, "steps per rollout", min=1)
+    n_rollouts: int | None = _opt(
+        None, "rollouts (sampled start frame and vehicles); when not given: the model's verdict protocol, else 10", min=1
+    )
+    horizon: int | None = _opt(
+        None, "steps per rollout; when not given: the model's verdict protocol, else 50 (5 s)", min=1
+    )
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
     baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
-    seed: int = _opt(0, "random seed")
+    seed: int | None = _opt(None, "random seed; when not given: the model's verdict protocol, else 0")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
@@ -134,7 +199,9 @@ class EvaluateArgs:
 class PlotArgs:
     """Draw the paper's figures (RMSE vs horizon, emergent rates, RMSE vs controlled agents) from saved results."""
 
-    results: list[str] = field(metadata={"help": "result folders or JSON files written by 'evaluate'", "nargs": "+"})
+    results: list[str] = field(
+        metadata={"help": "result folders or JSON files written by 'evaluate' (each drawn under its label)", "nargs": "+"}
+    )
     output: str = _opt("runs/figures", "folder for the PNGs")
 
 
@@ -142,11 +209,13 @@ class PlotArgs:
 class RenderArgs:
     """Render a rollout of a model (or baseline) on a recording to GIF or MP4."""
 
-    model: str = _opt(
-        "runs/psgail/model.zip",
-        "model zip, or a baseline: logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random",
+    model: str = _opt("runs/psgail/model.zip", MODEL_HELP)
+    data: str | None = _opt(
+        None,
+        "recordings (as train's --data); when not given: the model's validation scenes from its config.json, else the "
+        "embedded synthetic traffic",
     )
-    data: str | None = _opt(None, "recordings (default: the embedded synthetic traffic)")
+    label: str | None = _opt(None, "name of the method in the picture; when not given: the model's label")
     output: str = _opt("runs/psgail/rollout.gif", "output file (.gif or .mp4)")
     n_controlled: str = _opt("all", "controlled vehicles: an integer or 'all'")
     horizon: int = _opt(100, "steps to render", min=1)
@@ -164,7 +233,7 @@ class DataArgs:
 
     data: str | None = _opt(
         None,
-        "file or folder of recordings (default: the embedded synthetic traffic); --path is a deprecated alias",
+        "file or folder of recordings; when not given: the embedded synthetic traffic; --path is a deprecated alias",
         aliases=("--path",),
     )
     action: str = _opt(
@@ -172,11 +241,18 @@ class DataArgs:
         "inspect: summary table; cache: load and cache; demos: extract and save demonstrations",
         choices=("inspect", "cache", "demos"),
     )
-    output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
+    output: str | None = _opt(None, "where 'demos' writes its .npz; when not given: demos.npz")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
+
+
+@dataclass
+class RecipesArgs:
+    """List the recipes (named training configurations) that 'train --recipe NAME' runs, or show one."""
+
+    show: str | None = _opt(None, "print this recipe's options, expected wall time and validation result")
 
 
 def load_config_file(path: str) -> dict[str, Any]:
@@ -226,13 +302,15 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             shown = "" if f.default is None else f" (default {f.default})"
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f"{help_text}{shown}")
             continue
-        base = {int: int, float: float}.get(kind, str)  # type: ignore[call-overload]
+        base = {int: int, float: float, int | None: int, float | None: float}.get(kind, str)  # type: ignore[call-overload]
         kw: dict[str, Any] = {"type": base, "default": None}
         kw.update(meta)
         if required:
             parser.add_argument(f.name, help=help_text, **{k: v for k, v in kw.items() if k != "default"})
         else:
-            parser.add_argument(flag, *aliases, dest=f.name, help=f"{help_text} (default {f.default})", **kw)
+            # a None default is explained by the help text itself ("when not given: ..."): shown once, not twice
+            shown = "" if f.default is None else f" (default {f.default})"
+            parser.add_argument(flag, *aliases, dest=f.name, help=f"{help_text}{shown}", **kw)
 
 
 def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
@@ -245,6 +323,10 @@ def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
         if isinstance(value, bool) or (value is None and kind is not bool):
             return value
         raise ConfigError(f"{where}: expected true or false (unquoted), got {value!r}")
+    if kind in (int | None, float | None):
+        if value is None:
+            return None
+        kind = int if kind == (int | None) else float
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, (int, str)):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
@@ -305,8 +387,16 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
     values: dict[str, Any] = {}
     where: dict[str, str] = {}
     config = getattr(namespace, "config", None)
+    from_file: dict[str, Any] = load_config_file(config) if config else {}
+    recipe_name = getattr(namespace, "recipe", None) or from_file.get("recipe")
+    if "recipe" in by_name and recipe_name:
+        # lowest priority after the defaults: the config file and the flags override the recipe's options
+        for name, v in recipe_values(str(recipe_name)).items():
+            if name not in by_name:
+                raise ConfigError(f"recipe {recipe_name}: unknown train option {name!r}; known: {', '.join(sorted(by_name))}")
+            where[name] = f"{name!r} in recipe {recipe_name}"
+            values[name] = _coerce_file_value(hints[name], v, where[name])
     if config:
-        from_file = load_config_file(config)
         for f in fields(cls):  # type: ignore[arg-type]
             for alias in f.metadata.get("aliases", ()):  # a config file may use the old spelling too (``path:``)
                 old = alias.lstrip("-").replace("-", "_")
@@ -328,9 +418,27 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
     return cls(**values)
 
 
-def dump_args(args: Any, path: Path) -> None:
-    """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it)."""
+def recipe_values(name: str) -> dict[str, Any]:
+    """The ``train`` options of a recipe (see :mod:`sb3_psgail.recipes`), or a :class:`ConfigError`.
+
+    :param name: a recipe's name or the path of a recipe file
+    """
+    from sb3_psgail.recipes import get_recipe
+
+    try:
+        return dict(get_recipe(name).train)
+    except (ValueError, FileNotFoundError) as exc:
+        raise ConfigError(f"--recipe: {exc}") from exc
+
+
+def dump_args(args: Any, path: Path, extra: dict[str, Any] | None = None) -> None:
+    """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it).
+
+    :param args: the command's arguments (a dataclass)
+    :param path: the file
+    :param extra: more keys to record beside the arguments (train's split and verdict protocol)
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
+    tmp.write_text(json.dumps({**dataclasses.asdict(args), **(extra or {})}, indent=2, sort_keys=True, default=str))
     os.replace(tmp, path)

@@ -28,29 +28,82 @@ ALIASES = {"replay": "logged_replay", "idm": "idm_mobil", "cv": "constant_veloci
 
 
 def load_method(name: str) -> tuple[Any, str]:
-    """A baseline by name, or a saved PSGAIL / GAIL / RecurrentTRPO model.
+    """A baseline by name, a pretrained driver by name, or a saved PSGAIL / GAIL / RAIL / RecurrentTRPO model.
 
-    :return: ``(model_or_driver, method name)``
+    :return: ``(model_or_driver, method name)``: a model's name is the label its ``config.json`` records, else its
+        folder's name
     """
     name = ALIASES.get(name, name)
     if name in BASELINES:
         return BASELINES[name](), name
+    from sb3_psgail.pretrained import PRETRAINED, load_pretrained_path
+
+    if name in PRETRAINED:
+        return _load_zip(load_pretrained_path(name)), name
     path = Path(name)
     if not path.exists():
-        raise SystemExit(f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))})")
+        raise SystemExit(
+            f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))}) or a pretrained driver "
+            f"({', '.join(sorted(PRETRAINED))})"
+        )
+    from sb3_psgail.cli.protocol import read_run_config
+
+    run = read_run_config(name) or {}
+    return _load_zip(path), str(run.get("model_label") or path.parent.name or path.stem)
+
+
+def _load_zip(path: Path) -> Any:
+    """A model zip saved by sb3-psgail, as the class that saved it."""
     import zipfile
 
-    from sb3_psgail.adversarial import GAIL, PSGAIL
+    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
     from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
     with zipfile.ZipFile(path) as z:
         data = z.read("data").decode()
     # the saved class is not recorded by SB3; try ours from the most specific
-    for cls in (PSGAIL, GAIL, RecurrentTRPO):
-        marker = {"PSGAIL": '"curriculum"', "GAIL": '"critic_kwargs"', "RecurrentTRPO": '"cg_max_steps"'}[cls.__name__]
+    markers = (
+        (RAIL, '"penalty_weight"'),
+        (PSGAIL, '"curriculum"'),
+        (GAIL, '"critic_kwargs"'),
+        (RecurrentTRPO, '"cg_max_steps"'),
+    )
+    for cls, marker in markers:
         if marker in data:
-            return cls.load(path, device="cpu"), path.parent.name or path.stem
-    raise SystemExit(f"{name}: not a model saved by sb3-psgail")
+            return cls.load(path, device="cpu")
+    raise SystemExit(f"{path}: not a model saved by sb3-psgail")
+
+
+def count_vehicles(df: pd.DataFrame) -> int:
+    """Vehicles controlled over all rollouts of an evaluation (each rollout's vehicles counted once)."""
+    if df.empty:
+        return 0
+    return int(len(df[["rollout", "sample", "vehicle_index"]].drop_duplicates()))
+
+
+def _eval_scenes(args: Any, run: dict[str, Any] | None, load: Any) -> tuple[list[Any], str]:
+    """The scenes an ``evaluate`` / ``render`` runs on and their description in words.
+
+    Without ``--data``: a model's recorded validation scenes (the protocol of train's verdict), else the synthetic
+    traffic. With it: ``--data``, or its ``--val-split`` share, refused where it overlaps the model's training scenes.
+    """
+    from sb3_psgail.cli.data_commands import describe_data
+    from sb3_psgail.cli.protocol import Validation, check_no_overlap, held_out_indices, validation_from_record
+
+    if args.data is None and run and run.get("validation", {}).get("how") in ("split", "val_data", "synthetic"):
+        validation = validation_from_record(run["validation"], load)
+        return validation.scenes, validation.words()
+    scenes = load(args.data)
+    where = describe_data(args.data)
+    split = getattr(args, "val_split", 0.0)
+    if split > 0:
+        n = len(scenes)
+        held = set(held_out_indices(n, split))
+        scenes = [s for i, s in enumerate(scenes) if i in held]
+        where = Validation(scenes, args.data or "synthetic", "split", split, n_of=n).words()
+    if not getattr(args, "allow_overlap", False):
+        check_no_overlap(scenes, run, f"--data {args.data}" if args.data else "the synthetic traffic")
+    return scenes, where
 
 
 def _n_controlled(value: str) -> Any:
@@ -96,26 +149,55 @@ def compare_with_baselines(
     return results, frames
 
 
-def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
-    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines."""
+def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines.
+
+    :param args: the options
+    :param load: ``load(data) -> scenes`` with the command's loader options
+    """
+    from sb3_psgail.cli.protocol import protocol_words, read_run_config
+
     method, name = load_method(args.model)
+    name = args.label or name
+    run = read_run_config(args.model)
+    scenes, where = _eval_scenes(args, run, load)
+    protocol = (run or {}).get("verdict") or {}
+    n_rollouts = args.n_rollouts or int(protocol.get("n_rollouts") or DEFAULT_ROLLOUTS)
+    horizon = args.horizon or int(protocol.get("horizon") or DEFAULT_HORIZON)
+    seed = args.seed if args.seed is not None else int(protocol.get("seed", 0))
     out = Path(args.output)
-    dump_args(args, out / "config.json")
-    kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
+    dump_args(args, out / "config.json", extra={"n_rollouts_used": n_rollouts, "horizon_used": horizon, "seed_used": seed})
+    kwargs: dict[str, Any] = {"n_rollouts": n_rollouts, "horizon": horizon, "seed": seed}
     n_controlled = _n_controlled(args.n_controlled)
-    results, _ = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
+    results, frames = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
     result = results[0]
     result.config["model"] = args.model
+    result.config["label"] = name
     if args.n_controlled == "all":
-        result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs)
+        from sb3_psgail.sim.simulator import Simulator
+
+        most = Simulator(list(scenes)).max_window_count(horizon, PRIME_STEPS)  # the counts the recordings can serve
+        counts = [n for n in SWEEP_COUNTS if n <= most]
+        result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (*counts, "all"), **kwargs)
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
     save_results(results, out)
-    data = "the embedded synthetic traffic" if args.data is None else args.data
-    print_comparison(results, f"{name} on {data}: {args.n_rollouts} rollouts of {args.horizon} steps")
+    dt = float(scenes[0].dt)
+    print_comparison(
+        results, protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)
+    )
     print(f"wrote {out / 'results.json'}")
     return out
+
+
+#: controlled counts of the Fig. 3 sweep (those above what the recordings hold over one window are left out)
+SWEEP_COUNTS = (1, 5, 10, 20)
+#: logged frames before each rollout (``evaluate``'s default)
+PRIME_STEPS = 5
+#: rollouts and steps of ``evaluate`` for a method without a recorded verdict protocol (a baseline, a foreign zip)
+DEFAULT_ROLLOUTS = 10
+DEFAULT_HORIZON = 50
 
 
 def plot_command(args: PlotArgs) -> dict[str, Path]:
@@ -127,9 +209,14 @@ def plot_command(args: PlotArgs) -> dict[str, Path]:
     return paths
 
 
-def render_command(args: RenderArgs, scenes: Sequence[Any]) -> Path:
-    """One rollout of a method, rendered to GIF/MP4."""
+def render_command(args: RenderArgs, load: Any) -> Path:
+    """One rollout of a method, rendered to GIF/MP4; without ``--data``, on the model's validation scenes."""
+    from sb3_psgail.cli.protocol import read_run_config
+
     method, name = load_method(args.model)
+    name = args.label or name
+    run = read_run_config(args.model)
+    scenes, where = _eval_scenes(args, run, load)
     df = evaluate(
         method,
         scenes,
@@ -140,5 +227,11 @@ def render_command(args: RenderArgs, scenes: Sequence[Any]) -> Path:
         method=name,
     )
     path = render_rollout_video(df, scenes, args.output, fps=args.fps)
-    print(f"wrote {path}")
+    print(f"wrote {path} ({name} on {where})")
     return path
+
+
+def scene_title(df: pd.DataFrame, scenes: Sequence[Any]) -> str:
+    """The scene of a one-rollout evaluation, named for a picture's title."""
+    index = int(df["scene_index"].iloc[0]) if len(df) else 0
+    return str(scenes[index].scene_id)

@@ -25,25 +25,23 @@ from sb3_psgail.cli.config import (
     DataArgs,
     EvaluateArgs,
     PlotArgs,
+    RecipesArgs,
     RenderArgs,
     TrainArgs,
     add_arguments,
     build_args,
 )
 from sb3_psgail.cli.data_commands import _load, run_data
-from sb3_psgail.cli.train import TrainingInterrupted, resume_args, run_train
+from sb3_psgail.cli.train import TrainingInterrupted, check_recipe_data, resume_args, run_train
 
 # Moved to sb3_psgail.cli.train and sb3_psgail.cli.data_commands; still importable from here.
 from sb3_psgail.cli.data_commands import load_data as load_data
-from sb3_psgail.cli.train import HOLD_OUT_EVERY as HOLD_OUT_EVERY
-from sb3_psgail.cli.train import VERDICT_HORIZON as VERDICT_HORIZON
 from sb3_psgail.cli.train import _asdict as _asdict
 from sb3_psgail.cli.train import _check_fresh_output as _check_fresh_output
 from sb3_psgail.cli.train import _has_progress_bar as _has_progress_bar
 from sb3_psgail.cli.train import _print_verdict as _print_verdict
 from sb3_psgail.cli.train import _SignalGuard as _SignalGuard
 from sb3_psgail.cli.train import _use_tensorboard as _use_tensorboard
-from sb3_psgail.cli.train import held_out_scenes as held_out_scenes
 from sb3_psgail.cli.train import make_env as make_env
 from sb3_psgail.cli.train import value_batch_size as value_batch_size
 
@@ -53,6 +51,7 @@ COMMANDS: dict[str, type] = {
     "plot": PlotArgs,
     "render": RenderArgs,
     "data": DataArgs,
+    "recipes": RecipesArgs,
 }
 
 
@@ -80,7 +79,7 @@ def set_threads(n: int) -> None:
 def run_evaluate(args: EvaluateArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import evaluate_command
 
-    evaluate_command(args, _load(args))
+    evaluate_command(args, lambda data: _load(args, data))
 
 
 def run_plot(args: PlotArgs) -> None:
@@ -92,10 +91,23 @@ def run_plot(args: PlotArgs) -> None:
 def run_render(args: RenderArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import render_command
 
-    render_command(args, _load(args))
+    render_command(args, lambda data: _load(args, data))
 
 
-RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "render": run_render, "data": run_data}
+def run_recipes(args: RecipesArgs) -> None:
+    from sb3_psgail.cli.recipes_command import recipes_command
+
+    recipes_command(args)
+
+
+RUNNERS = {
+    "train": run_train,
+    "evaluate": run_evaluate,
+    "plot": run_plot,
+    "render": run_render,
+    "data": run_data,
+    "recipes": run_recipes,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -155,6 +167,8 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             run_train(train_args, checkpoint)
             return 0
         args: Any = build_args(COMMANDS[ns.command], ns)
+        if ns.command == "train":
+            check_recipe_data(args)
         if hasattr(args, "threads"):
             set_threads(args.threads)  # before any torch work
         RUNNERS[ns.command](args)  # type: ignore[operator]

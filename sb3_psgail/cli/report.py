@@ -110,10 +110,12 @@ def print_comparison(results: Sequence[EvaluationResult], title: str, console: A
         if not console.is_terminal:  # piped or logged: rich would wrap at 80 columns
             console = Console(width=max(console.width, 140))
     header, rows = comparison_rows(results)
+    # the title as its own line, not the table's: rich wraps a title to the table's width
+    console.print(title, highlight=False, markup=False, soft_wrap=True)
     # Text, not str: rich would read the units "[m]" and "[%]" as markup tags and drop them
-    table = Table(title=Text(title), title_justify="left")
+    table = Table()
     for i, name in enumerate(header):
-        table.add_column(Text(name), justify="left" if i == 0 else "right")
+        table.add_column(Text(name), justify="left" if i == 0 else "right", no_wrap=True)
     for row in rows:
         table.add_row(*map(Text, row))
     console.print(table)

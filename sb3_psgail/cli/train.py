@@ -20,13 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from sb3_psgail.cli.config import RESUME_OVERRIDES, ConfigError, TrainArgs, build_args, dump_args, load_config_file
-from sb3_psgail.cli.data_commands import _load
+from sb3_psgail.cli.data_commands import _load, describe_data
+from sb3_psgail.cli.progress import line_callback
 from sb3_psgail.extras import MissingExtraError, is_available
-
-#: every 4th scene (sorted index i with i % 4 == 3) is held back from training for the verdict, as in
-#: benchmarks/reproduce_paper.py
-HOLD_OUT_EVERY = 4
-
 
 def value_batch_size(buffer_size: int, most: int = 1000) -> int:
     """The largest value-function batch of at most ``most`` that divides the rollout, so RecurrentTRPO does not warn.
@@ -38,27 +34,6 @@ def value_batch_size(buffer_size: int, most: int = 1000) -> int:
     """
     top = min(most, buffer_size)
     return next((b for b in range(top, top // 4, -1) if buffer_size % b == 0), top)
-
-
-def held_out_scenes(scenes: Sequence[Any], synthetic: bool) -> tuple[list[Any], list[Any], str]:
-    """Split the scenes into training and held-out ones for the verdict at the end of ``train``.
-
-    Several scenes: every 4th in load order (at least one) is held out. One synthetic scene: the held-out one is a
-    fresh synthetic recording of the next seed. One real scene: nothing can be held out; it is used for both.
-
-    :param scenes: the loaded scenes
-    :param synthetic: whether they are the embedded synthetic traffic
-    :return: ``(train, held_out, description of the held-out scenes)``
-    """
-    if len(scenes) >= 2:
-        held = [s for i, s in enumerate(scenes) if i % HOLD_OUT_EVERY == HOLD_OUT_EVERY - 1] or [scenes[-1]]
-        train = [s for s in scenes if all(s is not h for h in held)]
-        return train, held, f"{len(held)} held-out scene(s) of {len(scenes)}"
-    if synthetic:
-        from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
-
-        return list(scenes), list(synthetic_scenes(seed=SyntheticConfig().seed + 1)), "a held-out synthetic recording"
-    return list(scenes), list(scenes), "the training scene (the data has only one, so none is held out)"
 
 
 def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int, simulator: Any = None) -> Any:
@@ -186,17 +161,116 @@ def resume_args(ns: argparse.Namespace) -> tuple[TrainArgs, Path]:
     return args, ckpt
 
 
+def default_label(args: TrainArgs) -> str:
+    """The name of a trained model in results: ``--label``, else the algorithm and the output folder's name."""
+    if args.label:
+        return args.label
+    name = Path(args.output).name
+    return args.algo if name in ("", args.algo) else f"{args.algo}/{name}"
+
+
+def _effective_counts(args: TrainArgs, most: int) -> dict[str, int]:
+    """The per-scene counts the recordings can serve (``most`` vehicles over one window), as the run uses them."""
+    return {
+        "agents_per_scene": min(args.agents_per_scene, most),
+        "curriculum_max": min(args.curriculum_max, most),
+        "finetune_agents": min(args.finetune_agents or args.curriculum_max, most),
+    }
+
+
+def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
+    """The configuration in one line, with the counts actually used (and why, when the recordings cap them)."""
+    batch = args.n_slots * args.n_steps
+    parts = [
+        f"{args.algo}" + (f" (recipe {args.recipe})" if args.recipe else ""),
+        f"{args.iterations} iterations of {batch} pairs ({args.n_slots} slots x {args.n_steps} steps)",
+    ]
+    if args.finetune_iterations:
+        ft = args.n_slots * (args.finetune_n_steps or args.n_steps)
+        parts.append(f"then {args.finetune_iterations} fine-tune iterations of {ft} pairs at gamma {args.finetune_gamma:g}")
+    parts.append(f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.critic_epochs} critic epochs, seed {args.seed}")
+    if args.algo != "gail":
+        agents = f"{counts['agents_per_scene']} agents per scene"
+        if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
+            agents += f", +{args.curriculum_increment} every {args.curriculum_every} iterations up to {counts['curriculum_max']}"
+        if any(counts[k] < getattr(args, k) for k in ("agents_per_scene", "curriculum_max")):
+            agents += f" (the recordings hold at most {most} vehicles over one window)"
+        parts.append(agents)
+    return "train: " + "; ".join(parts)
+
+
+def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], out: Path) -> Any:
+    """A new GAIL / PSGAIL / RAIL model of the configuration."""
+    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
+
+    batch = args.n_slots * args.n_steps
+    common: dict[str, Any] = {
+        "n_steps": args.n_steps,
+        "gamma": args.gamma,
+        "target_kl": args.target_kl,
+        "batch_size": value_batch_size(batch),
+        "critic_trainer_kwargs": {"n_epochs": args.critic_epochs, "batch_size": args.critic_batch_size},
+        "tensorboard_log": str(out / "tb") if args.tensorboard else None,
+        "seed": args.seed,
+        "device": args.device,
+        "verbose": args.verbose,
+    }
+    if args.algo == "gail":
+        return GAIL("MlpGruPolicy", env, demos, **common)
+    curriculum = None
+    if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
+        curriculum = {
+            "start": None,  # the env's agents_per_scene
+            "increment": args.curriculum_increment,
+            "every_n_iterations": args.curriculum_every,
+            "max_agents": counts["curriculum_max"],
+        }
+    if args.algo == "rail":
+        return RAIL("MlpGruPolicy", env, demos, curriculum=curriculum, penalty_weight=args.penalty_weight, **common)
+    return PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **common)
+
+
+def _start_finetune(model: Any, args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], out: Path) -> Any:
+    """The model reloaded with the fine-tune's settings (gamma, steps per slot, a fixed number of agents).
+
+    A reload, not attribute edits: ``n_steps`` sizes the rollout buffer, which only ``_setup_model`` rebuilds.
+    """
+    from sb3_psgail.adversarial import GAIL
+    from sb3_psgail.adversarial.trainer import unwrap_driving_env
+
+    n_steps = args.finetune_n_steps or args.n_steps
+    kwargs: dict[str, Any] = {
+        "gamma": args.finetune_gamma,
+        "n_steps": n_steps,
+        "batch_size": value_batch_size(n_steps * args.n_slots),
+    }
+    if not isinstance(model, GAIL):
+        kwargs["curriculum"] = None
+    tmp = out / ".finetune_start.zip"
+    model.save(tmp)
+    try:
+        tuned = type(model).load(tmp, env=env, demonstrations=demos, device=args.device, **kwargs)
+    finally:
+        tmp.unlink(missing_ok=True)
+    tuned.verbose = args.verbose
+    if not isinstance(model, GAIL):
+        unwrap_driving_env(env).set_agents_per_scene(counts["finetune_agents"])
+    return tuned
+
+
 def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     """Train and save ``OUTPUT/model.zip`` with its ``config.json``; returns the model's path.
 
-    A checkpoint goes to ``OUTPUT/checkpoints/iter_<n>/`` every ``checkpoint_every`` iterations, at the end, and when
-    SIGINT or SIGTERM stops the run (then :class:`TrainingInterrupted` is raised after the save).
+    The training and validation scenes are split before anything sees them, whether or not a verdict is printed, and
+    ``config.json`` records both lists and the verdict's settings, which ``evaluate`` reuses. A checkpoint goes to
+    ``OUTPUT/checkpoints/iter_<n>/`` every ``checkpoint_every`` iterations, at the end, and when SIGINT or SIGTERM
+    stops the run (then :class:`TrainingInterrupted` is raised after the save).
 
     :param args: the configuration
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     """
-    from sb3_psgail.adversarial import GAIL, PSGAIL
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
+    from sb3_psgail.cli.protocol import split_for_training
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
 
@@ -204,120 +278,136 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     if checkpoint is None:
         _check_fresh_output(out)
     args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
-    if args.verbose:
-        print(f"sb3-psgail train: {json.dumps(_asdict(args))}")
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     with _SignalGuard(args.verbose) as guard:
         scenes = _load(args)
-        held: list[Any] = []
-        if args.eval_rollouts > 0:  # hold scenes back before anything (demonstrations included) sees them
-            scenes, held, held_what = held_out_scenes(scenes, synthetic=args.data is None)
+        val_scenes = _load(args, args.val_data) if args.val_data else None
+        # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0
+        scenes, validation = split_for_training(scenes, args.data, args.val_split, val_scenes, args.val_data)
         sim = Simulator(scenes)
         most = sim.max_window_count(args.horizon, ENV_PRIME_STEPS)  # what the recordings can serve
-        agents = min(args.agents_per_scene, most)
-        top = min(args.curriculum_max, most)
-        if args.verbose and (agents < args.agents_per_scene or top < args.curriculum_max):
-            print(
-                f"note: the recordings have at most {most} vehicles present over a {args.horizon}-step window; "
-                f"using agents_per_scene={agents}, curriculum_max={top}"
-            )
+        counts = _effective_counts(args, most)
+        print(_config_line(args, counts, most))
+        print(
+            f"data: {len(scenes)} training scene(s) of {describe_data(args.data)}; validation: "
+            + (validation.words() if validation is not None else "none (nothing held out; give --val-data for a verdict)")
+        )
         demos = extract_demonstrations(scenes, simulator=sim)
-        env = make_env(args, scenes, agents, simulator=sim)
-        batch = args.n_slots * args.n_steps
+        env = make_env(args, scenes, counts["agents_per_scene"], simulator=sim)
+        total = args.iterations + args.finetune_iterations
         if checkpoint is not None:
             model: Any = load_checkpoint(checkpoint, env, demos, device=args.device)
-            if model.n_iterations >= args.iterations:
+            model.verbose = args.verbose
+            if model.n_iterations >= total:
                 raise ConfigError(
                     f"--resume: {checkpoint} already holds {model.n_iterations} iterations; pass --iterations N > "
-                    f"{model.n_iterations} to train further"
+                    f"{model.n_iterations - args.finetune_iterations} to train further"
                 )
         else:
-            common: dict[str, Any] = {
-                "n_steps": args.n_steps,
-                "gamma": args.gamma,
-                "target_kl": args.target_kl,
-                "batch_size": value_batch_size(batch),
-                "critic_trainer_kwargs": {"n_epochs": args.critic_epochs, "batch_size": args.critic_batch_size},
-                "tensorboard_log": str(out / "tb") if args.tensorboard else None,
-                "seed": args.seed,
-                "device": args.device,
-                "verbose": args.verbose,
-            }
-            if args.algo == "gail":
-                model = GAIL("MlpGruPolicy", env, demos, **common)
-            else:
-                curriculum = None
-                if args.curriculum_increment > 0 and top > agents:
-                    curriculum = {
-                        "start": None,  # the env's agents_per_scene
-                        "increment": args.curriculum_increment,
-                        "every_n_iterations": args.curriculum_every,
-                        "max_agents": top,
-                    }
-                model = PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **common)
-        if args.verbose:
-            print(
-                f"{len(scenes)} scenes, {sum(len(d) for d in demos)} expert pairs; training {args.algo} for "
-                f"{args.iterations - model.n_iterations} iterations of {batch} pairs"
-            )
-        config = _asdict(args)
-        ckpt = CheckpointCallback(
-            out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config, verbose=args.verbose
-        )
+            model = _build_model(args, env, demos, counts, out)
+        config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
+        ckpt = CheckpointCallback(out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config)
         guard.on_signal = ckpt.request_stop
-        model.learn(
-            args.iterations * batch - model.num_timesteps,
-            callback=ckpt,
-            progress_bar=args.progress_bar and _has_progress_bar(),
-            tb_log_name=args.algo,
-            reset_num_timesteps=checkpoint is None,
-        )
+        lines = line_callback(args.log_every, validation, min(args.horizon, args.eval_horizon), args.seed)
+        phases = [(args.iterations, args.n_steps, "training")]
+        if args.finetune_iterations:
+            phases.append((total, args.finetune_n_steps or args.n_steps, "fine-tune"))
+        first = checkpoint is None
+        for end, n_steps, name in phases:
+            if model.n_iterations >= end or ckpt.stop_requested:
+                continue
+            if name == "fine-tune" and model.n_iterations == args.iterations:  # at the phase boundary, once
+                model = _start_finetune(model, args, env, demos, counts, out)
+            print(f"{name}: iterations {model.n_iterations + 1} to {end} of {total}")
+            callbacks = [ckpt] + ([lines] if lines is not None else [])
+            model.learn(
+                (end - model.n_iterations) * args.n_slots * n_steps,
+                callback=callbacks,
+                progress_bar=args.progress_bar and _has_progress_bar(),
+                tb_log_name=args.algo,
+                reset_num_timesteps=first,
+            )
+            first = False
         if ckpt.stop_requested:
             ckpt.restore_last_boundary()  # back to the start of the interrupted iteration, so the save is exact
-        folder = ckpt.save()
+        # the end-of-training save may already have written this iteration's checkpoint: write (and print) it once
+        folder = ckpt.last_path if ckpt.last_saved == model.n_iterations and ckpt.last_path else ckpt.save()
         # the model and the configuration that describes it, each replaced atomically, the model first
         path = out / "model.zip"
         tmp = out / ".model.zip.partial"
         shutil.copyfile(folder / MODEL_FILE, tmp)
         os.replace(tmp, path)
-        dump_args(args, out / "config.json")
+        dump_args(args, out / "config.json", extra=_run_record(args, validation, scenes, counts, default_label(args)))
         env.close()
-    if guard.signum is not None and model.n_iterations < args.iterations:
+    if guard.signum is not None and model.n_iterations < total:
         raise TrainingInterrupted(
             guard.signum,
-            f"{signal.Signals(guard.signum).name}: stopped at iteration {model.n_iterations} of {args.iterations}; "
+            f"{signal.Signals(guard.signum).name}: stopped at iteration {model.n_iterations} of {total}; "
             f"saved {folder} and {path}; continue with 'sb3-psgail train --resume {out}'",
         )
-    if args.verbose:
-        print(f"saved {path} after {time.perf_counter() - t0:.0f} s")
-    if held:
-        _print_verdict(model, args, held, held_what)
-    if args.verbose:
-        print(f"done after {time.perf_counter() - t0:.0f} s")
+    print(
+        f"saved {path} and its checkpoint {folder} after {time.perf_counter() - t0:.0f} s "
+        f"({time.process_time() - cpu0:.0f} s CPU in this process)"
+    )
+    if validation is not None and args.eval_rollouts > 0:
+        _print_verdict(model, args, validation)
+    _print_next(args, validation)
     return path
 
 
-#: longest rollout of the verdict at the end of ``train`` (5 s keeps it short). Units: steps
-VERDICT_HORIZON = 50
+def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts: dict[str, int], label: str) -> dict[str, Any]:
+    """What ``config.json`` adds to the options: the label, the split, the counts used and the verdict's protocol."""
+    from sb3_psgail.cli.protocol import file_names, scene_names
+    from sb3_psgail.recipes import get_recipe
+
+    record: dict[str, Any] = {
+        "model_label": label,
+        "counts_used": counts,
+        "validation": validation.record(scenes)
+        if validation is not None
+        else {"how": "none", "scenes": [], "files": [], "train_scenes": scene_names(scenes), "train_files": file_names(scenes)},
+        "verdict": {
+            "n_rollouts": args.eval_rollouts,
+            "horizon": min(args.horizon, args.eval_horizon),
+            "n_controlled": "all",
+            "seed": args.seed,
+        },
+    }
+    if args.recipe:
+        recipe = get_recipe(args.recipe)
+        record["recipe_version"] = {"name": recipe.name, "version": recipe.version}
+    return record
 
 
-def _print_verdict(model: Any, args: TrainArgs, held: list[Any], held_what: str) -> None:
-    """Evaluate the trained model and the baselines on the held-out scenes; print the table and the next commands."""
-    from sb3_psgail.cli.evaluation_commands import compare_with_baselines
+def _print_verdict(model: Any, args: TrainArgs, validation: Any) -> None:
+    """Evaluate the trained model and the baselines on the validation scenes with the verdict protocol; print it."""
+    from sb3_psgail.cli.evaluation_commands import compare_with_baselines, count_vehicles
+    from sb3_psgail.cli.protocol import protocol_words
     from sb3_psgail.cli.report import print_comparison
 
-    horizon = min(args.horizon, VERDICT_HORIZON)
-    results, _ = compare_with_baselines(
-        model, args.algo, held, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=horizon, seed=args.seed
+    horizon = min(args.horizon, args.eval_horizon)
+    label = default_label(args)
+    results, frames = compare_with_baselines(
+        model, label, validation.scenes, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=horizon, seed=args.seed
     )
-    seconds = horizon * held[0].dt
-    title = f"{args.algo} on {held_what}: {args.eval_rollouts} rollouts of {seconds:g} s, all vehicles controlled"
-    print_comparison(results, title)
+    dt = float(validation.scenes[0].dt)
+    print_comparison(
+        results,
+        protocol_words(label, validation.words(), args.eval_rollouts, horizon, dt, "all", count_vehicles(frames[0]), args.seed),
+    )
+
+
+def _print_next(args: TrainArgs, validation: Any) -> None:
+    """The commands to run next; evaluate and render default to the validation scenes, never the training ones."""
     out = Path(args.output)
-    data = f" --data {args.data}" if args.data is not None else ""
     print("next:")
-    print(f"  sb3-psgail evaluate --model {out / 'model.zip'}{data} --output {out / 'eval'}   # full evaluation, saved")
-    print(f"  sb3-psgail render --model {out / 'model.zip'}{data} --output {out / 'rollout.gif'}")
+    if validation is not None:
+        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}   # validation scenes, same protocol")
+    else:
+        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data RECORDINGS-NOT-TRAINED-ON --output {out / 'eval'}")
+    print(f"  sb3-psgail plot {out / 'eval'} --output {out / 'figures'}")
+    print(f"  sb3-psgail render --model {out / 'model.zip'} --output {out / 'rollout.gif'}")
     if args.tensorboard:
         print(f"  tensorboard --logdir {out / 'tb'}")
 
@@ -351,3 +441,14 @@ def _has_progress_bar() -> bool:
         print("note: install tqdm and rich for a progress bar", file=sys.stderr)
         return False
     return True
+
+
+def check_recipe_data(args: TrainArgs) -> None:
+    """A recipe that trains on recordings needs ``--data``: say which, rather than train on the synthetic traffic."""
+    if not args.recipe or args.data is not None:
+        return
+    from sb3_psgail.recipes import get_recipe
+
+    recipe = get_recipe(args.recipe)
+    if recipe.needs_data:
+        raise ConfigError(f"recipe {recipe.name} trains on {recipe.data}: give it with --data PATH")

@@ -1,0 +1,34 @@
+# RAIL (reward-augmented PS-GAIL) with the schedule of the `us101` recipe: the env's collision, offroad and
+# hard-brake penalties added to the discriminator's reward with weight 1.
+name: us101-rail
+version: 1
+description: >
+  RAIL (PS-GAIL plus penalties for collision, going offroad and hard braking, weight 1) on the US-101 scenes of the
+  `us101` recipe, with its schedule and split.
+data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
+expected:
+  wall_time: not yet measured (the same schedule as `us101`, which takes about 13 min per model)
+  validation: not yet measured
+train:
+  algo: rail
+  penalty_weight: 1.0
+  iterations: 300
+  n_slots: 100
+  n_steps: 40
+  horizon: 40
+  agents_per_scene: 10
+  curriculum_increment: 10
+  curriculum_every: 100
+  curriculum_max: 30
+  gamma: 0.95
+  target_kl: 0.01
+  critic_epochs: 10
+  critic_batch_size: 1000
+  finetune_iterations: 50
+  finetune_gamma: 0.99
+  finetune_n_steps: 80
+  finetune_agents: 30
+  val_split: 0.25
+  eval_rollouts: 100
+  eval_horizon: 40
+  checkpoint_every: 25

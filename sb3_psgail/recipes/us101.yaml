@@ -1,0 +1,41 @@
+# The settings of benchmarks/reproduce_paper.py --scale small --critic-epochs 10 (the run in
+# benchmarks/results/reproduce_small_v2_full/), as options of `sb3-psgail train`: phase 1 with the curriculum, then
+# the fine-tune at gamma 0.99. Bump `version` whenever `train` changes.
+name: us101
+version: 1
+description: >
+  PS-GAIL on the 21 real NGSIM US-101 CommonRoad scenes (every 4th held out), 4 s windows, curriculum 10 -> 30
+  agents per scene, then a fine-tune at gamma 0.99 with 30 agents: the reproduction's settings that beat constant
+  velocity.
+data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
+expected:
+  wall_time: >
+    about 13 min per model on 2 cores with a second training on the other core (PS-GAIL seeds 0-2: 580 s phase 1 +
+    175 s fine-tune + evaluation, 780 s in all), measured through benchmarks/reproduce_paper.py, not yet through
+    `train --recipe`
+  validation: >
+    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances: 3.93 +- 0.34 m over seeds
+    0-2 (3.58 / 3.94 / 4.27 m), against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL
+  source: benchmarks/results/reproduce_small_v2_full/SUMMARY.md
+train:
+  algo: psgail
+  iterations: 300
+  n_slots: 100
+  n_steps: 40
+  horizon: 40
+  agents_per_scene: 10
+  curriculum_increment: 10
+  curriculum_every: 100
+  curriculum_max: 30
+  gamma: 0.95
+  target_kl: 0.01
+  critic_epochs: 10
+  critic_batch_size: 1000
+  finetune_iterations: 50
+  finetune_gamma: 0.99
+  finetune_n_steps: 80
+  finetune_agents: 30
+  val_split: 0.25
+  eval_rollouts: 100
+  eval_horizon: 40
+  checkpoint_every: 25
