@@ -87,7 +87,7 @@ def test_train_evaluate_plot_render_end_to_end(tmp_path):
         timeout=300,
     )  # fmt: skip
     results = json.loads((run / "eval" / "results.json").read_text())
-    assert [r["method"] for r in results["results"]] == ["run", "constant_velocity", "idm_mobil"]
+    assert [r["method"] for r in results["results"]] == ["psgail/run", "constant_velocity", "idm_mobil"]
     cv = json.loads((run / "cv" / "results.json").read_text())
     assert [r["method"] for r in cv["results"]] == ["constant_velocity"]  # --no-baselines
     for result in (results["results"][0], cv["results"][0]):

@@ -25,7 +25,9 @@ from sb3_psgail.visualization.raster import (
     canvas,
     draw_legend,
     draw_segment,
+    draw_scale_bar,
     draw_text,
+    printable,
     fill_boxes,
     fill_ribbon,
     rotate,
@@ -133,6 +135,8 @@ def draw_frame(
     ghosts: Boxes | None = None,
     time_s: float | None = None,
     legend: bool = True,
+    title: str | None = None,
+    scale_bar: bool = True,
 ) -> np.ndarray:
     """One frame: the road cropped around the view centre, replayed vehicles, ghosts, controlled vehicles, legend.
 
@@ -146,6 +150,8 @@ def draw_frame(
     :param ghosts: logged boxes of the controlled vehicles, drawn as outlines (None: none)
     :param time_s: time since the start, written in the top-left corner (None: not written). Units: s
     :param legend: draw :data:`~sb3_psgail.visualization.raster.LEGEND` along the bottom
+    :param title: written after the time (the method and the scene; characters :func:`draw_text` lacks become ``-``)
+    :param scale_bar: draw a scale bar in the top-right corner
     :return: (height, width, 3) uint8 image
     """
     ang, cu, cv = view
@@ -169,8 +175,12 @@ def draw_frame(
             img, u - cu, v - cv, boxes.heading - ang, boxes.length, boxes.width, scale,
             [GHOST] * len(u) if colours is None else colours, outline=outline,
         )  # fmt: skip
-    if time_s is not None:
-        draw_text(img, f"t = {time_s:.1f} s", 8, 8)
+    head = " ".join(t for t in (f"t = {time_s:4.1f} s" if time_s is not None else "", printable(title or "")) if t)
+    if head:
+        # as much of the title as fits beside the scale bar
+        draw_text(img, head[: max((width - 170) // 12, 8)], 8, 8)
+    if scale_bar:
+        draw_scale_bar(img, scale, 8, max(width - 150, 8))
     if legend:
         draw_legend(img)
     return img

@@ -292,7 +292,21 @@ _GLYPHS: dict[str, tuple[str, ...]] = {
     "w": ("000", "101", "101", "111", "111"),
     "x": ("000", "101", "010", "010", "101"),
     "y": ("000", "101", "011", "001", "110"),
+    "j": ("001", "000", "001", "101", "010"),
+    "q": ("000", "011", "101", "011", "001"),
+    "z": ("000", "111", "001", "010", "111"),
+    "/": ("001", "001", "010", "100", "100"),
+    "_": ("000", "000", "000", "000", "111"),
+    ":": ("000", "010", "000", "010", "000"),
+    "+": ("000", "010", "111", "010", "000"),
+    "(": ("010", "100", "100", "100", "010"),
+    ")": ("010", "001", "001", "001", "010"),
 }
+
+
+def printable(text: str) -> str:
+    """``text`` in the characters :func:`draw_text` knows: lower case, anything else as ``-``."""
+    return "".join(c if c in _GLYPHS else "-" for c in text.lower())
 
 
 def draw_text(img: np.ndarray, text: str, row: int, col: int, scale: int = 3, colour: Colour = TEXT) -> None:
@@ -317,6 +331,30 @@ def draw_text(img: np.ndarray, text: str, row: int, col: int, scale: int = 3, co
         top, left = row, col + 4 * i * scale
         region = img[top : top + mask.shape[0], left : left + mask.shape[1]]
         region[mask[: region.shape[0], : region.shape[1]]] = colour
+
+
+def draw_scale_bar(img: np.ndarray, scale: float, row: int, col: int, colour: Colour = TEXT) -> float:
+    """Draw a horizontal scale bar of a round length (5, 10, 20, 50 or 100 m, the longest that fits in a fifth of the
+    width) with its length written beside it, in place.
+
+    :param img: (H, W, 3) uint8 image
+    :param scale: px per m
+    :param row: top pixel row
+    :param col: left pixel column
+    :param colour: RGB of the bar and its text
+    :return: the length drawn. Units: m
+    """
+    width = img.shape[1]
+    fits = [m for m in (5.0, 10.0, 20.0, 50.0, 100.0) if m * scale <= width / 5]
+    metres = fits[-1] if fits else 5.0
+    n = max(int(round(metres * scale)), 1)
+    label = f"{metres:g} m"
+    img[max(row - 3, 0) : row + 12, max(col - 3, 0) : col + n + 6 + (4 * len(label) - 1) * 2 + 3] = (0, 0, 0)
+    img[row + 3 : row + 6, col : col + n] = colour  # the bar
+    img[row : row + 9, col : col + 2] = colour  # its end ticks
+    img[row : row + 9, col + n - 2 : col + n] = colour
+    draw_text(img, label, row + 1, col + n + 6, scale=2, colour=colour)
+    return metres
 
 
 def draw_legend(img: np.ndarray, scale: int = 2, legend: Sequence[tuple[str, Colour, bool]] = LEGEND) -> None:

@@ -49,6 +49,8 @@ def render_rollout(
     view_length: float = 150.0,
     show_ghosts: bool = True,
     legend: bool = True,
+    title: str | None = None,
+    scale_bar: bool = True,
 ) -> np.ndarray:
     """Frames of one rollout, from the start (step 0, the logged state) to its last step.
 
@@ -61,6 +63,9 @@ def render_rollout(
     :param view_length: metres shown across the width
     :param show_ghosts: outline the logged position of every controlled vehicle (where the log has it)
     :param legend: draw the colour legend in every frame
+    :param title: written after the time in every frame (the method; default: the ``method`` of the rows), followed
+        by the scene's id
+    :param scale_bar: draw a scale bar in every frame
     :return: (num_steps + 1, height, width, 3) uint8 frames
     """
     if width < 1 or height < 1:
@@ -72,6 +77,8 @@ def render_rollout(
     if not 0 <= k < len(scenes) or scenes[k].scene_id != rows["scene_id"].iloc[0]:
         raise ValueError(f"scene_index {k} of the rows is not scene {rows['scene_id'].iloc[0]!r} of the given scenes")
     scene = scenes[k]
+    method = title if title is not None else str(df.attrs.get("evaluation", {}).get("method") or "")
+    caption = f"{method} on {scene.scene_id}" if method else str(scene.scene_id)
     start = int(rows["start_frame"].iloc[0])
     vids = np.unique(rows["vehicle_index"].to_numpy())
     steps = int(rows["step"].max())
@@ -110,7 +117,7 @@ def render_rollout(
             road, (ang, float(cu[t]), float(cv[t])), (width, height),
             replayed, replayed_colours(controlled, colliding[:, t], replayed),
             controlled, [vehicle_colour(bool(c), bool(o)) for c, o in zip(colliding[:, t], offroad[:, t], strict=True)],
-            ghosts=ghosts, time_s=t * scene.dt, legend=legend,
+            ghosts=ghosts, time_s=t * scene.dt, legend=legend, title=caption, scale_bar=scale_bar,
         )  # fmt: skip
     return out
 
@@ -153,7 +160,7 @@ def render_rollout_video(
     rollout: int = 0,
     sample: int = 0,
     fps: float | None = None,
-    **render_kwargs: float | int | bool,
+    **render_kwargs: float | int | bool | str | None,
 ) -> Path:
     """:func:`render_rollout` then :func:`write_video`, at real time by default.
 
@@ -163,7 +170,7 @@ def render_rollout_video(
     :param rollout: which sampled instance
     :param sample: which simulation of it
     :param fps: frames per second (default: 1 / dt of the recording)
-    :param render_kwargs: ``width``, ``height``, ``view_length``, ``show_ghosts``, ``legend``
+    :param render_kwargs: ``width``, ``height``, ``view_length``, ``show_ghosts``, ``legend``, ``title``, ``scale_bar``
     :return: the path
     """
     frames = render_rollout(df, scenes, rollout, sample, **render_kwargs)  # type: ignore[arg-type]

@@ -39,8 +39,8 @@ MOVED = {
         ("sb3_psgail.common.recurrent.parameters", ["actor_parameters", "critic_parameters"]),
     ],
     "sb3_psgail.cli.main": [
-        ("sb3_psgail.cli.train", ["run_train", "resume_args", "value_batch_size", "held_out_scenes", "make_env"]),
-        ("sb3_psgail.cli.train", ["TrainingInterrupted", "HOLD_OUT_EVERY", "VERDICT_HORIZON", "_use_tensorboard"]),
+        ("sb3_psgail.cli.train", ["run_train", "resume_args", "value_batch_size", "make_env"]),
+        ("sb3_psgail.cli.train", ["TrainingInterrupted", "_use_tensorboard"]),
         ("sb3_psgail.cli.data_commands", ["load_data", "run_data", "_load"]),
     ],
     "sb3_psgail.data.commonroad": [
