@@ -256,3 +256,38 @@ def test_evaluate_a_pretrained_driver_on_its_validation_split(tmp_path, capsys):
     assert "us101-psgail against" in out and "5 validation scene(s) of 21" in out
     scenes = json.loads((tmp_path / "e" / "results.json").read_text())["results"][0]["config"]["data_files"]
     assert sorted(Path(f).name for f in scenes) == sorted(pretrained.info("us101-psgail")["validation"]["scenes"])
+
+
+# -------------------------------------------------------------------------------------------------------------- pictures
+
+
+def _summary(method: str, scale: float, collision: float = 0.0):
+    from sb3_psgail.evaluation import EvaluationResult
+
+    index = pd.Index([1.0, 2.0], name="horizon_s")
+    table = pd.DataFrame({f"rmse_{q}": [scale, 2 * scale] for q in ("position", "lane_offset", "speed")}, index=index)
+    rates = {"collision_rate": collision, "offroad_rate": 0.0, "hard_brake_rate": 0.004}
+    return EvaluationResult(method, table, rates, dict(rates), {"rmse_position": scale})
+
+
+def test_two_evaluations_plot_together_under_their_labels_in_percent(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from sb3_psgail.cli.config import PlotArgs
+    from sb3_psgail.cli.evaluation_commands import plot_command
+    from sb3_psgail.evaluation import plots, save_results
+
+    save_results([_summary("psgail/a", 1.0, 0.01), _summary("constant_velocity", 1.5), _summary("idm_mobil", 2.0)], tmp_path / "a")
+    save_results([_summary("psgail/a", 0.8), _summary("constant_velocity", 1.5), _summary("idm_mobil", 2.0)], tmp_path / "b")
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or Path(path))
+    plot_command(PlotArgs(results=[str(tmp_path / "a"), str(tmp_path / "b")], output=str(tmp_path / "f")))
+    fig1, fig2 = figures[:2]
+    assert [t.get_text() for t in fig1.axes[0].get_legend().get_texts()] == [
+        "psgail/a", "constant_velocity", "idm_mobil", "psgail/a (b)"
+    ]  # fmt: skip
+    ax = fig2.axes[0]
+    assert "%" in ax.get_ylabel()
+    heights = sorted(round(p.get_height(), 6) for p in ax.patches)
+    assert 1.0 in heights and 0.4 in heights  # 0.01 and 0.004 drawn as 1 % and 0.4 %
+    markers = [line for line in ax.get_lines() if line.get_marker() == "o"]
+    assert markers and all((line.get_ydata() == 0).all() for line in markers)  # the zero rates are visible

@@ -69,23 +69,23 @@ class TrainArgs:
     label: str | None = _opt(None, "name of the model in results and figures; when not given: ALGO/OUTPUT-FOLDER-NAME")
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
-        20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
+        50, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
     )
-    n_slots: int = _opt(50, "env slots = controlled vehicles in total", min=1)
-    n_steps: int = _opt(100, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
-    horizon: int = _opt(100, "steps per episode (200 = 20 s in the paper)", min=1)
+    n_slots: int = _opt(80, "env slots = controlled vehicles in total", min=1)
+    n_steps: int = _opt(50, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
+    horizon: int = _opt(50, "steps per episode (200 = 20 s in the paper)", min=1)
     agents_per_scene: int = _opt(10, "controlled vehicles per scene at the start (PS-GAIL; GAIL always uses 1)", min=1)
     curriculum_increment: int = _opt(10, "PS-GAIL curriculum: agents added per stage (0 disables the curriculum)", min=0)
-    curriculum_every: int = _opt(10, "PS-GAIL curriculum: iterations per stage (200 in the paper)", min=1)
+    curriculum_every: int = _opt(15, "PS-GAIL curriculum: iterations per stage (200 in the paper)", min=1)
     curriculum_max: int = _opt(
-        50, "PS-GAIL curriculum: most agents per scene (capped at what the recordings hold over one window)", min=1
+        40, "PS-GAIL curriculum: most agents per scene (capped at what the recordings hold over one window)", min=1
     )
     gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)", min=0.0, max=1.0)
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
-    critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
-    critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
+    critic_epochs: int = _opt(10, "critic epochs per policy iteration (40 in the paper)", min=1)
+    critic_batch_size: int = _opt(1000, "critic batch, half expert half policy (2000 in the paper)", min=2, even=True)
     finetune_iterations: int = _opt(
         0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0
     )

@@ -178,7 +178,10 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
 
         most = Simulator(list(scenes)).max_window_count(horizon, PRIME_STEPS)  # the counts the recordings can serve
         counts = [n for n in SWEEP_COUNTS if n <= most]
-        result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (*counts, "all"), **kwargs)
+        # the baselines too, so that Fig. 3 draws them next to the model
+        drivers = [method] + [BASELINES[r.method]() for r in results[1:]]
+        for r, driver in zip(results, drivers, strict=True):
+            r.rmse_vs_n_controlled = rmse_vs_n_controlled(driver, scenes, (*counts, "all"), **kwargs)
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
@@ -201,8 +204,20 @@ DEFAULT_HORIZON = 50
 
 
 def plot_command(args: PlotArgs) -> dict[str, Path]:
-    """Figures 1-3 from one or more result folders."""
-    results = [r for folder in args.results for r in load_results(folder)]
+    """Figures 1-3 from one or more result folders, each method under its label.
+
+    Folders written by ``evaluate`` each hold their model and the baselines: a baseline is drawn once (from the first
+    folder that has it), and a model label that two folders share is told apart by its folder's name.
+    """
+    results: list[EvaluationResult] = []
+    for folder in args.results:
+        for r in load_results(folder):
+            names = [x.method for x in results]
+            if r.method in names:
+                if r.method in BASELINES:
+                    continue
+                r.method = f"{r.method} ({Path(folder).name})"
+            results.append(r)
     paths = plot_all(results, args.output)
     for p in paths.values():
         print(f"wrote {p}")

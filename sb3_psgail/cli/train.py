@@ -280,7 +280,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    with _SignalGuard(args.verbose) as guard:
+    with _SignalGuard(verbose=1) as guard:  # the CLI always says why it stops
         scenes = _load(args)
         val_scenes = _load(args, args.val_data) if args.val_data else None
         # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0

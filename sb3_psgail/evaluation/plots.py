@@ -1,7 +1,8 @@
 """The paper's figures from saved results (matplotlib, Agg canvas, PNG).
 
 - Fig. 1 :func:`plot_rmse_vs_horizon`: RMSE of position, lane offset and speed against the horizon, one line per method.
-- Fig. 2 :func:`plot_emergent_rates`: collision, offroad and hard-brake rates per method, with the expert (the log).
+- Fig. 2 :func:`plot_emergent_rates`: collision, offroad and hard-brake rates per method in %, with the expert (the log);
+  a rate of 0 is marked on the axis.
 - Fig. 3 :func:`plot_rmse_vs_n_controlled`: mean RMSE over the episode against the number of controlled vehicles.
 
 Every function takes summaries (:class:`~sb3_psgail.evaluation.results.EvaluationResult`) or a results folder, and
@@ -155,11 +156,16 @@ def plot_emergent_rates(
     x = np.arange(len(metrics))
     width = 0.8 / len(series)
     for i, (label, rates, colour) in enumerate(series):
-        values = [rates.get(m, np.nan) for m in metrics]
-        bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, label=label, color=colour)
-        ax.bar_label(bars, fmt="%.3f", fontsize=6, padding=1)
+        values = np.array([100.0 * rates.get(m, np.nan) for m in metrics])  # in %, as the command line prints them
+        xs = x + (i - (len(series) - 1) / 2) * width
+        bars = ax.bar(xs, values, width, label=label, color=colour)
+        ax.bar_label(bars, fmt="%.2f", fontsize=6, padding=1)
+        zero = values == 0
+        if zero.any():  # a zero rate has no bar: a marker on the axis shows it was measured
+            ax.plot(xs[zero], values[zero], marker="o", linestyle="none", markersize=4, color=colour, clip_on=False)
     ax.set_xticks(x, [_RATE_LABELS[m] for m in metrics])
-    ax.set_ylabel("fraction of vehicle steps")
+    ax.set_ylabel("% of controlled-vehicle steps")
+    ax.set_ylim(bottom=0)
     ax.set_title("Emergent behaviour")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8)

@@ -7,11 +7,24 @@ description: >
   recording of the next seed: the quick run that shows learning.
 data: ""
 expected:
-  wall_time: not yet measured
-  validation: not yet measured
+  wall_time: >
+    not yet measured to the end: about 2.8 s of CPU per iteration (single-threaded) in a run cut short, so about
+    2.5-3 min next to one other busy process (an estimate from the CPU time)
+  validation: >
+    not yet measured to the end; at iteration 10 the progress line gave 6.64 m at 5 s against 6.74 m for constant
+    velocity (5 rollouts)
+  source: benchmarks/results/demo_verdict/README.md
 train:
   algo: psgail
-  iterations: 20
-  n_slots: 50
-  n_steps: 100
-  horizon: 100
+  iterations: 50
+  n_slots: 80
+  n_steps: 50
+  horizon: 50
+  agents_per_scene: 10
+  curriculum_increment: 10
+  curriculum_every: 15
+  curriculum_max: 40
+  critic_epochs: 10
+  critic_batch_size: 1000
+  eval_rollouts: 10
+  eval_horizon: 50
