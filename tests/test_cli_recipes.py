@@ -176,7 +176,9 @@ def test_train_and_evaluate_use_one_protocol_on_the_held_out_files(recordings, t
     results = json.loads((run / "eval" / "results.json").read_text())
     assert results["results"][0]["method"] == "psgail/run"
     # on the training files: refused, unless asked for; --val-split picks the held-out ones again
-    assert main(["evaluate", "--model", str(run / "model.zip"), "--data", str(recordings), "--output", str(tmp_path / "e2")]) == 2
+    assert (
+        main(["evaluate", "--model", str(run / "model.zip"), "--data", str(recordings), "--output", str(tmp_path / "e2")]) == 2
+    )
     assert "trained this model" in capsys.readouterr().err
     argv = ["evaluate", "--model", str(run / "model.zip"), "--data", str(recordings), "--val-split", "0.25"]
     assert main([*argv, "--output", str(tmp_path / "e3"), "--label", "mine"]) == 0
@@ -276,7 +278,9 @@ def test_two_evaluations_plot_together_under_their_labels_in_percent(tmp_path, m
     from sb3_psgail.cli.evaluation_commands import plot_command
     from sb3_psgail.evaluation import plots, save_results
 
-    save_results([_summary("psgail/a", 1.0, 0.01), _summary("constant_velocity", 1.5), _summary("idm_mobil", 2.0)], tmp_path / "a")
+    save_results(
+        [_summary("psgail/a", 1.0, 0.01), _summary("constant_velocity", 1.5), _summary("idm_mobil", 2.0)], tmp_path / "a"
+    )
     save_results([_summary("psgail/a", 0.8), _summary("constant_velocity", 1.5), _summary("idm_mobil", 2.0)], tmp_path / "b")
     figures = []
     monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or Path(path))

@@ -38,7 +38,9 @@ def test_example_runs(name, tmp_path):
         pytest.skip("needs ../shared/data/ngsim_us101_commonroad")
     if name == "ray_rollouts.py" and not is_available("ray"):
         pytest.skip("needs the 'ray' extra")
-    if name in ("psgail_vs_gail.py", "evaluate_plot_render.py", "pretrained_driver.py") and not (is_available("matplotlib") and is_available("imageio")):
+    if name in ("psgail_vs_gail.py", "evaluate_plot_render.py", "pretrained_driver.py") and not (
+        is_available("matplotlib") and is_available("imageio")
+    ):
         pytest.skip("needs the 'viz' extra")
     argv = list(RUNS[name])
     if name == "pretrained_driver.py":

@@ -132,7 +132,8 @@ class TrainArgs:
     )
     progress_bar: bool = _opt(True, "show a progress bar")
     log_every: int = _opt(
-        10, "print one line (pairs, validation RMSE against constant velocity, accel realism) every N iterations; 0: none",
+        10,
+        "print one line (pairs, validation RMSE against constant velocity, accel realism) every N iterations; 0: none",
         min=0,
     )
     verbose: int = _opt(0, "0: progress bar and the compact lines; 1: also SB3's training tables", min=0)
@@ -183,9 +184,7 @@ class EvaluateArgs:
     n_rollouts: int | None = _opt(
         None, "rollouts (sampled start frame and vehicles); when not given: the model's verdict protocol, else 10", min=1
     )
-    horizon: int | None = _opt(
-        None, "steps per rollout; when not given: the model's verdict protocol, else 50 (5 s)", min=1
-    )
+    horizon: int | None = _opt(None, "steps per rollout; when not given: the model's verdict protocol, else 50 (5 s)", min=1)
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
     baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
     seed: int | None = _opt(None, "random seed; when not given: the model's verdict protocol, else 0")

@@ -78,7 +78,7 @@ def count_vehicles(df: pd.DataFrame) -> int:
     """Vehicles controlled over all rollouts of an evaluation (each rollout's vehicles counted once)."""
     if df.empty:
         return 0
-    return int(len(df[["rollout", "sample", "vehicle_index"]].drop_duplicates()))
+    return len(df[["rollout", "sample", "vehicle_index"]].drop_duplicates())
 
 
 def _eval_scenes(args: Any, run: dict[str, Any] | None, load: Any) -> tuple[list[Any], str]:
@@ -169,7 +169,9 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
     dump_args(args, out / "config.json", extra={"n_rollouts_used": n_rollouts, "horizon_used": horizon, "seed_used": seed})
     kwargs: dict[str, Any] = {"n_rollouts": n_rollouts, "horizon": horizon, "seed": seed}
     n_controlled = _n_controlled(args.n_controlled)
-    results, frames = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
+    results, frames = compare_with_baselines(
+        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs
+    )
     result = results[0]
     result.config["model"] = args.model
     result.config["label"] = name

@@ -28,7 +28,13 @@ class LineCallback(BaseCallback):
         from sb3_psgail.evaluation import evaluate
 
         return evaluate(
-            method, None, simulator=self._sim, n_controlled="all", n_rollouts=LINE_ROLLOUTS, horizon=self.horizon, seed=self.seed
+            method,
+            None,
+            simulator=self._sim,
+            n_controlled="all",
+            n_rollouts=LINE_ROLLOUTS,
+            horizon=self.horizon,
+            seed=self.seed,
         )
 
     def _on_training_start(self) -> None:

@@ -24,6 +24,7 @@ from sb3_psgail.cli.data_commands import _load, describe_data
 from sb3_psgail.cli.progress import line_callback
 from sb3_psgail.extras import MissingExtraError, is_available
 
+
 def value_batch_size(buffer_size: int, most: int = 1000) -> int:
     """The largest value-function batch of at most ``most`` that divides the rollout, so RecurrentTRPO does not warn.
 
@@ -192,7 +193,9 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
     if args.algo != "gail":
         agents = f"{counts['agents_per_scene']} agents per scene"
         if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
-            agents += f", +{args.curriculum_increment} every {args.curriculum_every} iterations up to {counts['curriculum_max']}"
+            agents += (
+                f", +{args.curriculum_increment} every {args.curriculum_every} iterations up to {counts['curriculum_max']}"
+            )
         if any(counts[k] < getattr(args, k) for k in ("agents_per_scene", "curriculum_max")):
             agents += f" (the recordings hold at most {most} vehicles over one window)"
         parts.append(agents)
@@ -366,7 +369,13 @@ def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts:
         "counts_used": counts,
         "validation": validation.record(scenes)
         if validation is not None
-        else {"how": "none", "scenes": [], "files": [], "train_scenes": scene_names(scenes), "train_files": file_names(scenes)},
+        else {
+            "how": "none",
+            "scenes": [],
+            "files": [],
+            "train_scenes": scene_names(scenes),
+            "train_files": file_names(scenes),
+        },
         "verdict": {
             "n_rollouts": args.eval_rollouts,
             "horizon": min(args.horizon, args.eval_horizon),
@@ -394,7 +403,9 @@ def _print_verdict(model: Any, args: TrainArgs, validation: Any) -> None:
     dt = float(validation.scenes[0].dt)
     print_comparison(
         results,
-        protocol_words(label, validation.words(), args.eval_rollouts, horizon, dt, "all", count_vehicles(frames[0]), args.seed),
+        protocol_words(
+            label, validation.words(), args.eval_rollouts, horizon, dt, "all", count_vehicles(frames[0]), args.seed
+        ),
     )
 
 
@@ -403,7 +414,9 @@ def _print_next(args: TrainArgs, validation: Any) -> None:
     out = Path(args.output)
     print("next:")
     if validation is not None:
-        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}   # validation scenes, same protocol")
+        print(
+            f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}   # validation scenes, same protocol"
+        )
     else:
         print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data RECORDINGS-NOT-TRAINED-ON --output {out / 'eval'}")
     print(f"  sb3-psgail plot {out / 'eval'} --output {out / 'figures'}")

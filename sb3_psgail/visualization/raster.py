@@ -347,7 +347,7 @@ def draw_scale_bar(img: np.ndarray, scale: float, row: int, col: int, colour: Co
     width = img.shape[1]
     fits = [m for m in (5.0, 10.0, 20.0, 50.0, 100.0) if m * scale <= width / 5]
     metres = fits[-1] if fits else 5.0
-    n = max(int(round(metres * scale)), 1)
+    n = max(round(metres * scale), 1)
     label = f"{metres:g} m"
     img[max(row - 3, 0) : row + 12, max(col - 3, 0) : col + n + 6 + (4 * len(label) - 1) * 2 + 3] = (0, 0, 0)
     img[row + 3 : row + 6, col : col + n] = colour  # the bar
