@@ -86,8 +86,10 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
         proc.kill()
     assert proc.returncode == 128 + sig, err
     lines = [line for line in err.splitlines() if line.strip()]  # (warnings are off: they are issue 11's business)
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert f"{sig.name}: stopped at iteration" in lines[0] and "--resume" in lines[0]
+    # what the signal does, then where the run stopped and how to go on
+    assert len(lines) == 2 and "Traceback" not in err, err
+    assert f"{sig.name}: stopping at the next step" in lines[0]
+    assert f"{sig.name}: stopped at iteration" in lines[1] and "--resume" in lines[1]
     config = json.loads((run / "config.json").read_text())
     assert config["seed"] == 7 and config["iterations"] == 100000
     model = PSGAIL.load(run / "model.zip")
@@ -101,7 +103,7 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
 @pytest.mark.parametrize(
     ("line", "message"),
     [
-        ("algo: ppo", "'algo' in {cfg}: expected one of psgail, gail, got 'ppo'"),
+        ("algo: ppo", "'algo' in {cfg}: expected one of psgail, gail, rail, got 'ppo'"),
         ('tensorboard: "no"', "'tensorboard' in {cfg}: expected true or false (unquoted), got 'no'"),
         ("iterations: 1.5", "'iterations' in {cfg}: expected an integer, got 1.5"),
         ("iterations: 0", "'iterations' in {cfg}: expected a value >= 1, got 0"),
