@@ -150,7 +150,7 @@ def recordings(tmp_path_factory) -> Path:
 
 
 TINY = ["--iterations", "1", "--n-slots", "6", "--n-steps", "10", "--horizon", "20", "--agents-per-scene", "3",
-        "--critic-epochs", "1", "--critic-batch-size", "100", "--no-progress-bar", "--no-tensorboard"]  # fmt: skip
+        "--disc-epochs", "1", "--disc-batch-size", "100", "--no-progress-bar", "--no-tensorboard"]  # fmt: skip
 
 
 def test_train_and_evaluate_use_one_protocol_on_the_held_out_files(recordings, tmp_path, capsys):

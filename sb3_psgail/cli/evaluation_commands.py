@@ -62,14 +62,15 @@ def _load_zip(path: Path) -> Any:
     with zipfile.ZipFile(path) as z:
         data = z.read("data").decode()
     # the saved class is not recorded by SB3; try ours from the most specific
-    markers = (
-        (RAIL, '"penalty_weight"'),
-        (PSGAIL, '"curriculum"'),
-        (GAIL, '"critic_kwargs"'),
-        (RecurrentTRPO, '"cg_max_steps"'),
+    # ("critic_kwargs": a model saved before the discriminator was renamed; its load converts the names)
+    markers: tuple[tuple[Any, tuple[str, ...]], ...] = (
+        (RAIL, ('"penalty_weight"',)),
+        (PSGAIL, ('"curriculum"',)),
+        (GAIL, ('"discriminator_kwargs"', '"critic_kwargs"')),
+        (RecurrentTRPO, ('"cg_max_steps"',)),
     )
-    for cls, marker in markers:
-        if marker in data:
+    for cls, found in markers:
+        if any(marker in data for marker in found):
             return cls.load(path, device="cpu")
     raise SystemExit(f"{path}: not a model saved by sb3-psgail")
 

@@ -189,7 +189,7 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
     if args.finetune_iterations:
         ft = args.n_slots * (args.finetune_n_steps or args.n_steps)
         parts.append(f"then {args.finetune_iterations} fine-tune iterations of {ft} pairs at gamma {args.finetune_gamma:g}")
-    parts.append(f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.critic_epochs} critic epochs, seed {args.seed}")
+    parts.append(f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}")
     if args.algo != "gail":
         agents = f"{counts['agents_per_scene']} agents per scene"
         if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
@@ -212,7 +212,7 @@ def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], 
         "gamma": args.gamma,
         "target_kl": args.target_kl,
         "batch_size": value_batch_size(batch),
-        "critic_trainer_kwargs": {"n_epochs": args.critic_epochs, "batch_size": args.critic_batch_size},
+        "discriminator_trainer_kwargs": {"n_epochs": args.disc_epochs, "batch_size": args.disc_batch_size},
         "tensorboard_log": str(out / "tb") if args.tensorboard else None,
         "seed": args.seed,
         "device": args.device,
@@ -272,7 +272,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     :param args: the configuration
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     """
-    from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
+    from sb3_psgail.adversarial.checkpoint import MODEL_FILE, TrainingCheckpointCallback, load_checkpoint
     from sb3_psgail.cli.protocol import split_for_training
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
@@ -310,7 +310,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
         else:
             model = _build_model(args, env, demos, counts, out)
         config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
-        ckpt = CheckpointCallback(out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config)
+        ckpt = TrainingCheckpointCallback(out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config)
         guard.on_signal = ckpt.request_stop
         lines = line_callback(args.log_every, validation, min(args.horizon, args.eval_horizon), args.seed)
         phases = [(args.iterations, args.n_steps, "training")]

@@ -24,7 +24,7 @@ train:
   curriculum_increment: 10
   curriculum_every: 15
   curriculum_max: 40
-  critic_epochs: 10
-  critic_batch_size: 1000
+  disc_epochs: 10
+  disc_batch_size: 1000
   eval_rollouts: 10
   eval_horizon: 50

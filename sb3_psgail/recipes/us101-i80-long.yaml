@@ -1,5 +1,5 @@
 # One driver for both roads. These are the settings of the long-horizon work's second probe (4 s windows, gamma
-# 0.99, 10 critic epochs, 150 iterations of 8 000 pairs, curriculum 10 -> 30 +10 every 50); they are meant to be
+# 0.99, 10 discriminator epochs, 150 iterations of 8 000 pairs, curriculum 10 -> 30 +10 every 50); they are meant to be
 # replaced by its chosen defaults: edit the `train` block, bump `version`, and put the measured figures and their
 # committed result folder under `expected`.
 name: us101-i80-long
@@ -25,8 +25,8 @@ train:
   curriculum_max: 30
   gamma: 0.99
   target_kl: 0.01
-  critic_epochs: 10
-  critic_batch_size: 2000
+  disc_epochs: 10
+  disc_batch_size: 2000
   val_split: 0.25
   eval_rollouts: 100
   eval_horizon: 40

@@ -22,8 +22,8 @@ train:
   curriculum_max: 30
   gamma: 0.95
   target_kl: 0.01
-  critic_epochs: 10
-  critic_batch_size: 1000
+  disc_epochs: 10
+  disc_batch_size: 1000
   finetune_iterations: 50
   finetune_gamma: 0.99
   finetune_n_steps: 80

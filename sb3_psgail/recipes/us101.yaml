@@ -1,4 +1,4 @@
-# The settings of benchmarks/reproduce_paper.py --scale small --critic-epochs 10 (the run in
+# The settings of benchmarks/reproduce_paper.py --scale small --critic-epochs 10 (as the flag was named then; the run in
 # benchmarks/results/reproduce_small_v2_full/), as options of `sb3-psgail train`: phase 1 with the curriculum, then
 # the fine-tune at gamma 0.99. Bump `version` whenever `train` changes.
 name: us101
@@ -29,8 +29,8 @@ train:
   curriculum_max: 30
   gamma: 0.95
   target_kl: 0.01
-  critic_epochs: 10
-  critic_batch_size: 1000
+  disc_epochs: 10
+  disc_batch_size: 1000
   finetune_iterations: 50
   finetune_gamma: 0.99
   finetune_n_steps: 80
