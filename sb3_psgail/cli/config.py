@@ -85,9 +85,7 @@ class TrainArgs:
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
     disc_epochs: int = _opt(10, "discriminator epochs per policy iteration (40 in the paper)", min=1)
-    disc_batch_size: int = _opt(
-        1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True
-    )
+    disc_batch_size: int = _opt(1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True)
     finetune_iterations: int = _opt(
         0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0
     )

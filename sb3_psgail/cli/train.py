@@ -189,7 +189,9 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
     if args.finetune_iterations:
         ft = args.n_slots * (args.finetune_n_steps or args.n_steps)
         parts.append(f"then {args.finetune_iterations} fine-tune iterations of {ft} pairs at gamma {args.finetune_gamma:g}")
-    parts.append(f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}")
+    parts.append(
+        f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}"
+    )
     if args.algo != "gail":
         agents = f"{counts['agents_per_scene']} agents per scene"
         if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
@@ -310,7 +312,9 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
         else:
             model = _build_model(args, env, demos, counts, out)
         config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
-        ckpt = TrainingCheckpointCallback(out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config)
+        ckpt = TrainingCheckpointCallback(
+            out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config
+        )
         guard.on_signal = ckpt.request_stop
         lines = line_callback(args.log_every, validation, min(args.horizon, args.eval_horizon), args.seed)
         phases = [(args.iterations, args.n_steps, "training")]
