@@ -26,6 +26,7 @@ from sb3_psgail.cli.config import (
     DataArgs,
     EvaluateArgs,
     PlotArgs,
+    RecipesArgs,
     RenderArgs,
     SimulateArgs,
     TrainArgs,
@@ -33,7 +34,7 @@ from sb3_psgail.cli.config import (
     build_args,
 )
 from sb3_psgail.cli.data_commands import _load, run_data
-from sb3_psgail.cli.train import TrainingInterrupted, resume_args, run_train
+from sb3_psgail.cli.train import TrainingInterrupted, check_recipe_data, resume_args, run_train
 
 
 COMMANDS: dict[str, type] = {
@@ -43,6 +44,7 @@ COMMANDS: dict[str, type] = {
     "render": RenderArgs,
     "simulate": SimulateArgs,
     "data": DataArgs,
+    "recipes": RecipesArgs,
 }
 
 
@@ -70,7 +72,7 @@ def set_threads(n: int) -> None:
 def run_evaluate(args: EvaluateArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import evaluate_command
 
-    evaluate_command(args, _load(args))
+    evaluate_command(args, lambda data: _load(args, data))
 
 
 def run_plot(args: PlotArgs) -> None:
@@ -82,13 +84,19 @@ def run_plot(args: PlotArgs) -> None:
 def run_render(args: RenderArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import render_command
 
-    render_command(args, _load(args))
+    render_command(args, lambda data: _load(args, data))
 
 
 def run_simulate(args: SimulateArgs) -> None:
     from sb3_psgail.cli.simulate import simulate_command
 
     simulate_command(args, _load(args))
+
+
+def run_recipes(args: RecipesArgs) -> None:
+    from sb3_psgail.cli.recipes_command import recipes_command
+
+    recipes_command(args)
 
 
 RUNNERS = {
@@ -98,6 +106,7 @@ RUNNERS = {
     "render": run_render,
     "simulate": run_simulate,
     "data": run_data,
+    "recipes": run_recipes,
 }
 
 
@@ -159,6 +168,8 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             run_train(train_args, checkpoint)
             return 0
         args: Any = build_args(COMMANDS[ns.command], ns)
+        if ns.command == "train":
+            check_recipe_data(args)
         if hasattr(args, "threads"):
             set_threads(args.threads)  # before any torch work
         RUNNERS[ns.command](args)  # type: ignore[operator]
