@@ -160,3 +160,22 @@ def test_portal_csv_with_an_empty_v_class_treats_the_vehicle_as_of_unknown_class
         ColumnError, match=rf"line 2: vehicle {vid}: .* not the size of a vehicle of unknown class \(no v_Class\)"
     ):
         load_ngsim(tmp_path / "huge.csv", short_tracks="drop")
+
+
+def test_a_wrong_v_class_is_judged_as_a_vehicle_of_unknown_class(tmp_path):
+    """The real I-80 recording labels a 5.9 ft x 5.1 ft vehicle (1.8 m x 1.55 m) a motorcycle: too wide for one in
+    either unit, it is judged by the size of any road vehicle, so the file loads in feet instead of being refused."""
+    path = write_ngsim_txt(with_sizes(real_pair(), {101: (5.9, 5.1, 1)}), tmp_path / "mislabelled.txt")
+    (scene,) = load_ngsim(path)
+    assert scene.meta["units"] == "ft"
+    np.testing.assert_allclose(scene.length[scene.vehicle_ids.tolist().index(101)], 5.9 * FT)
+
+
+def test_all_real_i80_pairs_load():
+    """Every pair of the shared I-80 folder loads (one of them holds a wrong v_Class)."""
+    needs(PAIR)
+    from sb3_psgail.data import load_scenes
+
+    with pytest.warns(UserWarning, match="README.md"):
+        scenes = load_scenes(PAIR.parent, ignore_unknown=True)
+    assert len(scenes) == 70

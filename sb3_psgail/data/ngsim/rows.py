@@ -199,7 +199,8 @@ def _class_name(code: float | None) -> str:
 def _check_units(rows: _Rows, units: str, path: str) -> tuple[str, float]:
     """The file's unit and its factor to metres, after checking every row's vehicle size in that unit.
 
-    Each row's v_Length and v_Width must be plausible for its ``v_Class`` (:data:`PLAUSIBLE_SIZE_M`) in the unit:
+    Each row's v_Length and v_Width must be plausible for its ``v_Class`` (:data:`PLAUSIBLE_SIZE_M`) in the unit, or,
+    where its size fits its class in neither unit (a wrong v_Class), for any road vehicle (:data:`PLAUSIBLE_ANY_SIZE_M`):
     ``"auto"`` takes the one unit in which every row is plausible; with ``"ft"`` or ``"m"`` every row must be
     plausible in the unit given. A vehicle that fits only the other unit, inside a file that does not, is named with
     its line: the file mixes units, and no setting would load it right.
@@ -213,7 +214,13 @@ def _check_units(rows: _Rows, units: str, path: str) -> tuple[str, float]:
     v_class = c.get("v_Class")
     l0, l1, w0, w1 = _size_ranges(v_class, len(length))
     scales = {"ft": FEET, "m": 1.0}
-    ok = {u: (l0 <= length * k) & (length * k <= l1) & (w0 <= width * k) & (width * k <= w1) for u, k in scales.items()}
+    fit_class = {u: (l0 <= length * k) & (length * k <= l1) & (w0 <= width * k) & (width * k <= w1) for u, k in scales.items()}
+    (a0, b0), (a1, b1) = PLAUSIBLE_ANY_SIZE_M
+    fit_any = {u: (a0 <= length * k) & (length * k <= a1) & (b0 <= width * k) & (width * k <= b1) for u, k in scales.items()}
+    # NGSIM's v_Class is sometimes wrong (a 1.8 m x 1.55 m "motorcycle" in the real I-80 recording): a row whose size
+    # fits its class in neither unit is judged as a vehicle of unknown class instead
+    mislabelled = ~(fit_class["ft"] | fit_class["m"])
+    ok = {u: fit_class[u] | (mislabelled & fit_any[u]) for u in scales}
     fits = {u: bool(ok[u].all()) for u in scales}
     if units == "auto":
         if fits["ft"] and fits["m"]:
