@@ -181,7 +181,8 @@ class AdversarialTrainer(RecurrentTRPO):
         self._expert: tuple[np.ndarray, np.ndarray] | None = None
         self.critic_trainer: CriticTrainer | None = None
         if env is not None:
-            env = self._wrap_driving_env(env)
+            # only monitored here: the reward wrapper is built in _setup_model, from the settings load() restores first
+            env = self._prepare_driving_env(env)
         if demonstrations is not None:
             self._expert = demonstration_arrays(demonstrations)
             self._expert_sequences = demonstration_sequences(demonstrations)
@@ -200,8 +201,8 @@ class AdversarialTrainer(RecurrentTRPO):
             self._setup_model()
 
     # ------------------------------------------------------------------------------------------------------------------
-    def _wrap_driving_env(self, env: GymEnv) -> VecCriticReward:
-        """Wrap a driving env in VecMonitor and the critic reward (an already wrapped one is re-wrapped from its base)."""
+    def _prepare_driving_env(self, env: GymEnv) -> VecEnv:
+        """The driving env in VecMonitor, with this variant's agents per scene (a reward wrapper on it is removed)."""
         if isinstance(env, VecCriticReward):
             env = env.venv
         if not isinstance(env, VecEnv):
@@ -209,8 +210,11 @@ class AdversarialTrainer(RecurrentTRPO):
         driving = unwrap_driving_env(env)
         if self.fixed_agents_per_scene is not None:
             driving.set_agents_per_scene(self.fixed_agents_per_scene)
-        monitored = env if _has_monitor(env) else VecMonitor(env)
-        wrapper = VecCriticReward(monitored, self._critic_scores, **self.reward_kwargs)
+        return env if _has_monitor(env) else VecMonitor(env)
+
+    def _wrap_driving_env(self, env: GymEnv) -> VecCriticReward:
+        """Wrap a driving env in VecMonitor and the critic reward (an already wrapped one is re-wrapped from its base)."""
+        wrapper = VecCriticReward(self._prepare_driving_env(env), self._critic_scores, **self.reward_kwargs)
         if self._reward_wrapper_state is not None:
             wrapper.set_state(self._reward_wrapper_state)
         return wrapper
@@ -235,6 +239,15 @@ class AdversarialTrainer(RecurrentTRPO):
     def _setup_model(self) -> None:
         super()._setup_model()
         assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+        # SB3's load() builds the model with default arguments, restores the saved attributes and only then calls
+        # _setup_model: everything built from a setting is built here, so that a loaded model has the saved ones.
+        legacy = self.__dict__.pop("agents_per_scene", None)  # zips of 0.1.0 kept the model's own copy
+        if self._saved_agents_per_scene is None:
+            self._saved_agents_per_scene = legacy
+        if self.env is not None:
+            self.env = self._wrap_driving_env(self.env)
+            if self._saved_agents_per_scene is not None and self.fixed_agents_per_scene is None:
+                unwrap_driving_env(self.env).set_agents_per_scene(self._saved_agents_per_scene)
         critic_class = check_critic_class(self.critic_class)
         critic = critic_class(self.observation_space.shape[0], self.action_space.shape[0], **self.critic_kwargs)
         check_critic_instance(critic, critic_class, self.observation_space.shape[0], self.action_space.shape[0])
@@ -511,15 +524,6 @@ class AdversarialTrainer(RecurrentTRPO):
             force_reset=force_reset,
             **kwargs,
         )
-        legacy = model.__dict__.pop("agents_per_scene", None)  # zips of 0.1.0 kept the model's own copy
-        if model._saved_agents_per_scene is None:
-            model._saved_agents_per_scene = legacy
-        if model.env is not None:
-            # the env was wrapped before the saved attributes were restored: apply them now
-            if model._reward_wrapper_state is not None:
-                model.reward_wrapper.set_state(model._reward_wrapper_state)
-            if model._saved_agents_per_scene is not None and cls.fixed_agents_per_scene is None:
-                unwrap_driving_env(model.env).set_agents_per_scene(model._saved_agents_per_scene)
         if demonstrations is not None:
             model.set_demonstrations(demonstrations)
         return model
