@@ -129,6 +129,7 @@ class VecCriticReward(VecEnvWrapper):
         self.score_clip = score_clip
         self.stats_momentum = stats_momentum
         self.record_samples = record_samples
+        self.stats_window_size = stats_window_size
         self.score_rms = RunningMeanStd(shape=())
         self.episode_rewards: deque[float] = deque(maxlen=stats_window_size)
         self._episode_returns = np.zeros(self.num_envs, dtype=np.float64)

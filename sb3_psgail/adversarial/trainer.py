@@ -165,6 +165,7 @@ class AdversarialTrainer(RecurrentTRPO):
             raise ValueError(f"bc_epochs must be >= 0, got {bc_epochs}")
         # the wrapper scores what the env receives: the applied action, or the raw sample (passed on unclipped)
         self.reward_kwargs.setdefault("clip_actions", self.critic_action == "applied")
+        self.normalize_observations = normalize_observations
         self.bc_epochs = bc_epochs
         self.bc_kwargs = dict(bc_kwargs or {})
         self.log_diagnostics = log_diagnostics
@@ -264,9 +265,6 @@ class AdversarialTrainer(RecurrentTRPO):
         obs, acts = self._expert
         if fit_normalization:
             self.critic.fit_input_normalization(obs, acts, normalize_actions=self.critic_normalize_actions)
-        trainer_kwargs = {
-            k: v for k, v in self.critic_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
-        }
         self.critic_trainer = CriticTrainer(
             self.critic,
             obs,
@@ -277,9 +275,9 @@ class AdversarialTrainer(RecurrentTRPO):
             else None,
             device=self.device,
             seed=self.seed,
-            **trainer_kwargs,
+            **self.critic_trainer_kwargs,
         )
-        # one optimizer object, saved with the model, whatever the trainer's life
+        # one optimizer object (built alike), saved with the model, whatever the trainer's life
         self.critic_trainer.optimizer = self.critic_optimizer
 
     def set_demonstrations(self, demonstrations: Any) -> None:

@@ -102,6 +102,7 @@ class WGANGPCritic(nn.Module):
         self.observation_dim = observation_dim
         self.action_dim = action_dim
         self.net_arch = tuple(net_arch)
+        self.activation_fn = activation_fn
         self.dropout = dropout
         layers: list[nn.Module] = []
         last = self.input_dim

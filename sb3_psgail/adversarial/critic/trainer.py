@@ -217,6 +217,10 @@ class CriticTrainer:
         self.batch_size = batch_size
         self.gp_weight = gp_weight
         self.max_grad_norm = max_grad_norm
+        self.optimizer_class = optimizer_class
+        self.optimizer_kwargs = dict(optimizer_kwargs or {})
+        self.n_replay_iterations = n_replay_iterations
+        self.seed = seed
         self.action_space = action_space
         self.logger = logger
         self.device = get_device(device)

@@ -1,0 +1,347 @@
+"""Every setting of every trainer and of its components survives ``save``/``load`` and ``load_checkpoint``.
+
+The test is generic: it reads each class's constructor signature (the trainer's, the reward wrapper's, the
+discriminator's, its trainer's and the policy's), builds a model with a non-default value for every argument it can
+(:data:`NON_DEFAULT`; an argument missing from it fails the test, so a new one cannot go untested), saves it, loads
+it, and compares every setting and every normaliser's state between the two models. A model of the same class built
+with the defaults must differ in each setting, so a value that never reaches its component is caught too.
+"""
+
+from __future__ import annotations
+
+import inspect
+import io
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from torch import nn
+
+from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
+from sb3_psgail.adversarial.checkpoint import load_checkpoint, save_checkpoint
+from sb3_psgail.adversarial.critic import WGANGPCritic
+from sb3_psgail.adversarial.presets import _MERGED, PRESETS
+from sb3_psgail.adversarial.trainer import AdversarialTrainer
+from sb3_psgail.envs import DrivingVecEnv
+from sb3_psgail.experts.demonstrations import extract_demonstrations
+from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+ALGOS = [PSGAIL, GAIL, RAIL]
+
+
+class TinyCritic(WGANGPCritic):
+    """A discriminator subclass: the non-default ``*_class`` (importable, so the zip names it by reference)."""
+
+
+#: A non-default value for every constructor argument of the trainers and of the components their ``*_kwargs`` build,
+#: by argument name. Settings only: the model is saved and loaded, not trained.
+NON_DEFAULT: dict[str, Any] = {
+    # RecurrentTRPO
+    "learning_rate": 5e-4,
+    "n_steps": 8,
+    "batch_size": 16,
+    "gamma": 0.9,
+    "gae_lambda": 0.9,
+    "cg_max_steps": 7,
+    "cg_damping": 0.05,
+    "line_search_shrinking_factor": 0.5,
+    "line_search_max_iter": 7,
+    "n_critic_updates": 3,
+    "normalize_advantage": False,
+    "target_kl": 0.02,
+    "fisher_sub_sampling_factor": 2,
+    "stats_window_size": 50,
+    "verbose": 1,
+    "seed": 7,
+    # AdversarialTrainer and its variants
+    "critic_class": TinyCritic,
+    "normalize_observations": False,
+    "critic_action": "sampled",
+    "critic_obs_normalization": "expert",
+    "critic_normalize_actions": False,
+    "bc_epochs": 1,
+    "bc_kwargs": {"seq_len": 5, "batch_size": 4},
+    "log_diagnostics": False,
+    "curriculum": {"start": 2, "increment": 2, "every_n_iterations": 1, "max_agents": 6},
+    "penalty_weight": 0.5,
+    # the reward wrapper (reward_kwargs)
+    "normalize_reward": False,
+    "update_stats": False,
+    "clip_reward": 5.0,
+    "env_reward_weight": 0.5,  # RAIL: equal to penalty_weight
+    "clip_actions": True,  # critic_action="sampled" defaults it to False
+    "epsilon": 1e-6,
+    "center_reward": False,
+    "score_clip": 50.0,
+    "stats_momentum": 0.5,
+    "record_samples": True,
+    # the discriminator (critic_kwargs)
+    "net_arch": (16,),
+    "activation_fn": nn.LeakyReLU,
+    "dropout": 0.1,
+    # the discriminator's trainer (critic_trainer_kwargs)
+    "n_epochs": 2,
+    "n_batches_per_epoch": 1,
+    "gp_weight": 1.0,
+    "optimizer_class": th.optim.RMSprop,
+    "optimizer_kwargs": {"lr": 1e-4},
+    "max_grad_norm": 20.0,
+    "n_replay_iterations": 2,
+    "dropout_rng": "pcg64",
+    "compute_dtype": "float32",
+    # the policy (policy_kwargs)
+    "ortho_init": False,
+    "log_std_init": -0.5,
+    "share_features_extractor": False,
+    "normalize_images": False,
+    "gru_hidden_size": 8,
+    "n_gru_layers": 2,
+    "enable_critic_gru": True,
+    "gru_kwargs": {"dropout": 0.1},
+}
+
+#: Per component, values that differ from the trainer-level ones of the same name.
+COMPONENT_NON_DEFAULT: dict[str, dict[str, Any]] = {
+    "critic_trainer": {"batch_size": 64},
+    "reward_wrapper": {"stats_window_size": 30},
+    "policy": {"net_arch": {"pi": [8], "vf": [8]}, "activation_fn": nn.ReLU, "optimizer_kwargs": {"alpha": 0.9}},
+}
+
+#: Arguments that are not settings, or that another argument sets (the reason given).
+NOT_SET_HERE = {
+    "policy": "the policy class: MlpGruPolicy is the only built-in one",
+    "env": "an input",
+    "demonstrations": "an input",
+    "device": "the host's device",
+    "tensorboard_log": "a path: compared, but left unset to keep the test from writing logs",
+    "preset": "parametrized",
+    "_init_setup_model": "internal",
+    # components' inputs and arguments the trainer passes itself
+    "venv": "an input",
+    "reward_fn": "the trainer's scoring function",
+    "observation_dim": "the env's",
+    "action_dim": "the env's",
+    "critic": "the discriminator itself",
+    "expert_obs": "the demonstrations",
+    "expert_acts": "the demonstrations",
+    "action_space": "the env's, per critic_action",
+    "logger": "the model's",
+    "observation_space": "the env's",
+    "lr_schedule": "learning_rate",
+    "squash_actions": "derived from critic_action (sampled needs False)",
+    "squash_output": "needs gSDE, which RecurrentTRPO does not use",
+    "features_extractor_class": "normalize_observations",
+    "features_extractor_kwargs": "normalize_observations",
+}
+
+def _component(model: AdversarialTrainer, kwargs_name: str) -> tuple[str | None, Any]:
+    """What a ``<name>_kwargs`` argument configures: the model's attribute ``<name>`` or ``<name>_wrapper``."""
+    base = kwargs_name[: -len("_kwargs")]
+    for name in (base, f"{base}_wrapper"):
+        value = getattr(model, name, None)
+        if value is not None:
+            return name, value
+    return None, None
+
+
+def _params(fn: Any) -> dict[str, inspect.Parameter]:
+    """The named parameters of a callable (no ``*args``/``**kwargs``)."""
+    return {
+        n: p
+        for n, p in inspect.signature(fn).parameters.items()
+        if n != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD)
+    }
+
+
+def trainer_params(cls: type) -> dict[str, inspect.Parameter]:
+    """The constructor arguments of ``cls`` and of every base class it forwards ``**kwargs`` to."""
+    found: dict[str, inspect.Parameter] = {}
+    for klass in cls.__mro__:
+        if klass is object or "__init__" not in vars(klass):
+            continue
+        if not issubclass(klass, RecurrentTRPO):
+            break
+        for name, p in _params(klass.__init__).items():
+            found.setdefault(name, p)
+    return found
+
+
+def _value(name: str, component: str | None = None) -> Any:
+    if component is not None and name in COMPONENT_NON_DEFAULT.get(component, {}):
+        return COMPONENT_NON_DEFAULT[component][name]
+    if name not in NON_DEFAULT:
+        raise AssertionError(f"no non-default value for {component or 'the trainer'}'s argument {name!r}: add one")
+    return NON_DEFAULT[name]
+
+
+def _preset_sets(preset: str | None, name: str, key: str | None = None) -> bool:
+    if preset is None:
+        return False
+    given = PRESETS[preset]
+    if key is None:
+        return name in given
+    return name in _MERGED and key in (given.get(name) or {})
+
+
+def non_default_kwargs(cls: type, default_model: AdversarialTrainer, preset: str | None) -> dict[str, Any]:
+    """Constructor arguments of ``cls`` with every setting off its default, the preset's own ones left to it."""
+    kwargs: dict[str, Any] = {}
+    for name in trainer_params(cls):
+        if name in NOT_SET_HERE or _preset_sets(preset, name):
+            continue
+        if name.endswith("_kwargs"):
+            attr, component = _component(default_model, name)
+            if component is None:  # bc_kwargs: arguments of a function, not of a kept component
+                kwargs[name] = dict(_value(name))
+                continue
+            sub = {}
+            for key in _params(type(component).__init__):
+                if key in NOT_SET_HERE or _preset_sets(preset, name, key) or key in ("seed",):
+                    continue
+                sub[key] = _value(key, attr)
+            kwargs[name] = sub
+        else:
+            kwargs[name] = _value(name)
+    return kwargs
+
+
+def same(a: Any, b: Any) -> bool:
+    """Deep equality of settings and states: tensors, arrays, RunningMeanStd, optimizers, dicts and sequences."""
+    if isinstance(a, th.Tensor) or isinstance(b, th.Tensor):
+        return isinstance(a, th.Tensor) and isinstance(b, th.Tensor) and a.shape == b.shape and th.equal(a, b)
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(np.asarray(a), np.asarray(b))
+    if isinstance(a, RunningMeanStd):
+        return isinstance(b, RunningMeanStd) and same(vars(a), vars(b))
+    if isinstance(a, th.optim.Optimizer):
+        return type(a) is type(b) and same(a.defaults, b.defaults)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return isinstance(b, list | tuple) and len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+#: attributes under another name than their argument: SB3's own
+_STORED_AS = {"policy": "policy_class", "stats_window_size": "_stats_window_size"}
+
+
+def settings(model: AdversarialTrainer) -> dict[str, Any]:
+    """Every setting of the model and of its components, by ``component.argument``, plus the normalisers' states."""
+    out: dict[str, Any] = {}
+    for name in trainer_params(type(model)):
+        if name in ("env", "demonstrations", "_init_setup_model"):
+            continue
+        attr = _STORED_AS.get(name, name)
+        assert hasattr(model, attr), f"{type(model).__name__} does not keep its argument {name!r}"
+        out[name] = getattr(model, attr)
+        if not name.endswith("_kwargs"):
+            continue
+        where, component = _component(model, name)
+        if component is None:
+            continue
+        for key in _params(type(component).__init__):
+            if key in ("venv", "reward_fn", "critic", "expert_obs", "expert_acts", "logger", "lr_schedule"):
+                continue
+            if key in ("observation_space", "action_space") and where == "policy":
+                continue
+            assert hasattr(component, key), f"{where} ({type(component).__name__}) does not keep its argument {key!r}"
+            out[f"{where}.{key}"] = getattr(component, key)
+    out["policy.constructor_parameters"] = {
+        k: v for k, v in model.policy._get_constructor_parameters().items() if k not in ("observation_space", "lr_schedule")
+    }
+    # the normalisers: the policy's expert z-score, the discriminator's input normalisation, the reward's statistics
+    out["policy.state_dict"] = model.policy.state_dict()
+    out["critic.state_dict"] = model.critic.state_dict()
+    out["critic_optimizer"] = model.critic_optimizer
+    out["critic_trainer.optimizer"] = model.critic_trainer.optimizer
+    out["reward_wrapper.score_rms"] = model.reward_wrapper.score_rms
+    out["_policy_obs_stats"] = model._policy_obs_stats
+    out["agents_per_scene"] = model.agents_per_scene
+    return out
+
+
+def assert_same_settings(a: AdversarialTrainer, b: AdversarialTrainer) -> None:
+    sa, sb = settings(a), settings(b)
+    assert sa.keys() == sb.keys()
+    differ = {k: (sa[k], sb[k]) for k in sa if not same(sa[k], sb[k])}
+    assert not differ, f"settings differ after the round trip (saved, loaded): {differ}"
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return make_straight_road_scene(12, 60, rng=np.random.default_rng(0), num_lanes=3)
+
+
+@pytest.fixture(scope="module")
+def demos(scene):
+    return extract_demonstrations([scene])
+
+
+def make_env(scene):
+    return DrivingVecEnv([scene], n_slots=4, agents_per_scene=2, horizon=20, seed=5)
+
+
+def build(cls, scene, demos, preset, flavour):
+    """The default model, and one with non-default settings: every argument (``"all"``) or only the trainer's own,
+    leaving the components' settings to the values the trainer derives (``"derived"``)."""
+    default = cls("MlpGruPolicy", make_env(scene), demos, preset=preset)
+    kwargs = non_default_kwargs(cls, default, preset)
+    if flavour == "derived":
+        kwargs = {k: v for k, v in kwargs.items() if not k.endswith("_kwargs") or k == "bc_kwargs"}
+    model = cls("MlpGruPolicy", make_env(scene), demos, preset=preset, **kwargs)
+    # normaliser states off their initial values
+    model.reward_wrapper.set_state({"mean": 1.5, "var": 2.5, "count": 10.0})
+    model._policy_obs_stats = (np.full(model.observation_space.shape, 0.5), np.full(model.observation_space.shape, 2.0))
+    return default, model
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("flavour", ["all", "derived"])
+@pytest.mark.parametrize("preset", [None, *PRESETS])
+@pytest.mark.parametrize("cls", ALGOS, ids=lambda c: c.__name__)
+def test_every_setting_survives_save_and_load(cls, preset, flavour, scene, demos, tmp_path):
+    default, model = build(cls, scene, demos, preset, flavour)
+    if preset is None and flavour == "all":
+        # the test exercises what it claims: every setting is off its default
+        sd, sm = settings(default), settings(model)
+        equal = sorted(k for k in sm if same(sd[k], sm[k]) and not k.endswith("state_dict"))
+        expected = {"device", "tensorboard_log", "preset", "agents_per_scene", "critic_trainer.device"}
+        expected |= {"critic_trainer.action_space", "policy.squash_output", "policy.squash_actions"}
+        expected |= {"policy.features_extractor_class", "policy.features_extractor_kwargs"}
+        expected |= {"critic_trainer.seed", "policy", "critic.observation_dim", "critic.action_dim"}
+        # critic_action="sampled" derives False, which the explicit True overrides: back to the default's value
+        expected.add("reward_wrapper.clip_actions")
+        assert set(equal) <= expected, f"not off their defaults: {sorted(set(equal) - expected)}"
+    model.save(tmp_path / "model.zip")
+    loaded = cls.load(tmp_path / "model.zip", make_env(scene), demonstrations=demos)
+    assert_same_settings(model, loaded)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("preset", [None, *PRESETS])
+@pytest.mark.parametrize("cls", ALGOS, ids=lambda c: c.__name__)
+def test_every_setting_survives_a_checkpoint(cls, preset, scene, demos, tmp_path):
+    _, model = build(cls, scene, demos, preset, "derived")
+    save_checkpoint(model, tmp_path / "iter_000000")
+    loaded = load_checkpoint(tmp_path / "iter_000000", make_env(scene), demos)
+    assert type(loaded) is cls
+    assert_same_settings(model, loaded)
+
+
+def test_the_reported_losses(scene, demos, tmp_path):
+    """The three settings the bug reports named, spelled out."""
+    rail = RAIL("MlpGruPolicy", make_env(scene), demos, penalty_weight=0.5, n_steps=8, batch_size=16)
+    rail.save(tmp_path / "rail.zip")
+    assert RAIL.load(tmp_path / "rail.zip", make_env(scene)).reward_wrapper.env_reward_weight == 0.5
+    original = PSGAIL("MlpGruPolicy", make_env(scene), demos, preset="original", n_steps=8, batch_size=16)
+    original.save(tmp_path / "original.zip")
+    w = PSGAIL.load(tmp_path / "original.zip", make_env(scene)).reward_wrapper
+    assert (w.clip_actions, w.center_reward, w.score_clip, w.stats_momentum) == (False, False, 100.0, 0.01)
+    sampled = GAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", n_steps=8, batch_size=16)
+    sampled.save(tmp_path / "sampled.zip")
+    assert GAIL.load(tmp_path / "sampled.zip", make_env(scene)).reward_wrapper.clip_actions is False
