@@ -345,3 +345,50 @@ def test_the_reported_losses(scene, demos, tmp_path):
     sampled = GAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", n_steps=8, batch_size=16)
     sampled.save(tmp_path / "sampled.zip")
     assert GAIL.load(tmp_path / "sampled.zip", make_env(scene)).reward_wrapper.clip_actions is False
+
+
+#: a train run of the CLI small enough for a test (one scene of the embedded synthetic traffic)
+CLI_TINY = [
+    "--n-slots", "4", "--n-steps", "8", "--horizon", "20", "--agents-per-scene", "2", "--curriculum-increment", "0",
+    "--critic-epochs", "1", "--critic-batch-size", "64", "--eval-rollouts", "0", "--no-progress-bar", "--no-tensorboard",
+    "--verbose", "0", "--checkpoint-every", "1",
+]  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize(("algo", "preset"), [("rail", "original"), ("gail", "legacy"), ("psgail", None)])
+def test_every_setting_survives_train_resume(algo, preset, tmp_path, monkeypatch):
+    """``train --resume`` continues with the settings the run was started with: the model that the first run saved
+    last and the one the resumed run loads from that checkpoint agree in every setting and state."""
+    import copy
+
+    from sb3_psgail.adversarial import checkpoint
+    from sb3_psgail.cli.main import main
+
+    seen: list[dict[str, Any]] = []
+    save, load = checkpoint.CheckpointCallback.save, checkpoint.load_checkpoint
+
+    def saving(self, state=None):  # the first run's model as it writes its checkpoint
+        seen.append(copy.deepcopy(settings(self.model)))
+        return save(self, state)
+
+    def loading(*args, **kwargs):  # the resumed run's model before it trains
+        model = load(*args, **kwargs)
+        seen.append(copy.deepcopy(settings(model)))
+        return model
+
+    monkeypatch.setattr(checkpoint.CheckpointCallback, "save", saving)
+    monkeypatch.setattr(checkpoint, "load_checkpoint", loading)
+    run = tmp_path / "run"
+    extra = ["--preset", preset] if preset else []
+    extra += ["--penalty-weight", "0.5"] if algo == "rail" else []
+    assert main(["train", "--algo", algo, *extra, *CLI_TINY, "--iterations", "1", "--output", str(run)]) == 0
+    assert main(["train", "--resume", str(run), "--iterations", "2", "--verbose", "0"]) == 0
+    first, resumed = seen[0], seen[1]
+    differ = {k: (first[k], resumed[k]) for k in first if not same(first[k], resumed[k])}
+    assert not differ, f"train --resume changed settings (saved, resumed): {differ}"
+    if algo == "rail":
+        assert resumed["reward_wrapper.env_reward_weight"] == 0.5
+    if preset == "original":
+        assert (resumed["reward_wrapper.clip_actions"], resumed["reward_wrapper.score_clip"]) == (False, 100.0)

@@ -22,6 +22,9 @@ T = TypeVar("T")
 #: metadata keys of :func:`_opt` that are checks, not argparse keywords
 _CHECKS = ("min", "max", "min_open", "even")
 
+#: the names of :data:`sb3_psgail.adversarial.presets.PRESETS` (not imported: it needs torch, and --help should not)
+PRESET_NAMES = ("original", "legacy")
+
 #: train options that may differ from the checkpoint's configuration on ``--resume``
 RESUME_OVERRIDES = ("iterations", "verbose", "progress_bar", "checkpoint_every", "keep_checkpoints", "threads")
 
@@ -53,7 +56,16 @@ class TrainArgs:
         "file or folder of recordings (NGSIM trajectories-*.txt / portal CSV, CommonRoad XML); "
         "default: the embedded synthetic IDM+MOBIL highway traffic",
     )
-    algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail"))
+    algo: str = _opt(
+        "psgail", "algorithm: psgail, gail, or rail (PS-GAIL plus the env's penalty reward)", choices=("psgail", "gail", "rail")
+    )
+    preset: str | None = _opt(
+        None,
+        "named settings of the trainer (original: the paper's code; legacy: this library's defaults before the realism "
+        "ablation); the options given here still apply over it",
+        choices=PRESET_NAMES,
+    )
+    penalty_weight: float = _opt(1.0, "rail: weight of the env's penalty reward against the critic reward", min=0.0)
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
         20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1

@@ -195,11 +195,13 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     :param args: the configuration
     :param checkpoint: a checkpoint folder to continue from exactly (``--resume``)
     """
-    from sb3_psgail.adversarial import GAIL, PSGAIL
+    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, CheckpointCallback, load_checkpoint
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
 
+    if args.algo != "rail" and args.penalty_weight != 1.0:
+        raise ConfigError(f"--penalty-weight {args.penalty_weight} applies to --algo rail only (got --algo {args.algo})")
     out = Path(args.output)
     if checkpoint is None:
         _check_fresh_output(out)
@@ -242,6 +244,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                 "seed": args.seed,
                 "device": args.device,
                 "verbose": args.verbose,
+                "preset": args.preset,
             }
             if args.algo == "gail":
                 model = GAIL("MlpGruPolicy", env, demos, **common)
@@ -254,7 +257,10 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
                         "every_n_iterations": args.curriculum_every,
                         "max_agents": top,
                     }
-                model = PSGAIL("MlpGruPolicy", env, demos, curriculum=curriculum, **common)
+                if args.algo == "rail":
+                    common["penalty_weight"] = args.penalty_weight
+                cls = RAIL if args.algo == "rail" else PSGAIL
+                model = cls("MlpGruPolicy", env, demos, curriculum=curriculum, **common)
         if args.verbose:
             print(
                 f"{len(scenes)} scenes, {sum(len(d) for d in demos)} expert pairs; training {args.algo} for "
