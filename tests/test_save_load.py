@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import inspect
 import io
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -137,6 +136,7 @@ NOT_SET_HERE = {
     "features_extractor_class": "normalize_observations",
     "features_extractor_kwargs": "normalize_observations",
 }
+
 
 def _component(model: AdversarialTrainer, kwargs_name: str) -> tuple[str | None, Any]:
     """What a ``<name>_kwargs`` argument configures: the model's attribute ``<name>`` or ``<name>_wrapper``."""
@@ -392,3 +392,114 @@ def test_every_setting_survives_train_resume(algo, preset, tmp_path, monkeypatch
         assert resumed["reward_wrapper.env_reward_weight"] == 0.5
     if preset == "original":
         assert (resumed["reward_wrapper.clip_actions"], resumed["reward_wrapper.score_clip"]) == (False, 100.0)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# SB3's conventions: file objects, the positional order of load, a function as callback
+@pytest.mark.parametrize("cls", [*ALGOS, RecurrentTRPO], ids=lambda c: c.__name__)
+def test_save_and_load_take_file_objects(cls, scene, demos):
+    extra = {} if cls is RecurrentTRPO else {"demonstrations": demos}
+    model = cls("MlpGruPolicy", make_env(scene), n_steps=8, batch_size=16, seed=1, **extra)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    loaded = cls.load(buffer, make_env(scene), "cpu", **extra)
+    assert type(loaded) is cls
+    sa, sb = model.policy.state_dict(), loaded.policy.state_dict()
+    assert [k for k in sa if not th.equal(sa[k], sb[k])] == []
+    if cls is not RecurrentTRPO:
+        assert_same_settings(model, loaded)
+
+
+@pytest.mark.parametrize("cls", [*ALGOS, RecurrentTRPO], ids=lambda c: c.__name__)
+def test_load_keeps_the_positional_order_of_sb3(cls):
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    ours, sb3 = inspect.signature(cls.load).parameters, inspect.signature(BaseAlgorithm.load).parameters
+    positional = [n for n, p in ours.items() if p.kind is p.POSITIONAL_OR_KEYWORD]
+    assert positional == [n for n, p in sb3.items() if p.kind is p.POSITIONAL_OR_KEYWORD]
+    if "demonstrations" in ours:
+        assert ours["demonstrations"].kind is inspect.Parameter.KEYWORD_ONLY
+
+
+def test_load_with_a_positional_device(scene, demos, tmp_path):
+    PSGAIL("MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16).save(tmp_path / "m.zip")
+    loaded = PSGAIL.load(tmp_path / "m.zip", make_env(scene), "cpu", demonstrations=demos)
+    assert loaded.device == th.device("cpu") and loaded.critic_trainer is not None
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_learn_takes_a_function_as_callback(scene, demos):
+    """SB3 wraps a callable ``callback(locals, globals) -> bool`` in a ConvertCallback; returning False stops."""
+    calls: list[int] = []
+
+    def stop_after_three(local_vars: dict[str, Any], global_vars: dict[str, Any]) -> bool:
+        calls.append(local_vars["self"].num_timesteps)
+        return len(calls) < 3
+
+    model = GAIL("MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16, critic_trainer_kwargs={"n_epochs": 1})
+    model.learn(64, callback=stop_after_three)
+    assert len(calls) == 3 and model.num_timesteps == 3 * model.n_envs
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# loading by the saved class, and what is not a model
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("cls", [*ALGOS, RecurrentTRPO], ids=lambda c: c.__name__)
+def test_load_model_loads_by_the_saved_class(cls, scene, demos, tmp_path):
+    from sb3_psgail.adversarial.checkpoint import load_model
+
+    extra = {} if cls is RecurrentTRPO else {"demonstrations": demos}
+    cls("MlpGruPolicy", make_env(scene), n_steps=8, batch_size=16, **extra).save(tmp_path / "m.zip")
+    assert type(load_model(tmp_path / "m.zip")) is cls
+    if cls is not RecurrentTRPO:
+        with pytest.raises(ValueError, match=rf"m\.zip: is a {cls.__name__} model, not a RecurrentTRPO one"):
+            RecurrentTRPO.load(tmp_path / "m.zip")
+
+
+def _not_models(tmp_path):
+    """A damaged zip, a zip without the ``data`` record, and a folder, each with what the message must say."""
+    import zipfile
+
+    (tmp_path / "corrupt.zip").write_bytes(b"PK\x03\x04 not really a zip")
+    with zipfile.ZipFile(tmp_path / "nodata.zip", "w") as z:
+        z.writestr("policy.pth", b"")
+    (tmp_path / "folder").mkdir()
+    return [
+        (tmp_path / "corrupt.zip", "not a readable model zip"),
+        (tmp_path / "nodata.zip", "a zip without the 'data' record of a model"),
+        (tmp_path / "folder", "is a folder; expected a model zip"),
+    ]
+
+
+@pytest.mark.parametrize("cls", [*ALGOS, RecurrentTRPO], ids=lambda c: c.__name__)
+def test_load_names_what_is_not_a_model(cls, tmp_path):
+    from sb3_psgail.adversarial.checkpoint import load_model
+
+    for path, expected in _not_models(tmp_path):
+        for load in (cls.load, load_model):
+            with pytest.raises(ValueError, match=str(path.name) + ".*" + expected):
+                load(path)
+
+
+@pytest.mark.parametrize("command", ["evaluate", "render"])
+def test_the_cli_refuses_what_is_not_a_model_in_one_line(command, tmp_path, capsys):
+    from sb3_psgail.cli.main import main
+
+    for path, expected in _not_models(tmp_path):
+        out = tmp_path / f"out_{path.stem}.gif"
+        assert main([command, "--model", str(path), "--output", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, err
+        assert str(path) in err and expected in err
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_evaluate_takes_a_rail_model(scene, demos, tmp_path):
+    from sb3_psgail.cli.main import main
+
+    RAIL("MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16).save(tmp_path / "rail" / "model.zip")
+    args = ["--n-rollouts", "1", "--horizon", "10", "--n-controlled", "2", "--no-baselines"]
+    assert main(["evaluate", "--model", str(tmp_path / "rail" / "model.zip"), "--output", str(tmp_path / "ev"), *args]) == 0
+    assert (tmp_path / "ev" / "results.json").is_file()

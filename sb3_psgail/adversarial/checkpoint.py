@@ -22,6 +22,7 @@ The state file is a pickle, like SB3's zips: load checkpoints only from sources 
 from __future__ import annotations
 
 import copy
+import io
 import json
 import os
 import pickle
@@ -42,6 +43,8 @@ from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
 from sb3_psgail.adversarial.trainer import unwrap_driving_env
+from sb3_psgail.common.model_zip import read_model_data, saved_class_name
+from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
@@ -49,6 +52,37 @@ CONFIG_FILE = "config.json"
 #: version of the state file's layout
 STATE_FORMAT = 1
 _CHECKPOINT_NAME = re.compile(r"^iter_(\d+)$")
+
+
+#: the package's model classes by name, as their zips record it
+MODEL_CLASSES: dict[str, type] = {c.__name__: c for c in (RecurrentTRPO, GAIL, PSGAIL, RAIL)}
+
+
+def load_model(
+    path: str | os.PathLike | io.BufferedIOBase,
+    env: VecEnv | None = None,
+    device: th.device | str = "auto",
+    **kwargs: Any,
+) -> Any:
+    """Load a model of any of the package's classes by the class its zip records (:data:`MODEL_CLASSES`).
+
+    :param path: the model zip, or a binary file object
+    :param env: the env to run it on (None: prediction only)
+    :param device: torch device
+    :param kwargs: more keyword arguments of the class's ``load`` (``demonstrations=`` for the adversarial ones)
+    :return: the model, of the class that saved it
+    :raises FileNotFoundError: there is no such file
+    :raises ValueError: not a readable model zip, or a class that is not the package's
+    """
+    data, names = read_model_data(path)
+    saved = saved_class_name(data, names)
+    if saved not in MODEL_CLASSES:
+        where = getattr(path, "name", "the file object") if hasattr(path, "read") else os.fspath(path)  # type: ignore[arg-type]
+        raise ValueError(
+            f"{where}: a model of class {saved!r}, not one of sb3-psgail's ({', '.join(MODEL_CLASSES)}); load it with "
+            "its own class"
+        )
+    return MODEL_CLASSES[saved].load(path, env, device, **kwargs)
 
 
 def checkpoint_name(n_iterations: int) -> str:
@@ -253,10 +287,9 @@ def load_checkpoint(
         except Exception as exc:
             raise ValueError(f"{path / STATE_FILE} cannot be read ({type(exc).__name__}: {exc})") from exc
     if cls is None:
-        classes = {c.__name__: c for c in (GAIL, PSGAIL, RAIL)}
-        if state.get("class") not in classes:
+        if state.get("class") not in MODEL_CLASSES or state.get("class") == "RecurrentTRPO":
             raise ValueError(f"{path / STATE_FILE}: unknown model class {state.get('class')!r}")
-        cls = classes[state["class"]]
+        cls = MODEL_CLASSES[state["class"]]
     model = cls.load(path / MODEL_FILE, env=env, demonstrations=demonstrations, device=device)  # type: ignore[attr-defined]
     set_training_state(model, state)
     return model
@@ -351,10 +384,12 @@ class CheckpointCallback(BaseCallback):
 
 
 __all__ = [
+    "MODEL_CLASSES",
     "CheckpointCallback",
     "find_checkpoints",
     "get_training_state",
     "load_checkpoint",
+    "load_model",
     "save_checkpoint",
     "set_training_state",
     "write_folder_atomically",

@@ -6,13 +6,14 @@ Moved out of :mod:`sb3_psgail.adversarial.trainer`, which still imports every na
 
 from __future__ import annotations
 
-import json
+import io
 import os
-import zipfile
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
+
+from sb3_psgail.common.model_zip import read_model_data
 
 
 def demonstration_arrays(demonstrations: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -82,29 +83,19 @@ def unwrap_driving_env(env: VecEnv) -> Any:
     return inner
 
 
-def _check_model_zip(path: str, cls: type) -> None:
+def _check_model_zip(path: str | os.PathLike | io.BufferedIOBase, cls: type) -> None:
     """Name the file in every way a load can fail before SB3's own messages (parameter names, an AssertionError)."""
-    if not os.path.isfile(path):
-        if not os.path.isfile(path + ".zip"):  # SB3 tries the name with ".zip" added too
-            raise FileNotFoundError(f"{path}: no such model file")
-        path += ".zip"
-    try:
-        with zipfile.ZipFile(path) as z:
-            names = set(z.namelist())
-            data = json.loads(z.read("data")) if "data" in names else {}
-            if "data" not in names or z.testzip() is not None:
-                raise zipfile.BadZipFile("a member is missing or damaged")
-    except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable model zip ({exc}); was the save interrupted?") from None
+    data, names = read_model_data(path)
+    where = getattr(path, "name", "the file object") if hasattr(path, "read") else os.fspath(path)  # type: ignore[arg-type]
     saved = data.get("_saved_class")
     if "critic.pth" not in names:
         policy = data.get("policy_class", {}).get("__module__", "?") if isinstance(data.get("policy_class"), dict) else "?"
         raise ValueError(
-            f"{path}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
+            f"{where}: not a {cls.__name__} model (it has no critic; a RecurrentTRPO or other SB3 zip? policy from "
             f"{policy}); load it with its own class"
         )
     if isinstance(saved, str) and saved != cls.__name__:
-        raise ValueError(f"{path}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
+        raise ValueError(f"{where}: is a {saved} model, not a {cls.__name__} one: load it with {saved}.load")
 
 
 def _has_monitor(env: VecEnv) -> bool:

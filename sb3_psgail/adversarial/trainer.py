@@ -20,14 +20,16 @@ Longer than ~500 lines on purpose: the module is the one :class:`AdversarialTrai
 
 from __future__ import annotations
 
+import io
 import os
+import pathlib
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
@@ -376,7 +378,10 @@ class AdversarialTrainer(RecurrentTRPO):
         extra = self._extra_callbacks()
         callbacks.extend(extra)
         if callback is not None:
-            callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
+            # as SB3's _init_callback: a list becomes a CallbackList, a function a ConvertCallback
+            if isinstance(callback, list):
+                callback = CallbackList(callback)
+            callbacks.append(callback if isinstance(callback, BaseCallback) else ConvertCallback(callback))
         total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
         self.critic_trainer.set_logger(self.logger)
         if self.bc_epochs > 0 and not self._bc_done:
@@ -463,20 +468,28 @@ class AdversarialTrainer(RecurrentTRPO):
         state_dicts, tensors = super()._get_torch_save_params()
         return [*state_dicts, "critic", "critic_optimizer"], tensors
 
-    def save(  # type: ignore[override]
-        self, path: str | os.PathLike, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
     ) -> None:
         """Save policy, critic, their optimizers, the reward normaliser and the curriculum position, atomically.
 
         The zip is written to a temporary file in the same folder and renamed over ``path``, so an interrupted save
-        never leaves a truncated model behind. Expert data is not saved (give it again to :meth:`load`).
+        never leaves a truncated model behind (a file object is written as it is, as SB3 does). Expert data is not
+        saved (give it again to :meth:`load`).
 
-        :param path: where to save (".zip" is added when missing, as SB3 does)
+        :param path: where to save (".zip" is added when missing, as SB3 does), or a binary file object
+        :param exclude: names of parameters that should be excluded in addition to the default ones
+        :param include: names of parameters that might be excluded but should be included anyway
         """
         if self.env is not None:
             self._reward_wrapper_state = self.reward_wrapper.get_state()
             self._saved_agents_per_scene = unwrap_driving_env(self.env).agents_per_scene
-        self._saved_class = type(self).__name__  # checked by load(): a GAIL zip is not loaded as PSGAIL
+        if not isinstance(path, str | os.PathLike):
+            super().save(path, exclude=exclude, include=include)
+            return
         target = os.fspath(path)
         if not target.endswith(".zip"):
             target += ".zip"
@@ -495,26 +508,34 @@ class AdversarialTrainer(RecurrentTRPO):
     @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfAdversarialTrainer],
-        path: str | os.PathLike,
+        path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | None = None,
-        demonstrations: Any = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
+        *,
+        demonstrations: Any = None,
         **kwargs: Any,
     ) -> SelfAdversarialTrainer:
         """Load a saved model; with ``demonstrations`` it can go on training where it stopped.
 
-        :param path: the saved zip
+        The arguments are SB3's, in its order; ``demonstrations`` comes by keyword.
+
+        :param path: the saved zip, or a binary file object
         :param env: a DrivingVecEnv to continue on (same number of slots)
+        :param device: torch device
+        :param custom_objects: objects to use instead of the saved ones (as in SB3)
+        :param print_system_info: print the saved and the current system info
+        :param force_reset: reset the env before training (as in SB3)
         :param demonstrations: the expert data (not stored in the zip)
+        :param kwargs: attributes to change on the loaded model (as in SB3)
         :raises FileNotFoundError: there is no such file
         :raises ValueError: the file is not a readable model zip, or holds another algorithm's model
         """
-        _check_model_zip(os.fspath(path), cls)
+        _check_model_zip(path, cls)
         model = super().load(
-            os.fspath(path),
+            os.fspath(path) if isinstance(path, str | os.PathLike) else path,
             env=env,
             device=device,
             custom_objects=custom_objects,

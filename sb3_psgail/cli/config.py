@@ -57,7 +57,9 @@ class TrainArgs:
         "default: the embedded synthetic IDM+MOBIL highway traffic",
     )
     algo: str = _opt(
-        "psgail", "algorithm: psgail, gail, or rail (PS-GAIL plus the env's penalty reward)", choices=("psgail", "gail", "rail")
+        "psgail",
+        "algorithm: psgail, gail, or rail (PS-GAIL plus the env's penalty reward)",
+        choices=("psgail", "gail", "rail"),
     )
     preset: str | None = _opt(
         None,

@@ -28,9 +28,10 @@ ALIASES = {"replay": "logged_replay", "idm": "idm_mobil", "cv": "constant_veloci
 
 
 def load_method(name: str) -> tuple[Any, str]:
-    """A baseline by name, or a saved PSGAIL / GAIL / RecurrentTRPO model.
+    """A baseline by name, or a saved model of any of the package's classes, loaded by the class it records.
 
     :return: ``(model_or_driver, method name)``
+    :raises ValueError: a folder, a damaged zip or a zip that is not a model (named, with what was expected)
     """
     name = ALIASES.get(name, name)
     if name in BASELINES:
@@ -38,19 +39,9 @@ def load_method(name: str) -> tuple[Any, str]:
     path = Path(name)
     if not path.exists():
         raise SystemExit(f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))})")
-    import zipfile
+    from sb3_psgail.adversarial.checkpoint import load_model
 
-    from sb3_psgail.adversarial import GAIL, PSGAIL
-    from sb3_psgail.trpo_recurrent import RecurrentTRPO
-
-    with zipfile.ZipFile(path) as z:
-        data = z.read("data").decode()
-    # the saved class is not recorded by SB3; try ours from the most specific
-    for cls in (PSGAIL, GAIL, RecurrentTRPO):
-        marker = {"PSGAIL": '"curriculum"', "GAIL": '"critic_kwargs"', "RecurrentTRPO": '"cg_max_steps"'}[cls.__name__]
-        if marker in data:
-            return cls.load(path, device="cpu"), path.parent.name or path.stem
-    raise SystemExit(f"{name}: not a model saved by sb3-psgail")
+    return load_model(path, device="cpu"), path.parent.name or path.stem
 
 
 def _n_controlled(value: str) -> Any:

@@ -8,7 +8,11 @@ and ``ppo_recurrent.py`` keep theirs in one file. The recurrent helpers it uses 
 """
 
 import copy
+import io
+import os
+import pathlib
 import warnings
+from collections.abc import Iterable
 from functools import partial
 from typing import Any, ClassVar, NamedTuple, TypeVar
 
@@ -28,6 +32,7 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_psgail.common.model_zip import read_model_data, saved_class_name
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
 from sb3_psgail.common.recurrent.parameters import assign_flat_ as _assign_flat_
@@ -593,3 +598,56 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         # The carried hidden states are tensors tied to the current env; _setup_model re-creates them on load.
         return [*super()._excluded_save_params(), "_last_lstm_states"]
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save the model to a zip (as SB3 does), recording its class, by which :meth:`load` checks it.
+
+        :param path: where to save (".zip" is added when missing), or a binary file object
+        :param exclude: names of parameters that should be excluded in addition to the default ones
+        :param include: names of parameters that might be excluded but should be included anyway
+        """
+        self._saved_class = type(self).__name__
+        super().save(path, exclude=exclude, include=include)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfRecurrentTRPO],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfRecurrentTRPO:
+        """Load a model saved by :meth:`save` (SB3's ``load``, with the file checked first).
+
+        :param path: the saved zip, or a binary file object
+        :param env: the environment to run the loaded model on (None: prediction only)
+        :param device: torch device
+        :param custom_objects: objects to use instead of the saved ones
+        :param print_system_info: print the saved and the current system info
+        :param force_reset: reset the env before training
+        :param kwargs: attributes to change on the loaded model
+        :raises FileNotFoundError: there is no such file
+        :raises ValueError: the file is not a readable model zip, or holds a model of another class
+        """
+        data, names = read_model_data(path)
+        saved = saved_class_name(data, names)
+        if cls.__name__ == "RecurrentTRPO" and saved not in ("RecurrentTRPO", "?"):
+            where = os.fspath(path) if isinstance(path, str | os.PathLike) else getattr(path, "name", "the file object")
+            raise ValueError(f"{where}: is a {saved} model, not a RecurrentTRPO one: load it with {saved}.load")
+        return super().load(
+            os.fspath(path) if isinstance(path, str | os.PathLike) else path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
