@@ -151,6 +151,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
         "cuda_rng": th.cuda.get_rng_state_all() if th.cuda.is_available() else None,
         "numpy_rng": np.random.get_state(),
         "python_rng": random.getstate(),
+        "train_generator": model._train_generator.get_state(),
         "critic_trainer": model.critic_trainer.training_state(),
         "reward_wrapper": model.reward_wrapper.training_state(),
         "monitor": None
@@ -209,6 +210,8 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         th.cuda.set_rng_state_all(state["cuda_rng"])
     np.random.set_state(state["numpy_rng"])
     random.setstate(state["python_rng"])
+    if state.get("train_generator") is not None:  # absent from the checkpoints of earlier versions
+        model._train_generator.set_state(state["train_generator"])
 
 
 def _atomic_write_text(path: Path, text: str) -> None:

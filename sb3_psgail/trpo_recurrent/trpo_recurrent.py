@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_psgail.common.model_zip import read_model_data, saved_class_name
+from sb3_psgail.common.rng import make_generator, seeded_from
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
 from sb3_psgail.common.recurrent.parameters import assign_flat_ as _assign_flat_
@@ -44,6 +45,9 @@ from sb3_psgail.common.recurrent.sequences import state_pair as _pair
 from sb3_psgail.trpo_recurrent.policies import MlpGruPolicy
 
 SelfRecurrentTRPO = TypeVar("SelfRecurrentTRPO", bound="RecurrentTRPO")
+
+#: stream number of the generator of train() (see sb3_psgail.common.rng.make_generator)
+_TRAIN_STREAM = 0x7472706F
 
 
 class LineSearchResult(NamedTuple):
@@ -217,6 +221,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        self._train_generator = make_generator(self.seed, _TRAIN_STREAM)
         if isinstance(self.observation_space, spaces.Dict):
             raise ValueError("RecurrentTRPO does not support Dict observation spaces; flatten the observation first")
         self._check_batch_size()
@@ -396,7 +401,15 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     def train(self) -> None:
         """
         Make one trust-region step on the whole rollout, then fit the value function.
+
+        Its random draws (the conjugate-gradient start, the value-fit minibatches, any dropout) come from the model's
+        own generator, seeded from ``seed``, not from the state the global generators happen to be in.
         """
+        with seeded_from(self._train_generator, self.device):
+            self._train()
+
+    def _train(self) -> None:
+        """The body of :meth:`train`."""
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
@@ -564,7 +577,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         unused_states = _pair(rollout_data.lstm_states.vf)
         unused_starts = th.zeros(1, device=self.device)
         for _ in range(self.n_critic_updates):
-            for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):
+            for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):  # seeded: see train()
                 values = self.policy.predict_values(observations[indices], unused_states, unused_starts)
                 value_loss = th.mean((returns[indices] - values.flatten()) ** 2)
                 self._critic_step(value_loss, critic_params)
@@ -597,7 +610,8 @@ class RecurrentTRPO(OnPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # The carried hidden states are tensors tied to the current env; _setup_model re-creates them on load.
-        return [*super()._excluded_save_params(), "_last_lstm_states"]
+        # The generator restarts from the seed on load; a checkpoint's training state carries its position.
+        return [*super()._excluded_save_params(), "_last_lstm_states", "_train_generator"]
 
     def save(
         self,
