@@ -503,3 +503,46 @@ def test_evaluate_takes_a_rail_model(scene, demos, tmp_path):
     args = ["--n-rollouts", "1", "--horizon", "10", "--n-controlled", "2", "--no-baselines"]
     assert main(["evaluate", "--model", str(tmp_path / "rail" / "model.zip"), "--output", str(tmp_path / "ev"), *args]) == 0
     assert (tmp_path / "ev" / "results.json").is_file()
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# the observation settings travel with the model
+def _env_with(scene, config=None):
+    return DrivingVecEnv([scene], n_slots=4, agents_per_scene=2, horizon=20, seed=5, observation_config=config)
+
+
+@pytest.mark.parametrize("cls", [PSGAIL, RecurrentTRPO], ids=lambda c: c.__name__)
+def test_the_observation_config_is_saved_and_a_different_one_refused(cls, scene, demos, tmp_path):
+    from sb3_psgail.sim.config import ObservationConfig
+
+    config = ObservationConfig(lidar_range=100.0, censor_time=20.0)
+    extra = {} if cls is RecurrentTRPO else {"demonstrations": demos}
+    model = cls("MlpGruPolicy", _env_with(scene, config), n_steps=8, batch_size=16, **extra)
+    assert model.observation_config == config
+    model.save(tmp_path / "m.zip")
+    assert cls.load(tmp_path / "m.zip").observation_config == config  # without an env too
+    assert cls.load(tmp_path / "m.zip", _env_with(scene, config), **extra).observation_config == config
+    expected = r"lidar_range: model 100\.0, the env 50\.0; censor_time: model 20\.0, the env 30\.0"
+    with pytest.raises(ValueError, match=expected):
+        cls.load(tmp_path / "m.zip", _env_with(scene), **extra)
+    with pytest.raises(ValueError, match=expected):
+        model.set_env(_env_with(scene))
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_evaluation_uses_the_model_observation_config(scene, demos, tmp_path):
+    from sb3_psgail.evaluation import evaluate
+    from sb3_psgail.sim.config import ObservationConfig
+    from sb3_psgail.sim.simulator import Simulator
+
+    config = ObservationConfig(lidar_range=100.0)
+    PSGAIL("MlpGruPolicy", _env_with(scene, config), demos, n_steps=8, batch_size=16).save(tmp_path / "m.zip")
+    model = PSGAIL.load(tmp_path / "m.zip")
+    kwargs = {"n_controlled": 2, "n_rollouts": 2, "horizon": 10}
+    implicit = evaluate(model, [scene], **kwargs)
+    explicit = evaluate(model, [scene], observation_config=config, **kwargs)
+    assert implicit.equals(explicit)
+    with pytest.raises(ValueError, match=r"lidar_range: model 100\.0, the simulator 50\.0"):
+        evaluate(model, None, simulator=Simulator([scene]), **kwargs)
+    with pytest.raises(ValueError, match=r"lidar_range: model 100\.0, observation_config 60\.0"):
+        evaluate(model, [scene], observation_config=ObservationConfig(lidar_range=60.0), **kwargs)

@@ -10,6 +10,7 @@ import pandas as pd
 
 from sb3_psgail.cli.config import EvaluateArgs, PlotArgs, RenderArgs, dump_args
 from sb3_psgail.cli.report import COMPARISON_BASELINES, print_comparison
+from sb3_psgail.common.observation_config import model_observation_config
 from sb3_psgail.evaluation import (
     BASELINES,
     EvaluationResult,
@@ -75,7 +76,8 @@ def compare_with_baselines(
     """
     from sb3_psgail.sim.simulator import Simulator
 
-    sim = Simulator(list(scenes))  # built once: every method sees the same instances (same seed, same simulator)
+    # built once: every method sees the same instances (same seed, same simulator), with the model's observation settings
+    sim = Simulator(list(scenes), observation_config=model_observation_config(method))
     methods: list[tuple[Any, str]] = [(method, name)]
     if baselines:
         methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]

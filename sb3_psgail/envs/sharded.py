@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.infos import StepBatch, merge
 from sb3_psgail.envs.vec_env import AgentsPerScene, DrivingVecEnv
+from sb3_psgail.sim.config import ObservationConfig
 from sb3_psgail.sim.simulator import Simulator, SimState
 
 #: Methods that concern the whole env: ``env_method`` runs the sharded env's own version, once.
@@ -208,6 +209,13 @@ class ShardedDrivingVecEnv(VecEnv):
         self._seed = seed
         self.worker_seeds = derive_worker_seeds(seed, self.n_workers)
         self._env_kwargs = dict(env_kwargs)
+        simulator = getattr(self, "_simulator", None)  # a transport's simulator for its workers, set before this
+        #: the feature settings the workers observe with (see :attr:`DrivingVecEnv.observation_config`)
+        self.observation_config: ObservationConfig = (
+            simulator.observation_config
+            if simulator is not None
+            else env_kwargs.get("observation_config") or ObservationConfig()
+        )
         self._agents_per_scene: AgentsPerScene = agents_per_scene
         #: attributes set with set_attr, for a worker built later (a Ray replacement)
         self._overrides: dict[str, Any] = {}

@@ -125,6 +125,11 @@ class DrivingVecEnv(VecEnv):
         return list(self.sim.window_counts(self.horizon, self.prime_steps))
 
     @property
+    def observation_config(self) -> ObservationConfig:
+        """The feature settings of the observations (the simulator's), which a model trained here is saved with."""
+        return self.sim.observation_config
+
+    @property
     def max_agents_per_scene(self) -> int:
         """Most vehicles any recording has present over a whole window."""
         return int(max(int(c.max()) for c in self._candidate_counts))

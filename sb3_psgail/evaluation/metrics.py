@@ -282,6 +282,7 @@ def rmse_vs_n_controlled(
     :return: one row per count: ``n_controlled`` (the label, a string), ``mean_n_controlled`` (vehicles controlled
         per instance, on average), ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed``, ``n_rows``
     """
+    from sb3_psgail.common.observation_config import model_observation_config
     from sb3_psgail.evaluation.drivers import as_driver
     from sb3_psgail.evaluation.rollout import evaluate
     from sb3_psgail.sim.simulator import Simulator
@@ -296,7 +297,7 @@ def rmse_vs_n_controlled(
         kwargs["simulator"] = Simulator(
             scenes,
             kwargs.pop("dynamics_config", None),
-            kwargs.pop("observation_config", None),
+            kwargs.pop("observation_config", None) or model_observation_config(model_or_driver),
             kwargs.pop("metrics_config", None),
         )
     driver = as_driver(model_or_driver, deterministic=kwargs.get("deterministic", True))

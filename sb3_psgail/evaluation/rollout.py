@@ -41,6 +41,7 @@ from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.drivers import as_driver, driver_name, follows_log
 from sb3_psgail.evaluation.log_table import POSE_COLUMNS, ROLLOUT_METRICS, LogTable, log_table, record_vehicles
 from sb3_psgail.sim import dynamics
+from sb3_psgail.common.observation_config import check_observation_config, model_observation_config
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.step_metrics import VehicleObservation, observe_vehicles
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
@@ -175,7 +176,8 @@ def evaluate(
         resets the drivers, so random drivers' draws depend on it)
     :param method: name of the method in results (default: the driver's ``name`` or the model's class name)
     :param dynamics_config: simulator settings when it is built here (ignored with ``simulator``)
-    :param observation_config: simulator settings when it is built here
+    :param observation_config: simulator settings when it is built here (default: the model's, if it records them;
+        settings that differ from a model's are refused, as is a ``simulator`` built with them)
     :param metrics_config: simulator settings when it is built here
     :param use_log_table: read the ``logged_*`` columns from the simulator's
         :class:`~sb3_psgail.evaluation.log_table.LogTable` (each frame computed once, then shared by every evaluation on
@@ -188,7 +190,11 @@ def evaluate(
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
     if max_instances < 1:
         raise ValueError(f"max_instances must be >= 1, got {max_instances}")
-    sim = _simulator(scenes, simulator, dynamics_config, observation_config, metrics_config)
+    # a model observes with the settings it was trained with, or not at all
+    trained_with = model_observation_config(model_or_driver)
+    check_observation_config(trained_with, observation_config, "observation_config")
+    sim = _simulator(scenes, simulator, dynamics_config, observation_config or trained_with, metrics_config)
+    check_observation_config(trained_with, sim.observation_config, "the simulator")
     driver = as_driver(model_or_driver, deterministic=deterministic)
     seq = np.random.SeedSequence(seed)
     sample_seq, driver_seq = seq.spawn(2)

@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
 from sb3_psgail.common.model_zip import read_model_data, saved_class_name
+from sb3_psgail.common.observation_config import check_observation_config, observation_config_of
 from sb3_psgail.common.rng import make_generator, seeded_from
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
@@ -214,11 +215,16 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         self.fisher_sub_sampling_factor = fisher_sub_sampling_factor
         # GRU hidden state per env slot carried across steps and rollouts, as contrib's (h, c) with c = 0.
         self._last_lstm_states: RNNStates | None = None
+        #: the env's observation settings (a driving env's ``ObservationConfig``; None for other envs), saved with the
+        #: model and checked against every env it is given later
+        self.observation_config: Any = None
 
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
+        if self.env is not None:  # load(): the saved settings against the new env's
+            self._take_observation_config(self.env)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         self._train_generator = make_generator(self.seed, _TRAIN_STREAM)
@@ -251,6 +257,22 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             gae_lambda=self.gae_lambda,
             n_envs=self.n_envs,
         )
+
+    def _take_observation_config(self, env: GymEnv) -> None:
+        """Record the env's observation settings, or refuse an env whose settings differ from the recorded ones."""
+        given = observation_config_of(env)
+        check_observation_config(self.observation_config, given, "the env")
+        if given is not None:
+            self.observation_config = given
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use another env (as SB3's ``set_env``); a driving env must observe with the model's observation settings.
+
+        :param env: the new env (same spaces and number of slots)
+        :param force_reset: reset it before the next ``learn``
+        """
+        self._take_observation_config(env)
+        super().set_env(env, force_reset=force_reset)
 
     def _check_batch_size(self) -> None:
         """
