@@ -200,9 +200,13 @@ def train_one(args_dict: dict[str, Any], variant: str, seed: int) -> dict[str, A
         for key in ("diag/accel_at_bound", "diag/hard_accel_frac", "diag/critic_accel_sensitivity", "diag/action_std_accel"):
             if key in log.columns:
                 curves[key] = [float(v) for v in log[key].dropna().to_numpy()]
+    from sb3_psgail.evaluation.provenance import provenance
+
     return {
         "variant": variant,
         "seed": seed,
+        # the host, builds, threads and kernels of this worker: one seed is one draw per host
+        "provenance": provenance(),
         "train_s": train_s,
         "total_s": time.perf_counter() - t0,
         "n_iterations": int(model.n_iterations),
@@ -265,7 +269,10 @@ def write_table(args: argparse.Namespace) -> str:
     logged = next(iter(base.values()))["logged_hard_accel_frac"] if base else float("nan")
     text = "\n".join(lines) + f"\n\nThe log itself has |accel| > 3 m/s² on {logged:.4f} of the evaluated vehicle-steps.\n"
     (out / "table.md").write_text(text)
-    (out / "table.json").write_text(json.dumps({"config": vars(args), "variants": summary, "baselines": base}, indent=2))
+    from provenance import result_provenance
+
+    table = {"config": vars(args), "variants": summary, "baselines": base, "provenance": result_provenance()}
+    (out / "table.json").write_text(json.dumps(table, indent=2))
     return text
 
 

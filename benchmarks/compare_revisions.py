@@ -89,8 +89,11 @@ def main() -> None:
         medians = {side: statistics.median(v) for side, v in values.items()}
         figures[metric] = {**values, "median_base": medians["base"], "median_head": medians["head"],
                            "ratio_head_over_base": medians["head"] / medians["base"]}  # fmt: skip
+    from provenance import result_provenance
+
     report = {
         "command": " ".join(["python", *sys.argv]),
+        "provenance": result_provenance(),
         "script": opts.script,
         "args": args,
         "revisions": revisions,

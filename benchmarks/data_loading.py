@@ -63,6 +63,9 @@ def main() -> None:
             before=lambda: shutil.rmtree(store, ignore_errors=True),
         )
         out["cache_hit_s"] = best_of(args.repeats, lambda: load_scenes(path, cache_dir=store, max_frames_per_scene=600))
+    from provenance import result_provenance
+
+    out["provenance"] = result_provenance()
     print(json.dumps(out, indent=2))
 
 

@@ -22,6 +22,7 @@ from typing import Any
 import gymnasium as gym
 import highway_env  # noqa: F401  (registers the environments)
 import numpy as np
+from provenance import result_provenance
 
 
 def make_env(num_controlled: int, num_vehicles: int, lanes: int, lidar_range: float) -> gym.Env:
@@ -94,6 +95,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "action": "MultiAgentAction of ContinuousAction",
         "versions": {p: metadata.version(p) for p in ("highway-env", "gymnasium", "numpy")},
         "python": platform.python_version(),
+        "provenance": result_provenance(),
         "results": [],
     }
     for k in args.controlled:

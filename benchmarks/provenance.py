@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import platform
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -22,27 +21,24 @@ def git(*args: str) -> str:
 
 
 def machine_info(**extra: Any) -> dict[str, Any]:
-    """CPU, interpreter and library versions, thread settings and the load average now.
+    """CPU (model and float32-relevant features), interpreter and library versions, thread settings, the kernel path
+    (``SB3_PSGAIL_KERNELS``) and the load average now: the library's
+    :func:`~sb3_psgail.evaluation.provenance.provenance`, plus the load.
 
     :param extra: more entries to record (e.g. library versions only one benchmark uses)
     """
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
-    except OSError:
-        pass
-    info: dict[str, Any] = {
-        "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "threads_env": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
-        **extra,
-    }
-    if hasattr(os, "sched_getaffinity"):
-        info["cpus_usable"] = len(os.sched_getaffinity(0))
+    from sb3_psgail.evaluation.provenance import provenance
+
+    info = provenance(**extra)
+    info["numpy"] = np.__version__  # the key older result files have
     if hasattr(os, "getloadavg"):
         info["load_average_at_start"] = os.getloadavg()
     return info
+
+
+def result_provenance(**extra: Any) -> dict[str, Any]:
+    """What every benchmark result JSON records: the git state and :func:`machine_info`.
+
+    :param extra: more entries for :func:`machine_info`
+    """
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain")), "machine": machine_info(**extra)}

@@ -192,7 +192,10 @@ def main() -> None:
             timing[name] = time_train(kwargs)
             print(f"train() at 100 x 100, {name}: {timing[name]}", flush=True)
 
+    from provenance import result_provenance
+
     report = {
+        "provenance": result_provenance(),
         "task": TASK,
         "budget_timesteps_per_run": args.budget,
         "n_envs": N_ENVS,

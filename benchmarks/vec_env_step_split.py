@@ -161,8 +161,11 @@ def main() -> None:
         rev: {lay: {k: statistics.median(run[lay][k] for run in rs) for k in rs[0][lay]} for lay in layouts}
         for rev, rs in runs.items()
     }
+    from provenance import result_provenance
+
     report = {
         "command": shlex.join(["python", *sys.argv]),
+        "provenance": result_provenance(),
         "kernels": os.environ.get("SB3_PSGAIL_KERNELS", "auto"),
         "revisions": commits,
         "rounds": opts.rounds,

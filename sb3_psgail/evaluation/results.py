@@ -2,12 +2,15 @@
 
 A folder written by :func:`save_results` holds
 
-- ``results.json``: every method's summary, its evaluation configuration, seed, data files and the package version;
+- ``results.json``: every method's summary, its evaluation configuration, seed, data files and the package version,
+  and where it was computed (:func:`~sb3_psgail.evaluation.provenance.provenance`: CPU, library builds, threads,
+  kernel path);
 - ``rmse_by_horizon.csv``, ``rates.csv``, ``realism.csv``, ``rmse_vs_n_controlled.csv``: the same numbers as flat
   tables, one row per method (and horizon / count), for spreadsheets and papers.
 
 :func:`load_results` reads the folder back, and the figures (:mod:`sb3_psgail.evaluation.plots`) are drawn from it.
-The rollout rows themselves can be kept with :func:`save_rollouts` (CSV plus a JSON sidecar of the configuration).
+The rollout rows themselves can be kept with :func:`save_rollouts` (CSV plus a JSON sidecar of the configuration and
+the provenance).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import pandas as pd
 
 from sb3_psgail._version import __version__
 from sb3_psgail.evaluation.metrics import mean_rmse, rmse_by_horizon, summary_scalars
+from sb3_psgail.evaluation.provenance import provenance
 from sb3_psgail.evaluation.realism import RealismConfig, realism_scores
 
 RESULTS_FILE = "results.json"
@@ -180,7 +184,7 @@ def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder:
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
-    payload = {"sb3_psgail_version": __version__, "results": [r.to_dict() for r in items]}
+    payload = {"sb3_psgail_version": __version__, "provenance": provenance(), "results": [r.to_dict() for r in items]}
     paths["json"] = out / RESULTS_FILE
     paths["json"].write_text(json.dumps(payload, indent=2, allow_nan=False))
     rmse = pd.concat([r.rmse_by_horizon.reset_index().assign(method=r.method) for r in items], ignore_index=True)
@@ -238,7 +242,7 @@ def save_rollouts(df: pd.DataFrame, path: str | os.PathLike) -> Path:
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(target, index=False)
-    target.with_suffix(".json").write_text(json.dumps(_plain(dict(df.attrs)), indent=2))
+    target.with_suffix(".json").write_text(json.dumps(_plain({**df.attrs, "provenance": provenance()}), indent=2))
     return target
 
 
