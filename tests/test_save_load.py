@@ -10,6 +10,7 @@ with the defaults must differ in each setting, so a value that never reaches its
 from __future__ import annotations
 
 import inspect
+import re
 import io
 from typing import Any
 
@@ -466,8 +467,8 @@ def _not_models(tmp_path):
         z.writestr("policy.pth", b"")
     (tmp_path / "folder").mkdir()
     return [
-        (tmp_path / "corrupt.zip", "not a readable model zip"),
-        (tmp_path / "nodata.zip", "a zip without the 'data' record of a model"),
+        (tmp_path / "corrupt.zip", "not a readable model zip .*; was the save interrupted"),
+        (tmp_path / "nodata.zip", r"not a readable model zip \(no 'data' record\); expected a model zip"),
         (tmp_path / "folder", "is a folder; expected a model zip"),
     ]
 
@@ -491,7 +492,7 @@ def test_the_cli_refuses_what_is_not_a_model_in_one_line(command, tmp_path, caps
         assert main([command, "--model", str(path), "--output", str(out)]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err, err
-        assert str(path) in err and expected in err
+        assert str(path) in err and re.search(expected, err), err
 
 
 @pytest.mark.slow

@@ -43,11 +43,15 @@ def _read_zip(source: Any, name: str) -> tuple[dict[str, Any], set[str]]:
     try:
         with zipfile.ZipFile(source) as z:
             names = set(z.namelist())
-            if "data" not in names:
-                raise ValueError(f"{name}: a zip without the 'data' record of a model; expected {_EXPECTED_ZIP}")
             damaged = z.testzip()
             if damaged is not None:
                 raise zipfile.BadZipFile(f"member {damaged} is damaged")
+            if "data" not in names:
+                # also what a cut model zip reads as: the end record found is that of the policy.pth inside it
+                raise ValueError(
+                    f"{name}: not a readable model zip (no 'data' record); expected {_EXPECTED_ZIP}; was the save "
+                    "interrupted?"
+                )
             data = json.loads(z.read("data"))
     except (zipfile.BadZipFile, OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{name}: not a readable model zip ({exc}); was the save interrupted?") from None
