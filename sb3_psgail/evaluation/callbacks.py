@@ -25,6 +25,7 @@ from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.evaluation.baselines import ConstantVelocityDriver
 from sb3_psgail.evaluation.metrics import logger_summary
 from sb3_psgail.evaluation.rollout import NControlled, evaluate
+from sb3_psgail.common.observation_config import model_observation_config
 from sb3_psgail.sim.simulator import Simulator
 
 
@@ -95,7 +96,8 @@ class ValidationEvalCallback(BaseCallback):
         return out
 
     def _init_callback(self) -> None:
-        self._simulator = Simulator(self.scenes)
+        # the validation features are computed as the model's training features are
+        self._simulator = Simulator(self.scenes, observation_config=model_observation_config(self.model))
         cv = self._evaluate(ConstantVelocityDriver())
         self._baseline = {k.replace("eval/rmse_pos", "eval/cv_rmse_pos"): v for k, v in cv.items() if "rmse_pos" in k}
 
