@@ -183,8 +183,8 @@ def _preset_sets(preset: str | None, name: str, key: str | None = None) -> bool:
     if preset is None:
         return False
     given = PRESETS[preset]
-    if key is None:
-        return name in given
+    if key is None:  # a dict the preset merges key by key is set here too, less the preset's keys
+        return name in given and name not in _MERGED
     return name in _MERGED and key in (given.get(name) or {})
 
 

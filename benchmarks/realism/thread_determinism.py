@@ -85,8 +85,10 @@ def main() -> None:
         print(json.dumps(runs[-1]), flush=True)
         file.unlink()
         file.with_suffix(".json").unlink()
-    report = {"command": shlex.join(["python", *sys.argv]), "provenance": result_provenance(), "runs": runs}
-    opts.out.write_text(json.dumps(report, indent=2) + "\n")
+        # written after every run, so that a run stopped part-way keeps what it measured
+        report = {"command": shlex.join(["python", *sys.argv]), "provenance": result_provenance(), "runs": runs,
+                  "complete": len(runs) == len(CONFIGS)}  # fmt: skip
+        opts.out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {opts.out}")
 
 

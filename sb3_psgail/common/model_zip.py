@@ -22,7 +22,7 @@ def read_model_data(path: str | os.PathLike | io.BufferedIOBase) -> tuple[dict[s
     :raises FileNotFoundError: there is no such file
     :raises ValueError: a folder, a damaged zip, or a zip without the ``data`` record; the message names the file
     """
-    if isinstance(path, io.IOBase | io.BufferedIOBase) or hasattr(path, "read"):
+    if not isinstance(path, str | os.PathLike):  # a file object
         name = str(getattr(path, "name", "the file object"))
         start = path.tell()
         try:
