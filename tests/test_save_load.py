@@ -22,7 +22,7 @@ from torch import nn
 
 from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.adversarial.checkpoint import load_checkpoint, save_checkpoint
-from sb3_psgail.adversarial.critic import WGANGPCritic
+from sb3_psgail.adversarial.discriminator import WGANGPDiscriminator
 from sb3_psgail.adversarial.presets import _MERGED, PRESETS
 from sb3_psgail.adversarial.trainer import AdversarialTrainer
 from sb3_psgail.envs import DrivingVecEnv
@@ -33,7 +33,7 @@ from sb3_psgail.trpo_recurrent import RecurrentTRPO
 ALGOS = [PSGAIL, GAIL, RAIL]
 
 
-class TinyCritic(WGANGPCritic):
+class TinyDiscriminator(WGANGPDiscriminator):
     """A discriminator subclass: the non-default ``*_class`` (importable, so the zip names it by reference)."""
 
 
@@ -58,11 +58,11 @@ NON_DEFAULT: dict[str, Any] = {
     "verbose": 1,
     "seed": 7,
     # AdversarialTrainer and its variants
-    "critic_class": TinyCritic,
+    "discriminator_class": TinyDiscriminator,
     "normalize_observations": False,
-    "critic_action": "sampled",
-    "critic_obs_normalization": "expert",
-    "critic_normalize_actions": False,
+    "discriminator_action": "sampled",
+    "discriminator_obs_normalization": "expert",
+    "discriminator_normalize_actions": False,
     "bc_epochs": 1,
     "bc_kwargs": {"seq_len": 5, "batch_size": 4},
     "log_diagnostics": False,
@@ -73,17 +73,17 @@ NON_DEFAULT: dict[str, Any] = {
     "update_stats": False,
     "clip_reward": 5.0,
     "env_reward_weight": 0.5,  # RAIL: equal to penalty_weight
-    "clip_actions": True,  # critic_action="sampled" defaults it to False
+    "clip_actions": True,  # discriminator_action="sampled" defaults it to False
     "epsilon": 1e-6,
     "center_reward": False,
     "score_clip": 50.0,
     "stats_momentum": 0.5,
     "record_samples": True,
-    # the discriminator (critic_kwargs)
+    # the discriminator (discriminator_kwargs)
     "net_arch": (16,),
     "activation_fn": nn.LeakyReLU,
     "dropout": 0.1,
-    # the discriminator's trainer (critic_trainer_kwargs)
+    # the discriminator's trainer (discriminator_trainer_kwargs)
     "n_epochs": 2,
     "n_batches_per_epoch": 1,
     "gp_weight": 1.0,
@@ -106,7 +106,7 @@ NON_DEFAULT: dict[str, Any] = {
 
 #: Per component, values that differ from the trainer-level ones of the same name.
 COMPONENT_NON_DEFAULT: dict[str, dict[str, Any]] = {
-    "critic_trainer": {"batch_size": 64},
+    "discriminator_trainer": {"batch_size": 64},
     "reward_wrapper": {"stats_window_size": 30},
     "policy": {"net_arch": {"pi": [8], "vf": [8]}, "activation_fn": nn.ReLU, "optimizer_kwargs": {"alpha": 0.9}},
 }
@@ -125,14 +125,14 @@ NOT_SET_HERE = {
     "reward_fn": "the trainer's scoring function",
     "observation_dim": "the env's",
     "action_dim": "the env's",
-    "critic": "the discriminator itself",
+    "discriminator": "the discriminator itself",
     "expert_obs": "the demonstrations",
     "expert_acts": "the demonstrations",
-    "action_space": "the env's, per critic_action",
+    "action_space": "the env's, per discriminator_action",
     "logger": "the model's",
     "observation_space": "the env's",
     "lr_schedule": "learning_rate",
-    "squash_actions": "derived from critic_action (sampled needs False)",
+    "squash_actions": "derived from discriminator_action (sampled needs False)",
     "squash_output": "needs gSDE, which RecurrentTRPO does not use",
     "features_extractor_class": "normalize_observations",
     "features_extractor_kwargs": "normalize_observations",
@@ -246,7 +246,7 @@ def settings(model: AdversarialTrainer) -> dict[str, Any]:
         if component is None:
             continue
         for key in _params(type(component).__init__):
-            if key in ("venv", "reward_fn", "critic", "expert_obs", "expert_acts", "logger", "lr_schedule"):
+            if key in ("venv", "reward_fn", "discriminator", "expert_obs", "expert_acts", "logger", "lr_schedule"):
                 continue
             if key in ("observation_space", "action_space") and where == "policy":
                 continue
@@ -257,9 +257,9 @@ def settings(model: AdversarialTrainer) -> dict[str, Any]:
     }
     # the normalisers: the policy's expert z-score, the discriminator's input normalisation, the reward's statistics
     out["policy.state_dict"] = model.policy.state_dict()
-    out["critic.state_dict"] = model.critic.state_dict()
-    out["critic_optimizer"] = model.critic_optimizer
-    out["critic_trainer.optimizer"] = model.critic_trainer.optimizer
+    out["discriminator.state_dict"] = model.discriminator.state_dict()
+    out["discriminator_optimizer"] = model.discriminator_optimizer
+    out["discriminator_trainer.optimizer"] = model.discriminator_trainer.optimizer
     out["reward_wrapper.score_rms"] = model.reward_wrapper.score_rms
     out["_policy_obs_stats"] = model._policy_obs_stats
     out["agents_per_scene"] = model.agents_per_scene
@@ -311,11 +311,11 @@ def test_every_setting_survives_save_and_load(cls, preset, flavour, scene, demos
         # the test exercises what it claims: every setting is off its default
         sd, sm = settings(default), settings(model)
         equal = sorted(k for k in sm if same(sd[k], sm[k]) and not k.endswith("state_dict"))
-        expected = {"device", "tensorboard_log", "preset", "agents_per_scene", "critic_trainer.device"}
-        expected |= {"critic_trainer.action_space", "policy.squash_output", "policy.squash_actions"}
+        expected = {"device", "tensorboard_log", "preset", "agents_per_scene", "discriminator_trainer.device"}
+        expected |= {"discriminator_trainer.action_space", "policy.squash_output", "policy.squash_actions"}
         expected |= {"policy.features_extractor_class", "policy.features_extractor_kwargs"}
-        expected |= {"critic_trainer.seed", "policy", "critic.observation_dim", "critic.action_dim"}
-        # critic_action="sampled" derives False, which the explicit True overrides: back to the default's value
+        expected |= {"discriminator_trainer.seed", "policy", "discriminator.observation_dim", "discriminator.action_dim"}
+        # discriminator_action="sampled" derives False, which the explicit True overrides: back to the default's value
         expected.add("reward_wrapper.clip_actions")
         assert set(equal) <= expected, f"not off their defaults: {sorted(set(equal) - expected)}"
     model.save(tmp_path / "model.zip")
@@ -343,7 +343,7 @@ def test_the_reported_losses(scene, demos, tmp_path):
     original.save(tmp_path / "original.zip")
     w = PSGAIL.load(tmp_path / "original.zip", make_env(scene)).reward_wrapper
     assert (w.clip_actions, w.center_reward, w.score_clip, w.stats_momentum) == (False, False, 100.0, 0.01)
-    sampled = GAIL("MlpGruPolicy", make_env(scene), demos, critic_action="sampled", n_steps=8, batch_size=16)
+    sampled = GAIL("MlpGruPolicy", make_env(scene), demos, discriminator_action="sampled", n_steps=8, batch_size=16)
     sampled.save(tmp_path / "sampled.zip")
     assert GAIL.load(tmp_path / "sampled.zip", make_env(scene)).reward_wrapper.clip_actions is False
 
@@ -351,7 +351,7 @@ def test_the_reported_losses(scene, demos, tmp_path):
 #: a train run of the CLI small enough for a test (one scene of the embedded synthetic traffic)
 CLI_TINY = [
     "--n-slots", "4", "--n-steps", "8", "--horizon", "20", "--agents-per-scene", "2", "--curriculum-increment", "0",
-    "--critic-epochs", "1", "--critic-batch-size", "64", "--eval-rollouts", "0", "--no-progress-bar", "--no-tensorboard",
+    "--disc-epochs", "1", "--disc-batch-size", "64", "--eval-rollouts", "0", "--no-progress-bar", "--no-tensorboard",
     "--verbose", "0", "--checkpoint-every", "1",
 ]  # fmt: skip
 
@@ -368,7 +368,7 @@ def test_every_setting_survives_train_resume(algo, preset, tmp_path, monkeypatch
     from sb3_psgail.cli.main import main
 
     seen: list[dict[str, Any]] = []
-    save, load = checkpoint.CheckpointCallback.save, checkpoint.load_checkpoint
+    save, load = checkpoint.TrainingCheckpointCallback.save, checkpoint.load_checkpoint
 
     def saving(self, state=None):  # the first run's model as it writes its checkpoint
         seen.append(copy.deepcopy(settings(self.model)))
@@ -379,7 +379,7 @@ def test_every_setting_survives_train_resume(algo, preset, tmp_path, monkeypatch
         seen.append(copy.deepcopy(settings(model)))
         return model
 
-    monkeypatch.setattr(checkpoint.CheckpointCallback, "save", saving)
+    monkeypatch.setattr(checkpoint.TrainingCheckpointCallback, "save", saving)
     monkeypatch.setattr(checkpoint, "load_checkpoint", loading)
     run = tmp_path / "run"
     extra = ["--preset", preset] if preset else []
@@ -426,7 +426,7 @@ def test_load_keeps_the_positional_order_of_sb3(cls):
 def test_load_with_a_positional_device(scene, demos, tmp_path):
     PSGAIL("MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16).save(tmp_path / "m.zip")
     loaded = PSGAIL.load(tmp_path / "m.zip", make_env(scene), "cpu", demonstrations=demos)
-    assert loaded.device == th.device("cpu") and loaded.critic_trainer is not None
+    assert loaded.device == th.device("cpu") and loaded.discriminator_trainer is not None
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -438,7 +438,9 @@ def test_learn_takes_a_function_as_callback(scene, demos):
         calls.append(local_vars["self"].num_timesteps)
         return len(calls) < 3
 
-    model = GAIL("MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16, critic_trainer_kwargs={"n_epochs": 1})
+    model = GAIL(
+        "MlpGruPolicy", make_env(scene), demos, n_steps=8, batch_size=16, discriminator_trainer_kwargs={"n_epochs": 1}
+    )
     model.learn(64, callback=stop_after_three)
     assert len(calls) == 3 and model.num_timesteps == 3 * model.n_envs
 

@@ -2,9 +2,9 @@
 
 A checkpoint is a folder ``iter_<n>/`` holding
 
-- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and critic networks with their
+- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and discriminator networks with their
   optimizers, the reward normaliser, the curriculum position, ``num_timesteps``, ``n_iterations``);
-- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the critic's replay memory and its
+- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the discriminator's replay memory and its
   sampling position and generator, the reward wrapper's pending observation and episode returns, the env's sampler
   RNG and simulator state, the last observation and recurrent states of every slot, and torch's, numpy's and
   Python's global RNG states;
@@ -42,7 +42,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
-from sb3_psgail.adversarial.trainer import unwrap_driving_env
+from sb3_psgail.adversarial.inputs import unwrap_driving_env
 from sb3_psgail.common.model_zip import read_model_data, saved_class_name
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
@@ -129,7 +129,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
     :param model: a :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer` with its env and demonstrations
     :return: a picklable dict for :func:`set_training_state`
     """
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("a training state needs the model's env and demonstrations")
     driving = unwrap_driving_env(model.env)
     monitor = _monitor(model.env)
@@ -152,7 +152,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
         "numpy_rng": np.random.get_state(),
         "python_rng": random.getstate(),
         "train_generator": model._train_generator.get_state(),
-        "critic_trainer": model.critic_trainer.training_state(),
+        "discriminator_trainer": model.discriminator_trainer.training_state(),
         "reward_wrapper": model.reward_wrapper.training_state(),
         "monitor": None
         if monitor is None
@@ -174,7 +174,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         raise ValueError(f"training state format {state.get('format')!r} is not {STATE_FORMAT} (written by another version)")
     if state["class"] != type(model).__name__:
         raise ValueError(f"the training state is of a {state['class']} run, the model is a {type(model).__name__}")
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("restoring a training state needs the model's env and demonstrations")
     state = copy.deepcopy(state)
     model.n_iterations = int(state["n_iterations"])
@@ -182,7 +182,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     model._episode_num = state["episode_num"]
     model.ep_info_buffer = state["ep_info_buffer"]
     model.ep_success_buffer = state["ep_success_buffer"]
-    model.critic_trainer.set_training_state(state["critic_trainer"])
+    model.discriminator_trainer.set_training_state(state["discriminator_trainer"])
     model.reward_wrapper.set_training_state(state["reward_wrapper"])
     driving = unwrap_driving_env(model.env)
     if state["env"] is not None and hasattr(driving, "set_state"):
@@ -212,12 +212,6 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     random.setstate(state["python_rng"])
     if state.get("train_generator") is not None:  # absent from the checkpoints of earlier versions
         model._train_generator.set_state(state["train_generator"])
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path:
@@ -298,7 +292,7 @@ def load_checkpoint(
     return model
 
 
-class CheckpointCallback(BaseCallback):
+class TrainingCheckpointCallback(BaseCallback):
     """Save a checkpoint every ``save_freq`` policy iterations, and stop training cleanly when asked to.
 
     Like SB3's ``CheckpointCallback``, but counted in policy iterations and writing whole checkpoint folders (see the
@@ -388,7 +382,7 @@ class CheckpointCallback(BaseCallback):
 
 __all__ = [
     "MODEL_CLASSES",
-    "CheckpointCallback",
+    "TrainingCheckpointCallback",
     "find_checkpoints",
     "get_training_state",
     "load_checkpoint",

@@ -49,8 +49,7 @@ def _read_zip(source: Any, name: str) -> tuple[dict[str, Any], set[str]]:
             if "data" not in names:
                 # also what a cut model zip reads as: the end record found is that of the policy.pth inside it
                 raise ValueError(
-                    f"{name}: not a readable model zip (no 'data' record); expected {_EXPECTED_ZIP}; was the save "
-                    "interrupted?"
+                    f"{name}: not a readable model zip (no 'data' record); expected {_EXPECTED_ZIP}; was the save interrupted?"
                 )
             data = json.loads(z.read("data"))
     except (zipfile.BadZipFile, OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -71,6 +70,6 @@ def saved_class_name(data: dict[str, Any], names: set[str]) -> str:
     saved = data.get("_saved_class")
     if isinstance(saved, str):
         return saved
-    if "critic.pth" in names:
+    if "discriminator.pth" in names or "critic.pth" in names:  # "critic": the discriminator's name before its rename
         return "PSGAIL" if "curriculum" in data else "GAIL"
     return "RecurrentTRPO" if "cg_max_steps" in data else "?"
