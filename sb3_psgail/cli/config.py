@@ -24,6 +24,9 @@ T = TypeVar("T")
 #: metadata keys of :func:`_opt` that are checks, not argparse keywords
 _CHECKS = ("min", "max", "min_open", "even")
 
+#: the names of :data:`sb3_psgail.adversarial.presets.PRESETS` (not imported: it needs torch, and --help should not)
+PRESET_NAMES = ("original", "legacy")
+
 #: train options that may differ from the checkpoint's configuration on ``--resume``
 RESUME_OVERRIDES = (
     "iterations",
@@ -74,6 +77,12 @@ class TrainArgs:
     )
     algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail", "rail"))
     label: str | None = _opt(None, "name of the model in results and figures; when not given: ALGO/OUTPUT-FOLDER-NAME")
+    preset: str | None = _opt(
+        None,
+        "named settings of the trainer (original: the paper's code; legacy: this library's defaults before the realism "
+        "ablation); the options given here still apply over it",
+        choices=PRESET_NAMES,
+    )
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
         50, "policy iterations (one rollout of n_slots x n_steps pairs, one discriminator and one TRPO update each)", min=1

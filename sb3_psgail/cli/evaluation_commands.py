@@ -14,6 +14,7 @@ import pandas as pd
 
 from sb3_psgail.cli.config import EvaluateArgs, PlotArgs, RenderArgs, dump_args
 from sb3_psgail.cli.report import COMPARISON_BASELINES, print_comparison
+from sb3_psgail.common.observation_config import model_observation_config
 from sb3_psgail.evaluation import (
     BASELINES,
     EvaluationResult,
@@ -36,14 +37,16 @@ def load_method(name: str) -> tuple[Any, str]:
 
     :return: ``(model_or_driver, method name)``: a model's name is the label its ``config.json`` records, else its
         folder's name
+    :raises ValueError: a folder, a damaged zip or a zip that is not a model (named, with what was expected)
     """
     name = ALIASES.get(name, name)
     if name in BASELINES:
         return BASELINES[name](), name
+    from sb3_psgail.adversarial.checkpoint import load_model
     from sb3_psgail.pretrained import PRETRAINED, load_pretrained_path
 
     if name in PRETRAINED:
-        return _load_zip(load_pretrained_path(name)), name
+        return load_model(load_pretrained_path(name), device="cpu"), name
     path = Path(name)
     if not path.exists():
         raise SystemExit(
@@ -53,30 +56,7 @@ def load_method(name: str) -> tuple[Any, str]:
     from sb3_psgail.cli.protocol import read_run_config
 
     run = read_run_config(name) or {}
-    return _load_zip(path), str(run.get("model_label") or path.parent.name or path.stem)
-
-
-def _load_zip(path: Path) -> Any:
-    """A model zip saved by sb3-psgail, as the class that saved it."""
-    import zipfile
-
-    from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
-    from sb3_psgail.trpo_recurrent import RecurrentTRPO
-
-    with zipfile.ZipFile(path) as z:
-        data = z.read("data").decode()
-    # the saved class is not recorded by SB3; try ours from the most specific
-    # ("critic_kwargs": a model saved before the discriminator was renamed; its load converts the names)
-    markers: tuple[tuple[Any, tuple[str, ...]], ...] = (
-        (RAIL, ('"penalty_weight"',)),
-        (PSGAIL, ('"curriculum"',)),
-        (GAIL, ('"discriminator_kwargs"', '"critic_kwargs"')),
-        (RecurrentTRPO, ('"cg_max_steps"',)),
-    )
-    for cls, found in markers:
-        if any(marker in data for marker in found):
-            return cls.load(path, device="cpu")
-    raise SystemExit(f"{path}: not a model saved by sb3-psgail")
+    return load_model(path, device="cpu"), str(run.get("model_label") or path.parent.name or path.stem)
 
 
 def count_vehicles(df: pd.DataFrame) -> int:
@@ -158,7 +138,8 @@ def compare_with_baselines(
     """
     from sb3_psgail.sim.simulator import Simulator
 
-    sim = Simulator(list(scenes))  # built once: every method sees the same instances (same seed, same simulator)
+    # built once: every method sees the same instances (same seed, same simulator), with the model's observation settings
+    sim = Simulator(list(scenes), observation_config=model_observation_config(method))
     methods: list[tuple[Any, str]] = [(method, name)]
     if baselines:
         methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]

@@ -259,6 +259,7 @@ def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], 
         "seed": args.seed,
         "device": args.device,
         "verbose": args.verbose,
+        "preset": args.preset,
     }
     if args.algo == "gail":
         return GAIL("MlpGruPolicy", env, demos, **common)
@@ -338,6 +339,8 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     from sb3_psgail.experts.demonstrations import extract_demonstrations
     from sb3_psgail.sim.simulator import Simulator
 
+    if args.algo != "rail" and args.penalty_weight != 1.0:
+        raise ConfigError(f"--penalty-weight {args.penalty_weight} applies to --algo rail only (got --algo {args.algo})")
     if checkpoint is None:
         _check_fresh_output(out)
     t0 = time.perf_counter()

@@ -8,7 +8,11 @@ and ``ppo_recurrent.py`` keep theirs in one file. The recurrent helpers it uses 
 """
 
 import copy
+import io
+import os
+import pathlib
 import warnings
+from collections.abc import Iterable
 from functools import partial
 from typing import Any, ClassVar, NamedTuple, TypeVar
 
@@ -28,12 +32,18 @@ from stable_baselines3.common.utils import explained_variance
 from stable_baselines3.common.vec_env import VecEnv
 from torch import nn
 
+from sb3_psgail.common.model_zip import read_model_data, saved_class_name
+from sb3_psgail.common.observation_config import check_observation_config, observation_config_of
+from sb3_psgail.common.rng import make_generator, seeded_from
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.common.recurrent.parameters import actor_parameters, assign_flat_, check_parameter_split, critic_parameters
 from sb3_psgail.common.recurrent.sequences import as_obs_tensor, every_kth_sequence, masked_mean, state_pair
 from sb3_psgail.trpo_recurrent.policies import MlpGruPolicy
 
 SelfRecurrentTRPO = TypeVar("SelfRecurrentTRPO", bound="RecurrentTRPO")
+
+#: stream number of the generator of train() (see sb3_psgail.common.rng.make_generator)
+_TRAIN_STREAM = 0x7472706F
 
 
 class LineSearchResult(NamedTuple):
@@ -207,13 +217,19 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         self.fisher_sub_sampling_factor = fisher_sub_sampling_factor
         # GRU hidden state per env slot carried across steps and rollouts, as contrib's (h, c) with c = 0.
         self._last_lstm_states: RNNStates | None = None
+        #: the env's observation settings (a driving env's ``ObservationConfig``; None for other envs), saved with the
+        #: model and checked against every env it is given later
+        self.observation_config: Any = None
 
         if _init_setup_model:
             self._setup_model()
 
     def _setup_model(self) -> None:
+        if self.env is not None:  # load(): the saved settings against the new env's
+            self._take_observation_config(self.env)
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        self._train_generator = make_generator(self.seed, _TRAIN_STREAM)
         if isinstance(self.observation_space, spaces.Dict):
             raise ValueError("RecurrentTRPO does not support Dict observation spaces; flatten the observation first")
         self._check_batch_size()
@@ -254,6 +270,22 @@ class RecurrentTRPO(OnPolicyAlgorithm):
             n_envs=self.n_envs,
             **self.rollout_buffer_kwargs,
         )
+
+    def _take_observation_config(self, env: GymEnv) -> None:
+        """Record the env's observation settings, or refuse an env whose settings differ from the recorded ones."""
+        given = observation_config_of(env)
+        check_observation_config(self.observation_config, given, "the env")
+        if given is not None:
+            self.observation_config = given
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Use another env (as SB3's ``set_env``); a driving env must observe with the model's observation settings.
+
+        :param env: the new env (same spaces and number of slots)
+        :param force_reset: reset it before the next ``learn``
+        """
+        self._take_observation_config(env)
+        super().set_env(env, force_reset=force_reset)
 
     def _check_batch_size(self) -> None:
         """
@@ -406,7 +438,15 @@ class RecurrentTRPO(OnPolicyAlgorithm):
     def train(self) -> None:
         """
         Make one trust-region step on the whole rollout, then fit the value function.
+
+        Its random draws (the conjugate-gradient start, the value-fit minibatches, any dropout) come from the model's
+        own generator, seeded from ``seed``, not from the state the global generators happen to be in.
         """
+        with seeded_from(self._train_generator, self.device):
+            self._train()
+
+    def _train(self) -> None:
+        """The body of :meth:`train`."""
         # Switch to train mode (this affects batch norm / dropout)
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
@@ -576,7 +616,7 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         unused_states = state_pair(rollout_data.lstm_states.vf)
         unused_starts = th.zeros(1, device=self.device)
         for _ in range(self.n_critic_updates):
-            for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):
+            for indices in th.randperm(returns.shape[0], device=self.device).split(self.batch_size):  # seeded: see train()
                 values = self.policy.predict_values(observations[indices], unused_states, unused_starts)
                 value_loss = th.mean((returns[indices] - values.flatten()) ** 2)
                 self._critic_step(value_loss, critic_params)
@@ -613,4 +653,58 @@ class RecurrentTRPO(OnPolicyAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         # The carried hidden states are tensors tied to the current env; _setup_model re-creates them on load.
-        return [*super()._excluded_save_params(), "_last_lstm_states"]
+        # The generator restarts from the seed on load; a checkpoint's training state carries its position.
+        return [*super()._excluded_save_params(), "_last_lstm_states", "_train_generator"]
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save the model to a zip (as SB3 does), recording its class, by which :meth:`load` checks it.
+
+        :param path: where to save (".zip" is added when missing), or a binary file object
+        :param exclude: names of parameters that should be excluded in addition to the default ones
+        :param include: names of parameters that might be excluded but should be included anyway
+        """
+        self._saved_class = type(self).__name__
+        super().save(path, exclude=exclude, include=include)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfRecurrentTRPO],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfRecurrentTRPO:
+        """Load a model saved by :meth:`save` (SB3's ``load``, with the file checked first).
+
+        :param path: the saved zip, or a binary file object
+        :param env: the environment to run the loaded model on (None: prediction only)
+        :param device: torch device
+        :param custom_objects: objects to use instead of the saved ones
+        :param print_system_info: print the saved and the current system info
+        :param force_reset: reset the env before training
+        :param kwargs: attributes to change on the loaded model
+        :raises FileNotFoundError: there is no such file
+        :raises ValueError: the file is not a readable model zip, or holds a model of another class
+        """
+        data, names = read_model_data(path)
+        saved = saved_class_name(data, names)
+        if cls.__name__ == "RecurrentTRPO" and saved not in ("RecurrentTRPO", "?"):
+            where = os.fspath(path) if isinstance(path, str | os.PathLike) else getattr(path, "name", "the file object")
+            raise ValueError(f"{where}: is a {saved} model, not a RecurrentTRPO one: load it with {saved}.load")
+        return super().load(
+            os.fspath(path) if isinstance(path, str | os.PathLike) else path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
