@@ -131,14 +131,28 @@ class RMSEMetric(DataFrameMetric):
         self.horizons_s = horizons_s
 
     def compute(self, df: pd.DataFrame) -> pd.Series:
-        """:return: RMSE indexed by ``horizon_s`` (m for position and lane offset, m/s for speed)"""
+        """:return: RMSE indexed by ``horizon_s`` (m for position and lane offset, m/s for speed); NaN at a horizon
+        that no trajectory reaches"""
         h, steps = horizon_steps(df, self.horizons_s)
-        err = squared_error(df, self.quantity)
-        step = df["step"].to_numpy()
-        sums = np.bincount(step, weights=err, minlength=int(steps.max()) + 1)
-        counts = np.bincount(step, minlength=int(steps.max()) + 1)
-        rmse = np.sqrt(sums[steps] / np.maximum(counts[steps], 1))
+        sums, counts = _error_sums(df, self.quantity, int(steps.max()))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rmse = np.where(counts[steps] > 0, np.sqrt(sums[steps] / counts[steps]), np.nan)
         return pd.Series(rmse, index=pd.Index(h, name="horizon_s"), name=f"rmse_{self.quantity}")
+
+
+def _error_sums(df: pd.DataFrame, quantity: str, last_step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sum of the finite squared errors of a quantity at each step, and how many there are.
+
+    Rows at a step are the trajectories that reach it, so an instance that ends early (a shorter recording) counts
+    only at the steps it has; a non-finite error (e.g. a row padded with NaN) is left out of both.
+
+    :return: ``(sums, counts)``, each (max(last_step, steps in df) + 1,) indexed by step
+    """
+    err = squared_error(df, quantity)
+    ok = np.isfinite(err)
+    step = df["step"].to_numpy(np.int64)[ok]
+    n = max(last_step, int(step.max(initial=0))) + 1
+    return np.bincount(step, weights=err[ok], minlength=n), np.bincount(step, minlength=n)
 
 
 @register_metric
@@ -156,10 +170,7 @@ class MeanRMSEMetric(DataFrameMetric):
         self.quantity = quantity
 
     def compute(self, df: pd.DataFrame) -> float:
-        err = squared_error(df, self.quantity)
-        step = df["step"].to_numpy()
-        sums = np.bincount(step, weights=err)
-        counts = np.bincount(step)
+        sums, counts = _error_sums(df, self.quantity, 0)
         present = counts > 0
         return float(np.sqrt(sums[present] / counts[present]).mean())
 
@@ -191,19 +202,140 @@ class HardBrakeRateMetric(RateMetric):
     column = "hard_brake"
 
 
+#: Acceleration magnitude above which a step counts as harsh (accelerating or braking). Units: m/s²
+HARD_ACCEL_THRESHOLD = 3.0
+
+
+@register_metric
+class HardAccelRateMetric(RateMetric):
+    """Fraction of steps with \|accel\| > 3 m/s² (harsh acceleration or braking), over the steps where the
+    acceleration is defined."""
+
+    name = "hard_accel_rate"
+    column = "accel"
+
+    def compute(self, df: pd.DataFrame) -> float:
+        col = f"logged_{self.column}" if self.logged else self.column
+        require_columns(df, [col], self.name)
+        a = df[col].to_numpy(np.float64)
+        ok = np.isfinite(a)
+        return float(np.mean(np.abs(a[ok]) > HARD_ACCEL_THRESHOLD)) if ok.any() else float("nan")
+
+
+#: The rates :class:`OverTimeMetric` reports per time bin, and the boolean column (or ``accel``) of each.
+OVER_TIME_RATES: dict[str, str] = {**RATE_COLUMNS, "hard_accel_rate": "accel"}
+
+
+@register_metric
+class OverTimeMetric(DataFrameMetric):
+    """Emergent rates and drift diagnostics per time bin of the rollout (the paper's Fig. 2 over time).
+
+    Bin ``k`` (``time_s = k * bin_s``) holds the steps in ``((k - 1) bin_s, k bin_s]``; every value is over the rows
+    of those steps, i.e. the trajectories that reach them, so an instance that ends early counts only in its bins.
+    Columns, one row per bin (a tidy table):
+
+    - ``method`` (from ``df.attrs``), ``time_s``, ``n_rows`` (vehicle steps), ``n_trajectories`` (trajectories with a
+      row in the bin);
+    - ``collision_rate``, ``offroad_rate``, ``hard_brake_rate``, ``hard_accel_rate`` (\|accel\| > 3 m/s²): fractions
+      of the bin's vehicle steps, and ``expert_<rate>``, the same of the log on the same vehicles and steps;
+    - ``speed_error_mean`` (model - log, signed: > 0 is too fast) and ``speed_error_rms``. Units: m/s;
+    - ``speed_mean`` and ``logged_speed_mean``. Units: m/s;
+    - ``position_error_rms`` and ``lane_offset_error_rms`` (lateral drift against the log). Units: m;
+    - ``gap_to_leader_median`` and ``logged_gap_to_leader_median``, bumper-to-bumper distance to the vehicle ahead
+      in the lane, model and log (over the rows that have a leader), and ``no_leader_frac``, the fraction of rows
+      without one (only with a ``gap_to_leader`` column). Units: m
+
+    :param bin_s: bin width, a whole number of steps. Units: s
+    """
+
+    name = "over_time"
+
+    def __init__(self, bin_s: float = 1.0) -> None:
+        if not bin_s > 0:
+            raise ValueError(f"bin_s must be > 0, got {bin_s}")
+        self.bin_s = float(bin_s)
+
+    def compute(self, df: pd.DataFrame) -> pd.DataFrame:
+        """:return: one row per time bin (columns in the class docstring)"""
+        needed = ["rollout", "sample", "vehicle_index", "step", "time_s"]
+        needed += [c for col in OVER_TIME_RATES.values() for c in (col, f"logged_{col}")]
+        needed += [c for pair in QUANTITY_COLUMNS.values() for a, b in pair for c in (a, b)]
+        require_columns(df, needed, "the rates over time")
+        dt = frame_period(df)
+        per_bin = int(round(self.bin_s / dt))
+        if per_bin < 1 or abs(per_bin * dt - self.bin_s) > 1e-6:
+            raise ValueError(f"bin_s={self.bin_s} s is not a whole number of {dt} s steps")
+        step = df["step"].to_numpy(np.int64)
+        if (step < 1).any():
+            raise ValueError("rows with step < 1: the rates over time read rows of evaluate (steps 1 .. horizon)")
+        b = (step - 1) // per_bin  # (num_rows,) bin index 0 ..
+        n_bins = int(b.max()) + 1
+        n_rows = np.bincount(b, minlength=n_bins)
+        keep = n_rows > 0
+
+        def mean(values: np.ndarray) -> np.ndarray:
+            ok = np.isfinite(values)
+            total = np.bincount(b[ok], weights=values[ok], minlength=n_bins)
+            count = np.bincount(b[ok], minlength=n_bins)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                return np.where(count > 0, total / count, np.nan)
+
+        traj = df.groupby(["rollout", "sample", "vehicle_index"], sort=False).ngroup().to_numpy(np.int64)
+        pairs = np.unique(b * (int(traj.max()) + 1) + traj)
+        out: dict[str, np.ndarray] = {
+            "time_s": (np.arange(n_bins) + 1) * per_bin * dt,
+            "n_rows": n_rows,
+            "n_trajectories": np.bincount(pairs // (int(traj.max()) + 1), minlength=n_bins),
+        }
+        for prefix, tag in (("", ""), ("logged_", "expert_")):
+            for rate, col in OVER_TIME_RATES.items():
+                raw = df[prefix + col].to_numpy(np.float64)
+                if col == "accel":  # |accel| > threshold where the acceleration is defined
+                    raw = np.where(np.isfinite(raw), np.abs(raw) > HARD_ACCEL_THRESHOLD, np.nan)
+                out[tag + rate] = mean(raw)
+        speed_err = df["speed"].to_numpy(np.float64) - df["logged_speed"].to_numpy(np.float64)
+        out["speed_error_mean"] = mean(speed_err)
+        out["speed_error_rms"] = np.sqrt(mean(speed_err**2))
+        out["speed_mean"] = mean(df["speed"].to_numpy(np.float64))
+        out["logged_speed_mean"] = mean(df["logged_speed"].to_numpy(np.float64))
+        out["position_error_rms"] = np.sqrt(mean(squared_error(df, "position")))
+        out["lane_offset_error_rms"] = np.sqrt(mean(squared_error(df, "lane_offset")))
+        if "gap_to_leader" in df.columns and "logged_gap_to_leader" in df.columns:
+            for col in ("gap_to_leader", "logged_gap_to_leader"):
+                gap = df[col].to_numpy(np.float64)
+                has = np.isfinite(gap)
+                median = pd.Series(gap[has]).groupby(b[has]).median()
+                out[f"{col}_median"] = np.full(n_bins, np.nan)
+                out[f"{col}_median"][median.index.to_numpy(np.int64)] = median.to_numpy()
+            out["no_leader_frac"] = mean((~np.isfinite(df["gap_to_leader"].to_numpy(np.float64))).astype(np.float64))
+        table = pd.DataFrame({k: v[keep] for k, v in out.items()})
+        table.insert(0, "method", str((df.attrs.get("evaluation") or {}).get("method", "method")))
+        return table.reset_index(drop=True)
+
+
 # ----------------------------------------------------------------------------------------------------------------------
+def rates_over_time(df: pd.DataFrame, bin_s: float = 1.0) -> pd.DataFrame:
+    """Emergent rates and drift diagnostics per second of the rollout (the paper's Fig. 2 over time).
+
+    :param df: rollout rows
+    :param bin_s: bin width. Units: s
+    :return: one row per bin; the columns of :class:`OverTimeMetric`
+    """
+    return OverTimeMetric(bin_s).compute(df)
+
+
 def rmse_by_horizon(df: pd.DataFrame, horizons_s: Sequence[float] | None = None) -> pd.DataFrame:
     """RMSE of position, lane offset and speed at each horizon (Fig. 1).
 
     :param df: rollout rows
     :param horizons_s: horizons (default: every whole second up to the longest rollout). Units: s
     :return: indexed by ``horizon_s``; columns ``rmse_position``, ``rmse_lane_offset``, ``rmse_speed`` and
-        ``n_trajectories`` (rows at that step)
+        ``n_trajectories``, the trajectories that reach the horizon (rows at that step with a finite position error):
+        with instances of several lengths it falls with the horizon
     """
     out = pd.concat([RMSEMetric(q, horizons_s).compute(df) for q in QUANTITIES], axis=1)
     _, steps = horizon_steps(df, horizons_s)
-    counts = np.bincount(df["step"].to_numpy(), minlength=int(steps.max()) + 1)
-    out["n_trajectories"] = counts[steps]
+    out["n_trajectories"] = _error_sums(df, "position", int(steps.max()))[1][steps]
     return out
 
 

@@ -82,6 +82,7 @@ def sample_instances(
     horizon: int,
     prime_steps: int = 5,
     rng: np.random.Generator | None = None,
+    min_horizon: int | None = None,
 ) -> list[InstanceSpec]:
     """Sample (recording, start frame, controlled vehicles) instances, as :class:`~sb3_psgail.envs.DrivingVecEnv` does.
 
@@ -90,12 +91,18 @@ def sample_instances(
     been drawn; the controlled vehicles of each are drawn without replacement among its candidates (all of them for
     ``"all"``) and sorted.
 
+    With ``min_horizon``, a window qualifies when its vehicles are present for ``min_horizon`` steps, and each instance
+    runs as long as its recording keeps all its controlled vehicles present, up to ``horizon`` (its
+    :attr:`~sb3_psgail.sim.simulator.InstanceSpec.horizon`): recordings shorter than ``horizon`` still count at the
+    horizons they reach. With ``"all"``, the vehicle that leaves first ends the instance.
+
     :param simulator: the simulator over the recordings
     :param n_controlled: vehicles per instance, or ``"all"`` candidates of the window
     :param n_rollouts: number of instances
     :param horizon: steps per instance
     :param prime_steps: logged frames each controlled vehicle must have before the start (>= 2)
     :param rng: random generator (default seeded with 0)
+    :param min_horizon: the fewest steps an instance may have (None: every instance has ``horizon``)
     :return: the instances
     :raises ValueError: when no window can serve ``n_controlled`` vehicles
     """
@@ -106,12 +113,15 @@ def sample_instances(
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     if prime_steps < 2:
         raise ValueError(f"prime_steps must be >= 2 (the temporal features need two frames), got {prime_steps}")
+    if min_horizon is not None and not 1 <= min_horizon <= horizon:
+        raise ValueError(f"min_horizon must be in [1, horizon={horizon}] or None, got {min_horizon}")
     rng = rng if rng is not None else np.random.default_rng(0)
     need = 1 if n_controlled == "all" else n_controlled
+    window = horizon if min_horizon is None else int(min_horizon)
     win_scene: list[np.ndarray] = []
     win_start: list[np.ndarray] = []
     most = 0
-    for k, counts in enumerate(simulator.window_counts(horizon, prime_steps)):  # once per recording
+    for k, counts in enumerate(simulator.window_counts(window, prime_steps)):  # once per recording
         most = max(most, int(counts.max()))
         good = np.flatnonzero(counts >= need)
         win_scene.append(np.full(len(good), k))
@@ -121,7 +131,7 @@ def sample_instances(
     if len(scenes_of) == 0:
         held = ", ".join(f"{s.scene_id} ({s.num_frames} frames)" for s in simulator.scenes[:10])
         raise ValueError(
-            f"no window of {prime_steps} + {horizon} + 1 frames has {need} vehicle(s) present throughout (at most {most} "
+            f"no window of {prime_steps} + {window} + 1 frames has {need} vehicle(s) present throughout (at most {most} "
             f"in any window); recordings: {held}{' ...' if len(simulator.scenes) > 10 else ''}. "
             "Use a shorter horizon, fewer controlled vehicles or other recordings."
         )
@@ -129,10 +139,26 @@ def sample_instances(
     specs = []
     for w in order:  # once per sampled instance
         k, start = int(scenes_of[w]), int(starts_of[w])
-        cand = simulator.window_candidates(k, start, horizon, prime_steps)
+        cand = simulator.window_candidates(k, start, window, prime_steps)
         chosen = cand if n_controlled == "all" else np.sort(rng.choice(cand, size=n_controlled, replace=False))
-        specs.append(InstanceSpec(scene=k, start=start, controlled=np.asarray(chosen, dtype=np.int64), horizon=horizon))
+        steps = horizon if min_horizon is None else _steps_present(simulator.scenes[k].present, chosen, start, horizon)
+        specs.append(InstanceSpec(scene=k, start=start, controlled=np.asarray(chosen, dtype=np.int64), horizon=steps))
     return specs
+
+
+def _steps_present(present: np.ndarray, vehicles: np.ndarray, start: int, horizon: int) -> int:
+    """Most steps (<= horizon) after ``start`` through which every one of ``vehicles`` stays present.
+
+    :param present: (num_vehicles, num_frames) presence of the recording
+    :param vehicles: (n,) vehicle indices, all present at ``start``
+    :param start: the start frame
+    :param horizon: the cap
+    :return: the number of steps
+    """
+    run = present[vehicles, start : start + horizon + 1]  # (n, <= horizon + 1) frames start .. start + horizon
+    # leading run of frames where all are present, less the start frame itself
+    gone = ~run.all(axis=0)
+    return int(np.argmax(gone)) - 1 if gone.any() else run.shape[1] - 1
 
 
 def evaluate(
@@ -146,6 +172,7 @@ def evaluate(
     seed: int | None = 0,
     prime_steps: int = 5,
     deterministic: bool = True,
+    min_horizon: int | None = None,
     instances: Sequence[InstanceSpec] | None = None,
     simulator: Simulator | None = None,
     max_instances: int = 512,
@@ -168,8 +195,11 @@ def evaluate(
     :param seed: seed of the sampling of instances and of the drivers' randomness
     :param prime_steps: logged frames each controlled vehicle must have before the start (as in the training env)
     :param deterministic: models act with the mode of their action distribution
-    :param instances: explicit instances instead of sampled ones (all with horizon ``horizon``; ``n_controlled`` and
-        ``n_rollouts`` are then ignored)
+    :param min_horizon: sample instances that last at least this many steps, each as long as its recording allows up
+        to ``horizon`` (see :func:`sample_instances`); None: every instance lasts ``horizon`` steps. An instance has
+        rows only at the steps it reaches, so the metrics at a step count the instances that reach it
+    :param instances: explicit instances instead of sampled ones (each with a horizon of at most ``horizon``, its own
+        number of steps; ``n_controlled``, ``n_rollouts`` and ``min_horizon`` are then ignored)
     :param simulator: an existing simulator over ``scenes`` to reuse (e.g. a ``DrivingVecEnv``'s ``sim``)
     :param max_instances: most scene instances stepped side by side in one simulator state (bounds memory; a new batch
         resets the drivers, so random drivers' draws depend on it)
@@ -193,26 +223,40 @@ def evaluate(
     seq = np.random.SeedSequence(seed)
     sample_seq, driver_seq = seq.spawn(2)
     if instances is None:
-        specs = sample_instances(sim, n_controlled, n_rollouts, horizon, prime_steps, np.random.default_rng(sample_seq))
+        specs = sample_instances(
+            sim, n_controlled, n_rollouts, horizon, prime_steps, np.random.default_rng(sample_seq), min_horizon
+        )
     else:
         specs = list(instances)
         if not specs:
             raise ValueError("instances is empty")
-        bad = [i for i, s in enumerate(specs) if s.horizon != horizon]
+        bad = [i for i, s in enumerate(specs) if not 1 <= s.horizon <= horizon]
         if bad:
-            raise ValueError(f"instance {bad[0]} has horizon {specs[bad[0]].horizon}, expected horizon={horizon} for all")
+            raise ValueError(f"instance {bad[0]} has horizon {specs[bad[0]].horizon}, expected 1 <= horizon <= {horizon}")
     replay = follows_log(driver)
     table = log_table(sim) if use_log_table else None
     # batches as large as with one replay of the log per instance beside them (also with the table), so that the
     # drivers' random draws, which restart with each batch, are the same either way
     per_rollout = 1 if replay else n_samples + 1
     chunk = max(1, max_instances // per_rollout)
-    batch_starts = range(0, len(specs), chunk)
+    # instances of one batch share their horizon (the simulator steps a batch in lockstep): one group per horizon, in
+    # order of first appearance, so that a single horizon gives the batches it always gave
+    spec_h = np.array([s.horizon for s in specs], dtype=np.int64)
+    _, first = np.unique(spec_h, return_index=True)
+    batches = [
+        idx[lo : lo + chunk]
+        for h in spec_h[np.sort(first)]
+        for idx in [np.flatnonzero(spec_h == h)]
+        for lo in range(0, len(idx), chunk)
+    ]
     parts = [
-        _run_batch(sim, driver, specs[lo : lo + chunk], lo, n_samples, horizon, np.random.default_rng(child), replay, table)
-        for lo, child in zip(batch_starts, driver_seq.spawn(len(batch_starts)), strict=True)
+        _run_batch(sim, driver, [specs[i] for i in idx], idx, n_samples, np.random.default_rng(child), replay, table)
+        for idx, child in zip(batches, driver_seq.spawn(len(batches)), strict=True)
     ]
     columns = parts[0] if len(parts) == 1 else {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+    if len(first) > 1:  # rows back in rollout order
+        order = np.argsort(columns["rollout"], kind="stable")
+        columns = {name: values[order] for name, values in columns.items()}
     df = pd.DataFrame(columns, copy=False)  # the columns are this call's own arrays: no consolidating copy
     df.attrs["evaluation"] = {
         "method": method or driver_name(driver),
@@ -220,6 +264,8 @@ def evaluate(
         "n_rollouts": len(specs),
         "n_samples": int(n_samples),
         "horizon": int(horizon),
+        "min_horizon": None if min_horizon is None or instances is not None else int(min_horizon),
+        "per_instance_horizons": len(first) > 1,
         "prime_steps": int(prime_steps),
         "seed": seed,
         "deterministic": bool(deterministic),
@@ -256,18 +302,20 @@ def _run_batch(
     sim: Simulator,
     driver: Any,
     specs: list[InstanceSpec],
-    first_rollout: int,
+    rollout_ids: np.ndarray,
     n_samples: int,
-    horizon: int,
     rng: np.random.Generator,
     replay: bool,
     table: LogTable | None,
 ) -> dict[str, np.ndarray]:
-    """Simulate one batch of instances and return its columns (rows: slot-major, then step).
+    """Simulate one batch of instances, all of one horizon, and return its columns (rows: slot-major, then step).
+
+    ``rollout_ids`` (len(specs),) numbers the instances in the results.
 
     With ``table`` the logged values are gathered from it; without, one replay of the log per instance is stepped
     beside the simulated ones and observed at every step (the reference path; the values are the same).
     """
+    horizon = specs[0].horizon
     sizes = np.array([len(s.controlled) for s in specs])
     ref_offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     # slots: rollout-major, then sample, then the spec's vehicle order; each maps to a target of the log replay
@@ -298,7 +346,7 @@ def _run_batch(
     per_slot = {
         "scene_id": scene_names[scene_index],
         "scene_index": scene_index,
-        "rollout": first_rollout + slot_rollout,
+        "rollout": np.asarray(rollout_ids, dtype=np.int64)[slot_rollout],
         "sample": slot_sample,
         "start_frame": np.array([s.start for s in specs], dtype=np.int64)[slot_rollout],
         "vehicle_id": ids[sim.scene_offset_vehicles[scene_index] + vehicle_index],

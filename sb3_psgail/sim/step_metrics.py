@@ -20,7 +20,7 @@ import numpy as np
 
 from sb3_psgail.datatypes.operations import group_table
 from sb3_psgail.sim.config import MetricsConfig
-from sb3_psgail.sim.features import FEATURE_INDEX, boxes_overlap, compute_features
+from sb3_psgail.sim.features import FEATURE_INDEX, boxes_overlap, compute_features, find_leaders
 from sb3_psgail.sim.metric_registry import (
     MetricClassView,
     MetricEntry,
@@ -209,6 +209,25 @@ class TimeToCollisionMetric(StepMetric):
         return _always(obs.observation[:, FEATURE_INDEX["time_to_collision"]].copy())
 
 
+class GapToLeaderMetric(StepMetric):
+    """Bumper-to-bumper distance along the lane to the nearest vehicle ahead in the same lane of its instance (centre
+    distance less both half lengths, at least 0), the leader the ``timegap`` and ``time_to_collision`` features see;
+    undefined (NaN in the rollout table) where no leader is within the observation's ``leader_max_distance``.
+    Units: m"""
+
+    name = "gap_to_leader"
+
+    def compute(self, sim: Simulator, state: SimState, obs: VehicleObservation) -> MetricResult:
+        ego = obs.vehicles
+        fr = state.frenet
+        # every vehicle's leader at once (one sort), then the observed vehicles' rows
+        leader, ds = find_leaders(state.inst, fr.lane, fr.s, state.present, sim.observation_config.leader_max_distance)
+        lead, has = leader[ego], leader[ego] >= 0
+        lead_len = state.length[np.where(has, lead, 0)]
+        gap = np.where(has, np.maximum(ds[ego] - (state.length[ego] + lead_len) / 2, 0.0), np.nan)
+        return MetricResult(gap, has)
+
+
 class LogDivergenceMetric(StepMetric):
     """Distance between the vehicle's position and its logged position at the same frame (waymax ``log_divergence``).
     Units: m"""
@@ -312,6 +331,7 @@ for _cls in (
     DistanceToNearestObjectMetric,
     TimeToCollisionMetric,
     DistanceToRoadEdgeMetric,
+    GapToLeaderMetric,
 ):  # the columns of evaluate()'s DataFrame, in this order
     register_metric(_cls)
     register_metric(_cls)
@@ -355,6 +375,7 @@ __all__ = [
     "CollisionMetric",
     "DistanceToNearestObjectMetric",
     "DistanceToRoadEdgeMetric",
+    "GapToLeaderMetric",
     "HardBrakeMetric",
     "LaneOffsetMetric",
     "LogDivergenceMetric",
