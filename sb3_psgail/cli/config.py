@@ -121,6 +121,19 @@ class EvaluateArgs:
     n_controlled: str = _opt("all", "controlled vehicles per rollout: an integer or 'all'")
     n_rollouts: int = _opt(10, "rollouts (sampled start frame and vehicles)", min=1)
     horizon: int = _opt(100, "steps per rollout", min=1)
+    min_horizon: int = _opt(
+        0,
+        "sample instances of at least this many steps, each as long as its recording allows up to --horizon, so that "
+        "recordings shorter than the horizon count at the horizons they reach (0: every rollout lasts --horizon)",
+        min=0,
+    )
+    protocol: str = _opt(
+        "sampled",
+        "sampled: --n-rollouts instances of --n-controlled vehicles; car_following: one instance per recording of a "
+        "leader-follower pair (e.g. the I-80 pairs), its follower controlled from 0.5 s after its first frame for "
+        "--horizon steps, its leader replaying (--n-controlled and --n-rollouts are then unused)",
+        choices=("sampled", "car_following"),
+    )
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
     baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
     seed: int = _opt(0, "random seed")

@@ -20,6 +20,9 @@ from sb3_psgail.evaluation import (
     save_results,
     summarize,
 )
+from sb3_psgail.evaluation.long_horizon import evaluate_car_following
+from sb3_psgail.evaluation.plots import plot_rates_over_time
+from sb3_psgail.extras import is_available
 from sb3_psgail.visualization import render_rollout_video
 
 
@@ -70,15 +73,20 @@ def compare_with_baselines(
     *,
     baselines: bool = True,
     n_controlled: Any = "all",
+    protocol: str = "sampled",
     **kwargs: Any,
 ) -> tuple[list[EvaluationResult], list[pd.DataFrame]]:
     """Evaluate a method and (optionally) constant velocity and IDM + MOBIL on the same sampled instances.
+
+    The summaries hold the rates and diagnostics per second of the rollout (``over_time``).
 
     :param method: a model or a driver
     :param name: its name in the results
     :param scenes: the recordings to evaluate on
     :param baselines: also evaluate the baselines of :data:`~sb3_psgail.cli.report.COMPARISON_BASELINES`
     :param n_controlled: controlled vehicles per rollout, or ``"all"``
+    :param protocol: ``"sampled"`` (:func:`~sb3_psgail.evaluation.evaluate`) or ``"car_following"``
+        (:func:`~sb3_psgail.evaluation.long_horizon.evaluate_car_following`, with ``horizon`` in steps)
     :param kwargs: passed on to :func:`~sb3_psgail.evaluation.evaluate` (``n_rollouts``, ``horizon``, ``seed``)
     :return: the summaries (the method first) and their rollout rows
     """
@@ -90,7 +98,11 @@ def compare_with_baselines(
         methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]
     results, frames = [], []
     for m, label in methods:
-        df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
+        if protocol == "car_following":
+            horizon_s = int(kwargs.get("horizon", 200)) * sim.dt
+            df = evaluate_car_following(m, simulator=sim, horizon_s=horizon_s, method=label)
+        else:
+            df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
         results.append(summarize(df, label, realism=False))
         frames.append(df)
     return results, frames
@@ -102,18 +114,29 @@ def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
     out = Path(args.output)
     dump_args(args, out / "config.json")
     kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
+    if args.min_horizon > 0:
+        kwargs["min_horizon"] = args.min_horizon
     n_controlled = _n_controlled(args.n_controlled)
-    results, _ = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
+    results, _ = compare_with_baselines(
+        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=args.protocol, **kwargs
+    )
     result = results[0]
     result.config["model"] = args.model
-    if args.n_controlled == "all":
+    if args.n_controlled == "all" and args.protocol == "sampled":
         result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs)
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
-    save_results(results, out)
+    save_results(results, out)  # over_time.csv among them: the rates and diagnostics per second of the rollout
+    if is_available("matplotlib"):
+        print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
     data = "the embedded synthetic traffic" if args.data is None else args.data
-    print_comparison(results, f"{name} on {data}: {args.n_rollouts} rollouts of {args.horizon} steps")
+    what = (
+        f"car following, {result.config.get('n_rollouts')} pairs, {args.horizon} steps"
+        if args.protocol == "car_following"
+        else f"{args.n_rollouts} rollouts of {args.horizon} steps"
+    )
+    print_comparison(results, f"{name} on {data}: {what}")
     print(f"wrote {out / 'results.json'}")
     return out
 

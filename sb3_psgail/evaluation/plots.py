@@ -3,6 +3,10 @@
 - Fig. 1 :func:`plot_rmse_vs_horizon`: RMSE of position, lane offset and speed against the horizon, one line per method.
 - Fig. 2 :func:`plot_emergent_rates`: collision, offroad and hard-brake rates per method, with the expert (the log).
 - Fig. 3 :func:`plot_rmse_vs_n_controlled`: mean RMSE over the episode against the number of controlled vehicles.
+- Fig. 2 over time :func:`plot_rates_over_time`: the emergent rates (in %) and the drift diagnostics (speed error,
+  gap to the leader, lane-offset error) per second of the rollout, one line per method.
+- Fig. 3 at one horizon :func:`plot_n_controlled_sweep`: RMSE and rates at the horizon against 1 / 10 / 50 / 100
+  controlled vehicles (:func:`~sb3_psgail.evaluation.long_horizon.n_controlled_sweep`), baselines included.
 
 Every function takes summaries (:class:`~sb3_psgail.evaluation.results.EvaluationResult`) or a results folder, and
 draws on its own ``Figure`` with the Agg canvas, so no pyplot state or display backend is touched.
@@ -16,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+import pandas as pd
 
 from sb3_psgail.extras import require
 from sb3_psgail.evaluation.results import EvaluationResult, load_results
@@ -77,7 +82,7 @@ def _results(results: Results) -> list[EvaluationResult]:
     return items
 
 
-def _figure(ncols: int, width: float, height: float) -> tuple[Figure, list[Axes]]:
+def _figure(ncols: int, width: float, height: float, nrows: int = 1) -> tuple[Figure, list[Axes]]:
     require("matplotlib", "plotting figures")
     # the object-oriented API with an explicit Agg canvas: safe in threads and headless runs
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -85,7 +90,7 @@ def _figure(ncols: int, width: float, height: float) -> tuple[Figure, list[Axes]
 
     fig = Figure(figsize=(width, height), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = [fig.add_subplot(1, ncols, i + 1) for i in range(ncols)]
+    axes = [fig.add_subplot(nrows, ncols, i + 1) for i in range(nrows * ncols)]
     return fig, axes
 
 
@@ -204,6 +209,139 @@ def plot_rmse_vs_n_controlled(results: Results, path: str | os.PathLike, colours
     return _save(fig, path)
 
 
+#: Panels of :func:`plot_rates_over_time`: (column, y label, scale, the log's column or None).
+_OVER_TIME_PANELS: tuple[tuple[str, str, float, str | None], ...] = (
+    ("collision_rate", "colliding [% of vehicle steps]", 100.0, "expert_collision_rate"),
+    ("offroad_rate", "off road [%]", 100.0, "expert_offroad_rate"),
+    ("hard_brake_rate", "hard brake [%]", 100.0, "expert_hard_brake_rate"),
+    ("hard_accel_rate", "|accel| > 3 m/s² [%]", 100.0, "expert_hard_accel_rate"),
+    ("speed_error_mean", "mean speed error, model - log [m/s]", 1.0, None),
+    ("gap_to_leader_median", "median gap to the leader [m]", 1.0, "logged_gap_to_leader_median"),
+    ("lane_offset_error_rms", "lane offset error RMS [m]", 1.0, None),
+    ("position_error_rms", "position error RMS [m]", 1.0, None),
+)
+
+
+def plot_rates_over_time(
+    tables: Results | pd.DataFrame | Sequence[pd.DataFrame],
+    path: str | os.PathLike,
+    colours: dict[str, str] | None = None,
+    title: str = "Emergent behaviour over the rollout",
+) -> Path:
+    """Fig. 2 over time: rates in % and drift diagnostics per second of the rollout, one line per method.
+
+    Every point carries a marker, so a rate of exactly 0 stays visible on the axis; the log's own rates and gaps (on
+    the first method's vehicles) are drawn dashed in grey.
+
+    :param tables: tables of :func:`~sb3_psgail.evaluation.metrics.rates_over_time` (one per method, or one with
+        several methods), or summaries / a results folder whose results hold ``over_time``
+    :param path: PNG to write
+    :param colours: method -> colour (default :func:`method_colours` of the methods)
+    :param title: the figure's title
+    :return: the path
+    :raises ValueError: when there is no table
+    """
+    if isinstance(tables, pd.DataFrame):
+        frames = [tables]
+    elif isinstance(tables, (str, os.PathLike, EvaluationResult)) or (
+        isinstance(tables, Sequence) and tables and isinstance(tables[0], EvaluationResult)
+    ):
+        frames = [r.over_time for r in _results(tables) if r.over_time is not None]  # type: ignore[arg-type]
+    else:
+        frames = list(tables)  # type: ignore[arg-type]
+    if not frames:
+        raise ValueError("no rates-over-time table to plot (summaries computed with over_time=False?)")
+    data = pd.concat(frames, ignore_index=True)
+    methods = list(dict.fromkeys(data["method"].astype(str)))
+    colours = method_colours(methods) if colours is None else colours
+    panels = [p for p in _OVER_TIME_PANELS if p[0] in data.columns]
+    ncols, nrows = 4, -(-len(panels) // 4)
+    fig, every = _figure(ncols, 15.0, 3.3 * nrows, nrows)
+    for ax in every[len(panels) :]:
+        ax.set_visible(False)
+    axes = every[: len(panels)]
+    first = data[data["method"].astype(str) == methods[0]]
+    for ax, (col, label, scale, logged) in zip(axes, panels, strict=True):
+        for m in methods:
+            t = data[data["method"].astype(str) == m]
+            ax.plot(
+                t["time_s"].to_numpy(float), t[col].to_numpy(float) * scale, marker="o", markersize=3, label=m,
+                color=colours.get(m), clip_on=False,
+            )  # fmt: skip
+        if logged is not None and logged in first.columns:
+            ax.plot(
+                first["time_s"].to_numpy(float), first[logged].to_numpy(float) * scale, linestyle="--", marker=".",
+                markersize=3, color=METHOD_COLOURS[EXPERT_METHOD], label="log", clip_on=False,
+            )  # fmt: skip
+        if col == "speed_error_mean":
+            ax.axhline(0.0, color="black", linewidth=0.6)
+        else:
+            ax.set_ylim(bottom=0)
+        ax.set_xlabel("time into the rollout [s]")
+        ax.set_ylabel(label, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+#: Panels of :func:`plot_n_controlled_sweep`: (column prefix, y label, scale).
+_SWEEP_PANELS: tuple[tuple[str, str, float], ...] = (
+    ("rmse_position_", "position RMSE at {h} [m]", 1.0),
+    ("rmse_speed_", "speed RMSE at {h} [m/s]", 1.0),
+    ("collision_rate", "colliding [% of steps]", 100.0),
+    ("offroad_rate", "off road [%]", 100.0),
+    ("hard_brake_rate", "hard brake [%]", 100.0),
+    ("hard_accel_rate", "|accel| > 3 m/s² [%]", 100.0),
+)
+
+
+def plot_n_controlled_sweep(
+    sweeps: pd.DataFrame | Sequence[pd.DataFrame],
+    path: str | os.PathLike,
+    colours: dict[str, str] | None = None,
+    title: str = "RMSE and rates against the number of controlled vehicles",
+) -> Path:
+    """Fig. 3 at one horizon: RMSE and rates (in %) against the number of controlled vehicles, one line per method.
+
+    :param sweeps: tables of :func:`~sb3_psgail.evaluation.long_horizon.n_controlled_sweep`, one per method (or
+        concatenated), baselines included
+    :param path: PNG to write
+    :param colours: method -> colour (default :func:`method_colours` of the methods)
+    :param title: the figure's title
+    :return: the path
+    """
+    data = pd.concat([sweeps] if isinstance(sweeps, pd.DataFrame) else list(sweeps), ignore_index=True)
+    if data.empty:
+        raise ValueError("no sweep to plot")
+    methods = list(dict.fromkeys(data["method"].astype(str)))
+    colours = method_colours(methods) if colours is None else colours
+    labels = list(dict.fromkeys(data["n_controlled"].astype(str)))
+    pos = {n: i for i, n in enumerate(labels)}
+    fig, axes = _figure(3, 13.0, 6.4, 2)
+    for ax, (prefix, label, scale) in zip(axes, _SWEEP_PANELS, strict=True):
+        cols = [c for c in data.columns if c.startswith(prefix) and (c == prefix or c.endswith("s"))]
+        if not cols:
+            ax.set_visible(False)
+            continue
+        col = cols[0]
+        for m in methods:
+            t = data[data["method"].astype(str) == m]
+            xs = [pos[n] for n in t["n_controlled"].astype(str)]
+            ax.plot(
+                xs, t[col].to_numpy(float) * scale, marker="o", markersize=4, label=m, color=colours.get(m),
+                clip_on=False,
+            )  # fmt: skip
+        ax.set_xticks(range(len(labels)), labels)
+        ax.set_xlabel("controlled vehicles per scene")
+        ax.set_ylabel(label.format(h=col[len(prefix) :] if col != prefix else ""), fontsize=8)
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
 def plot_all(results: Results, folder: str | os.PathLike) -> dict[str, Path]:
     """Every figure the results support, as ``fig1_rmse_vs_horizon.png`` and so on in ``folder``.
 
@@ -218,4 +356,6 @@ def plot_all(results: Results, folder: str | os.PathLike) -> dict[str, Path]:
     }
     if any(r.rmse_vs_n_controlled is not None for r in items):
         paths["fig3"] = plot_rmse_vs_n_controlled(items, out / "fig3_rmse_vs_n_controlled.png", colours)
+    if any(r.over_time is not None for r in items):
+        paths["fig2_over_time"] = plot_rates_over_time(items, out / "fig2_over_time.png", colours)
     return paths

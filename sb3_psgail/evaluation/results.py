@@ -3,8 +3,9 @@
 A folder written by :func:`save_results` holds
 
 - ``results.json``: every method's summary, its evaluation configuration, seed, data files and the package version;
-- ``rmse_by_horizon.csv``, ``rates.csv``, ``realism.csv``, ``rmse_vs_n_controlled.csv``: the same numbers as flat
-  tables, one row per method (and horizon / count), for spreadsheets and papers.
+- ``rmse_by_horizon.csv``, ``rates.csv``, ``realism.csv``, ``rmse_vs_n_controlled.csv``, ``over_time.csv``: the same
+  numbers as flat tables, one row per method (and horizon / count / second of the rollout), for spreadsheets and
+  papers.
 
 :func:`load_results` reads the folder back, and the figures (:mod:`sb3_psgail.evaluation.plots`) are drawn from it.
 The rollout rows themselves can be kept with :func:`save_rollouts` (CSV plus a JSON sidecar of the configuration).
@@ -23,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_psgail._version import __version__
-from sb3_psgail.evaluation.metrics import mean_rmse, rmse_by_horizon, summary_scalars
+from sb3_psgail.evaluation.metrics import mean_rmse, rates_over_time, rmse_by_horizon, summary_scalars
 from sb3_psgail.evaluation.realism import RealismConfig, realism_scores
 
 RESULTS_FILE = "results.json"
@@ -43,6 +44,8 @@ class EvaluationResult:
     :param realism: realism scores (feature scores, group scores, ``meta_metric``), or None
     :param rmse_vs_n_controlled: the Fig. 3 sweep (see :func:`~sb3_psgail.evaluation.metrics.rmse_vs_n_controlled`),
         or None
+    :param over_time: emergent rates and drift diagnostics per second of the rollout
+        (:func:`~sb3_psgail.evaluation.metrics.rates_over_time`), or None
     :param config: how the rollouts were made: ``evaluate``'s settings, seed, data files, package version
     """
 
@@ -54,6 +57,7 @@ class EvaluationResult:
     realism: dict[str, float] | None = None
     rmse_vs_n_controlled: pd.DataFrame | None = None
     config: dict[str, Any] = field(default_factory=dict)
+    over_time: pd.DataFrame | None = None
 
     @property
     def seed(self) -> Any:
@@ -82,6 +86,7 @@ class EvaluationResult:
                 "rmse_vs_n_controlled": None
                 if self.rmse_vs_n_controlled is None
                 else self.rmse_vs_n_controlled.to_dict(orient="list"),
+                "over_time": None if self.over_time is None else self.over_time.to_dict(orient="list"),
             }
         )
 
@@ -91,6 +96,7 @@ class EvaluationResult:
         try:
             table = pd.DataFrame(data["rmse_by_horizon"]).set_index("horizon_s")
             sweep = data.get("rmse_vs_n_controlled")
+            over_time = data.get("over_time")  # absent from results written before it existed
             return cls(
                 method=str(data["method"]),
                 rmse_by_horizon=table,
@@ -100,6 +106,7 @@ class EvaluationResult:
                 realism=None if data.get("realism") is None else {k: float(v) for k, v in data["realism"].items()},
                 rmse_vs_n_controlled=None if sweep is None else pd.DataFrame(sweep),
                 config=dict(data.get("config") or {}),
+                over_time=None if over_time is None else pd.DataFrame(over_time).astype({"time_s": float}),
             )
         except KeyError as err:
             raise ValueError(f"evaluation result for {data.get('method', '?')!r} lacks the field {err}") from err
@@ -113,6 +120,7 @@ def summarize(
     realism: bool | RealismConfig = True,
     rmse_vs_n_controlled: pd.DataFrame | None = None,
     extra_config: dict[str, Any] | None = None,
+    over_time: bool = True,
 ) -> EvaluationResult:
     """Summarise the rows of one ``evaluate`` call.
 
@@ -122,6 +130,8 @@ def summarize(
     :param realism: compute the realism score (True: default configuration; or a :class:`RealismConfig`)
     :param rmse_vs_n_controlled: a Fig. 3 sweep of the same method to attach
     :param extra_config: more provenance to record (model path, training run, ...)
+    :param over_time: also compute the rates and diagnostics per second of the rollout (needs rollouts of at least
+        one second)
     :return: the summary
     """
     config = dict(df.attrs.get("evaluation") or {})
@@ -144,6 +154,7 @@ def summarize(
         realism=score,
         rmse_vs_n_controlled=rmse_vs_n_controlled,
         config=config,
+        over_time=rates_over_time(df).assign(method=name) if over_time else None,
     )
 
 
@@ -199,6 +210,9 @@ def save_results(results: EvaluationResult | Sequence[EvaluationResult], folder:
     sweeps = [r.rmse_vs_n_controlled.assign(method=r.method) for r in items if r.rmse_vs_n_controlled is not None]
     if sweeps:
         paths["rmse_vs_n_controlled"] = _write_csv(pd.concat(sweeps, ignore_index=True), out / "rmse_vs_n_controlled.csv")
+    over = [r.over_time.assign(method=r.method) for r in items if r.over_time is not None]
+    if over:
+        paths["over_time"] = _write_csv(pd.concat(over, ignore_index=True), out / "over_time.csv")
     return paths
 
 
