@@ -9,7 +9,14 @@ and records to the model's logger, so to TensorBoard:
   (``eval/collision_rate``, ``eval/offroad_rate``, ``eval/hard_brake_rate``) and ``eval/hard_accel_frac`` (steps with
   |accel| > 3 m/s²);
 - ``eval/cv_rmse_pos_<h>s``: constant velocity on the same instances (computed once), and
-  ``eval/rmse_pos_vs_cv_<h>s``, the model's position RMSE divided by it (< 1: better than keeping the speed).
+  ``eval/rmse_pos_vs_cv_<h>s``, the model's position RMSE divided by it (< 1: better than keeping the speed);
+- the rates in the second that ends at each horizon, ``eval/collision_rate_<h>s``, ``eval/offroad_rate_<h>s``,
+  ``eval/hard_brake_rate_<h>s``, ``eval/hard_accel_rate_<h>s``, and the mean signed speed error there,
+  ``eval/speed_error_mean_<h>s`` (model - log), from :func:`~sb3_psgail.evaluation.metrics.rates_over_time`.
+
+For 20 s car following on leader-follower pairs (the I-80 pairs), use ``protocol="car_following"``,
+``horizon=200`` and ``horizons_s=(5, 10, 20)``: every evaluation drives each pair's follower, as
+:func:`~sb3_psgail.evaluation.long_horizon.evaluate_car_following` does.
 """
 
 from __future__ import annotations
@@ -23,9 +30,10 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.evaluation.baselines import ConstantVelocityDriver
-from sb3_psgail.evaluation.metrics import logger_summary
+from sb3_psgail.evaluation.long_horizon import car_following_instances
+from sb3_psgail.evaluation.metrics import OVER_TIME_RATES, logger_summary, rates_over_time
 from sb3_psgail.evaluation.rollout import NControlled, evaluate
-from sb3_psgail.sim.simulator import Simulator
+from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
 
 class ValidationEvalCallback(BaseCallback):
@@ -42,6 +50,9 @@ class ValidationEvalCallback(BaseCallback):
     :param best_model_save_path: if given, the model is saved there (``best_model.zip``, atomically for the
         adversarial trainers) whenever the position RMSE at the last horizon improves
     :param verbose: 1 prints one line per evaluation
+    :param protocol: ``"sampled"`` (``n_rollouts`` sampled instances of ``n_controlled`` vehicles) or
+        ``"car_following"`` (one instance per leader-follower recording, its follower controlled from 0.5 s after its
+        first frame for ``horizon`` steps; ``n_rollouts`` and ``n_controlled`` are unused)
     """
 
     def __init__(
@@ -56,12 +67,19 @@ class ValidationEvalCallback(BaseCallback):
         horizons_s: Sequence[float] = (1, 2, 3, 4),
         best_model_save_path: str | os.PathLike[str] | None = None,
         verbose: int = 0,
+        protocol: str = "sampled",
     ) -> None:
         super().__init__(verbose)
         if eval_every < 1 or n_rollouts < 1 or horizon < 1:
             raise ValueError(f"eval_every, n_rollouts and horizon must be >= 1, got {eval_every}, {n_rollouts} and {horizon}")
         if not scenes:
             raise ValueError("ValidationEvalCallback needs at least one validation scene")
+        if protocol not in ("sampled", "car_following"):
+            raise ValueError(f"protocol must be 'sampled' or 'car_following', got {protocol!r}")
+        dt = float(scenes[0].dt)
+        too_long = [h for h in horizons_s if h > horizon * dt + 1e-9]
+        if too_long:
+            raise ValueError(f"horizons_s {too_long} are beyond the horizon of {horizon} steps ({horizon * dt:g} s)")
         self.scenes = list(scenes)
         self.eval_every = eval_every
         self.n_rollouts = n_rollouts
@@ -71,6 +89,8 @@ class ValidationEvalCallback(BaseCallback):
         self.seed = seed
         self.horizons_s = tuple(horizons_s)
         self.best_model_save_path = best_model_save_path
+        self.protocol = protocol
+        self._instances: list[InstanceSpec] | None = None
         self.history: list[dict[str, float]] = []
         self.best_rmse = np.inf
         self._simulator: Simulator | None = None
@@ -89,13 +109,22 @@ class ValidationEvalCallback(BaseCallback):
             prime_steps=self.prime_steps,
             seed=self.seed,
             deterministic=True,
+            instances=self._instances,
         )
         out = logger_summary(df, self.horizons_s)
         out["eval/hard_accel_frac"] = float(np.mean(np.abs(df["accel"].to_numpy()) > 3.0))
+        over = rates_over_time(df).set_index("time_s")
+        for h in self.horizons_s:  # the second that ends at each horizon (whole-second horizons only)
+            if float(h) in over.index:
+                row = over.loc[float(h)]
+                for rate in (*OVER_TIME_RATES, "speed_error_mean"):
+                    out[f"eval/{rate}_{h:g}s"] = float(row[rate])
         return out
 
     def _init_callback(self) -> None:
         self._simulator = Simulator(self.scenes)
+        if self.protocol == "car_following":
+            self._instances = car_following_instances(self._simulator, self.horizon, start_delay=self.prime_steps)
         cv = self._evaluate(ConstantVelocityDriver())
         self._baseline = {k.replace("eval/rmse_pos", "eval/cv_rmse_pos"): v for k, v in cv.items() if "rmse_pos" in k}
 
