@@ -17,22 +17,33 @@ from sb3_psgail.evaluation.baselines import (
     as_driver,
 )
 from sb3_psgail.evaluation.callbacks import ValidationEvalCallback
+from sb3_psgail.evaluation.long_horizon import car_following_summary, evaluate_car_following, n_controlled_sweep
 from sb3_psgail.evaluation.metrics import (
     METRICS,
     CollisionRateMetric,
+    HardAccelRateMetric,
     HardBrakeRateMetric,
     MeanRMSEMetric,
     OffroadRateMetric,
+    OverTimeMetric,
     RMSEMetric,
     emergent_rates,
     logger_summary,
     make_metric,
     mean_rmse,
+    rates_over_time,
     rmse_by_horizon,
     rmse_vs_n_controlled,
     summary_scalars,
 )
-from sb3_psgail.evaluation.plots import plot_all, plot_emergent_rates, plot_rmse_vs_horizon, plot_rmse_vs_n_controlled
+from sb3_psgail.evaluation.plots import (
+    plot_all,
+    plot_emergent_rates,
+    plot_n_controlled_sweep,
+    plot_rates_over_time,
+    plot_rmse_vs_horizon,
+    plot_rmse_vs_n_controlled,
+)
 from sb3_psgail.evaluation.realism import RealismConfig, RealismFeature, RealismMetric, realism_likelihoods, realism_scores
 from sb3_psgail.evaluation.results import EvaluationResult, load_results, load_rollouts, save_results, save_rollouts, summarize
 from sb3_psgail.evaluation.rollout import ROLLOUT_METRICS, evaluate, sample_instances
@@ -48,12 +59,14 @@ __all__ = [
     "DataFrameMetric",
     "Driver",
     "EvaluationResult",
+    "HardAccelRateMetric",
     "HardBrakeRateMetric",
     "IDMDriver",
     "IDMParams",
     "LoggedReplayDriver",
     "MeanRMSEMetric",
     "OffroadRateMetric",
+    "OverTimeMetric",
     "PolicyDriver",
     "RMSEMetric",
     "RandomDriver",
@@ -63,17 +76,23 @@ __all__ = [
     "RealismMetric",
     "ValidationEvalCallback",
     "as_driver",
+    "car_following_summary",
     "emergent_rates",
     "evaluate",
+    "evaluate_car_following",
     "load_results",
     "load_rollouts",
     "logger_summary",
     "make_metric",
     "mean_rmse",
+    "n_controlled_sweep",
     "plot_all",
     "plot_emergent_rates",
+    "plot_n_controlled_sweep",
+    "plot_rates_over_time",
     "plot_rmse_vs_horizon",
     "plot_rmse_vs_n_controlled",
+    "rates_over_time",
     "realism_likelihoods",
     "realism_scores",
     "register_metric",

@@ -246,7 +246,7 @@ def plot_rates_over_time(
     elif isinstance(tables, (str, os.PathLike, EvaluationResult)) or (
         isinstance(tables, Sequence) and tables and isinstance(tables[0], EvaluationResult)
     ):
-        frames = [r.over_time for r in _results(tables) if r.over_time is not None]  # type: ignore[arg-type]
+        frames = [r.over_time.assign(method=r.method) for r in _results(tables) if r.over_time is not None]  # type: ignore[arg-type]
     else:
         frames = list(tables)  # type: ignore[arg-type]
     if not frames:

@@ -73,6 +73,45 @@ def make_straight_road_scene(
     ).validate()
 
 
+def make_leader_follower_scene(
+    num_frames: int = 260,
+    gap: float = 30.0,
+    speed: float = 10.0,
+    follower_start: int = 0,
+    follower_first: bool = False,
+    scene_id: str = "pair",
+) -> Scene:
+    """A leader and its follower in the one lane of a straight road at a constant speed, like an I-80 pair file.
+
+    :param num_frames: number of frames
+    :param gap: distance between the two centres. Units: m
+    :param speed: both vehicles' speed. Units: m/s
+    :param follower_start: the follower's first frame (absent before; the leader is present throughout)
+    :param follower_first: put the follower in row 0 (the leader in row 1) instead of row 1
+    :param scene_id: the scene's id
+    :return: the scene; vehicle ids 7 (row 0) and 9 (row 1), 4.5 m by 1.9 m
+    """
+    t = np.arange(num_frames) * DEFAULT_DT
+    lead_x, foll_x = 50.0 + gap + speed * t, 50.0 + speed * t
+    x = np.stack([foll_x, lead_x] if follower_first else [lead_x, foll_x])
+    present = np.ones((2, num_frames), dtype=bool)
+    present[0 if follower_first else 1, :follower_start] = False
+    return Scene(
+        scene_id=scene_id,
+        dt=DEFAULT_DT,
+        roadway=make_straight_roadway(1, road_length=float(x.max() + 100.0)),
+        vehicle_ids=np.array([7, 9], dtype=np.int64),
+        length=np.full(2, 4.5),
+        width=np.full(2, 1.9),
+        x=x,
+        y=np.zeros((2, num_frames)),
+        heading=np.zeros((2, num_frames)),
+        speed=np.full((2, num_frames), float(speed)),
+        present=present,
+        source="make_leader_follower_scene",
+    ).validate()
+
+
 def write_random_ngsim_txt(path: Path, n_vehicles: int = 10, frames: int = 30, seed: int = 0) -> Path:
     """Write an 18-column NGSIM ``trajectories-*.txt`` (feet): vehicles in 5 lanes at 30-60 ft/s, entering at random
     frames, each track straight with 0.3 ft of position noise (for loader and cache tests and benchmarks).
@@ -103,4 +142,4 @@ def write_random_ngsim_txt(path: Path, n_vehicles: int = 10, frames: int = 30, s
     return path
 
 
-__all__ = ["make_straight_road_scene", "make_straight_roadway", "write_random_ngsim_txt"]
+__all__ = ["make_leader_follower_scene", "make_straight_road_scene", "make_straight_roadway", "write_random_ngsim_txt"]

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 from stable_baselines3.common.logger import configure
 
 from sb3_psgail.adversarial import PSGAIL
-from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.testing.scenes import make_leader_follower_scene, make_straight_road_scene
 from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.evaluation import BASELINES, ValidationEvalCallback, evaluate, rmse_by_horizon
+from sb3_psgail.evaluation.long_horizon import evaluate_car_following
+from sb3_psgail.evaluation.metrics import rates_over_time
 
 TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
@@ -50,3 +54,51 @@ def test_bad_arguments():
         ValidationEvalCallback([scene], eval_every=0)
     with pytest.raises(ValueError, match="at least one validation scene"):
         ValidationEvalCallback([])
+
+
+I80 = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_i80_pairs"
+
+
+def _pairs() -> list:
+    """Three real I-80 pairs when present, else three hand-built leader-follower pairs of 25 s."""
+    if I80.is_dir():
+        from sb3_psgail.data import load_scenes
+
+        with pytest.warns(UserWarning, match="README"):
+            return load_scenes(I80, ignore_unknown=True)[:3]
+    return [make_leader_follower_scene(250, gap=20.0 + 5 * k, scene_id=f"pair{k}") for k in range(3)]
+
+
+def test_callback_at_20_s_car_following_on_pairs(tmp_path):
+    train = make_straight_road_scene(30, 200, rng=np.random.default_rng(0), num_lanes=3)
+    env = DrivingVecEnv([train], n_slots=10, agents_per_scene=5, horizon=30, seed=0)
+    model = PSGAIL("MlpGruPolicy", env, extract_demonstrations([train]), **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    pairs = _pairs()
+    callback = ValidationEvalCallback(pairs, eval_every=1, horizon=200, horizons_s=(5, 10, 20), protocol="car_following")
+    model.learn(2 * 200, callback=callback)
+    assert len(callback.history) == 2  # at the start of iteration 2, and at the end
+    last = callback.history[-1]
+    for key in (
+        "eval/rmse_pos_20s", "eval/cv_rmse_pos_20s", "eval/rmse_pos_vs_cv_20s", "eval/rmse_speed_20s",
+        "eval/collision_rate_20s", "eval/offroad_rate_20s", "eval/hard_brake_rate_20s", "eval/hard_accel_rate_20s",
+        "eval/speed_error_mean_20s", "eval/collision_rate", "eval/hard_accel_rate",
+    ):  # fmt: skip
+        assert np.isfinite(last[key]), key
+    assert pd.read_csv(tmp_path / "progress.csv")["eval/rmse_pos_20s"].notna().sum() == 2
+    # the baseline is constant velocity on the car-following instances: each pair's follower, 20 s
+    cv = evaluate_car_following(BASELINES["constant_velocity"](), pairs)
+    assert last["eval/cv_rmse_pos_20s"] == pytest.approx(rmse_by_horizon(cv, [20])["rmse_position"].iloc[0])
+    assert last["eval/rmse_pos_vs_cv_20s"] == pytest.approx(last["eval/rmse_pos_20s"] / last["eval/cv_rmse_pos_20s"])
+    final = evaluate_car_following(model, pairs)
+    assert last["eval/rmse_pos_20s"] == pytest.approx(rmse_by_horizon(final, [20])["rmse_position"].iloc[0])
+    at_20 = rates_over_time(final).set_index("time_s").loc[20.0]
+    assert last["eval/speed_error_mean_20s"] == pytest.approx(at_20["speed_error_mean"])
+
+
+def test_bad_protocol_and_horizons():
+    scene = make_straight_road_scene(5, 50, rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="protocol"):
+        ValidationEvalCallback([scene], protocol="pairs")
+    with pytest.raises(ValueError, match=r"beyond the horizon of 40 steps"):
+        ValidationEvalCallback([scene], horizons_s=(5, 20))

@@ -33,32 +33,13 @@ from sb3_psgail.evaluation.metrics import HardAccelRateMetric, mean_rmse, rates_
 from sb3_psgail.evaluation.plots import plot_n_controlled_sweep, plot_rates_over_time
 from sb3_psgail.evaluation.rollout import sample_instances
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
-from sb3_psgail.testing.scenes import make_straight_road_scene, make_straight_roadway
+from sb3_psgail.testing.scenes import make_leader_follower_scene, make_straight_road_scene
 
 I80 = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_i80_pairs"
 
 
 def pair_scene(num_frames: int = 260, gap: float = 30.0, first: int = 0, scene_id: str = "pair", follower_first: bool = False):
-    """A leader and a follower in lane 0 at a constant 10 m/s, ``gap`` m apart (centres), the follower from ``first``."""
-    t = np.arange(num_frames) * 0.1
-    lead_x, foll_x = 50.0 + gap + 10.0 * t, 50.0 + 10.0 * t
-    x = np.stack([foll_x, lead_x] if follower_first else [lead_x, foll_x])
-    present = np.ones((2, num_frames), dtype=bool)
-    present[1 if not follower_first else 0, :first] = False
-    return Scene(
-        scene_id=scene_id,
-        dt=0.1,
-        roadway=make_straight_roadway(1, road_length=float(x.max() + 100.0)),
-        vehicle_ids=np.array([7, 9], dtype=np.int64),
-        length=np.full(2, 4.5),
-        width=np.full(2, 1.9),
-        x=x,
-        y=np.zeros((2, num_frames)),
-        heading=np.zeros((2, num_frames)),
-        speed=np.full((2, num_frames), 10.0),
-        present=present,
-        source="pair_scene",
-    ).validate()
+    return make_leader_follower_scene(num_frames, gap, 10.0, first, follower_first, scene_id)
 
 
 # ----------------------------------------------------------------------------------------------------------------------

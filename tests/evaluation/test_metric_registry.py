@@ -37,6 +37,7 @@ BUILT_IN_COLUMNS = (
     "distance_to_nearest_object",
     "time_to_collision",
     "distance_to_road_edge",
+    "gap_to_leader",
 )
 
 
@@ -65,7 +66,7 @@ def test_built_in_columns_and_summaries_are_unchanged() -> None:
     assert tuple(ROLLOUT_METRICS) == BUILT_IN_COLUMNS
     assert list(STEP_METRICS) == [*BUILT_IN_COLUMNS, "log_divergence"]
     summary = [e.name for e in metric_entries("rollout") if e.summary]
-    assert summary == ["collision_rate", "offroad_rate", "hard_brake_rate"]
+    assert summary == ["collision_rate", "offroad_rate", "hard_brake_rate", "hard_accel_rate"]
     assert {"rmse", "mean_rmse", "realism"} <= set(METRICS) and "speed" not in METRICS
 
 

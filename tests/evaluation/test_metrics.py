@@ -49,6 +49,8 @@ def rows(errors_xy: list[np.ndarray], horizon: int, dt: float = 0.1) -> pd.DataF
                     "logged_is_colliding": False,
                     "logged_is_offroad": False,
                     "logged_hard_brake": False,
+                    "accel": 0.0,
+                    "logged_accel": 0.0,
                 }
             )
         )
@@ -119,6 +121,7 @@ class TestRates:
         assert keys["eval/rmse_pos_1s"] == pytest.approx(np.sqrt(2.0))
         assert "eval/rmse_pos_3s" in keys and "eval/rmse_pos_4s" not in keys  # beyond the 3 s rollouts
         assert keys["eval/collision_rate"] == 0.0 and keys["eval/mean_ep_length"] == 30.0
+        assert keys["eval/hard_accel_rate"] == 0.0
 
 
 # ----------------------------------------------------------------------------------------------------------------------

@@ -65,7 +65,7 @@ def test_rollouts_round_trip(straight_sim: Simulator, tmp_path: Path) -> None:
 def test_figures(results: list, tmp_path: Path) -> None:
     save_results(results, tmp_path)
     paths = plot_all(tmp_path, tmp_path / "figs")
-    assert set(paths) == {"fig1", "fig2", "fig3"}
+    assert set(paths) == {"fig1", "fig2", "fig3", "fig2_over_time"}
     for p in paths.values():
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = iio.imread(p)
@@ -85,10 +85,12 @@ def test_a_method_keeps_its_colour_in_every_figure(results: list, tmp_path: Path
     figures = []
     monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or Path(path))
     plots.plot_all(items, tmp_path)
-    fig1, fig2, fig3 = figures
+    fig1, fig2, fig3, fig2_over_time = figures
+    lines_t = {ln.get_label(): to_hex(ln.get_color()) for ln in fig2_over_time.axes[0].get_lines()}
     lines1 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig1.axes[0].get_lines()}
     lines3 = {ln.get_label(): to_hex(ln.get_color()) for ln in fig3.axes[0].get_lines()}
     bars2 = {c.get_label(): to_hex(c.patches[0].get_facecolor()) for c in fig2.axes[0].containers}
     assert lines3["constant_velocity"] == lines1["constant_velocity"] == bars2["constant_velocity"]
+    assert lines_t["constant_velocity"] == lines1["constant_velocity"] and lines_t["my_model"] == lines1["my_model"]
     assert lines1["my_model"] == bars2["my_model"] != lines1["constant_velocity"]
     assert plots.method_colours(["CV?", "constant_velocity"])["constant_velocity"] == lines1["constant_velocity"]
