@@ -99,12 +99,14 @@ def test_train_evaluate_plot_render_end_to_end(tmp_path):
         table = result["rmse_by_horizon"]
         assert table["horizon_s"] == [1.0, 2.0] and table["n_trajectories"] == [10, 10]  # 2 rollouts x 5 vehicles
         assert all(0.0 < v < 50.0 for q in ("rmse_position", "rmse_speed") for v in table[q])
-        assert set(result["rates"]) == {"collision_rate", "offroad_rate", "hard_brake_rate"}
+        assert set(result["rates"]) == {"collision_rate", "offroad_rate", "hard_brake_rate", "hard_accel_rate"}
+        assert result["over_time"]["time_s"] == [1.0, 2.0]  # the rates per second of the rollout
+    assert (run / "eval" / "over_time.csv").is_file() and (run / "eval" / "fig2_over_time.png").is_file()
     subprocess.run([*CLI, "plot", str(run / "eval"), str(run / "cv"), "--output", str(run / "fig")], check=True, timeout=300)
     from PIL import Image
 
     figures = sorted((run / "fig").glob("*.png"))
-    assert [p.name for p in figures] == ["fig1_rmse_vs_horizon.png", "fig2_emergent_rates.png"]
+    assert [p.name for p in figures] == ["fig1_rmse_vs_horizon.png", "fig2_emergent_rates.png", "fig2_over_time.png"]
     for png in figures:
         with Image.open(png) as im:
             assert im.format == "PNG" and min(im.size) > 100

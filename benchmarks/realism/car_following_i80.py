@@ -23,12 +23,12 @@ from typing import Any
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ for provenance
-from provenance import git, machine_info  # noqa: E402
+from provenance import git, machine_info
 
-from sb3_psgail.cli.evaluation_commands import load_method  # noqa: E402
-from sb3_psgail.data import load_scenes  # noqa: E402
-from sb3_psgail.evaluation import car_following_summary, evaluate_car_following, rates_over_time  # noqa: E402
-from sb3_psgail.sim.simulator import Simulator  # noqa: E402
+from sb3_psgail.cli.evaluation_commands import load_method
+from sb3_psgail.data import load_scenes
+from sb3_psgail.evaluation import car_following_summary, evaluate_car_following, rates_over_time
+from sb3_psgail.sim.simulator import Simulator
 
 DEFAULT_DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim_i80_pairs"
 #: diagnostics reported at 5 / 10 / 20 s
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     scenes = load_scenes(args.data, ignore_unknown=True)
     sim = Simulator(scenes)
     table, at, over, walls = {}, {}, [], {}
@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "args": vars(args),
         "data": {"folder": args.data, "n_pairs": len(scenes), "files": sorted(s.scene_id for s in scenes)},
         "wall_s": {**walls, "total": time.perf_counter() - t0},
+        "cpu_s_total": time.process_time() - cpu0,  # this process's CPU time: the wall time depends on the load
         "table": table,
         "at": at,
     }

@@ -28,12 +28,12 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/ for provenance
-from provenance import git, machine_info  # noqa: E402
+from provenance import git, machine_info
 
-from sb3_psgail.cli.evaluation_commands import load_method  # noqa: E402
-from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes  # noqa: E402
-from sb3_psgail.evaluation.long_horizon import n_controlled_sweep  # noqa: E402
-from sb3_psgail.sim.simulator import Simulator  # noqa: E402
+from sb3_psgail.cli.evaluation_commands import load_method
+from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
+from sb3_psgail.evaluation.long_horizon import n_controlled_sweep
+from sb3_psgail.sim.simulator import Simulator
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -54,12 +54,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(1)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     config = SyntheticConfig.large(road_length=args.road_length, duration=args.duration, seed=args.data_seed)
     with tempfile.TemporaryDirectory(prefix="fig3_long_roads_") as tmp:
         scenes = synthetic_scenes(config, cache_dir=tmp)
     sim = Simulator(scenes)
-    horizon = int(round(args.horizon_s / sim.dt))
+    horizon = round(args.horizon_s / sim.dt)
     data_s = time.perf_counter() - t0
     speed = np.where(scenes[0].present, scenes[0].speed, np.nan)
     data = {
@@ -72,8 +72,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "speed_p10_p90_m_s": [float(v) for v in np.nanpercentile(speed, [10, 90])],
         "generate_s": data_s,
     }
-    print(f"road: {data['num_vehicles']} vehicles, {data['num_frames']} frames, up to {data['max_vehicles_in_a_window']} in a "
-          f"{args.horizon_s:g} s window; mean speed {data['mean_speed_m_s']:.1f} m/s ({data_s:.0f} s)", flush=True)  # fmt: skip
+    print(
+        f"road: {data['num_vehicles']} vehicles, {data['num_frames']} frames, up to {data['max_vehicles_in_a_window']} "
+        f"in a {args.horizon_s:g} s window; mean speed {data['mean_speed_m_s']:.1f} m/s ({data_s:.0f} s)",
+        flush=True,
+    )
     methods = [load_method(m) for m in args.models] + [load_method(b) for b in args.baselines]
     tables, walls = [], {}
     for (method, name), spec in zip(methods, [*args.models, *args.baselines], strict=True):
@@ -107,6 +110,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "args": vars(args),
         "data": data,
         "wall_s": {**walls, "total": time.perf_counter() - t0},
+        "cpu_s_total": time.process_time() - cpu0,  # this process's CPU time: the wall time depends on the load
         "results": every.to_dict(orient="records"),
     }
     (out / "fig3_long_roads.json").write_text(json.dumps(payload, indent=2))

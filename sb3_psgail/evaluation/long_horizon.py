@@ -194,7 +194,7 @@ def evaluate_car_following(
 
 
 def _steps(seconds: float, dt: float, name: str) -> int:
-    steps = int(round(seconds / dt))
+    steps = round(seconds / dt)
     if steps < 1 or abs(steps * dt - seconds) > 1e-6:
         raise ValueError(f"{name}={seconds} s must be a positive whole number of {dt} s steps")
     return steps
@@ -218,7 +218,7 @@ def car_following_summary(df: pd.DataFrame, horizons_s: Sequence[float] = CAR_FO
     rates = summary_scalars(df)
     out["collision_rate"] = rates["collision_rate"]
     out["offroad_rate"] = rates["offroad_rate"]
-    at = df["step"].to_numpy() == int(round(last / frame_period(df)))
+    at = df["step"].to_numpy() == round(last / frame_period(df))
     err = df["speed"].to_numpy(np.float64)[at] - df["logged_speed"].to_numpy(np.float64)[at]
     out[f"speed_error_mean_{last:g}s"] = float(np.nanmean(err)) if at.any() else float("nan")
     out["n_pairs"] = float(df.groupby(["rollout", "sample", "vehicle_index"]).ngroups)

@@ -131,8 +131,11 @@ class RMSEMetric(DataFrameMetric):
         self.horizons_s = horizons_s
 
     def compute(self, df: pd.DataFrame) -> pd.Series:
-        """:return: RMSE indexed by ``horizon_s`` (m for position and lane offset, m/s for speed); NaN at a horizon
-        that no trajectory reaches"""
+        """The RMSE at each horizon, over the trajectories that reach it.
+
+        :return: RMSE indexed by ``horizon_s`` (m for position and lane offset, m/s for speed); NaN at a horizon
+            that no trajectory reaches
+        """
         h, steps = horizon_steps(df, self.horizons_s)
         sums, counts = _error_sums(df, self.quantity, int(steps.max()))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -262,7 +265,7 @@ class OverTimeMetric(DataFrameMetric):
         needed += [c for pair in QUANTITY_COLUMNS.values() for a, b in pair for c in (a, b)]
         require_columns(df, needed, "the rates over time")
         dt = frame_period(df)
-        per_bin = int(round(self.bin_s / dt))
+        per_bin = round(self.bin_s / dt)
         if per_bin < 1 or abs(per_bin * dt - self.bin_s) > 1e-6:
             raise ValueError(f"bin_s={self.bin_s} s is not a whole number of {dt} s steps")
         step = df["step"].to_numpy(np.int64)
