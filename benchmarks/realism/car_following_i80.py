@@ -51,6 +51,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     t0, cpu0 = time.perf_counter(), time.process_time()
+    commit, dirty = git("rev-parse", "HEAD"), bool(git("status", "--porcelain", "--untracked-files=no"))  # at the start
     scenes = load_scenes(args.data, ignore_unknown=True)
     sim = Simulator(scenes)
     table, at, over, walls = {}, {}, [], {}
@@ -79,8 +80,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(pd.DataFrame(table).T.round(3).to_string())
     payload = {
         "command": "python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]),
-        "commit": git("rev-parse", "HEAD"),
-        "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        "commit": commit,
+        "dirty": dirty,
         "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads(), pandas=pd.__version__),
         "args": vars(args),
         "data": {"folder": args.data, "n_pairs": len(scenes), "files": sorted(s.scene_id for s in scenes)},

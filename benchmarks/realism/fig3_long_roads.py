@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     t0, cpu0 = time.perf_counter(), time.process_time()
+    commit, dirty = git("rev-parse", "HEAD"), bool(git("status", "--porcelain", "--untracked-files=no"))  # at the start
     config = SyntheticConfig.large(road_length=args.road_length, duration=args.duration, seed=args.data_seed)
     with tempfile.TemporaryDirectory(prefix="fig3_long_roads_") as tmp:
         scenes = synthetic_scenes(config, cache_dir=tmp)
@@ -104,8 +105,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         print(f"no figure ({err})")
     payload = {
         "command": "python " + " ".join([sys.argv[0], *(argv if argv is not None else sys.argv[1:])]),
-        "commit": git("rev-parse", "HEAD"),
-        "dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        "commit": commit,
+        "dirty": dirty,
         "machine": machine_info(torch=torch.__version__, torch_threads=torch.get_num_threads(), pandas=pd.__version__),
         "args": vars(args),
         "data": data,
