@@ -2,9 +2,9 @@
 
 A checkpoint is a folder ``iter_<n>/`` holding
 
-- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and critic networks with their
+- ``model.zip``: the model as :meth:`AdversarialTrainer.save` writes it (policy, value and discriminator networks with their
   optimizers, the reward normaliser, the curriculum position, ``num_timesteps``, ``n_iterations``);
-- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the critic's replay memory and its
+- ``training_state.pkl``: what the zip leaves out and the next iteration needs: the discriminator's replay memory and its
   sampling position and generator, the reward wrapper's pending observation and episode returns, the env's sampler
   RNG and simulator state, the last observation and recurrent states of every slot, and torch's, numpy's and
   Python's global RNG states;
@@ -41,7 +41,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
-from sb3_psgail.adversarial.trainer import unwrap_driving_env
+from sb3_psgail.adversarial.inputs import unwrap_driving_env
+from sb3_psgail.common.files import partial_path, remove_stale_partials
 
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
@@ -95,7 +96,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
     :param model: a :class:`~sb3_psgail.adversarial.trainer.AdversarialTrainer` with its env and demonstrations
     :return: a picklable dict for :func:`set_training_state`
     """
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("a training state needs the model's env and demonstrations")
     driving = unwrap_driving_env(model.env)
     monitor = _monitor(model.env)
@@ -117,7 +118,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
         "cuda_rng": th.cuda.get_rng_state_all() if th.cuda.is_available() else None,
         "numpy_rng": np.random.get_state(),
         "python_rng": random.getstate(),
-        "critic_trainer": model.critic_trainer.training_state(),
+        "discriminator_trainer": model.discriminator_trainer.training_state(),
         "reward_wrapper": model.reward_wrapper.training_state(),
         "monitor": None
         if monitor is None
@@ -139,7 +140,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         raise ValueError(f"training state format {state.get('format')!r} is not {STATE_FORMAT} (written by another version)")
     if state["class"] != type(model).__name__:
         raise ValueError(f"the training state is of a {state['class']} run, the model is a {type(model).__name__}")
-    if model.env is None or model.critic_trainer is None:
+    if model.env is None or model.discriminator_trainer is None:
         raise ValueError("restoring a training state needs the model's env and demonstrations")
     state = copy.deepcopy(state)
     model.n_iterations = int(state["n_iterations"])
@@ -147,7 +148,7 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     model._episode_num = state["episode_num"]
     model.ep_info_buffer = state["ep_info_buffer"]
     model.ep_success_buffer = state["ep_success_buffer"]
-    model.critic_trainer.set_training_state(state["critic_trainer"])
+    model.discriminator_trainer.set_training_state(state["discriminator_trainer"])
     model.reward_wrapper.set_training_state(state["reward_wrapper"])
     driving = unwrap_driving_env(model.env)
     if state["env"] is not None and hasattr(driving, "set_state"):
@@ -177,12 +178,6 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
     random.setstate(state["python_rng"])
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path:
     """Write a folder under a temporary name and rename it to ``target`` (replacing an older one), so that readers
     see either the old folder or the complete new one.
@@ -192,19 +187,21 @@ def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path
     :return: ``target``
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.partial")
-    old = target.with_name(f".{target.name}.old")
-    for leftover in (tmp, old):  # from a save that was killed
-        if leftover.exists():
-            shutil.rmtree(leftover)
+    remove_stale_partials(target)  # left by a save that was killed
+    # names of this process and call: a second process saving the same target never writes into these
+    tmp, old = partial_path(target), partial_path(target, ".old")
     tmp.mkdir()
-    write(tmp)
-    if target.exists():
-        os.replace(target, old)
-        os.replace(tmp, target)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, target)
+    try:
+        write(tmp)
+        if target.exists():
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 
@@ -262,7 +259,7 @@ def load_checkpoint(
     return model
 
 
-class CheckpointCallback(BaseCallback):
+class TrainingCheckpointCallback(BaseCallback):
     """Save a checkpoint every ``save_freq`` policy iterations, and stop training cleanly when asked to.
 
     Like SB3's ``CheckpointCallback``, but counted in policy iterations and writing whole checkpoint folders (see the
@@ -351,7 +348,7 @@ class CheckpointCallback(BaseCallback):
 
 
 __all__ = [
-    "CheckpointCallback",
+    "TrainingCheckpointCallback",
     "find_checkpoints",
     "get_training_state",
     "load_checkpoint",

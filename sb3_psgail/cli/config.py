@@ -10,11 +10,13 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar, get_type_hints
+
+from sb3_psgail.common.files import atomic_write_text
+from sb3_psgail.datatypes.errors import describe_not_utf8
 
 T = TypeVar("T")
 
@@ -42,6 +44,11 @@ THREADS_HELP = (
 )
 SHORT_TRACKS_HELP = "NGSIM: a track shorter than the minimum stops the load (unset, error) or is dropped and counted (drop)"
 IGNORE_UNKNOWN_HELP = "in a folder, skip files that are not recordings instead of stopping"
+UNITS_HELP = (
+    "NGSIM: the file's unit, ft (as published) or m; auto takes the one in which every vehicle's length and width "
+    "fit its v_Class (motorcycle, auto, truck)"
+)
+UNITS_CHOICES = ("auto", "ft", "m")
 
 
 @dataclass
@@ -56,7 +63,7 @@ class TrainArgs:
     algo: str = _opt("psgail", "algorithm", choices=("psgail", "gail"))
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
-        20, "policy iterations (one rollout of n_slots x n_steps pairs, one critic and one TRPO update each)", min=1
+        20, "policy iterations (one rollout of n_slots x n_steps pairs, one discriminator and one TRPO update each)", min=1
     )
     n_slots: int = _opt(50, "env slots = controlled vehicles in total", min=1)
     n_steps: int = _opt(100, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
@@ -69,10 +76,11 @@ class TrainArgs:
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
-    critic_epochs: int = _opt(40, "critic epochs per policy iteration", min=1)
-    critic_batch_size: int = _opt(2000, "critic batch, half expert half policy", min=2, even=True)
+    disc_epochs: int = _opt(40, "discriminator epochs per policy iteration", min=1)
+    disc_batch_size: int = _opt(2000, "discriminator batch, half expert half policy", min=2, even=True)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     eval_rollouts: int = _opt(
         10,
@@ -139,6 +147,7 @@ class EvaluateArgs:
     seed: int = _opt(0, "random seed")
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -167,6 +176,7 @@ class RenderArgs:
     fps: int = _opt(10, "frames per second", min=1)
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -188,6 +198,7 @@ class DataArgs:
     output: str | None = _opt(None, "where 'demos' writes its .npz (default: demos.npz)")
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 
@@ -200,7 +211,10 @@ def load_config_file(path: str) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"config file {path} does not exist")
-    text = p.read_text()
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is {describe_not_utf8(p)}") from None
     try:
         if p.suffix in (".yaml", ".yml"):
             import yaml
@@ -344,6 +358,4 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
 def dump_args(args: Any, path: Path) -> None:
     """Write the whole configuration next to the results, as JSON, atomically (a temporary file renamed over it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(dataclasses.asdict(args), indent=2, sort_keys=True))

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,11 +53,32 @@ def load_method(name: str) -> tuple[Any, str]:
     with zipfile.ZipFile(path) as z:
         data = z.read("data").decode()
     # the saved class is not recorded by SB3; try ours from the most specific
+    # ("critic_kwargs": a model saved before the discriminator was renamed; its load converts the names)
+    markers = {
+        "PSGAIL": ('"curriculum"',),
+        "GAIL": ('"discriminator_kwargs"', '"critic_kwargs"'),
+        "RecurrentTRPO": ('"cg_max_steps"',),
+    }
     for cls in (PSGAIL, GAIL, RecurrentTRPO):
-        marker = {"PSGAIL": '"curriculum"', "GAIL": '"critic_kwargs"', "RecurrentTRPO": '"cg_max_steps"'}[cls.__name__]
-        if marker in data:
+        if any(marker in data for marker in markers[cls.__name__]):
             return cls.load(path, device="cpu"), path.parent.name or path.stem
     raise SystemExit(f"{name}: not a model saved by sb3-psgail")
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """SIGINT while the results are written takes effect after the last file, so the folder is complete or absent."""
+    if threading.current_thread() is not threading.main_thread():  # signal handlers can only be set there
+        yield
+        return
+    got: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if got:
+        print("SIGINT while the results were written: wrote them all first", file=sys.stderr)
 
 
 def _n_controlled(value: str) -> Any:
@@ -109,10 +134,10 @@ def compare_with_baselines(
 
 
 def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
-    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines."""
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables and ``config.json``) and print a table of the method and
+    the baselines. Nothing is written before every result is computed, so a run stopped by SIGINT leaves nothing."""
     method, name = load_method(args.model)
     out = Path(args.output)
-    dump_args(args, out / "config.json")
     kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
     if args.min_horizon > 0:
         kwargs["min_horizon"] = args.min_horizon
@@ -127,9 +152,12 @@ def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
-    save_results(results, out)  # over_time.csv among them: the rates and diagnostics per second of the rollout
-    if is_available("matplotlib"):
-        print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
+    # written only once everything is computed: SIGINT before this leaves no folder, none with only a config.json
+    with _sigint_deferred():
+        save_results(results, out)  # over_time.csv among them: the rates and diagnostics per second of the rollout
+        dump_args(args, out / "config.json")
+        if is_available("matplotlib"):
+            print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
     data = "the embedded synthetic traffic" if args.data is None else args.data
     what = (
         f"car following, {result.config.get('n_rollouts')} pairs, {args.horizon} steps"

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -33,19 +34,6 @@ from sb3_psgail.cli.config import (
 from sb3_psgail.cli.data_commands import _load, run_data
 from sb3_psgail.cli.train import TrainingInterrupted, resume_args, run_train
 
-# Moved to sb3_psgail.cli.train and sb3_psgail.cli.data_commands; still importable from here.
-from sb3_psgail.cli.data_commands import load_data as load_data
-from sb3_psgail.cli.train import HOLD_OUT_EVERY as HOLD_OUT_EVERY
-from sb3_psgail.cli.train import VERDICT_HORIZON as VERDICT_HORIZON
-from sb3_psgail.cli.train import _asdict as _asdict
-from sb3_psgail.cli.train import _check_fresh_output as _check_fresh_output
-from sb3_psgail.cli.train import _has_progress_bar as _has_progress_bar
-from sb3_psgail.cli.train import _print_verdict as _print_verdict
-from sb3_psgail.cli.train import _SignalGuard as _SignalGuard
-from sb3_psgail.cli.train import _use_tensorboard as _use_tensorboard
-from sb3_psgail.cli.train import held_out_scenes as held_out_scenes
-from sb3_psgail.cli.train import make_env as make_env
-from sb3_psgail.cli.train import value_batch_size as value_batch_size
 
 COMMANDS: dict[str, type] = {
     "train": TrainArgs,
@@ -127,8 +115,9 @@ def _hint(message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sb3-psgail`` console script.
 
-    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError`` or missing file) is reported as one line
-    on stderr with exit code 2; ``--debug`` shows the traceback instead.
+    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError``, missing file or unreachable Ray
+    address) is reported as one line on stderr with exit code 2; SIGINT (Ctrl-C) as one line with exit code 130.
+    ``--debug`` shows the traceback instead.
     """
     parser = build_parser()
     ns = parser.parse_args(argv)
@@ -163,7 +152,7 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             raise
         # one line naming the extra, not a traceback: the user's install, not the code, is what needs changing
         raise SystemExit(f"sb3-psgail {ns.command}: {err}") from err
-    except (ConfigError, DataError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, DataError, ValueError, FileNotFoundError, ConnectionError) as exc:
         if debug:
             raise
         message = str(exc)
@@ -172,6 +161,12 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
     except TrainingInterrupted as exc:
         print(f"sb3-psgail train: {exc}", file=sys.stderr)
         return 128 + exc.signum
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        # Ctrl-C outside train's own handling: the commands write their outputs only once complete
+        print(f"sb3-psgail {ns.command}: interrupted (SIGINT) before its output was written", file=sys.stderr)
+        return 128 + signal.SIGINT
     except SystemExit as exc:  # the CLI's own checks (model path) exit with their message
         if debug or not isinstance(exc.code, str):
             raise

@@ -211,7 +211,7 @@ HARD_ACCEL_THRESHOLD = 3.0
 
 @register_metric
 class HardAccelRateMetric(RateMetric):
-    """Fraction of steps with \|accel\| > 3 m/s² (harsh acceleration or braking), over the steps where the
+    """Fraction of steps with \\|accel\\| > 3 m/s² (harsh acceleration or braking), over the steps where the
     acceleration is defined."""
 
     name = "hard_accel_rate"
@@ -239,7 +239,7 @@ class OverTimeMetric(DataFrameMetric):
 
     - ``method`` (from ``df.attrs``), ``time_s``, ``n_rows`` (vehicle steps), ``n_trajectories`` (trajectories with a
       row in the bin);
-    - ``collision_rate``, ``offroad_rate``, ``hard_brake_rate``, ``hard_accel_rate`` (\|accel\| > 3 m/s²): fractions
+    - ``collision_rate``, ``offroad_rate``, ``hard_brake_rate``, ``hard_accel_rate`` (\\|accel\\| > 3 m/s²): fractions
       of the bin's vehicle steps, and ``expert_<rate>``, the same of the log on the same vehicles and steps;
     - ``speed_error_mean`` (model - log, signed: > 0 is too fast) and ``speed_error_rms``. Units: m/s;
     - ``speed_mean`` and ``logged_speed_mean``. Units: m/s;

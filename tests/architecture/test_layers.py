@@ -1,14 +1,16 @@
-"""The layering promises: the simulator and the loaders import without torch, and moved modules keep their old paths."""
+"""The layering promises: the simulator and the loaders import without torch."""
 
 from __future__ import annotations
 
-import importlib
+import ast
 import subprocess
 import sys
 import textwrap
-import warnings
+from pathlib import Path
 
 import pytest
+
+PACKAGE = Path(__file__).resolve().parents[2] / "sb3_psgail"
 
 # A meta-path finder that makes every torch / Stable-Baselines3 import fail, as on a machine without them.
 _BLOCK = textwrap.dedent(
@@ -27,12 +29,11 @@ _BLOCK = textwrap.dedent(
 @pytest.mark.parametrize(
     "statement",
     [
-        "import sb3_psgail.sim.simulator, sb3_psgail.sim.features, sb3_psgail.sim.metrics",
+        "import sb3_psgail.sim.simulator, sb3_psgail.sim.features, sb3_psgail.sim.step_metrics",
         "import sb3_psgail.data; sb3_psgail.data.load_scenes",
         "import sb3_psgail.datatypes",
         "import sb3_psgail.experts",
         "import sb3_psgail.visualization",
-        "import sb3_psgail.sim.visualization; assert 'sb3_psgail.visualization' not in sys.modules",
         "import sb3_psgail; sb3_psgail.__version__; sb3_psgail.FEATURE_NAMES",
     ],
 )
@@ -57,35 +58,31 @@ def test_top_level_names_load_lazily() -> None:
         _ = sb3_psgail.nope  # type: ignore[attr-defined]
 
 
-MOVED = [
-    ("sb3_psgail.data.scene", "sb3_psgail.datatypes.scene", "Scene"),
-    ("sb3_psgail.data.errors", "sb3_psgail.datatypes.errors", "DataError"),
-    ("sb3_psgail.data.geometry", "sb3_psgail.data.ngsim.geometry", "estimate_roadway"),
-    ("sb3_psgail.sim.roadway", "sb3_psgail.datatypes.roadway", "Roadway"),
-    ("sb3_psgail.sim.operations", "sb3_psgail.datatypes.operations", "wrap_angle"),
-    ("sb3_psgail.common.extras", "sb3_psgail.extras", "require"),
-    ("sb3_psgail.data.demonstrations", "sb3_psgail.experts.demonstrations", "extract_demonstrations"),
-    ("sb3_psgail.data", "sb3_psgail.experts", "extract_demonstrations"),
-    ("sb3_psgail.common.checkpoint", "sb3_psgail.adversarial.checkpoint", "load_checkpoint"),
-    ("sb3_psgail.common.sweep", "sb3_psgail.experiments.sweep", "run_seed_sweep"),
-    ("sb3_psgail.common.envs", "sb3_psgail.testing.scenes", "make_straight_road_scene"),
-    ("sb3_psgail.adversarial.common", "sb3_psgail.adversarial.trainer", "AdversarialTrainer"),
-    ("sb3_psgail.adversarial.replay", "sb3_psgail.adversarial.sample_memory", "PolicySampleReplay"),
-    ("sb3_psgail.cli.evaluation", "sb3_psgail.cli.evaluation_commands", "evaluate_command"),
-]
+def _module_all(tree: ast.Module) -> tuple[list[str] | None, set[str], set[str]]:
+    """``__all__`` (None if absent), the names the module defines and the names it imports, at its top level."""
+    names: list[str] | None = None
+    defined: set[str] = set()
+    imported: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            defined.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            for target in node.targets if isinstance(node, ast.Assign) else [node.target]:
+                defined |= {n.id for n in ast.walk(target) if isinstance(n, ast.Name)}
+                if isinstance(target, ast.Name) and target.id == "__all__":
+                    names = list(ast.literal_eval(node.value))
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            imported |= {a.asname or a.name for a in node.names}
+    return names, defined, imported
 
 
-@pytest.mark.parametrize(("old", "new", "name"), MOVED)
-def test_moved_modules_keep_a_deprecated_alias(old: str, new: str, name: str) -> None:
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        value = getattr(importlib.import_module(old), name)
-    assert value is getattr(importlib.import_module(new), name)
-    assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught)
-
-
-def test_alias_names_a_missing_attribute() -> None:
-    import sb3_psgail.data.scene as old
-
-    with pytest.raises(AttributeError, match=r"moved to 'sb3_psgail\.datatypes\.scene'"):
-        _ = old.NoSuchThing  # type: ignore[attr-defined]
+def test_all_names_only_what_the_module_defines() -> None:
+    """A module's ``__all__`` lists its own names; only a package's ``__init__`` gathers names from its modules."""
+    wrong = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        names, defined, imported = _module_all(ast.parse(path.read_text(encoding="utf-8")))
+        if names is None or "__getattr__" in defined:  # the root package's names load lazily
+            continue
+        allowed = defined | imported if path.name == "__init__.py" else defined
+        wrong += [f"{path.relative_to(PACKAGE)}: {name}" for name in names if name not in allowed]
+    assert not wrong, f"__all__ names what the module does not define: {wrong}"

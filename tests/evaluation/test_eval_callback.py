@@ -17,7 +17,7 @@ from sb3_psgail.evaluation import BASELINES, ValidationEvalCallback, evaluate, r
 from sb3_psgail.evaluation.long_horizon import evaluate_car_following
 from sb3_psgail.evaluation.metrics import rates_over_time
 
-TINY = {"n_steps": 20, "batch_size": 100, "critic_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
+TINY = {"n_steps": 20, "batch_size": 100, "discriminator_trainer_kwargs": {"n_epochs": 2, "batch_size": 200}, "seed": 0}
 
 
 def test_callback_logs_the_model_and_constant_velocity_on_the_same_instances(tmp_path):
