@@ -25,6 +25,9 @@ from sb3_psgail.evaluation import (
     save_results,
     summarize,
 )
+from sb3_psgail.evaluation.long_horizon import evaluate_car_following
+from sb3_psgail.evaluation.plots import plot_rates_over_time
+from sb3_psgail.extras import is_available
 from sb3_psgail.visualization import render_rollout_video
 
 
@@ -124,15 +127,20 @@ def compare_with_baselines(
     *,
     baselines: bool = True,
     n_controlled: Any = "all",
+    protocol: str = "sampled",
     **kwargs: Any,
 ) -> tuple[list[EvaluationResult], list[pd.DataFrame]]:
     """Evaluate a method and (optionally) constant velocity and IDM + MOBIL on the same sampled instances.
+
+    The summaries hold the rates and diagnostics per second of the rollout (``over_time``).
 
     :param method: a model or a driver
     :param name: its name in the results
     :param scenes: the recordings to evaluate on
     :param baselines: also evaluate the baselines of :data:`~sb3_psgail.cli.report.COMPARISON_BASELINES`
     :param n_controlled: controlled vehicles per rollout, or ``"all"``
+    :param protocol: ``"sampled"`` (:func:`~sb3_psgail.evaluation.evaluate`) or ``"car_following"``
+        (:func:`~sb3_psgail.evaluation.long_horizon.evaluate_car_following`, with ``horizon`` in steps)
     :param kwargs: passed on to :func:`~sb3_psgail.evaluation.evaluate` (``n_rollouts``, ``horizon``, ``seed``)
     :return: the summaries (the method first) and their rollout rows
     """
@@ -145,7 +153,11 @@ def compare_with_baselines(
         methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]
     results, frames = [], []
     for m, label in methods:
-        df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
+        if protocol == "car_following":
+            horizon_s = int(kwargs.get("horizon", 200)) * sim.dt
+            df = evaluate_car_following(m, simulator=sim, horizon_s=horizon_s, method=label)
+        else:
+            df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
         results.append(summarize(df, label, realism=False))
         frames.append(df)
     return results, frames
@@ -170,14 +182,16 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
     seed = args.seed if args.seed is not None else int(protocol.get("seed", 0))
     out = Path(args.output)
     kwargs: dict[str, Any] = {"n_rollouts": n_rollouts, "horizon": horizon, "seed": seed}
+    if args.min_horizon > 0:
+        kwargs["min_horizon"] = args.min_horizon
     n_controlled = _n_controlled(args.n_controlled)
     results, frames = compare_with_baselines(
-        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs
+        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=args.protocol, **kwargs
     )
     result = results[0]
     result.config["model"] = args.model
     result.config["label"] = name
-    if args.n_controlled == "all":
+    if args.n_controlled == "all" and args.protocol == "sampled":
         from sb3_psgail.sim.simulator import Simulator
 
         most = Simulator(list(scenes)).max_window_count(horizon, PRIME_STEPS)  # the counts the recordings can serve
@@ -191,13 +205,17 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
         result.realism = summarize(real, name).realism
     # written only once everything is computed: SIGINT before this leaves no folder, none with only a config.json
     with _sigint_deferred():
-        save_results(results, out)
+        save_results(results, out)  # over_time.csv among them: the rates and diagnostics per second of the rollout
         extra = {"n_rollouts_used": n_rollouts, "horizon_used": horizon, "seed_used": seed}
         dump_args(args, out / "config.json", extra=extra)
+        if is_available("matplotlib"):
+            print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
     dt = float(scenes[0].dt)
-    print_comparison(
-        results, protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)
-    )
+    if args.protocol == "car_following":
+        words = f"{name} on {where}: car following, {result.config.get('n_rollouts')} pairs, {horizon} steps"
+    else:
+        words = protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)
+    print_comparison(results, words)
     print(f"wrote {out / 'results.json'}")
     return out
 
