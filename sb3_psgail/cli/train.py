@@ -24,7 +24,7 @@ from sb3_psgail.cli.data_commands import _load
 from sb3_psgail.extras import MissingExtraError, is_available
 
 #: every 4th scene (sorted index i with i % 4 == 3) is held back from training for the verdict, as in
-#: benchmarks/reproduce_paper.py
+#: benchmarks/realism/reproduce_paper.py
 HOLD_OUT_EVERY = 4
 
 

@@ -3,7 +3,7 @@
 A :class:`~sb3_psgail.envs.vec_env.DrivingVecEnv` computes every info value as a whole array over its slots. The
 multi-worker envs send those arrays from the workers as they are (one pickled buffer per column instead of one dict
 per slot: at 1 000 slots the worker's part of moving a step drops from 1.4 to 0.1 ms of CPU,
-``benchmarks/results/ray_step_serialization.json``), and the one process that hands the step to SB3 turns them into
+``benchmarks/results/ray_throughput/ray_step_serialization.json``), and the one process that hands the step to SB3 turns them into
 the list of dicts of the VecEnv API once (:meth:`StepBatch.infos`).
 """
 

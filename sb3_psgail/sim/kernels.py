@@ -4,7 +4,7 @@ The numpy code of :func:`sb3_psgail.sim.features.compute_features`, :meth:`Roadw
 :func:`sb3_psgail.sim.dynamics.forward` is the reference implementation; when `numba <https://numba.pydata.org>`_ is
 installed (``pip install "sb3-psgail[numba]"``, also in the ``dev`` extra) the same computations run as compiled loops
 (``sb3_psgail/sim/_numba_kernels.py``): about 4x the simulator's agent-steps/s and expert extraction's frames/s
-(``benchmarks/results/sim_kernels.json``). Tests check that both give the same features (within 1e-9; the lidar beam
+(``benchmarks/results/sim_kernels/sim_kernels.json``). Tests check that both give the same features (within 1e-9; the lidar beam
 directions are rotations instead of fresh sin/cos, the rest is the same arithmetic) and identical collision and
 offroad flags, on real and random scenes.
 
@@ -16,7 +16,7 @@ Choosing the backend:
 - :func:`use_backend`, a context manager (or :func:`set_backend`) that overrides the variable in this process, as the
   tests and benchmarks do to compare the two paths side by side.
 
-The first call of each kernel in a fresh install compiles it (a few seconds; see ``benchmarks/sim_kernels.py`` for the
+The first call of each kernel in a fresh install compiles it (a few seconds; see ``benchmarks/speed/sim_kernels.py`` for the
 measured cost) and caches the machine code next to the module, or in numba's user cache when the package folder is
 read-only; later processes load it in well under a second. Importing this module does not import numba.
 """

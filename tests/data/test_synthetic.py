@@ -211,7 +211,7 @@ def test_on_ramp_vehicles_merge_before_the_end(ramp_config: SyntheticConfig, ram
 
 
 def test_large_preset_has_100_vehicles_present_through_20_s(large_run: tuple[SyntheticConfig, pd.DataFrame]) -> None:
-    # how long the presets take is measured by benchmarks/data_loading.py, not asserted here
+    # how long the presets take is measured by benchmarks/speed/data_loading.py, not asserted here
     _, df = large_run
     assert max_present_throughout(df, WINDOW_FRAMES) >= 100
     assert df.groupby("Frame_ID").size().min() >= 100

@@ -4,7 +4,7 @@ RecurrentTRPO's Fisher-vector products differentiate the mean KL twice through t
 T step outputs with ``at::stack``, whose backward, recorded with ``create_graph=True``, is one ``select`` per step;
 the second backward of each ``select`` writes its slice into a zero tensor of the whole (T, batch, hidden) output
 and autograd sums the T full-size tensors: O(T²) memory traffic, about a quarter of each product at T = 100
-(``benchmarks/results/psgail_iteration_exact.json``). :func:`gru_sequence` runs the same cell operations as ATen's
+(``benchmarks/results/psgail_iteration/psgail_iteration_exact.json``). :func:`gru_sequence` runs the same cell operations as ATen's
 CPU loop (``aten/src/ATen/native/RNN.cpp``: ``FullLayer`` with the input projections computed for the whole
 sequence, ``GRUCell`` with its in-place gate updates), in the same order, and stacks the steps with
 :class:`_StackSteps`, whose backward is one ``unbind`` (second backward: one ``stack``). The outputs, the gradients

@@ -8,5 +8,5 @@ mkdir -p "$out"
 python -c "import torch; assert torch.cuda.is_available(), 'no CUDA device'; print(torch.cuda.get_device_name(0))" | tee "$out/device.txt"
 OMP_NUM_THREADS=1 python -m pytest -q -x tests/adversarial/test_critic.py \
     tests/trpo_recurrent/test_trpo_recurrent.py -k "cuda or device" 2>&1 | tee "$out/tests.txt"
-python benchmarks/psgail_iteration.py --threads 1 --iterations 2 --device cpu --out "$out/iteration_cpu.json"
-python benchmarks/psgail_iteration.py --threads 1 --iterations 2 --device cuda --out "$out/iteration_cuda.json"
+python benchmarks/speed/psgail_iteration.py --threads 1 --iterations 2 --device cpu --out "$out/iteration_cpu.json"
+python benchmarks/speed/psgail_iteration.py --threads 1 --iterations 2 --device cuda --out "$out/iteration_cuda.json"

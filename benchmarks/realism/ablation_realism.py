@@ -27,9 +27,9 @@ interrupted ablation resumes where it stopped. ``table.md`` / ``table.json`` agg
 
 Run (from the repository root)::
 
-    python benchmarks/ablation_realism.py --data real --variants default,sampled,squash,zscore,selfnorm
-    python benchmarks/ablation_realism.py --data synthetic --variants default,squash+zscore,bconly
-    python benchmarks/ablation_realism.py --data real --table-only
+    python benchmarks/realism/ablation_realism.py --data real --variants default,sampled,squash,zscore,selfnorm
+    python benchmarks/realism/ablation_realism.py --data synthetic --variants default,squash+zscore,bconly
+    python benchmarks/realism/ablation_realism.py --data real --table-only
 """
 
 from __future__ import annotations
@@ -52,8 +52,8 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "benchmarks"))
+REPO = Path(__file__).resolve().parents[2]
+sys.path[:0] = [str(REPO / "benchmarks"), str(REPO / "benchmarks" / "realism")]  # provenance; reproduce_paper
 REAL_DATA = REPO / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 HORIZONS = (1, 2, 3, 4)
 
@@ -291,7 +291,7 @@ def main(argv: list[str] | None = None) -> None:
     args.out = args.out or str(REPO / "benchmarks" / "results" / "ablation_realism" / args.data)
     out = Path(args.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    cmd = "python benchmarks/ablation_realism.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
+    cmd = "python benchmarks/realism/ablation_realism.py " + " ".join(shlex.quote(a) for a in (argv or sys.argv[1:]))
     with (out / "commands.txt").open("a") as fh:
         fh.write(cmd + "\n")
     if not args.table_only:

@@ -7,7 +7,7 @@ the dropout uniforms (torch's CPU generator draws 3 × 1 000 × 320 of them per 
 activation work, and the rest (optimizer, clipping, indexing, statistics). The JSON records the per-update CPU time,
 the share of each group and the top operators, so the floor of the exact path can be read off it.
 
-Run: ``python benchmarks/critic_profile.py [--updates 40] [--out benchmarks/results/critic_profile.json]``
+Run: ``python benchmarks/speed/critic_profile.py [--updates 40] [--out benchmarks/results/critic_profile/...]``
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 from torch.profiler import ProfilerActivity, profile
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
@@ -46,7 +47,7 @@ GROUPS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--updates", type=int, default=40, help="discriminator updates in the profiled call")
-    parser.add_argument("--out", default="benchmarks/results/critic_profile.json")
+    parser.add_argument("--out", default="benchmarks/results/critic_profile/critic_profile.json")
     args = parser.parse_args()
     th.set_num_threads(1)
     rng = np.random.default_rng(0)

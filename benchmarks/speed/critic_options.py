@@ -15,7 +15,7 @@ updates per call instead of 400); ``bf16_matmul_batches_5``; ``dropout_pcg64`` (
 distribution from another random stream); ``bf16_compute`` (``compute_dtype="bfloat16"``: bf16 operands for the
 hand-written update's matrix products, float32 parameters and Adam); ``bf16_compute_pcg64`` (both).
 
-Run: ``python benchmarks/critic_options.py [--calls 3] [--seeds 2] [--out benchmarks/results/critic_options.json]``
+Run: ``python benchmarks/speed/critic_options.py [--calls 3] [--seeds 2] [--out benchmarks/results/critic_options/...]``
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 from sb3_psgail.adversarial.inputs import demonstration_arrays
@@ -61,7 +62,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--action-noise", type=float, default=0.3)
     parser.add_argument("--configs", nargs="*", default=list(CONFIGS))
-    parser.add_argument("--out", default="benchmarks/results/critic_options.json")
+    parser.add_argument("--out", default="benchmarks/results/critic_options/critic_options.json")
     args = parser.parse_args()
     th.set_num_threads(1)
     machine = machine_info(torch=th.__version__)

@@ -39,9 +39,9 @@ the mean; the tables give mean ± std).
 
 Run (from the repository root)::
 
-    python benchmarks/reproduce_paper.py --scale small
-    python benchmarks/reproduce_paper.py --scale small --iterations 2 --finetune-iterations 1 --out /tmp/smoke  # smoke
-    python benchmarks/reproduce_paper.py --scale paper --workers 4 --out benchmarks/results/reproduce_paper
+    python benchmarks/realism/reproduce_paper.py --scale small
+    python benchmarks/realism/reproduce_paper.py --scale small --iterations 2 --finetune-iterations 1 --out /tmp/smoke  # smoke
+    python benchmarks/realism/reproduce_paper.py --scale paper --workers 4 --out benchmarks/results/reproduce_paper
 """
 
 from __future__ import annotations
@@ -71,7 +71,8 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "benchmarks"))  # provenance
 DEFAULT_DATA = REPO / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 #: Baselines evaluated next to the trained methods (the random driver is a test floor, not a paper baseline).
 BASELINE_NAMES = ("logged_replay", "constant_velocity", "idm_mobil")

@@ -5,7 +5,7 @@ train take 12 min 43 s. The CLI now uses one torch thread (``--threads 1``). Thi
 subprocess (the default configuration unless flags are passed after ``--``), optionally next to ``--busy N``
 spinning processes of its own, and records wall time, the child's CPU time and the load average before and after.
 
-Run: ``python benchmarks/cli_train_time.py [--busy 1] [--out benchmarks/results/cli_train_time.json] [-- --threads 2]``
+Run: ``python benchmarks/speed/cli_train_time.py [--busy 1] [--out benchmarks/results/cli_train_time/...] [-- --threads 2]``
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 
 
@@ -32,7 +33,7 @@ def _spin() -> None:  # pragma: no cover - a competing busy process
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--busy", type=int, default=0, help="busy processes of our own to run alongside (the load)")
-    parser.add_argument("--out", default="benchmarks/results/cli_train_time.json")
+    parser.add_argument("--out", default="benchmarks/results/cli_train_time/cli_train_time.json")
     parser.add_argument("train_args", nargs="*", help="extra flags for 'sb3-psgail train' (after --)")
     args = parser.parse_args()
     commit = git("rev-parse", "--short", "HEAD")  # at the start: the code the child imports

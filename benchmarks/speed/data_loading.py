@@ -8,7 +8,7 @@ Measures, on one thread (OMP/MKL/OPENBLAS_NUM_THREADS=1), the best of ``--repeat
 
 Usage::
 
-    python benchmarks/data_loading.py --repeats 3
+    python benchmarks/speed/data_loading.py --repeats 3
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)

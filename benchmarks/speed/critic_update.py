@@ -6,7 +6,7 @@ process, in alternating rounds of ``--updates`` updates each (the machine is sha
 same load), from the same initial discriminator and seed, so the JSON also records how far apart their parameters end up.
 CPU time (``process_time``) is reported next to wall time because it is far less sensitive to other processes.
 
-Run: ``python benchmarks/critic_update.py [--rounds 6] [--updates 40] [--out benchmarks/results/critic_update.json]``
+Run: ``python benchmarks/speed/critic_update.py [--rounds 6] [--updates 40] [--out benchmarks/results/critic_update/...]``
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
@@ -31,7 +32,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=6, help="alternating timed rounds per path")
     parser.add_argument("--updates", type=int, default=40, help="discriminator updates per round")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    parser.add_argument("--out", default="benchmarks/results/critic_update.json")
+    parser.add_argument("--out", default="benchmarks/results/critic_update/critic_update.json")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     machine = machine_info(torch=th.__version__)

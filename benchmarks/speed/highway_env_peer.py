@@ -7,7 +7,7 @@ benchmark starts it with the peer venv's interpreter and reads the JSON it write
 
 Usage::
 
-    python benchmarks/highway_env_peer.py --controlled 1 10 50 100 --output peer.json
+    python benchmarks/speed/highway_env_peer.py --controlled 1 10 50 100 --output peer.json
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ seed through
   today's loop and through the loop it replaced (copied below: ``normalize_inputs(cat(...))``, ``clip_grad_norm_``,
   per-tensor Adam), alternating, each from the same starting state; the discriminators reached are compared bit for bit.
 
-Run: ``python benchmarks/iteration_parts.py [--rounds 3] [--out benchmarks/results/iteration_parts.json]``
+Run: ``python benchmarks/speed/iteration_parts.py [--rounds 3] [--out benchmarks/results/iteration_parts/...]``
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, fused_gradients
@@ -89,7 +90,7 @@ def timed(fn: Any) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=3, help="alternating (new, previous) pairs per part")
-    parser.add_argument("--out", default="benchmarks/results/iteration_parts.json")
+    parser.add_argument("--out", default="benchmarks/results/iteration_parts/iteration_parts.json")
     args = parser.parse_args()
     th.set_num_threads(1)
     machine = machine_info(torch=th.__version__)

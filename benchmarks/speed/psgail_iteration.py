@@ -9,7 +9,7 @@ exact default (``fused``) with the discriminator's opt-in speed options on the s
 ``peak_rss_mib`` is the process's peak resident memory at the end (e.g. with ``--n-steps 400``: the 40 000-pair
 fine-tune iteration).
 
-Run: ``python benchmarks/psgail_iteration.py [--iterations 3] [--threads 1] [--critic-path both] [--out ...json]``
+Run: ``python benchmarks/speed/psgail_iteration.py [--iterations 3] [--threads 1] [--critic-path both] [--out ...json]``
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial import PSGAIL
 from sb3_psgail.experts.demonstrations import extract_demonstrations
@@ -63,7 +64,7 @@ def main() -> None:
     parser.add_argument("--agents-per-scene", type=int, default=10)
     parser.add_argument("--critic-path", choices=["fused", "autograd", "both", "options"], default="fused")
     parser.add_argument("--device", default="cpu", help="torch device of the policy and the discriminator (cpu, cuda)")
-    parser.add_argument("--out", default="benchmarks/results/psgail_iteration.json")
+    parser.add_argument("--out", default="benchmarks/results/psgail_iteration/psgail_iteration.json")
     args = parser.parse_args()
     th.set_num_threads(args.threads)
     machine = machine_info(torch=th.__version__)

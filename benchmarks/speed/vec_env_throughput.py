@@ -20,8 +20,8 @@ machine also counts the time other processes held the core; both are recorded). 
 
 Usage::
 
-    python benchmarks/vec_env_throughput.py                 # writes benchmarks/results/vec_env_throughput.json
-    python benchmarks/vec_env_throughput.py --repeats 3 --episodes 1 --no-subproc
+    python benchmarks/speed/vec_env_throughput.py                 # writes benchmarks/results/vec_env_throughput/
+    python benchmarks/speed/vec_env_throughput.py --repeats 3 --episodes 1 --no-subproc
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.datatypes.scene import Scene
@@ -56,8 +57,8 @@ from sb3_psgail.envs.vec_env import DrivingVecEnv
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.simulator import Simulator
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "vec_env_throughput.json"
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "vec_env_throughput" / "vec_env_throughput.json"
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 N_SLOTS = 100
 #: Steps per episode. The real scenes hold 48-166 frames, so the paper's 200 cannot fit; 40 leaves 45 vehicles in
@@ -306,7 +307,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     report: dict[str, Any] = {
         "command": shlex.join([sys.executable, *sys.argv]),
         "commit": git("rev-parse", "HEAD"),
-        "git_dirty_files": git("status", "--porcelain", "--", "sb3_psgail", "benchmarks/vec_env_throughput.py").splitlines(),
+        "git_dirty_files": git(
+            "status", "--porcelain", "--", "sb3_psgail", "benchmarks/speed/vec_env_throughput.py"
+        ).splitlines(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "machine": machine_info(),
         "settings": {

@@ -16,9 +16,9 @@ second of this process's CPU time, which other processes do not inflate) are rec
 
 Usage::
 
-    python benchmarks/sim_throughput.py                      # builds the peer venv under .sb3_psgail_cache/ once
-    python benchmarks/sim_throughput.py --peer-venv PATH     # reuse (or create) the peer venv at PATH
-    python benchmarks/sim_throughput.py --no-peer --repeats 3
+    python benchmarks/speed/sim_throughput.py                      # builds the peer venv under .sb3_psgail_cache/ once
+    python benchmarks/speed/sim_throughput.py --peer-venv PATH     # reuse (or create) the peer venv at PATH
+    python benchmarks/speed/sim_throughput.py --no-peer --repeats 3
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.experts.demonstrations import extract_demonstrations
@@ -53,9 +54,9 @@ from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PEER_VENV = ROOT / ".sb3_psgail_cache" / "highway_env_peer_venv"
-DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "sim_throughput.json"
+DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "sim_throughput" / "sim_throughput.json"
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 BIGGEST_SCENE = "USA_US101-23_1_T-1.xml"
 TARGET_AGENT_STEPS = 50_000  # at 100 controlled vehicles
@@ -248,7 +249,7 @@ def run_peer(py: Path, controlled: list[int], steps: int, repeats: int, timeout:
     """Run highway_env_peer.py with the peer interpreter and read its JSON."""
     with tempfile.TemporaryDirectory(prefix="sb3_psgail_peer_") as tmp:
         out = Path(tmp) / "peer.json"
-        cmd = [str(py), str(ROOT / "benchmarks" / "highway_env_peer.py"), "--controlled", *map(str, controlled),
+        cmd = [str(py), str(ROOT / "benchmarks" / "speed" / "highway_env_peer.py"), "--controlled", *map(str, controlled),
                "--steps", str(steps), "--repeats", str(repeats), "--vehicles", "150", "--lanes", "5",
                "--output", str(out)]  # fmt: skip
         env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}

@@ -7,8 +7,8 @@ that a change in the machine's load hits both sides alike; every run writes its 
 
 Usage::
 
-    python benchmarks/compare_revisions.py --base dfc04fd --rounds 2 \\
-        --metric in_process.10x10.steps_per_s_best -- benchmarks/vec_env_throughput.py --repeats 3 --no-subproc
+    python benchmarks/speed/compare_revisions.py --base dfc04fd --rounds 2 \\
+        --metric in_process.10x10.steps_per_s_best -- benchmarks/speed/vec_env_throughput.py --repeats 3 --no-subproc
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _git(*args: str, cwd: Path = ROOT) -> str:

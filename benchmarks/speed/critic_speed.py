@@ -16,7 +16,7 @@ The variants run in alternating rounds of ``--updates`` updates each, so that al
 shared); CPU time (``process_time``) is reported next to wall time. After the rounds the JSON records whether
 ``exact`` and ``previous`` ended with bitwise identical parameters (they must) and how far the others are from them.
 
-Run: ``python benchmarks/critic_speed.py [--rounds 6] [--updates 40] [--out benchmarks/results/critic_speed.json]``
+Run: ``python benchmarks/speed/critic_speed.py [--rounds 6] [--updates 40] [--out benchmarks/results/critic_speed/...]``
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import ROOT, git, machine_info
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
 
@@ -67,7 +68,7 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=40, help="discriminator updates per round")
     parser.add_argument("--base", default="805cfda", help="revision of the 'previous' variant")
     parser.add_argument("--variants", nargs="*", default=list(VARIANTS))
-    parser.add_argument("--out", default="benchmarks/results/critic_speed.json")
+    parser.add_argument("--out", default="benchmarks/results/critic_speed/critic_speed.json")
     args = parser.parse_args()
     th.set_num_threads(1)
     machine = machine_info(torch=th.__version__)

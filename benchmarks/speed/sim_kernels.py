@@ -21,8 +21,8 @@ CPU time, which other processes do not inflate) beside it.
 
 Usage::
 
-    python benchmarks/sim_kernels.py                                  # writes benchmarks/results/sim_kernels.json
-    python benchmarks/sim_kernels.py --repeats 3 --no-peer
+    python benchmarks/speed/sim_kernels.py                                  # writes benchmarks/results/sim_kernels/
+    python benchmarks/speed/sim_kernels.py --repeats 3 --no-peer
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -47,6 +47,7 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.experts.demonstrations import extract_demonstrations
@@ -55,8 +56,8 @@ from sb3_psgail.envs.vec_env import DrivingVecEnv
 from sb3_psgail.sim import dynamics, kernels
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "sim_kernels.json"
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "sim_kernels" / "sim_kernels.json"
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 DEFAULT_PEER_VENV = ROOT / ".sb3_psgail_cache" / "highway_env_peer_venv"
 BIGGEST_SCENE = "USA_US101-23_1_T-1"
@@ -225,7 +226,7 @@ def measure_first_call() -> dict[str, Any]:
 
 
 def run_peer(args: argparse.Namespace) -> dict[str, Any]:
-    sys.path.insert(0, str(ROOT / "benchmarks"))
+    sys.path.insert(0, str(ROOT / "benchmarks" / "speed"))
     import sim_throughput
 
     py, record = sim_throughput.ensure_peer_venv(args.peer_venv)
@@ -250,7 +251,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     import numba
 
     result: dict[str, Any] = {
-        "command": shlex.join(["python", "benchmarks/sim_kernels.py", *(sys.argv[1:] if argv is None else argv)]),
+        "command": shlex.join(["python", "benchmarks/speed/sim_kernels.py", *(sys.argv[1:] if argv is None else argv)]),
         "git_commit": git("rev-parse", "HEAD"),
         "git_dirty_package_files": git("status", "--porcelain", "--", "sb3_psgail").splitlines(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),

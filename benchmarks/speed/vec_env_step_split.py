@@ -13,8 +13,8 @@ from its own temporary ``git worktree`` and with this script's copy, so a load c
 
 Usage::
 
-    SB3_PSGAIL_KERNELS=numpy python benchmarks/vec_env_step_split.py --revisions dfc04fd 4c9f0b1 HEAD --rounds 3 \\
-        --out benchmarks/results/vec_env_step_split_numpy.json
+    SB3_PSGAIL_KERNELS=numpy python benchmarks/speed/vec_env_step_split.py --revisions dfc04fd 4c9f0b1 HEAD --rounds 3 \\
+        --out benchmarks/results/vec_env_step_split/vec_env_step_split_numpy.json
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = ROOT / ".." / "shared" / "data" / "ngsim_us101_commonroad"
 N_SLOTS, HORIZON, STEPS = 100, 40, 39  # 39 steps: one episode up to, not into, the re-pack at the horizon
 

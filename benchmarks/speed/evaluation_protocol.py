@@ -16,8 +16,9 @@ JSON to the last digit and records the check.
 
 Run (from the repository root)::
 
-    python benchmarks/evaluation_protocol.py --repeats 3
-    python benchmarks/evaluation_protocol.py --scale paper --repeats 1 --out benchmarks/results/evaluation_protocol_paper.json
+    python benchmarks/speed/evaluation_protocol.py --repeats 3
+    python benchmarks/speed/evaluation_protocol.py --scale paper --repeats 1 \\
+        --out benchmarks/results/evaluation_protocol/evaluation_protocol_paper.json
 """
 
 from __future__ import annotations
@@ -42,8 +43,9 @@ from typing import Any  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BENCH = REPO / "benchmarks"
+sys.path[:0] = [str(BENCH), str(BENCH / "realism")]  # provenance; reproduce_paper
 DEFAULT_MODEL = BENCH / "results" / "reproduce_small_v2_full" / "models" / "psgail_seed0.zip"
 #: the commit before the evaluation speed-ups of issue 10
 DEFAULT_OLD_REF = "dfc04fd"
@@ -54,7 +56,6 @@ def worker(args: argparse.Namespace) -> None:
     import torch as th
 
     th.set_num_threads(1)
-    sys.path.insert(0, str(BENCH))
     import reproduce_paper as rp
 
     import sb3_psgail
@@ -128,7 +129,8 @@ def old_tree(ref: str, into: Path) -> Path:
 
 
 def run_one(code: str, path: Path, args: argparse.Namespace, method: str) -> dict[str, Any]:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(path), str(BENCH)]), "OMP_NUM_THREADS": "1"}
+    pythonpath = os.pathsep.join([str(path), str(BENCH), str(BENCH / "realism")])
+    env = {**os.environ, "PYTHONPATH": pythonpath, "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--scale", args.scale, "--model", str(args.model)]
     cmd += ["--method", method]
     out = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True)
@@ -147,7 +149,7 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3, help="runs of each (code, method), old and new alternating")
     p.add_argument("--old-ref", default=DEFAULT_OLD_REF, help="git commit of the old sb3_psgail/evaluation")
     p.add_argument("--code", default="old,new", help="which code to time: old, new or both")
-    p.add_argument("--out", default=None, help="JSON path (default benchmarks/results/evaluation_protocol_<scale>.json)")
+    p.add_argument("--out", default=None, help="JSON path (default: benchmarks/results/evaluation_protocol/...)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--method", default="model", help=argparse.SUPPRESS)
     args = p.parse_args()
@@ -190,8 +192,8 @@ def main() -> None:
         if "new" in per:
             per["meets_60s_target"] = per["new"]["wall_s_median"] <= 60.0
         summary[method] = per
-    cfg_cmd = [sys.executable, "benchmarks/reproduce_paper.py", "--scale", args.scale]
-    out = Path(args.out or BENCH / "results" / f"evaluation_protocol_{args.scale}.json")
+    cfg_cmd = [sys.executable, "benchmarks/realism/reproduce_paper.py", "--scale", args.scale]
+    out = Path(args.out or BENCH / "results" / "evaluation_protocol" / f"evaluation_protocol_{args.scale}.json")
     record = {
         "command": shlex.join([sys.executable, *sys.argv]),
         "protocol": "reproduce_paper.evaluate_method (" + shlex.join(cfg_cmd) + " settings) for one model",

@@ -11,7 +11,7 @@ iteration (100 env slots x 100 steps, 66 features, 2 actions).
 
 Run (about 7 minutes on 2 cores)::
 
-    python benchmarks/recurrent_trpo_vs_trpo.py --seeds 0 1 2 --budget 150000 --processes 2
+    python benchmarks/realism/recurrent_trpo_vs_trpo.py --seeds 0 1 2 --budget 150000 --processes 2
 """
 
 import argparse
@@ -37,7 +37,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
-RESULTS = Path(__file__).resolve().parent / "results" / "recurrent_trpo_vs_trpo.json"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "recurrent_trpo_vs_trpo/recurrent_trpo_vs_trpo.json"
 TASK = "CartPole-v1, velocities hidden (obs = cart position, pole angle), action Box(-1, 1): sign = push direction"
 N_ENVS = 16
 # Shared by both algorithms; only the policy differs
@@ -140,10 +140,10 @@ def time_train(kwargs: dict[str, Any], n_calls: int = 4) -> dict[str, float]:
 
 def git_state() -> dict[str, Any]:
     """Commit of the checkout and whether the benchmarked code differs from it (read-only git calls)."""
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True, cwd=repo)
-        paths = ["sb3_psgail/trpo_recurrent", "sb3_psgail/common/recurrent", "benchmarks/recurrent_trpo_vs_trpo.py"]
+        paths = ["sb3_psgail/trpo_recurrent", "sb3_psgail/common/recurrent", "benchmarks/realism/recurrent_trpo_vs_trpo.py"]
         status = subprocess.run(
             ["git", "status", "--porcelain", "--", *paths], capture_output=True, text=True, check=True, cwd=repo
         )

@@ -28,10 +28,10 @@ step of 1 000 slots as the old list of info dicts and as the new columns) is mea
 
 Usage::
 
-    python benchmarks/ray_throughput.py                       # writes benchmarks/results/ray_throughput.json
-    python benchmarks/ray_throughput.py --steps 30 --repeats 3
-    python benchmarks/ray_throughput.py --baseline dfc04fd --subproc --worker-niceness 0 \
-        --output benchmarks/results/ray_throughput_columns.json
+    python benchmarks/speed/ray_throughput.py                       # writes benchmarks/results/ray_throughput/
+    python benchmarks/speed/ray_throughput.py --steps 30 --repeats 3
+    python benchmarks/speed/ray_throughput.py --baseline dfc04fd --subproc --worker-niceness 0 \
+        --output benchmarks/results/ray_throughput/ray_throughput_columns.json
 """
 
 # ruff: noqa: E402  (the thread settings must precede the numpy import)
@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.testing.scenes import make_straight_road_scene
 from sb3_psgail.envs.infos import StepBatch
@@ -64,8 +65,8 @@ from sb3_psgail.envs.ray_env import RayDrivingVecEnv
 from sb3_psgail.envs.subproc import SubprocDrivingVecEnv
 from sb3_psgail.envs.vec_env import DrivingVecEnv
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "ray_throughput.json"
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_OUTPUT = ROOT / "benchmarks" / "results" / "ray_throughput" / "ray_throughput.json"
 
 
 def one_run(env: Any, actions: np.ndarray) -> tuple[float, float]:
