@@ -22,6 +22,7 @@ import numpy as np
 import torch as th
 
 import sb3_psgail
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # benchmarks/, for provenance
 from provenance import git, machine_info
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator
