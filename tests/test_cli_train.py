@@ -85,7 +85,7 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
     finally:
         proc.kill()
     assert proc.returncode == 128 + sig, err
-    lines = [line for line in err.splitlines() if line.strip()]  # (warnings are off: they are issue 11's business)
+    lines = [line for line in err.splitlines() if line.strip()]  # (the CLI turns warnings off)
     assert len(lines) == 1 and "Traceback" not in err, err
     assert f"{sig.name}: stopped at iteration" in lines[0] and "--resume" in lines[0]
     config = json.loads((run / "config.json").read_text())

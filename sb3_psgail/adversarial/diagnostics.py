@@ -1,9 +1,9 @@
 """Per-iteration diagnostics of adversarial training: is the policy saturating, and does the discriminator see the action?
 
-Two failure modes were measured on this library's first models (issue 9): the policy's acceleration mean drifting
-beyond the action bound, where every sample is clipped to the same action and the discriminator's score no longer depends
-on it (a dead zone), and a discriminator that scores the state and ignores the action. Both show in these numbers long
-before an evaluation does:
+Two failure modes were measured on this library's first models (see the realism ablation on the benchmarks page): the
+policy's acceleration mean drifting beyond the action bound, where every sample is clipped to the same action and the
+discriminator's score no longer depends on it (a dead zone), and a discriminator that scores the state and ignores the
+action. Both show in these numbers long before an evaluation does:
 
 - ``diag/accel_at_bound``: fraction of executed accelerations at the bound (|a| ≥ 0.999 in [-1, 1] units);
 - ``diag/raw_accel_beyond_bound``: fraction of the policy's raw samples beyond ±1 (the dead zone when clipping);

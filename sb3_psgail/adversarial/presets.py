@@ -5,12 +5,12 @@ the dict-valued ones (``discriminator_trainer_kwargs``, ``reward_kwargs``, ``pol
 :data:`PRESETS` is the registry; add an entry to make a new name available.
 
 - ``"original"``: what the code of the PS-GAIL paper (sisl/ngsim_env with hgail and rllab) did, where it differs from
-  this library's defaults (REFERENCE §5 and issue 9): the discriminator scores and trains on the raw, unclipped Gaussian
-  sample; the discriminator sees the policy's observations normalised by the policy's own recent statistics; the reward is
-  the score clipped to ±100 and divided by a running standard deviation (α = 0.01) without centring; RMSprop discriminator
-  (lr 4e-4, 40 epochs, batches of 1 000 + 1 000, replay of 3 iterations); TRPO with KL 0.01, CG damping 1e-5 and up
-  to 50 backtracking steps.
-- ``"legacy"``: this library's defaults before the realism ablation (issue 9): a clipped Gaussian policy, the discriminator
+  this library's defaults (the realism ablation on the benchmarks page explains ours): the
+  discriminator scores and trains on the raw, unclipped Gaussian sample; the discriminator sees the policy's
+  observations normalised by the policy's own recent statistics; the reward is the score clipped to ±100 and divided by
+  a running standard deviation (α = 0.01) without centring; RMSprop discriminator (lr 4e-4, 40 epochs, batches
+  of 1 000 + 1 000, replay of 3 iterations); TRPO with KL 0.01, CG damping 1e-5 and up to 50 backtracking steps.
+- ``"legacy"``: this library's defaults before the realism ablation: a clipped Gaussian policy, the discriminator
   on the clipped action, expert statistics for every observation, raw actions. Its models drove bang-bang
   (``benchmarks/results/ablation_realism/``, row ``default``).
 """

@@ -147,7 +147,7 @@ class AdversarialTrainer(RecurrentTRPO):
         self.discriminator_kwargs = dict(settings.pop("discriminator_kwargs", None) or {})
         self.discriminator_trainer_kwargs = dict(settings.pop("discriminator_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
-        # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
+        # Defaults chosen by the realism ablation (benchmarks/results/ablation_realism/): a squashed policy, z-scored
         # discriminator actions and self-normalised policy observations end the saturation together, none of them alone.
         self.discriminator_action = settings.pop("discriminator_action", "applied")
         self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")

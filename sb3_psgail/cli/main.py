@@ -50,8 +50,9 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"
 def set_threads(n: int) -> None:
     """Use ``n`` torch threads in this process and ``n`` BLAS/OpenMP threads in the worker processes it starts.
 
-    torch's default of one thread per core thrashes a 2-core machine that runs anything else (issue 11: 95 s against
-    19.6 s for 3 iterations), so the CLI uses 1 unless told otherwise. In Python, call ``torch.set_num_threads(1)``.
+    torch's default of one thread per core oversubscribes a small machine that runs anything else and makes training
+    several times slower (``benchmarks/results/cli_train_time/``), so the CLI uses 1 unless told otherwise. In Python,
+    call ``torch.set_num_threads(1)``.
 
     :param n: threads, >= 1
     """

@@ -115,7 +115,7 @@ class CurriculumCallback(BaseCallback):
             env = self.training_env
             env.env_method("set_agents_per_scene", k, indices=[0])
             if env.env_method("controlled_per_instance", indices=[0])[0] != self._packing(k):
-                # re-pack now, or the rollout would run at the old stage until every episode ended (issue 14)
+                # re-pack now, or the rollout would run at the old stage until every episode ended
                 self.model._last_obs = env.reset()  # type: ignore[assignment]
                 self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
             if self.verbose >= 1:
@@ -134,7 +134,7 @@ class CurriculumCallback(BaseCallback):
         return True
 
 
-#: The paper's two-phase schedule (REFERENCE §5), as keyword arguments for :class:`CurriculumCallback` and the
+#: The paper's two-phase schedule, as keyword arguments for :class:`CurriculumCallback` and the
 #: algorithm. Phase 1: 1000 iterations of batch 10 000 at γ = 0.95 with 10 → 50 agents (+10 every 200); phase 2:
 #: 200 iterations of batch 40 000 at γ = 0.99 with 100 agents.
 PAPER_SCHEDULE: dict[str, dict[str, float | int]] = {

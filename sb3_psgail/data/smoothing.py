@@ -1,7 +1,7 @@
 """Trajectory smoothing shared by the loaders.
 
 Raw NGSIM (and the CommonRoad scenes built from it) have noisy 10 Hz positions: their finite differences give
-speeds and accelerations far too noisy to use as expert actions (REFERENCE §4). The original NGSIM.jl smoothed
+speeds and accelerations far too noisy to use as expert actions. The original NGSIM.jl smoothed
 positions with a symmetric exponential moving average over 0.5 s before deriving speed and heading; we do the same,
 vectorised over all vehicles of a recording at once.
 """

@@ -2,8 +2,8 @@
 
 A :class:`~sb3_psgail.envs.vec_env.DrivingVecEnv` computes every info value as a whole array over its slots. The
 multi-worker envs send those arrays from the workers as they are (one pickled buffer per column instead of one dict
-per slot: at 1 000 slots the worker's part of moving a step drops from 1.4 to 0.1 ms of CPU,
-``benchmarks/results/ray_throughput/ray_step_serialization.json``), and the one process that hands the step to SB3 turns them into
+per slot, which cuts the worker's part of moving a step by an order of magnitude at 1 000 slots:
+``benchmarks/results/ray_throughput/``), and the one process that hands the step to SB3 turns them into
 the list of dicts of the VecEnv API once (:meth:`StepBatch.infos`).
 """
 
@@ -81,7 +81,7 @@ def _rows_maker(keys: tuple[str, ...], widths: tuple[int | None, ...]) -> Callab
 
     ``_rows_maker(("a", "p"), (None, 2))`` is ``lambda n, c0, c1_0, c1_1: [{'a': v0, 'p': (v1_0,v1_1,)} for v0,v1_0,
     v1_1, in zip(c0, c1_0, c1_1, strict=True)]``: a column of width None (an (n,) column) gives one value per slot, one of
-    width d (an (n, d) column, passed as its d component lists) a d-tuple per slot. A dict display is 1.7x faster than
+    width d (an (n, d) column, passed as its d component lists) a d-tuple per slot. A dict display is faster than
     ``dict(zip(...))``, and one comprehension saves a function call per slot over mapping a dict-making lambda.
     """
     if not all(isinstance(k, str) for k in keys):

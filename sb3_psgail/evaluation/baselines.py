@@ -38,7 +38,7 @@ class LoggedReplayDriver(BaseDriver):
 
     ``evaluate`` replays these vehicles from the log instead of integrating actions (an accel/turn-rate model cannot
     reproduce smoothed positions exactly), so every error against the log is exactly 0 and the emergent rates are
-    the log's own (the "expert" of REFERENCE §6). :meth:`act` still returns the log's own actions (inverse dynamics,
+    the log's own (the paper's "expert" row). :meth:`act` still returns the log's own actions (inverse dynamics,
     normalised by the bounds but not clipped, so values outside [-1, 1] show actions the model cannot take), for use
     in other loops.
     """

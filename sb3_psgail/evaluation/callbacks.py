@@ -1,9 +1,9 @@
 """An SB3 callback that evaluates the model on validation scenes during training, against constant velocity.
 
-A driver model that trains "fine" by its losses can still drive worse than keeping its speed (issue 9): the only
-way to see it during training is to roll it out on held-out scenes. Every ``eval_every`` policy iterations the
-callback runs :func:`~sb3_psgail.evaluation.rollout.evaluate` (deterministic, the same sampled instances every time)
-and records to the model's logger, so to TensorBoard:
+A driver model that trains "fine" by its losses can still drive worse than keeping its speed (the first models of this
+library did): the only way to see it during training is to roll it out on held-out scenes. Every ``eval_every`` policy
+iterations the callback runs :func:`~sb3_psgail.evaluation.rollout.evaluate` (deterministic, the same sampled instances
+every time) and records to the model's logger, so to TensorBoard:
 
 - ``eval/rmse_pos_<h>s``, ``eval/rmse_speed_<h>s``, ``eval/rmse_lane_offset_<h>s``, the emergent rates
   (``eval/collision_rate``, ``eval/offroad_rate``, ``eval/hard_brake_rate``) and ``eval/hard_accel_frac`` (steps with

@@ -6,7 +6,7 @@ log's two previous frames as its history, whatever frame the instance started at
 see the vehicles of its recording that are present at ``f``. So the logged values are a function of (recording,
 vehicle, frame) alone. :class:`LogTable` computes them once per frame, by the same simulator step and the same metric
 code as a replay (an instance started one frame earlier and stepped once), and every evaluation on that simulator
-gathers its ``logged_*`` columns from the table instead of replaying the log beside each batch (issue 10). The values
+gathers its ``logged_*`` columns from the table instead of replaying the log beside each batch. The values
 are the same to the bit: ``tests/evaluation/test_log_table.py`` compares the two paths.
 """
 

@@ -1,4 +1,4 @@
-"""The paper's metrics (REFERENCE §6), computed from the DataFrame of :func:`~sb3_psgail.evaluation.rollout.evaluate`.
+"""The paper's metrics, computed from the DataFrame of :func:`~sb3_psgail.evaluation.rollout.evaluate`.
 
 - **RMSE at horizon t** of the global position, the lane offset and the speed, for t = 1 .. 20 s:
 
@@ -243,7 +243,7 @@ def summary_scalars(df: pd.DataFrame, logged: bool = False) -> dict[str, float]:
 
 
 def logger_summary(df: pd.DataFrame, horizons_s: Sequence[float] = (1, 2, 3, 4, 5)) -> dict[str, float]:
-    """The ``eval/...`` logger keys of STYLE §5 (``eval/rmse_pos_1s``, ``eval/collision_rate``, ...).
+    """The ``eval/...`` logger keys (``eval/rmse_pos_1s``, ``eval/collision_rate``, ...).
 
     :param df: rollout rows
     :param horizons_s: horizons to report; those beyond the rollouts are left out

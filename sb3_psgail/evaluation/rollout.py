@@ -1,6 +1,6 @@
 """Rollouts of any method against the log: :func:`evaluate` returns one DataFrame row per controlled vehicle per step.
 
-Protocol (REFERENCE §6): ``n_rollouts`` instances are sampled, each a (recording, start frame, set of controlled
+Protocol (the paper's evaluation): ``n_rollouts`` instances are sampled, each a (recording, start frame, set of controlled
 vehicles); each is simulated ``n_samples`` times from the same logged start (more than once only for the realism
 score, which needs a distribution per vehicle). Vehicles that are not controlled replay the log. Every instance of
 a batch is stepped side by side in one simulator state, so a step of the whole batch is one vectorised update (and one

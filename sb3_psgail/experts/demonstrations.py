@@ -158,7 +158,7 @@ def extract_demonstrations(
         demos.extend(_extract_scene(sim, s, scene, min_length, cfg, max_chunk, report))
     skipped = sum(report.skipped_short.values())
     if skipped:
-        # one short line (issue 11: the per-scene list ran to ~900 characters on real data); the detail is in the
+        # one short line (a per-scene list runs to hundreds of characters on real data); the detail is in the
         # report and at debug level
         scenes_hit = sum(1 for v in report.skipped_short.values() if v)
         warnings.warn(

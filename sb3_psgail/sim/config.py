@@ -33,7 +33,7 @@ class DynamicsConfig:
 
 @dataclass(frozen=True)
 class ObservationConfig:
-    """The 66-feature observation of REFERENCE §2.
+    """The paper's 66-feature observation.
 
     :param lidar_beams: number of beams over 2π; only 20, the layout of ``FEATURE_NAMES``
     :param lidar_range: maximum range; a beam with no hit reads this. Units: m
@@ -68,7 +68,7 @@ class ObservationConfig:
 
 @dataclass(frozen=True)
 class MetricsConfig:
-    """Thresholds of the emergent metrics (REFERENCE §6).
+    """Thresholds of the paper's emergent metrics.
 
     :param offroad_margin: a vehicle is offroad when more than this past a road edge. Units: m
     :param hard_brake_accel: a step is a hard brake when accel <= this. Units: m/s²

@@ -1,4 +1,4 @@
-"""The 66 PS-GAIL observation features (REFERENCE §2), for many vehicles of many scenes in one vectorised call.
+"""The 66 PS-GAIL observation features of the paper, for many vehicles of many scenes in one vectorised call.
 
 Vehicles are given as flat arrays with a ``group`` id: vehicles only see others of their own group (one group is one
 simulated scene instance, or one frame of a recording during expert extraction). Lidar and collisions are computed on a
@@ -139,7 +139,7 @@ def compute_features(
     dt: float,
     config: ObservationConfig | None = None,
 ) -> np.ndarray:
-    """The NUM_FEATURES (66) features of REFERENCE §2 for the ego vehicles, against all present vehicles of their groups.
+    """The NUM_FEATURES (66) observation features for the ego vehicles, against all present vehicles of their groups.
 
     :param snap: every vehicle at this instant (num_vehicles,)
     :param frenet: projection of every vehicle onto its roadway (entries of absent vehicles are ignored)

@@ -3,10 +3,10 @@
 The numpy code of :func:`sb3_psgail.sim.features.compute_features`, :meth:`RoadwayBatch.project` and
 :func:`sb3_psgail.sim.dynamics.forward` is the reference implementation; when `numba <https://numba.pydata.org>`_ is
 installed (``pip install "sb3-psgail[numba]"``, also in the ``dev`` extra) the same computations run as compiled loops
-(``sb3_psgail/sim/_numba_kernels.py``): about 4x the simulator's agent-steps/s and expert extraction's frames/s
-(``benchmarks/results/sim_kernels/sim_kernels.json``). Tests check that both give the same features (within 1e-9; the lidar beam
-directions are rotations instead of fresh sin/cos, the rest is the same arithmetic) and identical collision and
-offroad flags, on real and random scenes.
+(``sb3_psgail/sim/_numba_kernels.py``): several times the simulator's agent-steps/s and expert extraction's frames/s
+(``benchmarks/results/sim_kernels/sim_kernels.json``). Tests check that both give the same features (within 1e-9; the
+lidar beam directions are rotations instead of fresh sin/cos, the rest is the same arithmetic) and identical collision
+and offroad flags, on real and random scenes.
 
 Choosing the backend:
 

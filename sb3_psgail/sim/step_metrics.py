@@ -177,7 +177,7 @@ class DistanceToRoadEdgeMetric(StepMetric):
 
 
 class OffroadMetric(StepMetric):
-    """True where the vehicle centre is more than ``config.offroad_margin`` past a road edge (REFERENCE §6)."""
+    """True where the vehicle centre is more than ``config.offroad_margin`` past a road edge."""
 
     name = "is_offroad"
 

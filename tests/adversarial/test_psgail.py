@@ -125,7 +125,7 @@ def packing_at(k: int, n_slots: int = 10) -> tuple[int, ...]:
     ids=["n_steps<horizon", "n_steps>horizon-every-2", "callback-passed-to-learn"],
 )
 def test_curriculum_every_rollout_step_runs_at_its_iterations_stage(scene, demos, n_steps, every, via):
-    """Iteration i runs at ``agents_at(i)`` from its first step to its last, including iteration 0 (issue 14)."""
+    """Iteration i runs at ``agents_at(i)`` from its first step to its last, including iteration 0."""
     env = make_env(scene, agents=1)  # the env's own value differs from every stage of the schedule
     schedule = {"start": 2, "increment": 2, "every_n_iterations": every, "max_agents": 6}
     kwargs = {**TINY, "n_steps": n_steps, "batch_size": 10 * n_steps // 2}

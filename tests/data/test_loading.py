@@ -163,7 +163,10 @@ def count_ngsim_loads(monkeypatch):
 
 
 def test_cache_hit_is_exact_and_rebuilds_nothing(tmp_path, count_ngsim_loads):
-    """A hit returns the same scenes without parsing the file or rewriting the cache (timings: benchmarks/speed/data_loading.py)."""
+    """A hit returns the same scenes without parsing the file or rewriting the cache.
+
+    Its timings: ``benchmarks/speed/data_loading.py``.
+    """
     path = write_ngsim(tmp_path / "big.txt", n_vehicles=60, frames=200)
     store = tmp_path / "cache"
     first = load_scenes(path, cache_dir=store, max_frames_per_scene=300)

@@ -1,4 +1,4 @@
-"""One contract for the in-process DrivingVecEnv, the subprocess env and the Ray env (issue 13).
+"""One contract for the in-process DrivingVecEnv, the subprocess env and the Ray env.
 
 Every env kind is built over the same scene and seed; a sharded env must give, step for step, exactly what the
 in-process DrivingVecEnvs of its workers' shares and seeds give concatenated (observations, rewards, dones, infos with

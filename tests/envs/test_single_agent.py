@@ -35,7 +35,7 @@ def real_env(real_files: list[Path], tmp_path_factory: pytest.TempPathFactory) -
 def _check_both(env: gym.Env) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        # the observation box is unbounded on purpose (features are not clipped, REFERENCE §2)
+        # the observation box is unbounded on purpose (the paper's features are not clipped)
         warnings.filterwarnings("ignore", message=".*Box observation space (minimum|maximum) value is")
         # a frame of a real scene takes tens of seconds (see the report); rendering is tested on a synthetic one
         gym_check_env(env.unwrapped, skip_render_check=True)

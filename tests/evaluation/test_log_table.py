@@ -1,4 +1,4 @@
-"""The fast evaluation paths give the reference paths' results to the bit (issue 10).
+"""The fast evaluation paths give the reference paths' results to the bit.
 
 The log table (``use_log_table=True``, the default) against one replay of the log per instance stepped beside the
 simulated ones (``use_log_table=False``, the code before), and the recurrent policy's direct ``_predict`` under

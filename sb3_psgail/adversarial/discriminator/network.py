@@ -37,9 +37,9 @@ def _check_samples(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int
 class UniformDropout(nn.Module):
     """Inverted dropout whose mask is ``uniform >= p``: the same Bernoulli(1 - p) keep mask as ``nn.Dropout``.
 
-    Drawing uniforms and comparing is faster on CPU than ``bernoulli_`` (about 15 % of a discriminator update measured
-    here), and the mask is exact, not an approximation of p. The default ReLU discriminator's training does not call this
-    module: :func:`~sb3_psgail.adversarial.discriminator.fused_gradients._relu_mlp_update_grads` draws the same masks itself.
+    Drawing uniforms and comparing is faster on CPU than ``bernoulli_`` (a visible share of a discriminator update), and
+    the mask is exact, not an approximation of p. The default ReLU discriminator's training does not call this module:
+    :func:`~sb3_psgail.adversarial.discriminator.fused_gradients._relu_mlp_update_grads` draws the same masks itself.
 
     :param p: probability of zeroing an element
     """

@@ -44,9 +44,8 @@ def discriminator_optimizer_kwargs(
     """Keyword arguments of the discriminator optimizer: ``lr`` 4e-4 unless given, and ``foreach=True`` for Adam unless given.
 
     Adam's multi-tensor (``foreach``) step is torch's default on CUDA only; on CPU it computes the same parameters
-    bit for bit as the per-tensor loop (``tests/adversarial/test_critic.py``) with fewer kernel launches (0.26 ->
-    0.21 ms per step for the default discriminator, ``benchmarks/results/critic_speed/critic_speed.json``), so it is asked for on
-    every device.
+    bit for bit as the per-tensor loop (``tests/adversarial/test_critic.py``) with fewer kernel launches
+    (``benchmarks/results/critic_speed/``), so it is asked for on every device.
 
     :param optimizer_class: the optimizer class
     :param optimizer_kwargs: what the user gave (None: nothing)
@@ -113,13 +112,13 @@ class DiscriminatorTrainer:
     of 2000 that is 10 updates per epoch, 400 per :meth:`train` call. The discriminator is in ``train()`` mode (dropout on)
     during the updates and is left in ``eval()`` mode afterwards, ready to score rewards.
 
-    Cost: an update (1000 + 1000 pairs, 68 inputs, default network) takes 17-18 ms of CPU time on one core of the
-    shared Xeon it was measured on under heavy load with the default hand-written gradients, against 24-28 ms through
-    autograd and the double backward (``benchmarks/results/critic_update/critic_update.json``). Of the hand-written update's CPU
-    time (``benchmarks/results/critic_speed/critic_speed.json``), about half is matrix products and a quarter torch's CPU
-    generator drawing the 960 000 dropout uniforms. ``dropout_rng="pcg64"`` (same distribution, another stream) and
-    ``compute_dtype="bfloat16"`` (changes the maths) cut those; ``n_batches_per_epoch`` and ``matmul_precision``
-    trade fidelity for speed too (``benchmarks/results/critic_options/critic_options.json``, ``critic_options/critic_options_dtype_rng.json``).
+    Cost: the default hand-written gradients take less CPU time per update than autograd and the double backward
+    (``benchmarks/results/critic_update/``). Of the hand-written update's CPU time
+    (``benchmarks/results/critic_speed/``), about half is matrix products and a quarter torch's CPU generator drawing
+    the 960 000 dropout uniforms. ``dropout_rng="pcg64"`` (same distribution, another stream) and
+    ``compute_dtype="bfloat16"`` (changes the maths) cut those; ``n_batches_per_epoch`` and ``matmul_precision`` trade
+    fidelity for speed too (``benchmarks/results/critic_options/critic_options.json``,
+    ``critic_options/critic_options_dtype_rng.json``).
 
     Per update: the loss in the module docstring, ``loss.backward()``, gradient clipping to a global norm of
     ``max_grad_norm`` (the original code's ``critic_grad_rescale = 40``), one optimizer step.
@@ -156,9 +155,10 @@ class DiscriminatorTrainer:
         float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
         draw on CPU (``benchmarks/results/critic_speed/critic_speed.json``). Training stays reproducible given ``seed``
     :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
-        masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons;
-        the parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS
-        CHANGES THE MATHS, an opt-in; its effect on learning is measured in ``benchmarks/results/critic_options/critic_options.json``
+        masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons; the
+        parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS CHANGES THE
+        MATHS, an opt-in; its effect on learning is measured in
+        ``benchmarks/results/critic_options/critic_options.json``
     """
 
     def __init__(
@@ -277,14 +277,13 @@ class DiscriminatorTrainer:
         return th.cat(pieces)
 
     #: Train a ReLU-MLP discriminator with :func:`_relu_mlp_update_grads` (the same gradients as autograd up to rounding,
-    #: 1.3-1.4x faster on CPU, see ``benchmarks/speed/critic_update.py``); False: autograd and the double backward, the
+    #: faster on CPU: ``benchmarks/results/critic_update/``); False: autograd and the double backward, the
     #: reference formulation.
     fused_relu_gradients: bool = True
     #: ``th.set_float32_matmul_precision`` during the updates, restored afterwards; None (default) leaves torch's
     #: setting ("highest" unless changed). "medium" lets float32 matrix products run on bfloat16 units (AMX on recent
-    #: Xeons: 2-3x faster products alone, ~1e-2 relative error, but only ~2 % less CPU per train call measured on the
-    #: loaded 2-core machine, held-out separation unchanged): this CHANGES THE MATHS, an opt-in; measured in
-    #: ``benchmarks/results/critic_options/critic_options.json``.
+    #: CPUs: faster products, ~1e-2 relative error, but little less CPU per train call since the products are only part
+    #: of it): this CHANGES THE MATHS, an opt-in; its cost and effect are in ``benchmarks/results/critic_options/``.
     matmul_precision: str | None = None
 
     def _autograd_update(
@@ -423,7 +422,7 @@ class DiscriminatorTrainer:
                     # the same operations as clip_grad_norm_ (one device, one dtype), without its per-call grouping
                     grad_norm = _clip_grad_norm([p.grad for p in relu_params], self.max_grad_norm)  # type: ignore[misc]
                 else:
-                    # index_select: the same rows as x[idx], about 4x faster on CPU.
+                    # index_select: the same rows as x[idx], without advanced indexing's overhead on CPU.
                     x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
                     x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])

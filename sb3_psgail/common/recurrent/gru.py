@@ -1,14 +1,14 @@
 """An ``nn.GRU`` forward pass over a sequence whose Hessian-vector products cost O(T), bitwise ATen's CPU forward.
 
-RecurrentTRPO's Fisher-vector products differentiate the mean KL twice through the GRU. ATen's CPU GRU stacks its
-T step outputs with ``at::stack``, whose backward, recorded with ``create_graph=True``, is one ``select`` per step;
-the second backward of each ``select`` writes its slice into a zero tensor of the whole (T, batch, hidden) output
-and autograd sums the T full-size tensors: O(T²) memory traffic, about a quarter of each product at T = 100
-(``benchmarks/results/psgail_iteration/psgail_iteration_exact.json``). :func:`gru_sequence` runs the same cell operations as ATen's
-CPU loop (``aten/src/ATen/native/RNN.cpp``: ``FullLayer`` with the input projections computed for the whole
-sequence, ``GRUCell`` with its in-place gate updates), in the same order, and stacks the steps with
-:class:`_StackSteps`, whose backward is one ``unbind`` (second backward: one ``stack``). The outputs, the gradients
-and the Hessian-vector products are the same bits (``tests/trpo_recurrent/test_gru_sequence.py``).
+RecurrentTRPO's Fisher-vector products differentiate the mean KL twice through the GRU. ATen's CPU GRU stacks its T step
+outputs with ``at::stack``, whose backward, recorded with ``create_graph=True``, is one ``select`` per step; the second
+backward of each ``select`` writes its slice into a zero tensor of the whole (T, batch, hidden) output and autograd sums
+the T full-size tensors: O(T²) memory traffic, a large share of each product at the paper's sequence lengths
+(``benchmarks/results/psgail_iteration/psgail_iteration_exact.json``). :func:`gru_sequence` runs the same cell
+operations as ATen's CPU loop (``aten/src/ATen/native/RNN.cpp``: ``FullLayer`` with the input projections computed for
+the whole sequence, ``GRUCell`` with its in-place gate updates), in the same order, and stacks the steps with
+:class:`_StackSteps`, whose backward is one ``unbind`` (second backward: one ``stack``). The outputs, the gradients and
+the Hessian-vector products are the same bits (``tests/trpo_recurrent/test_gru_sequence.py``).
 """
 
 from __future__ import annotations
