@@ -34,7 +34,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous
+from sb3_psgail.testing.envs import make_cartpole_no_velocity_continuous
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "recurrent_trpo_vs_trpo/recurrent_trpo_vs_trpo.json"

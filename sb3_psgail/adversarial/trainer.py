@@ -14,9 +14,8 @@ original rllab code re-scored the batch after the discriminator update). Unlike 
 a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
 ``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
 
-Longer than ~500 lines on purpose: the module is the one :class:`AdversarialTrainer` class, most of it its
-``:param:`` docstring; the helpers around it already live in ``inputs.py``, ``discriminator_interface.py``,
-``diagnostics.py``, ``presets.py`` and ``bc.py``.
+The helpers around the trainer live in ``inputs.py``, ``discriminator_interface.py``, ``diagnostics.py``,
+``presets.py`` and ``bc.py``.
 """
 
 from __future__ import annotations

@@ -32,11 +32,6 @@ from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.smoothing import DEFAULT_SMOOTHING_TIME, smooth_trajectories
 from sb3_psgail.data.commonroad_lanes import Lanelet, build_roadway
 
-# Moved to sb3_psgail.data.commonroad_lanes; still importable from here.
-from sb3_psgail.data.commonroad_lanes import JOIN_TOLERANCE as JOIN_TOLERANCE
-from sb3_psgail.data.commonroad_lanes import MAX_SUCCESSOR_GAP as MAX_SUCCESSOR_GAP
-from sb3_psgail.data.commonroad_lanes import lanelet_chains as lanelet_chains
-
 #: CommonRoad format versions this loader reads (2020a is the version of the XML schema it was written against).
 SUPPORTED_VERSIONS = ("2020a",)
 #: Obstacle shapes that are valid CommonRoad but cannot become a vehicle rectangle; such obstacles are skipped.

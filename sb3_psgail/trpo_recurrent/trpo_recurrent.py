@@ -1,10 +1,7 @@
 """Trust Region Policy Optimization with a recurrent (GRU) policy.
 
-Longer than ~500 lines on purpose: it is the one class :class:`RecurrentTRPO` (about 540 lines, with a 55-line
-docstring holding the maths and the parameter reference), whose hooks (rollout collection with the truncation
-bootstrap, the trust-region step, the value fit) override ``OnPolicyAlgorithm`` together, as contrib's ``trpo.py``
-and ``ppo_recurrent.py`` keep theirs in one file. The recurrent helpers it uses live in
-:mod:`sb3_psgail.common.recurrent` (``parameters``, ``sequences``, ``buffers``); their names still import from here.
+The recurrent helpers it uses live in :mod:`sb3_psgail.common.recurrent` (``parameters``, ``sequences``,
+``buffers``).
 """
 
 import copy

@@ -1,50 +1,50 @@
-"""The big-file promise of issue 13: no module over ~500 lines without a reason, and split modules keep their names."""
+"""No module of the package grows past a plain line limit unless a reviewed entry below allows it, with its reason.
+
+A long module is usually two ideas in one file. The limit is a prompt to split, not a rule of style: a module that is
+one class whose hooks override a base class together may stay long, and then it is listed here with the reason and a
+ceiling, so that it cannot keep growing unnoticed.
+"""
 
 from __future__ import annotations
 
-import ast
-import importlib
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parents[2] / "sb3_psgail"
-#: "~500 lines": a module may run a little over before it needs a reason.
+#: Lines a module may have before it needs an entry in :data:`ALLOWED`.
 LIMIT = 520
-#: What a module docstring says when the module is longer on purpose (followed by the reason).
-REASON = "Longer than ~500 lines"
 
-
-def test_no_module_is_over_the_limit_without_a_reason() -> None:
-    long = []
-    for path in sorted(PACKAGE.rglob("*.py")):
-        name = path.relative_to(PACKAGE).as_posix()
-        text = path.read_text(encoding="utf-8")
-        n_lines = text.count("\n")
-        if n_lines <= LIMIT:
-            continue
-        if REASON not in (ast.get_docstring(ast.parse(text)) or ""):
-            long.append(f"{name}: {n_lines} lines")
-    assert not long, f"split these modules or state why in their docstring ({REASON!r} ...): {long}"
-
-
-# old module -> (new module, names that moved there and must still import from the old one)
-MOVED = {
-    "sb3_psgail.adversarial.discriminator": [
-        ("sb3_psgail.adversarial.discriminator.network", ["WGANGPDiscriminator", "UniformDropout", "gradient_penalty"]),
-        ("sb3_psgail.adversarial.discriminator.trainer", ["DiscriminatorTrainer", "compute_discriminator_stats"]),
-    ],
-    "sb3_psgail.data.commonroad": [
-        ("sb3_psgail.data.commonroad_lanes", ["Lanelet", "lanelet_chains", "build_roadway", "MAX_SUCCESSOR_GAP"]),
-        ("sb3_psgail.data.commonroad_lanes", ["JOIN_TOLERANCE"]),
-    ],
+#: Module (relative to the package) -> (most lines allowed, why it stays in one file).
+ALLOWED: dict[str, tuple[int, str]] = {
+    "trpo_recurrent/trpo_recurrent.py": (
+        640,
+        "the one RecurrentTRPO class, whose hooks (rollout collection with the truncation bootstrap, the trust-region "
+        "step, the value fit) override OnPolicyAlgorithm together, as contrib keeps trpo.py and ppo_recurrent.py whole",
+    ),
+    "adversarial/trainer.py": (
+        570,
+        "the one AdversarialTrainer class, most of it its :param: docstring; its helpers already live in inputs.py, "
+        "discriminator_interface.py, diagnostics.py, presets.py and bc.py",
+    ),
 }
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_split_modules_keep_their_names(old: str) -> None:
-    old_module = importlib.import_module(old)
-    for new, names in MOVED[old]:
-        new_module = importlib.import_module(new)
-        for name in names:
-            assert getattr(old_module, name) is getattr(new_module, name), f"{old}.{name} is not {new}.{name}"
+def _lines(path: Path) -> int:
+    return path.read_text(encoding="utf-8").count("\n")
+
+
+def test_no_module_is_over_the_limit_unless_allowed() -> None:
+    over = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = path.relative_to(PACKAGE).as_posix()
+        ceiling = ALLOWED.get(name, (LIMIT, ""))[0]
+        if _lines(path) > ceiling:
+            over[name] = (_lines(path), ceiling)
+    assert not over, f"split these modules, or review and raise their entry in ALLOWED (lines, ceiling): {over}"
+
+
+def test_every_allowed_module_exists_and_still_needs_its_entry() -> None:
+    for name, (ceiling, reason) in ALLOWED.items():
+        path = PACKAGE / name
+        assert path.is_file(), f"ALLOWED names {name}, which is gone: drop the entry"
+        assert _lines(path) > LIMIT, f"{name} is back under {LIMIT} lines: drop its entry from ALLOWED"
+        assert ceiling > LIMIT and reason, f"the entry of {name} needs a ceiling above {LIMIT} and a reason"

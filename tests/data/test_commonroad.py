@@ -11,15 +11,8 @@ import warnings
 import numpy as np
 import pytest
 
-from sb3_psgail.data.commonroad import (
-    CommonRoadRecording,
-    Lanelet,
-    build_roadway,
-    lanelet_chains,
-    load_commonroad,
-    read_commonroad,
-    scene_from_recording,
-)
+from sb3_psgail.data.commonroad import CommonRoadRecording, load_commonroad, read_commonroad, scene_from_recording
+from sb3_psgail.data.commonroad_lanes import Lanelet, build_roadway, lanelet_chains
 from sb3_psgail.datatypes.errors import ColumnError, DataError, FrameError, GeometryError
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.data.smoothing import finite_difference

@@ -18,7 +18,7 @@ from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
-from sb3_psgail.common.recurrent.envs import make_cartpole_no_velocity_continuous, make_pendulum_no_velocity
+from sb3_psgail.testing.envs import make_cartpole_no_velocity_continuous, make_pendulum_no_velocity
 from sb3_psgail.trpo_recurrent import MlpGruPolicy, RecurrentTRPO
 from sb3_psgail.common.recurrent.parameters import actor_parameters, critic_parameters
 from sb3_psgail.common.recurrent.sequences import every_kth_sequence
