@@ -369,8 +369,9 @@ class RecurrentTRPO(OnPolicyAlgorithm):
         """
         Add ``gamma * V(terminal_observation)`` to the reward of slots whose episode was truncated (time limit).
 
-        See GitHub issue #633 of stable-baselines3. The values of all such slots come from one batched call; the
-        critic state is the one reached after this step, as the terminal observation continues the same episode.
+        See https://github.com/DLR-RM/stable-baselines3/issues/633. The values of all such slots come from one batched
+        call; the critic state is the one reached after this step, as the terminal observation continues the same
+        episode.
 
         :param rewards: (n_envs,)
         :param dones: (n_envs,)
