@@ -6,16 +6,23 @@ Moved out of :mod:`sb3_psgail.cli.main`, which still imports every name.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sb3_psgail.cli.config import DataArgs
+from sb3_psgail.common.files import partial_path
 
 
 def load_data(
-    path: str | None, smoothing_time: float = 0.5, *, short_tracks: str | None = None, ignore_unknown: bool = False
+    path: str | None,
+    smoothing_time: float = 0.5,
+    *,
+    short_tracks: str | None = None,
+    ignore_unknown: bool = False,
+    units: str = "auto",
 ) -> list[Any]:
     """Scenes of a path, or the embedded synthetic traffic when ``path`` is None.
 
@@ -23,6 +30,7 @@ def load_data(
     :param smoothing_time: trajectory smoothing of the loaders. Units: s
     :param short_tracks: NGSIM ``short_tracks`` option (None: the loader's default)
     :param ignore_unknown: skip entries of a folder that are not recordings
+    :param units: NGSIM ``units`` option (``"auto"``: the loader's default, which other formats do not take)
     :return: the scenes
     """
     if path is None:
@@ -34,6 +42,8 @@ def load_data(
     options: dict[str, Any] = {"smoothing_time": smoothing_time}
     if short_tracks is not None:
         options["short_tracks"] = short_tracks
+    if units != "auto":
+        options["units"] = units
     try:
         return list(load_scenes(path, ignore_unknown=ignore_unknown, **options))
     except TypeError as err:  # an option the loader of one of the files does not take: bad input, not a bug
@@ -44,7 +54,9 @@ def load_data(
 
 def _load(args: Any) -> list[Any]:
     """The scenes named by a command's ``--data`` and loader options."""
-    return load_data(args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown)
+    return load_data(
+        args.data, args.smoothing_time, short_tracks=args.short_tracks, ignore_unknown=args.ignore_unknown, units=args.units
+    )
 
 
 def run_data(args: DataArgs) -> None:
@@ -65,5 +77,10 @@ def run_data(args: DataArgs) -> None:
         demos, report = extract_demonstrations(scenes, return_report=True)
         obs, acts = stack_demonstrations(demos)
         out = Path(args.output or "demos.npz")
-        np.savez_compressed(out, observations=obs, actions=acts)
+        tmp = partial_path(out).with_suffix(".npz")  # numpy adds .npz to a name without it
+        try:  # atomically: SIGINT or a full disk leaves the old file or none, not a truncated one
+            np.savez_compressed(tmp, observations=obs, actions=acts)
+            os.replace(tmp, out)
+        finally:
+            tmp.unlink(missing_ok=True)
         print(f"wrote {len(obs)} pairs of {len(demos)} vehicles to {out}; {json.dumps(report.as_dict())}")
