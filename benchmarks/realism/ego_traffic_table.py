@@ -2,7 +2,7 @@
 
 **Training.** For each traffic (``replay``, ``idm``, the PS-GAIL model) and seed, a PPO ego (SB3 ``MlpPolicy``, default
 hyperparameters except ``n_steps``) is trained on ``TrafficVecEnv`` over the training scenes of US-101 (the split of
-``benchmarks/reproduce_paper.py``: sorted file names, every 4th to validation), with the kinematics observation, the
+``benchmarks/realism/reproduce_paper.py``: sorted file names, every 4th to validation), with the kinematics observation, the
 default ``TrafficReward`` and episodes ending on a collision or offroad. Every training has the same budget of env steps.
 
 **Evaluation.** Every ego is evaluated against every traffic on the validation scenes: the same sampled instances
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))  # benchmarks/: provenance, reproduce_paper's split
+sys.path[:0] = [str(HERE.parent), str(HERE)]  # benchmarks/ for provenance; realism/ for reproduce_paper
 
 from provenance import git, machine_info  # noqa: E402
 
