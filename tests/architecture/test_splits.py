@@ -25,6 +25,11 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "the one AdversarialTrainer class, most of it its :param: docstring; its helpers already live in inputs.py, "
         "discriminator_interface.py, diagnostics.py, presets.py and bc.py",
     ),
+    "traffic/vec_env.py": (
+        600,
+        "the one TrafficVecEnv class, whose VecEnv methods share the slot bookkeeping; not yet reviewed for a split: "
+        "its instance packing repeats envs/vec_env.py's (the duplicates report pairs them)",
+    ),
 }
 
 
