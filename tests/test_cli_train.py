@@ -85,7 +85,7 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
     finally:
         proc.kill()
     assert proc.returncode == 128 + sig, err
-    lines = [line for line in err.splitlines() if line.strip()]  # (warnings are off: they are issue 11's business)
+    lines = [line for line in err.splitlines() if line.strip()]  # (the CLI turns warnings off)
     # what the signal does, then where the run stopped and how to go on
     assert len(lines) == 2 and "Traceback" not in err, err
     assert f"{sig.name}: stopping at the next step" in lines[0]

@@ -14,9 +14,8 @@ original rllab code re-scored the batch after the discriminator update). Unlike 
 a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
 ``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
 
-Longer than ~500 lines on purpose: the module is the one :class:`AdversarialTrainer` class, most of it its
-``:param:`` docstring; the helpers around it already live in ``inputs.py``, ``discriminator_interface.py``,
-``diagnostics.py``, ``presets.py`` and ``bc.py``.
+The helpers around the trainer live in ``inputs.py``, ``discriminator_interface.py``, ``diagnostics.py``,
+``presets.py`` and ``bc.py``.
 """
 
 from __future__ import annotations
@@ -150,7 +149,7 @@ class AdversarialTrainer(RecurrentTRPO):
         self.discriminator_kwargs = dict(settings.pop("discriminator_kwargs", None) or {})
         self.discriminator_trainer_kwargs = dict(settings.pop("discriminator_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
-        # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
+        # Defaults chosen by the realism ablation (benchmarks/results/ablation_realism/): a squashed policy, z-scored
         # discriminator actions and self-normalised policy observations end the saturation together, none of them alone.
         self.discriminator_action = settings.pop("discriminator_action", "applied")
         self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")
