@@ -22,6 +22,7 @@ The state file is a pickle, like SB3's zips: load checkpoints only from sources 
 from __future__ import annotations
 
 import copy
+import io
 import json
 import os
 import pickle
@@ -42,6 +43,9 @@ from sb3_psgail.adversarial.gail import GAIL
 from sb3_psgail.adversarial.psgail import PSGAIL
 from sb3_psgail.adversarial.rail import RAIL
 from sb3_psgail.adversarial.inputs import unwrap_driving_env
+from sb3_psgail.common.files import partial_path, remove_stale_partials
+from sb3_psgail.common.model_zip import read_model_data, saved_class_name
+from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 MODEL_FILE = "model.zip"
 STATE_FILE = "training_state.pkl"
@@ -49,6 +53,37 @@ CONFIG_FILE = "config.json"
 #: version of the state file's layout
 STATE_FORMAT = 1
 _CHECKPOINT_NAME = re.compile(r"^iter_(\d+)$")
+
+
+#: the package's model classes by name, as their zips record it
+MODEL_CLASSES: dict[str, type] = {c.__name__: c for c in (RecurrentTRPO, GAIL, PSGAIL, RAIL)}
+
+
+def load_model(
+    path: str | os.PathLike | io.BufferedIOBase,
+    env: VecEnv | None = None,
+    device: th.device | str = "auto",
+    **kwargs: Any,
+) -> Any:
+    """Load a model of any of the package's classes by the class its zip records (:data:`MODEL_CLASSES`).
+
+    :param path: the model zip, or a binary file object
+    :param env: the env to run it on (None: prediction only)
+    :param device: torch device
+    :param kwargs: more keyword arguments of the class's ``load`` (``demonstrations=`` for the adversarial ones)
+    :return: the model, of the class that saved it
+    :raises FileNotFoundError: there is no such file
+    :raises ValueError: not a readable model zip, or a class that is not the package's
+    """
+    data, names = read_model_data(path)
+    saved = saved_class_name(data, names)
+    if saved not in MODEL_CLASSES:
+        where = getattr(path, "name", "the file object") if hasattr(path, "read") else os.fspath(path)  # type: ignore[arg-type]
+        raise ValueError(
+            f"{where}: a model of class {saved!r}, not one of sb3-psgail's ({', '.join(MODEL_CLASSES)}); load it with "
+            "its own class"
+        )
+    return MODEL_CLASSES[saved].load(path, env, device, **kwargs)
 
 
 def checkpoint_name(n_iterations: int) -> str:
@@ -117,6 +152,7 @@ def get_training_state(model: Any) -> dict[str, Any]:
         "cuda_rng": th.cuda.get_rng_state_all() if th.cuda.is_available() else None,
         "numpy_rng": np.random.get_state(),
         "python_rng": random.getstate(),
+        "train_generator": model._train_generator.get_state(),
         "discriminator_trainer": model.discriminator_trainer.training_state(),
         "reward_wrapper": model.reward_wrapper.training_state(),
         "monitor": None
@@ -175,6 +211,8 @@ def set_training_state(model: Any, state: dict[str, Any]) -> None:
         th.cuda.set_rng_state_all(state["cuda_rng"])
     np.random.set_state(state["numpy_rng"])
     random.setstate(state["python_rng"])
+    if state.get("train_generator") is not None:  # absent from the checkpoints of earlier versions
+        model._train_generator.set_state(state["train_generator"])
 
 
 def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path:
@@ -186,19 +224,21 @@ def write_folder_atomically(target: Path, write: Callable[[Path], None]) -> Path
     :return: ``target``
     """
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.with_name(f".{target.name}.partial")
-    old = target.with_name(f".{target.name}.old")
-    for leftover in (tmp, old):  # from a save that was killed
-        if leftover.exists():
-            shutil.rmtree(leftover)
+    remove_stale_partials(target)  # left by a save that was killed
+    # names of this process and call: a second process saving the same target never writes into these
+    tmp, old = partial_path(target), partial_path(target, ".old")
     tmp.mkdir()
-    write(tmp)
-    if target.exists():
-        os.replace(target, old)
-        os.replace(tmp, target)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, target)
+    try:
+        write(tmp)
+        if target.exists():
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 
@@ -247,10 +287,9 @@ def load_checkpoint(
         except Exception as exc:
             raise ValueError(f"{path / STATE_FILE} cannot be read ({type(exc).__name__}: {exc})") from exc
     if cls is None:
-        classes = {c.__name__: c for c in (GAIL, PSGAIL, RAIL)}
-        if state.get("class") not in classes:
+        if state.get("class") not in MODEL_CLASSES or state.get("class") == "RecurrentTRPO":
             raise ValueError(f"{path / STATE_FILE}: unknown model class {state.get('class')!r}")
-        cls = classes[state["class"]]
+        cls = MODEL_CLASSES[state["class"]]
     model = cls.load(path / MODEL_FILE, env=env, demonstrations=demonstrations, device=device)  # type: ignore[attr-defined]
     set_training_state(model, state)
     return model
@@ -291,9 +330,16 @@ class TrainingCheckpointCallback(BaseCallback):
         self.stop_requested = False
         self._boundary: dict[str, Any] | None = None
         self._last_saved: int | None = None
+        #: the folder the last :meth:`save` wrote (None before the first)
+        self.last_path: Path | None = None
 
     def _iteration(self) -> int:
         return int(getattr(self.model, "n_iterations", 0))
+
+    @property
+    def last_saved(self) -> int | None:
+        """The iteration of the last checkpoint written (None before the first)."""
+        return self._last_saved
 
     def request_stop(self) -> None:
         """Stop the training at the next env step (safe to call from a signal handler)."""
@@ -336,6 +382,7 @@ class TrainingCheckpointCallback(BaseCallback):
         n = self._iteration()
         path = save_checkpoint(self.model, self.save_path / checkpoint_name(n), self.config, state)
         self._last_saved = n
+        self.last_path = path
         if self.keep is not None:
             for old in find_checkpoints(self.save_path)[: -self.keep]:
                 shutil.rmtree(old)
@@ -345,10 +392,12 @@ class TrainingCheckpointCallback(BaseCallback):
 
 
 __all__ = [
+    "MODEL_CLASSES",
     "TrainingCheckpointCallback",
     "find_checkpoints",
     "get_training_state",
     "load_checkpoint",
+    "load_model",
     "save_checkpoint",
     "set_training_state",
     "write_folder_atomically",

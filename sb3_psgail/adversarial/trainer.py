@@ -14,24 +14,26 @@ original rllab code re-scored the batch after the discriminator update). Unlike 
 a separate generator, the trainer *is* the generator algorithm (a :class:`RecurrentTRPO` subclass), so SB3's
 ``learn``, callbacks, progress bar, logger, ``predict``, ``save``/``load`` and ``set_env`` apply to the whole model.
 
-Longer than ~500 lines on purpose: the module is the one :class:`AdversarialTrainer` class, most of it its
-``:param:`` docstring; the helpers around it already live in ``inputs.py``, ``discriminator_interface.py``,
-``diagnostics.py``, ``presets.py`` and ``bc.py``.
+The helpers around the trainer live in ``inputs.py``, ``discriminator_interface.py``, ``diagnostics.py``,
+``presets.py`` and ``bc.py``.
 """
 
 from __future__ import annotations
 
+import io
 import os
+import pathlib
 from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
+from sb3_psgail.common.files import partial_path, remove_stale_partials
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator, discriminator_optimizer_kwargs
 from sb3_psgail.adversarial.discriminator_interface import check_discriminator_class, check_discriminator_instance
@@ -147,7 +149,7 @@ class AdversarialTrainer(RecurrentTRPO):
         self.discriminator_kwargs = dict(settings.pop("discriminator_kwargs", None) or {})
         self.discriminator_trainer_kwargs = dict(settings.pop("discriminator_trainer_kwargs", None) or {})
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
-        # Defaults chosen by the ablation of issue 9 (benchmarks/results/ablation_realism/): a squashed policy, z-scored
+        # Defaults chosen by the realism ablation (benchmarks/results/ablation_realism/): a squashed policy, z-scored
         # discriminator actions and self-normalised policy observations end the saturation together, none of them alone.
         self.discriminator_action = settings.pop("discriminator_action", "applied")
         self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")
@@ -174,6 +176,7 @@ class AdversarialTrainer(RecurrentTRPO):
             raise ValueError(f"bc_epochs must be >= 0, got {bc_epochs}")
         # the wrapper scores what the env receives: the applied action, or the raw sample (passed on unclipped)
         self.reward_kwargs.setdefault("clip_actions", self.discriminator_action == "applied")
+        self.normalize_observations = normalize_observations
         self.bc_epochs = bc_epochs
         self.bc_kwargs = dict(bc_kwargs or {})
         self.log_diagnostics = log_diagnostics
@@ -190,7 +193,8 @@ class AdversarialTrainer(RecurrentTRPO):
         self._expert: tuple[np.ndarray, np.ndarray] | None = None
         self.discriminator_trainer: DiscriminatorTrainer | None = None
         if env is not None:
-            env = self._wrap_driving_env(env)
+            # only monitored here: the reward wrapper is built in _setup_model, from the settings load() restores first
+            env = self._prepare_driving_env(env)
         if demonstrations is not None:
             self._expert = demonstration_arrays(demonstrations)
             self._expert_sequences = demonstration_sequences(demonstrations)
@@ -209,9 +213,8 @@ class AdversarialTrainer(RecurrentTRPO):
             self._setup_model()
 
     # ------------------------------------------------------------------------------------------------------------------
-    def _wrap_driving_env(self, env: GymEnv) -> VecDiscriminatorReward:
-        """Wrap a driving env in VecMonitor and the discriminator reward (an already wrapped one is re-wrapped from its "
-        "base)."""
+    def _prepare_driving_env(self, env: GymEnv) -> VecEnv:
+        """The driving env in VecMonitor, with this variant's agents per scene (a reward wrapper on it is removed)."""
         if isinstance(env, VecDiscriminatorReward):
             env = env.venv
         if not isinstance(env, VecEnv):
@@ -219,8 +222,12 @@ class AdversarialTrainer(RecurrentTRPO):
         driving = unwrap_driving_env(env)
         if self.fixed_agents_per_scene is not None:
             driving.set_agents_per_scene(self.fixed_agents_per_scene)
-        monitored = env if _has_monitor(env) else VecMonitor(env)
-        wrapper = VecDiscriminatorReward(monitored, self._discriminator_scores, **self.reward_kwargs)
+        return env if _has_monitor(env) else VecMonitor(env)
+
+    def _wrap_driving_env(self, env: GymEnv) -> VecDiscriminatorReward:
+        """Wrap a driving env in VecMonitor and the discriminator reward (an already wrapped one is re-wrapped from its
+        base)."""
+        wrapper = VecDiscriminatorReward(self._prepare_driving_env(env), self._discriminator_scores, **self.reward_kwargs)
         if self._reward_wrapper_state is not None:
             wrapper.set_state(self._reward_wrapper_state)
         return wrapper
@@ -245,6 +252,15 @@ class AdversarialTrainer(RecurrentTRPO):
     def _setup_model(self) -> None:
         super()._setup_model()
         assert isinstance(self.observation_space, spaces.Box) and isinstance(self.action_space, spaces.Box)
+        # SB3's load() builds the model with default arguments, restores the saved attributes and only then calls
+        # _setup_model: everything built from a setting is built here, so that a loaded model has the saved ones.
+        legacy = self.__dict__.pop("agents_per_scene", None)  # zips of 0.1.0 kept the model's own copy
+        if self._saved_agents_per_scene is None:
+            self._saved_agents_per_scene = legacy
+        if self.env is not None:
+            self.env = self._wrap_driving_env(self.env)
+            if self._saved_agents_per_scene is not None and self.fixed_agents_per_scene is None:
+                unwrap_driving_env(self.env).set_agents_per_scene(self._saved_agents_per_scene)
         discriminator_class = check_discriminator_class(self.discriminator_class)
         discriminator = discriminator_class(
             self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs
@@ -265,9 +281,6 @@ class AdversarialTrainer(RecurrentTRPO):
         obs, acts = self._expert
         if fit_normalization:
             self.discriminator.fit_input_normalization(obs, acts, normalize_actions=self.discriminator_normalize_actions)
-        trainer_kwargs = {
-            k: v for k, v in self.discriminator_trainer_kwargs.items() if k not in ("optimizer_class", "optimizer_kwargs")
-        }
         self.discriminator_trainer = DiscriminatorTrainer(
             self.discriminator,
             obs,
@@ -278,9 +291,9 @@ class AdversarialTrainer(RecurrentTRPO):
             else None,
             device=self.device,
             seed=self.seed,
-            **trainer_kwargs,
+            **self.discriminator_trainer_kwargs,
         )
-        # one optimizer object, saved with the model, whatever the trainer's life
+        # one optimizer object (built alike), saved with the model, whatever the trainer's life
         self.discriminator_trainer.optimizer = self.discriminator_optimizer
 
     def set_demonstrations(self, demonstrations: Any) -> None:
@@ -379,7 +392,10 @@ class AdversarialTrainer(RecurrentTRPO):
         extra = self._extra_callbacks()
         callbacks.extend(extra)
         if callback is not None:
-            callbacks.append(callback if isinstance(callback, BaseCallback) else CallbackList(list(callback)))  # type: ignore[arg-type]
+            # as SB3's _init_callback: a list becomes a CallbackList, a function a ConvertCallback
+            if isinstance(callback, list):
+                callback = CallbackList(callback)
+            callbacks.append(callback if isinstance(callback, BaseCallback) else ConvertCallback(callback))
         total, cb = super()._setup_learn(total_timesteps, CallbackList(callbacks), *args, **kwargs)
         self.discriminator_trainer.set_logger(self.logger)
         if self.bc_epochs > 0 and not self._bc_done:
@@ -468,28 +484,37 @@ class AdversarialTrainer(RecurrentTRPO):
         state_dicts, tensors = super()._get_torch_save_params()
         return [*state_dicts, "discriminator", "discriminator_optimizer"], tensors
 
-    def save(  # type: ignore[override]
-        self, path: str | os.PathLike, exclude: Iterable[str] | None = None, include: Iterable[str] | None = None
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
     ) -> None:
         """Save policy, discriminator, their optimizers, the reward normaliser and the curriculum position, atomically.
 
         The zip is written to a temporary file in the same folder and renamed over ``path``, so an interrupted save
-        never leaves a truncated model behind. Expert data is not saved (give it again to :meth:`load`).
+        never leaves a truncated model behind (a file object is written as it is, as SB3 does). Expert data is not
+        saved (give it again to :meth:`load`).
 
-        :param path: where to save (".zip" is added when missing, as SB3 does)
+        :param path: where to save (".zip" is added when missing, as SB3 does), or a binary file object
+        :param exclude: names of parameters that should be excluded in addition to the default ones
+        :param include: names of parameters that might be excluded but should be included anyway
         """
         if self.env is not None:
             self._reward_wrapper_state = self.reward_wrapper.get_state()
             self._saved_agents_per_scene = unwrap_driving_env(self.env).agents_per_scene
-        self._saved_class = type(self).__name__  # checked by load(): a GAIL zip is not loaded as PSGAIL
+        if not isinstance(path, str | os.PathLike):
+            super().save(path, exclude=exclude, include=include)
+            return
         target = os.fspath(path)
         if not target.endswith(".zip"):
             target += ".zip"
         folder = os.path.dirname(os.path.abspath(target))
         os.makedirs(folder, exist_ok=True)
-        # named after the target, so that a save killed half-way is overwritten (and removed) by the next one; created
-        # by open(), so the zip gets the umask's mode (mkstemp's was 0600)
-        tmp = os.path.join(folder, f".{os.path.basename(target)}.partial")
+        # unique to this process (two processes saving to one folder never share it), created by open(), so the zip
+        # gets the umask's mode (mkstemp's was 0600); a killed save's leftover is removed by the next save
+        remove_stale_partials(target)
+        tmp = os.fspath(partial_path(target))
         try:
             super().save(tmp, exclude=exclude, include=include)
             os.replace(tmp, target)
@@ -500,26 +525,34 @@ class AdversarialTrainer(RecurrentTRPO):
     @classmethod
     def load(  # type: ignore[override]
         cls: type[SelfAdversarialTrainer],
-        path: str | os.PathLike,
+        path: str | pathlib.Path | io.BufferedIOBase,
         env: GymEnv | None = None,
-        demonstrations: Any = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
+        *,
+        demonstrations: Any = None,
         **kwargs: Any,
     ) -> SelfAdversarialTrainer:
         """Load a saved model; with ``demonstrations`` it can go on training where it stopped.
 
-        :param path: the saved zip
+        The arguments are SB3's, in its order; ``demonstrations`` comes by keyword.
+
+        :param path: the saved zip, or a binary file object
         :param env: a DrivingVecEnv to continue on (same number of slots)
+        :param device: torch device
+        :param custom_objects: objects to use instead of the saved ones (as in SB3)
+        :param print_system_info: print the saved and the current system info
+        :param force_reset: reset the env before training (as in SB3)
         :param demonstrations: the expert data (not stored in the zip)
+        :param kwargs: attributes to change on the loaded model (as in SB3)
         :raises FileNotFoundError: there is no such file
         :raises ValueError: the file is not a readable model zip, or holds another algorithm's model
         """
-        _check_model_zip(os.fspath(path), cls)
+        _check_model_zip(path, cls)
         model = super().load(
-            renamed_model_zip(os.fspath(path)),  # type: ignore[arg-type]
+            renamed_model_zip(os.fspath(path)) if isinstance(path, str | os.PathLike) else path,  # type: ignore[arg-type]
             env=env,
             device=device,
             custom_objects=custom_objects,
@@ -527,15 +560,6 @@ class AdversarialTrainer(RecurrentTRPO):
             force_reset=force_reset,
             **kwargs,
         )
-        legacy = model.__dict__.pop("agents_per_scene", None)  # zips of 0.1.0 kept the model's own copy
-        if model._saved_agents_per_scene is None:
-            model._saved_agents_per_scene = legacy
-        if model.env is not None:
-            # the env was wrapped before the saved attributes were restored: apply them now
-            if model._reward_wrapper_state is not None:
-                model.reward_wrapper.set_state(model._reward_wrapper_state)
-            if model._saved_agents_per_scene is not None and cls.fixed_agents_per_scene is None:
-                unwrap_driving_env(model.env).set_agents_per_scene(model._saved_agents_per_scene)
         if demonstrations is not None:
             model.set_demonstrations(demonstrations)
         return model

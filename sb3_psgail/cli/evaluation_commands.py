@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import signal
+import sys
+import threading
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +14,7 @@ import pandas as pd
 
 from sb3_psgail.cli.config import EvaluateArgs, PlotArgs, RenderArgs, dump_args
 from sb3_psgail.cli.report import COMPARISON_BASELINES, print_comparison
+from sb3_psgail.common.observation_config import model_observation_config
 from sb3_psgail.evaluation import (
     BASELINES,
     EvaluationResult,
@@ -20,6 +25,9 @@ from sb3_psgail.evaluation import (
     save_results,
     summarize,
 )
+from sb3_psgail.evaluation.long_horizon import evaluate_car_following
+from sb3_psgail.evaluation.plots import plot_rates_over_time
+from sb3_psgail.extras import is_available
 from sb3_psgail.visualization import render_rollout_video
 
 
@@ -28,34 +36,78 @@ ALIASES = {"replay": "logged_replay", "idm": "idm_mobil", "cv": "constant_veloci
 
 
 def load_method(name: str) -> tuple[Any, str]:
-    """A baseline by name, or a saved PSGAIL / GAIL / RecurrentTRPO model.
+    """A baseline by name, a pretrained driver by name, or a saved PSGAIL / GAIL / RAIL / RecurrentTRPO model.
 
-    :return: ``(model_or_driver, method name)``
+    :return: ``(model_or_driver, method name)``: a model's name is the label its ``config.json`` records, else its
+        folder's name
+    :raises ValueError: a folder, a damaged zip or a zip that is not a model (named, with what was expected)
     """
     name = ALIASES.get(name, name)
     if name in BASELINES:
         return BASELINES[name](), name
+    from sb3_psgail.adversarial.checkpoint import load_model
+    from sb3_psgail.pretrained import PRETRAINED, load_pretrained_path
+
+    if name in PRETRAINED:
+        return load_model(load_pretrained_path(name), device="cpu"), name
     path = Path(name)
     if not path.exists():
-        raise SystemExit(f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))})")
-    import zipfile
+        raise SystemExit(
+            f"{name}: no such model file, and not a baseline ({', '.join(sorted(BASELINES))}) or a pretrained driver "
+            f"({', '.join(sorted(PRETRAINED))})"
+        )
+    from sb3_psgail.cli.protocol import read_run_config
 
-    from sb3_psgail.adversarial import GAIL, PSGAIL
-    from sb3_psgail.trpo_recurrent import RecurrentTRPO
+    run = read_run_config(name) or {}
+    return load_model(path, device="cpu"), str(run.get("model_label") or path.parent.name or path.stem)
 
-    with zipfile.ZipFile(path) as z:
-        data = z.read("data").decode()
-    # the saved class is not recorded by SB3; try ours from the most specific
-    # ("critic_kwargs": a model saved before the discriminator was renamed; its load converts the names)
-    markers = {
-        "PSGAIL": ('"curriculum"',),
-        "GAIL": ('"discriminator_kwargs"', '"critic_kwargs"'),
-        "RecurrentTRPO": ('"cg_max_steps"',),
-    }
-    for cls in (PSGAIL, GAIL, RecurrentTRPO):
-        if any(marker in data for marker in markers[cls.__name__]):
-            return cls.load(path, device="cpu"), path.parent.name or path.stem
-    raise SystemExit(f"{name}: not a model saved by sb3-psgail")
+
+def count_vehicles(df: pd.DataFrame) -> int:
+    """Vehicles controlled over all rollouts of an evaluation (each rollout's vehicles counted once)."""
+    if df.empty:
+        return 0
+    return len(df[["rollout", "sample", "vehicle_index"]].drop_duplicates())
+
+
+def _eval_scenes(args: Any, run: dict[str, Any] | None, load: Any) -> tuple[list[Any], str]:
+    """The scenes an ``evaluate`` / ``render`` runs on and their description in words.
+
+    Without ``--data``: a model's recorded validation scenes (the protocol of train's verdict), else the synthetic
+    traffic. With it: ``--data``, or its ``--val-split`` share, refused where it overlaps the model's training scenes.
+    """
+    from sb3_psgail.cli.data_commands import describe_data
+    from sb3_psgail.cli.protocol import Validation, check_no_overlap, held_out_indices, validation_from_record
+
+    if args.data is None and run and run.get("validation", {}).get("how") in ("split", "val_data", "synthetic"):
+        validation = validation_from_record(run["validation"], load)
+        return validation.scenes, validation.words()
+    scenes = load(args.data)
+    where = describe_data(args.data)
+    split = getattr(args, "val_split", 0.0)
+    if split > 0:
+        n = len(scenes)
+        held = set(held_out_indices(n, split))
+        scenes = [s for i, s in enumerate(scenes) if i in held]
+        where = Validation(scenes, args.data or "synthetic", "split", split, n_of=n).words()
+    if not getattr(args, "allow_overlap", False):
+        check_no_overlap(scenes, run, f"--data {args.data}" if args.data else "the synthetic traffic")
+    return scenes, where
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """SIGINT while the results are written takes effect after the last file, so the folder is complete or absent."""
+    if threading.current_thread() is not threading.main_thread():  # signal handlers can only be set there
+        yield
+        return
+    got: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if got:
+        print("SIGINT while the results were written: wrote them all first", file=sys.stderr)
 
 
 def _n_controlled(value: str) -> Any:
@@ -75,66 +127,137 @@ def compare_with_baselines(
     *,
     baselines: bool = True,
     n_controlled: Any = "all",
+    protocol: str = "sampled",
     **kwargs: Any,
 ) -> tuple[list[EvaluationResult], list[pd.DataFrame]]:
     """Evaluate a method and (optionally) constant velocity and IDM + MOBIL on the same sampled instances.
+
+    The summaries hold the rates and diagnostics per second of the rollout (``over_time``).
 
     :param method: a model or a driver
     :param name: its name in the results
     :param scenes: the recordings to evaluate on
     :param baselines: also evaluate the baselines of :data:`~sb3_psgail.cli.report.COMPARISON_BASELINES`
     :param n_controlled: controlled vehicles per rollout, or ``"all"``
+    :param protocol: ``"sampled"`` (:func:`~sb3_psgail.evaluation.evaluate`) or ``"car_following"``
+        (:func:`~sb3_psgail.evaluation.long_horizon.evaluate_car_following`, with ``horizon`` in steps)
     :param kwargs: passed on to :func:`~sb3_psgail.evaluation.evaluate` (``n_rollouts``, ``horizon``, ``seed``)
     :return: the summaries (the method first) and their rollout rows
     """
     from sb3_psgail.sim.simulator import Simulator
 
-    sim = Simulator(list(scenes))  # built once: every method sees the same instances (same seed, same simulator)
+    # built once: every method sees the same instances (same seed, same simulator), with the model's observation settings
+    sim = Simulator(list(scenes), observation_config=model_observation_config(method))
     methods: list[tuple[Any, str]] = [(method, name)]
     if baselines:
         methods += [(BASELINES[key](), key) for key in COMPARISON_BASELINES if key != name]
     results, frames = [], []
     for m, label in methods:
-        df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
+        if protocol == "car_following":
+            horizon_s = int(kwargs.get("horizon", 200)) * sim.dt
+            df = evaluate_car_following(m, simulator=sim, horizon_s=horizon_s, method=label)
+        else:
+            df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
         results.append(summarize(df, label, realism=False))
         frames.append(df)
     return results, frames
 
 
-def evaluate_command(args: EvaluateArgs, scenes: Sequence[Any]) -> Path:
-    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables) and print a table of the method and the baselines."""
+def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
+    """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables and ``config.json``) and print a table of the method and
+    the baselines. Nothing is written before every result is computed, so a run stopped by SIGINT leaves nothing.
+
+    :param args: the options
+    :param load: ``load(data) -> scenes`` with the command's loader options
+    """
+    from sb3_psgail.cli.protocol import protocol_words, read_run_config
+
     method, name = load_method(args.model)
+    name = args.label or name
+    run = read_run_config(args.model)
+    scenes, where = _eval_scenes(args, run, load)
+    protocol = (run or {}).get("verdict") or {}
+    n_rollouts = args.n_rollouts or int(protocol.get("n_rollouts") or DEFAULT_ROLLOUTS)
+    horizon = args.horizon or int(protocol.get("horizon") or DEFAULT_HORIZON)
+    seed = args.seed if args.seed is not None else int(protocol.get("seed", 0))
     out = Path(args.output)
-    dump_args(args, out / "config.json")
-    kwargs: dict[str, Any] = {"n_rollouts": args.n_rollouts, "horizon": args.horizon, "seed": args.seed}
+    kwargs: dict[str, Any] = {"n_rollouts": n_rollouts, "horizon": horizon, "seed": seed}
+    if args.min_horizon > 0:
+        kwargs["min_horizon"] = args.min_horizon
     n_controlled = _n_controlled(args.n_controlled)
-    results, _ = compare_with_baselines(method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, **kwargs)
+    results, frames = compare_with_baselines(
+        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=args.protocol, **kwargs
+    )
     result = results[0]
     result.config["model"] = args.model
-    if args.n_controlled == "all":
-        result.rmse_vs_n_controlled = rmse_vs_n_controlled(method, scenes, (1, 5, 10, 20, "all"), **kwargs)
+    result.config["label"] = name
+    if args.n_controlled == "all" and args.protocol == "sampled":
+        from sb3_psgail.sim.simulator import Simulator
+
+        most = Simulator(list(scenes)).max_window_count(horizon, PRIME_STEPS)  # the counts the recordings can serve
+        counts = [n for n in SWEEP_COUNTS if n <= most]
+        # the baselines too, so that Fig. 3 draws them next to the model
+        drivers = [method] + [BASELINES[r.method]() for r in results[1:]]
+        for r, driver in zip(results, drivers, strict=True):
+            r.rmse_vs_n_controlled = rmse_vs_n_controlled(driver, scenes, (*counts, "all"), **kwargs)
     if args.realism_rollouts > 0:
         real = evaluate(method, scenes, n_controlled="all", n_samples=args.realism_rollouts, method=name, **kwargs)
         result.realism = summarize(real, name).realism
-    save_results(results, out)
-    data = "the embedded synthetic traffic" if args.data is None else args.data
-    print_comparison(results, f"{name} on {data}: {args.n_rollouts} rollouts of {args.horizon} steps")
+    # written only once everything is computed: SIGINT before this leaves no folder, none with only a config.json
+    with _sigint_deferred():
+        save_results(results, out)  # over_time.csv among them: the rates and diagnostics per second of the rollout
+        extra = {"n_rollouts_used": n_rollouts, "horizon_used": horizon, "seed_used": seed}
+        dump_args(args, out / "config.json", extra=extra)
+        if is_available("matplotlib"):
+            print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
+    dt = float(scenes[0].dt)
+    if args.protocol == "car_following":
+        words = f"{name} on {where}: car following, {result.config.get('n_rollouts')} pairs, {horizon} steps"
+    else:
+        words = protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)
+    print_comparison(results, words)
     print(f"wrote {out / 'results.json'}")
     return out
 
 
+#: controlled counts of the Fig. 3 sweep (those above what the recordings hold over one window are left out)
+SWEEP_COUNTS = (1, 5, 10, 20)
+#: logged frames before each rollout (``evaluate``'s default)
+PRIME_STEPS = 5
+#: rollouts and steps of ``evaluate`` for a method without a recorded verdict protocol (a baseline, a foreign zip)
+DEFAULT_ROLLOUTS = 10
+DEFAULT_HORIZON = 50
+
+
 def plot_command(args: PlotArgs) -> dict[str, Path]:
-    """Figures 1-3 from one or more result folders."""
-    results = [r for folder in args.results for r in load_results(folder)]
+    """Figures 1-3 from one or more result folders, each method under its label.
+
+    Folders written by ``evaluate`` each hold their model and the baselines: a baseline is drawn once (from the first
+    folder that has it), and a model label that two folders share is told apart by its folder's name.
+    """
+    results: list[EvaluationResult] = []
+    for folder in args.results:
+        for r in load_results(folder):
+            names = [x.method for x in results]
+            if r.method in names:
+                if r.method in BASELINES:
+                    continue
+                r.method = f"{r.method} ({Path(folder).name})"
+            results.append(r)
     paths = plot_all(results, args.output)
     for p in paths.values():
         print(f"wrote {p}")
     return paths
 
 
-def render_command(args: RenderArgs, scenes: Sequence[Any]) -> Path:
-    """One rollout of a method, rendered to GIF/MP4."""
+def render_command(args: RenderArgs, load: Any) -> Path:
+    """One rollout of a method, rendered to GIF/MP4; without ``--data``, on the model's validation scenes."""
+    from sb3_psgail.cli.protocol import read_run_config
+
     method, name = load_method(args.model)
+    name = args.label or name
+    run = read_run_config(args.model)
+    scenes, where = _eval_scenes(args, run, load)
     df = evaluate(
         method,
         scenes,
@@ -145,5 +268,11 @@ def render_command(args: RenderArgs, scenes: Sequence[Any]) -> Path:
         method=name,
     )
     path = render_rollout_video(df, scenes, args.output, fps=args.fps)
-    print(f"wrote {path}")
+    print(f"wrote {path} ({name} on {where})")
     return path
+
+
+def scene_title(df: pd.DataFrame, scenes: Sequence[Any]) -> str:
+    """The scene of a one-rollout evaluation, named for a picture's title."""
+    index = int(df["scene_index"].iloc[0]) if len(df) else 0
+    return str(scenes[index].scene_id)

@@ -1,8 +1,8 @@
-"""The ``sb3-psgail`` command: train, evaluate, plot, render and inspect data.
+"""The ``sb3-psgail`` command: train, evaluate, plot, render, simulate an ego in traffic, and inspect data.
 
 This module holds the parser and the dispatch; ``train`` is in :mod:`sb3_psgail.cli.train`, loading the recordings
 and ``data`` in :mod:`sb3_psgail.cli.data_commands`, ``evaluate`` / ``plot`` / ``render`` in
-:mod:`sb3_psgail.cli.evaluation_commands`.
+:mod:`sb3_psgail.cli.evaluation_commands`, ``simulate`` in :mod:`sb3_psgail.cli.simulate`.
 
 ``sb3-psgail train`` with no ``--data`` trains PS-GAIL on the embedded synthetic traffic and finishes in minutes;
 ``sb3-psgail <command> --help`` explains every option. Options may also come from ``--config file.yaml|.toml``.
@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 import warnings
 from collections.abc import Sequence
@@ -25,13 +26,15 @@ from sb3_psgail.cli.config import (
     DataArgs,
     EvaluateArgs,
     PlotArgs,
+    RecipesArgs,
     RenderArgs,
+    SimulateArgs,
     TrainArgs,
     add_arguments,
     build_args,
 )
 from sb3_psgail.cli.data_commands import _load, run_data
-from sb3_psgail.cli.train import TrainingInterrupted, resume_args, run_train
+from sb3_psgail.cli.train import TrainingInterrupted, check_recipe_data, resume_args, run_train
 
 
 COMMANDS: dict[str, type] = {
@@ -39,7 +42,9 @@ COMMANDS: dict[str, type] = {
     "evaluate": EvaluateArgs,
     "plot": PlotArgs,
     "render": RenderArgs,
+    "simulate": SimulateArgs,
     "data": DataArgs,
+    "recipes": RecipesArgs,
 }
 
 
@@ -50,8 +55,9 @@ THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"
 def set_threads(n: int) -> None:
     """Use ``n`` torch threads in this process and ``n`` BLAS/OpenMP threads in the worker processes it starts.
 
-    torch's default of one thread per core thrashes a 2-core machine that runs anything else (issue 11: 95 s against
-    19.6 s for 3 iterations), so the CLI uses 1 unless told otherwise. In Python, call ``torch.set_num_threads(1)``.
+    torch's default of one thread per core oversubscribes a small machine that runs anything else and makes training
+    several times slower (``benchmarks/results/cli_train_time/``), so the CLI uses 1 unless told otherwise. In Python,
+    call ``torch.set_num_threads(1)``.
 
     :param n: threads, >= 1
     """
@@ -67,7 +73,7 @@ def set_threads(n: int) -> None:
 def run_evaluate(args: EvaluateArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import evaluate_command
 
-    evaluate_command(args, _load(args))
+    evaluate_command(args, lambda data: _load(args, data))
 
 
 def run_plot(args: PlotArgs) -> None:
@@ -79,10 +85,30 @@ def run_plot(args: PlotArgs) -> None:
 def run_render(args: RenderArgs) -> None:
     from sb3_psgail.cli.evaluation_commands import render_command
 
-    render_command(args, _load(args))
+    render_command(args, lambda data: _load(args, data))
 
 
-RUNNERS = {"train": run_train, "evaluate": run_evaluate, "plot": run_plot, "render": run_render, "data": run_data}
+def run_simulate(args: SimulateArgs) -> None:
+    from sb3_psgail.cli.simulate import simulate_command
+
+    simulate_command(args, _load(args))
+
+
+def run_recipes(args: RecipesArgs) -> None:
+    from sb3_psgail.cli.recipes_command import recipes_command
+
+    recipes_command(args)
+
+
+RUNNERS = {
+    "train": run_train,
+    "evaluate": run_evaluate,
+    "plot": run_plot,
+    "render": run_render,
+    "simulate": run_simulate,
+    "data": run_data,
+    "recipes": run_recipes,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,8 +140,9 @@ def _hint(message: str) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``sb3-psgail`` console script.
 
-    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError`` or missing file) is reported as one line
-    on stderr with exit code 2; ``--debug`` shows the traceback instead.
+    Bad input (a :class:`~sb3_psgail.datatypes.errors.DataError`, ``ValueError``, missing file or unreachable Ray
+    address) is reported as one line on stderr with exit code 2; SIGINT (Ctrl-C) as one line with exit code 130.
+    ``--debug`` shows the traceback instead.
     """
     parser = build_parser()
     ns = parser.parse_args(argv)
@@ -142,6 +169,8 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             run_train(train_args, checkpoint)
             return 0
         args: Any = build_args(COMMANDS[ns.command], ns)
+        if ns.command == "train":
+            check_recipe_data(args)
         if hasattr(args, "threads"):
             set_threads(args.threads)  # before any torch work
         RUNNERS[ns.command](args)  # type: ignore[operator]
@@ -150,7 +179,7 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
             raise
         # one line naming the extra, not a traceback: the user's install, not the code, is what needs changing
         raise SystemExit(f"sb3-psgail {ns.command}: {err}") from err
-    except (ConfigError, DataError, ValueError, FileNotFoundError) as exc:
+    except (ConfigError, DataError, ValueError, FileNotFoundError, ConnectionError) as exc:
         if debug:
             raise
         message = str(exc)
@@ -159,6 +188,12 @@ def _run(ns: argparse.Namespace, argv: Sequence[str] | None, debug: bool) -> int
     except TrainingInterrupted as exc:
         print(f"sb3-psgail train: {exc}", file=sys.stderr)
         return 128 + exc.signum
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        # Ctrl-C outside train's own handling: the commands write their outputs only once complete
+        print(f"sb3-psgail {ns.command}: interrupted (SIGINT) before its output was written", file=sys.stderr)
+        return 128 + signal.SIGINT
     except SystemExit as exc:  # the CLI's own checks (model path) exit with their message
         if debug or not isinstance(exc.code, str):
             raise
