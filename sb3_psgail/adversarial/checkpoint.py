@@ -83,7 +83,8 @@ def load_model(
             f"{where}: a model of class {saved!r}, not one of sb3-psgail's ({', '.join(MODEL_CLASSES)}); load it with "
             "its own class"
         )
-    return MODEL_CLASSES[saved].load(path, env, device, **kwargs)
+    cls: Any = MODEL_CLASSES[saved]
+    return cls.load(path, env, device, **kwargs)
 
 
 def checkpoint_name(n_iterations: int) -> str:

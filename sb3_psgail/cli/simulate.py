@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -43,7 +43,7 @@ def simulate_command(args: SimulateArgs, scenes: Sequence[Any]) -> dict[str, flo
         for _ in range(env.horizon):
             if render and episode == 0:
                 frames.append(env.render())
-            obs, _, dones, infos = env.step(ego.act(obs, env))
+            obs, _, dones, infos = env.step(ego.act(cast(np.ndarray, obs), env))
             info = infos[0]
             tot["steps"] += 1
             tot["colliding"] += info["is_colliding"]
@@ -76,6 +76,6 @@ def simulate_command(args: SimulateArgs, scenes: Sequence[Any]) -> dict[str, flo
     if render:
         from sb3_psgail.visualization import write_video
 
-        path = write_video(np.stack(frames), str(args.output), fps=args.fps)
+        path = write_video(np.stack(cast(list[np.ndarray], frames)), str(args.output), fps=args.fps)
         print(f"wrote {len(frames)} frames to {path}")
     return rates

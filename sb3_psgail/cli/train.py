@@ -320,7 +320,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     """
     out = Path(args.output)
     args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
-    _check_writable(out, args.tensorboard)
+    _check_writable(out, bool(args.tensorboard))
     if args.ray and args.ray_address:  # before loading anything: an unreachable cluster fails in seconds
         from sb3_psgail.envs.ray_env import check_ray_address
 

@@ -29,7 +29,8 @@ def cpu_model() -> tuple[str, list[str]]:
 
     :return: ``(model name, features)``
     """
-    name, flags = platform.processor() or platform.machine(), []
+    name = platform.processor() or platform.machine()
+    flags: list[str] = []
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:

@@ -122,7 +122,7 @@ def load(name: str, env: Any = None, device: str = "cpu", **kwargs: Any) -> Any:
     from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 
     entry = _entry(name)
-    cls = {"psgail": PSGAIL, "gail": GAIL, "rail": RAIL}[entry.algo]
+    cls: Any = {"psgail": PSGAIL, "gail": GAIL, "rail": RAIL}[entry.algo]
     return cls.load(load_pretrained_path(name), env=env, device=device, **kwargs)
 
 

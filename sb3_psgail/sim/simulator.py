@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -505,7 +505,7 @@ def _shifted(now: np.ndarray, prev: np.ndarray) -> np.ndarray:
     return out
 
 
-def _evolve(state: SimState, **changes: np.ndarray) -> SimState:
+def _evolve(state: SimState, **changes: Any) -> SimState:
     """``dataclasses.replace(state, **changes)`` without re-running the frozen ``__init__`` (a step's fixed cost)."""
     new = object.__new__(SimState)
     new.__dict__.update(state.__dict__)

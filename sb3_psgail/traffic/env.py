@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -58,7 +58,7 @@ class TrafficEnv(gym.Env):
         super().reset(seed=seed)
         # the vec env's sampling is seeded from gymnasium's np_random, so reset(seed=s) is reproducible
         self.venv.seed(int(self.np_random.integers(2**31 - 1)))
-        obs = self.venv.reset()
+        obs = cast(np.ndarray, self.venv.reset())
         self._needs_reset = False
         return obs[0], {}
 
@@ -72,7 +72,8 @@ class TrafficEnv(gym.Env):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (the episode ended)")
         self.venv.step_async(np.asarray(action, dtype=np.float32).reshape(1, 2))
-        obs, rewards, dones, infos = self.venv.step_wait()
+        vec_obs, rewards, dones, infos = self.venv.step_wait()
+        obs = cast(np.ndarray, vec_obs)
         info = dict(infos[0])
         terminated = truncated = False
         first = obs[0]

@@ -376,9 +376,9 @@ class TrafficVecEnv(VecEnv):
             )
         if dones.any():
             ended = np.flatnonzero(dones)
-            for i in ended:
-                infos[i]["terminal_observation"] = obs[i]
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            for j in ended.tolist():
+                infos[j]["terminal_observation"] = obs[j]
+                infos[j]["TimeLimit.truncated"] = bool(truncated[j] and not terminated[j])
             self._reset_instances(ended)
             obs = self._ego_obs()
         return obs, rewards, dones, infos

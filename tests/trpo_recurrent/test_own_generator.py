@@ -11,7 +11,7 @@ import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_psgail.common.recurrent.envs import make_pendulum_no_velocity
+from sb3_psgail.testing.envs import make_pendulum_no_velocity
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 
