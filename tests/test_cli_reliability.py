@@ -202,7 +202,7 @@ def test_interrupted_evaluate_writes_no_folder(tmp_path, capsys, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr("sb3_psgail.cli.evaluation_commands.compare_with_baselines", interrupted)
-    monkeypatch.setattr("sb3_psgail.cli.main._load", lambda args: [])
+    monkeypatch.setattr("sb3_psgail.cli.main._load", lambda args, data=None: [])
     out = tmp_path / "eval"
     err = error_line(capsys, ["evaluate", "--model", "cv", "--output", str(out)], code=130)
     assert err == "sb3-psgail evaluate: interrupted (SIGINT) before its output was written"

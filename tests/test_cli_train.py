@@ -45,9 +45,13 @@ def test_resume_continues_exactly(tiny, tmp_path):
     a, b = params(straight / "model.zip"), params(resumed / "model.zip")
     assert a.keys() == b.keys()
     assert [k for k in a if not th.equal(a[k], b[k])] == []
-    assert json.loads((resumed / "config.json").read_text()) == json.loads((straight / "config.json").read_text()) | {
-        "output": str(resumed)
-    }
+    got, want = (json.loads((folder / "config.json").read_text()) for folder in (resumed, straight))
+    # the synthetic validation recording is written anew to a temporary file by each process: same scene, other path
+    for config in (got, want):
+        assert config["validation"]["how"] == "synthetic"
+        for key in ("files", "train_files"):
+            config["validation"].pop(key)
+    assert got == want | {"output": str(resumed), "model_label": "psgail/resumed"}
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")

@@ -28,6 +28,7 @@ from sb3_psgail.adversarial.trainer import AdversarialTrainer
 from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.experts.demonstrations import extract_demonstrations
 from sb3_psgail.testing.scenes import make_straight_road_scene
+from sb3_psgail.common.recurrent.buffers import RecurrentSequenceRolloutBuffer
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
 
 ALGOS = [PSGAIL, GAIL, RAIL]
@@ -35,6 +36,14 @@ ALGOS = [PSGAIL, GAIL, RAIL]
 
 class TinyDiscriminator(WGANGPDiscriminator):
     """A discriminator subclass: the non-default ``*_class`` (importable, so the zip names it by reference)."""
+
+
+class TaggedBuffer(RecurrentSequenceRolloutBuffer):
+    """A rollout buffer subclass with a keyword of its own: the non-default ``rollout_buffer_class`` / ``_kwargs``."""
+
+    def __init__(self, *args: Any, tag: str = "", **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.tag = tag
 
 
 #: A non-default value for every constructor argument of the trainers and of the components their ``*_kwargs`` build,
@@ -57,6 +66,8 @@ NON_DEFAULT: dict[str, Any] = {
     "stats_window_size": 50,
     "verbose": 1,
     "seed": 7,
+    "rollout_buffer_class": TaggedBuffer,
+    "rollout_buffer_kwargs": {"tag": "non-default"},
     # AdversarialTrainer and its variants
     "discriminator_class": TinyDiscriminator,
     "normalize_observations": False,
@@ -196,7 +207,9 @@ def non_default_kwargs(cls: type, default_model: AdversarialTrainer, preset: str
             continue
         if name.endswith("_kwargs"):
             attr, component = _component(default_model, name)
-            if component is None:  # bc_kwargs: arguments of a function, not of a kept component
+            # bc_kwargs: arguments of a function, not of a kept component; rollout_buffer_kwargs: the buffer's own
+            # constructor arguments (sizes, spaces, gamma) are the algorithm's, only its extra keywords are settings
+            if component is None or name == "rollout_buffer_kwargs":
                 kwargs[name] = dict(_value(name))
                 continue
             sub = {}
@@ -310,7 +323,7 @@ def test_every_setting_survives_save_and_load(cls, preset, flavour, scene, demos
     if preset is None and flavour == "all":
         # the test exercises what it claims: every setting is off its default
         sd, sm = settings(default), settings(model)
-        equal = sorted(k for k in sm if same(sd[k], sm[k]) and not k.endswith("state_dict"))
+        equal = sorted(k for k in sm if k in sd and same(sd[k], sm[k]) and not k.endswith("state_dict"))
         expected = {"device", "tensorboard_log", "preset", "agents_per_scene", "discriminator_trainer.device"}
         expected |= {"discriminator_trainer.action_space", "policy.squash_output", "policy.squash_actions"}
         expected |= {"policy.features_extractor_class", "policy.features_extractor_kwargs"}

@@ -274,6 +274,7 @@ class SimulateArgs:
     fps: int = _opt(10, "frames per second of the video", min=1)
     smoothing_time: float = _opt(0.5, "trajectory smoothing of the loaders, seconds", min=0.0)
     short_tracks: str | None = _opt(None, SHORT_TRACKS_HELP, choices=("error", "drop"))
+    units: str = _opt("auto", UNITS_HELP, choices=UNITS_CHOICES)
     ignore_unknown: bool = _opt(False, IGNORE_UNKNOWN_HELP)
     threads: int = _opt(1, THREADS_HELP, min=1)
 

@@ -37,7 +37,7 @@ logger = logging.getLogger(__name__)
 METHODS: tuple[str, ...] = ("PSGAIL", "GAIL")
 
 #: Logger namespaces whose last values (those of the final training iteration) are recorded for each run.
-FINAL_STAT_PREFIXES: tuple[str, ...] = ("discriminator/", "train/", "curriculum/")
+FINAL_STAT_PREFIXES: tuple[str, ...] = ("disc/", "train/", "curriculum/")
 
 #: The metrics a run reports: a callable ``evaluate_fn(model, scenes) -> {name: scalar}``.
 EvaluateFn = Callable[["BaseAlgorithm", Sequence["Scene"]], Mapping[str, Any]]

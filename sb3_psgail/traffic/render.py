@@ -70,6 +70,7 @@ def render_traffic(
         road, (ang, float(cu), float(cv)), (width, height),
         boxes(others), [COLLIDING if colliding[j] else LOGGED for j in others],
         boxes(mine), colours_mine, time_s=float(state.t[instance]) * sim.dt, legend=False,
+        scale_bar=True,
     )  # fmt: skip
     if legend:
         draw_legend(img, legend=TRAFFIC_LEGEND)

@@ -136,7 +136,7 @@ def draw_frame(
     time_s: float | None = None,
     legend: bool = True,
     title: str | None = None,
-    scale_bar: bool = True,
+    scale_bar: bool = False,
 ) -> np.ndarray:
     """One frame: the road cropped around the view centre, replayed vehicles, ghosts, controlled vehicles, legend.
 
@@ -151,7 +151,8 @@ def draw_frame(
     :param time_s: time since the start, written in the top-left corner (None: not written). Units: s
     :param legend: draw :data:`~sb3_psgail.visualization.raster.LEGEND` along the bottom
     :param title: written after the time (the method and the scene; characters :func:`draw_text` lacks become ``-``)
-    :param scale_bar: draw a scale bar in the top-right corner
+    :param scale_bar: draw a scale bar in the top-right corner (off by default: the plain frame, as ``env.render()``
+        draws it; the videos turn it on with the title)
     :return: (height, width, 3) uint8 image
     """
     ang, cu, cv = view
@@ -175,7 +176,10 @@ def draw_frame(
             img, u - cu, v - cv, boxes.heading - ang, boxes.length, boxes.width, scale,
             [GHOST] * len(u) if colours is None else colours, outline=outline,
         )  # fmt: skip
-    head = " ".join(t for t in (f"t = {time_s:4.1f} s" if time_s is not None else "", printable(title or "")) if t)
+    overlays = bool(title) or scale_bar
+    # the plain frame writes the time as it always did; with the overlays it is padded so the title does not shift
+    clock = (f"t = {time_s:4.1f} s" if overlays else f"t = {time_s:.1f} s") if time_s is not None else ""
+    head = " ".join(t for t in (clock, printable(title or "")) if t)
     if head:
         # as much of the title as fits beside the scale bar
         draw_text(img, head[: max((width - 170) // 12, 8)], 8, 8)

@@ -49,8 +49,9 @@ def render_rollout(
     view_length: float = 150.0,
     show_ghosts: bool = True,
     legend: bool = True,
+    overlays: bool = False,
     title: str | None = None,
-    scale_bar: bool = True,
+    scale_bar: bool | None = None,
 ) -> np.ndarray:
     """Frames of one rollout, from the start (step 0, the logged state) to its last step.
 
@@ -63,9 +64,12 @@ def render_rollout(
     :param view_length: metres shown across the width
     :param show_ghosts: outline the logged position of every controlled vehicle (where the log has it)
     :param legend: draw the colour legend in every frame
-    :param title: written after the time in every frame (the method; default: the ``method`` of the rows), followed
+    :param overlays: add the video's overlays to every frame: the method and the scene's id after the time, and a
+        scale bar (off by default: the plain frames, the same pixels as ``env.render()``; :func:`render_rollout_video`
+        turns them on)
+    :param title: with ``overlays``, the method written after the time (default: the ``method`` of the rows), followed
         by the scene's id
-    :param scale_bar: draw a scale bar in every frame
+    :param scale_bar: draw a scale bar in every frame (default: as ``overlays``)
     :return: (num_steps + 1, height, width, 3) uint8 frames
     """
     if width < 1 or height < 1:
@@ -77,8 +81,11 @@ def render_rollout(
     if not 0 <= k < len(scenes) or scenes[k].scene_id != rows["scene_id"].iloc[0]:
         raise ValueError(f"scene_index {k} of the rows is not scene {rows['scene_id'].iloc[0]!r} of the given scenes")
     scene = scenes[k]
-    method = title if title is not None else str(df.attrs.get("evaluation", {}).get("method") or "")
-    caption = f"{method} on {scene.scene_id}" if method else str(scene.scene_id)
+    caption = None
+    if overlays:
+        method = title if title is not None else str(df.attrs.get("evaluation", {}).get("method") or "")
+        caption = f"{method} on {scene.scene_id}" if method else str(scene.scene_id)
+    bar = overlays if scale_bar is None else scale_bar
     start = int(rows["start_frame"].iloc[0])
     vids = np.unique(rows["vehicle_index"].to_numpy())
     steps = int(rows["step"].max())
@@ -117,7 +124,7 @@ def render_rollout(
             road, (ang, float(cu[t]), float(cv[t])), (width, height),
             replayed, replayed_colours(controlled, colliding[:, t], replayed),
             controlled, [vehicle_colour(bool(c), bool(o)) for c, o in zip(colliding[:, t], offroad[:, t], strict=True)],
-            ghosts=ghosts, time_s=t * scene.dt, legend=legend, title=caption, scale_bar=scale_bar,
+            ghosts=ghosts, time_s=t * scene.dt, legend=legend, title=caption, scale_bar=bar,
         )  # fmt: skip
     return out
 
@@ -170,9 +177,11 @@ def render_rollout_video(
     :param rollout: which sampled instance
     :param sample: which simulation of it
     :param fps: frames per second (default: 1 / dt of the recording)
-    :param render_kwargs: ``width``, ``height``, ``view_length``, ``show_ghosts``, ``legend``, ``title``, ``scale_bar``
+    :param render_kwargs: ``width``, ``height``, ``view_length``, ``show_ghosts``, ``legend``, ``overlays`` (default
+        here: True, the method, the scene and a scale bar on every frame), ``title``, ``scale_bar``
     :return: the path
     """
+    render_kwargs.setdefault("overlays", True)
     frames = render_rollout(df, scenes, rollout, sample, **render_kwargs)  # type: ignore[arg-type]
     k = int(_rollout_rows(df, rollout, sample)["scene_index"].iloc[0])
     return write_video(frames, path, fps if fps is not None else 1.0 / scenes[k].dt)

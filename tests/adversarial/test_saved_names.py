@@ -15,7 +15,8 @@ from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 from sb3_psgail.adversarial.inputs import renamed_model_zip
 
 REPO = Path(__file__).resolve().parents[2]
-COMMITTED = sorted(REPO.glob("benchmarks/results/*/models/*.zip"))
+# the adversarial models (the ego table also commits PPO egos there, which have no discriminator)
+COMMITTED = sorted(p for p in REPO.glob("benchmarks/results/*/models/*.zip") if p.name.startswith(("psgail", "gail", "rail")))
 #: one model per results folder and method runs by default, the other seeds with the slow tests
 FAST = {p for p in COMMITTED if "seed0" in p.name}
 CLASSES = {cls.__name__: cls for cls in (PSGAIL, GAIL, RAIL)}

@@ -41,6 +41,9 @@ OLD_DIGESTS = {
     },
 }
 RECORDED_ON = {"numpy": "2.4.6", "machine": "x86_64"}
+#: numeric columns ``evaluate()`` gained after the digests were recorded (the gap step metric, commit 91d972e): left
+#: out of the rollout digest, which covers exactly the columns it covered then
+ADDED_COLUMNS = ("gap_to_leader", "logged_gap_to_leader")
 
 
 def _hash(*arrays: np.ndarray) -> str:
@@ -72,7 +75,7 @@ def _digests() -> dict:
     scene = load_commonroad(REAL)
     for mobil in (True, False):
         df = evaluate(IDMDriver(mobil=mobil), [scene], n_controlled="all", n_rollouts=3, horizon=60, seed=0)
-        num = df.select_dtypes("number")
+        num = df.select_dtypes("number").drop(columns=list(ADDED_COLUMNS))
         out[f"idm_mobil{mobil}_rollout"] = _hash(*[num[c].to_numpy() for c in num.columns])
         out[f"idm_mobil{mobil}_rmse"] = {k: float(v).hex() for k, v in mean_rmse(df).items()}
     return out

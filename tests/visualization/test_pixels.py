@@ -55,6 +55,8 @@ def old(tmp_path_factory: pytest.TempPathFactory):
     render_src = sources["sb3_psgail/evaluation/render.py"]
     assert render_src.count("from sb3_psgail.sim.visualization import") == 1
     render_src = render_src.replace("from sb3_psgail.sim.visualization import", "from _old_sim_visualization import")
+    # the module the old code imported ``require`` from was renamed; the function is the same
+    render_src = render_src.replace("from sb3_psgail.common.extras import", "from sb3_psgail.extras import")
     folder = tmp_path_factory.mktemp("old_renderers")
     try:
         viz = _load("_old_sim_visualization", sources["sb3_psgail/sim/visualization.py"], folder)

@@ -84,3 +84,25 @@ def test_write_video_rejects_bad_input(tmp_path: Path) -> None:
         write_video(frames, tmp_path / "x.gif", fps=0)
     with pytest.raises(ValueError, match=r"\(num_frames, H, W, 3\) uint8"):
         write_video(frames.astype(np.float32), tmp_path / "x.gif")
+
+
+def test_the_written_video_carries_the_overlays_and_the_plain_frames_do_not(make_scene, two_cars, monkeypatch) -> None:
+    """The method, the scene and a scale bar are drawn on the frames a GIF/MP4 gets; ``render_rollout``'s default
+    frames stay plain (the pixels of ``env.render()`` and of the old renderer)."""
+    import sb3_psgail.visualization.rollout_view as rollout_view
+
+    scene, df = _rollout(make_scene, two_cars, collide=False, horizon=10)
+    df.attrs["evaluation"] = {"method": "idm"}
+    written: list[np.ndarray] = []
+    monkeypatch.setattr(rollout_view, "write_video", lambda frames, path, fps=10.0: written.append(frames) or Path(path))
+    render_rollout_video(df, [scene], "unused.gif", **SIZE)
+    plain = render_rollout(df, [scene], **SIZE)
+    with_overlays = render_rollout(df, [scene], overlays=True, **SIZE)
+    np.testing.assert_array_equal(written[0], with_overlays)
+    top_right, top_left = (slice(0, 25), slice(SIZE["width"] - 155, None)), (slice(0, 25), slice(0, 240))
+    for t in (0, 5, 10):
+        assert (with_overlays[t][top_right] != plain[t][top_right]).any()  # the scale bar
+        assert (with_overlays[t][top_left] != plain[t][top_left]).any()  # the padded time and the caption
+    assert not (with_overlays[:, 40:] != plain[:, 40:]).any()  # nothing below the header moves
+    bar_only = render_rollout(df, [scene], scale_bar=True, **SIZE)
+    assert (bar_only[0][top_right] != plain[0][top_right]).any()
