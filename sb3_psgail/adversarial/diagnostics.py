@@ -12,7 +12,8 @@ action. Both show in these numbers long before an evaluation does:
 - ``diag/action_std_accel``, ``diag/action_std_turn``: the policy's standard deviations (pre-squash units);
 - ``diag/disc_accel_sensitivity``: on fixed expert observations, the mean range of the discriminator's score as the
   acceleration sweeps [-1, 1] (turn rate at its expert value), divided by the standard deviation of the score across
-  those states; near 0 means the discriminator ignores the action.
+  those states; near 0 means the discriminator ignores the action. For a discriminator of windows the states are
+  expert windows and the swept acceleration is that of the window's last pair, the one the reward is for.
 """
 
 from __future__ import annotations
@@ -54,14 +55,18 @@ def discriminator_action_sensitivity(
     """Mean score range over an acceleration sweep, relative to the spread of scores across states.
 
     :param score_fn: ``(obs, acts) -> scores`` of the discriminator (as the reward sees it)
-    :param expert_obs: (n, obs_dim) expert observations
-    :param expert_acts: (n, 2) their actions (the turn rate is kept, the acceleration swept)
+    :param expert_obs: (n, obs_dim) expert observations, or (n, L, obs_dim) expert windows
+    :param expert_acts: (n, 2) their actions (the turn rate is kept, the acceleration swept), or (n, L, 2) (the last
+        pair's acceleration swept)
     :return: the ratio (0 when the score does not depend on the acceleration)
     """
     n = len(expert_obs)
     obs = np.repeat(expert_obs, len(_SWEEP), axis=0)
     acts = np.repeat(expert_acts, len(_SWEEP), axis=0).copy()
-    acts[:, 0] = np.tile(_SWEEP, n)
+    if acts.ndim == 3:
+        acts[:, -1, 0] = np.tile(_SWEEP, n)
+    else:
+        acts[:, 0] = np.tile(_SWEEP, n)
     scores = np.asarray(score_fn(obs, acts), dtype=np.float64).reshape(n, len(_SWEEP))
     spread = float(np.std(score_fn(expert_obs, expert_acts)))
     return float(np.mean(scores.max(axis=1) - scores.min(axis=1)) / max(spread, 1e-8))

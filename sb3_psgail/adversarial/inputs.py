@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
+from sb3_psgail.adversarial.sequences import track_starts
 from sb3_psgail.common.model_zip import read_model_data
 
 
@@ -66,6 +67,22 @@ def demonstration_sequences(demonstrations: Any) -> list[tuple[np.ndarray, np.nd
     if all(hasattr(d, "observations") and hasattr(d, "actions") for d in items):
         return [(np.asarray(d.observations, np.float32), np.asarray(d.actions, np.float32)) for d in items]
     return [(np.asarray(d.obs, np.float32)[: len(d.acts)], np.asarray(d.acts, np.float32)) for d in items]
+
+
+def demonstration_segment_starts(demonstrations: Any) -> np.ndarray | None:
+    """Where the rows of :func:`demonstration_arrays` start a run of consecutive pairs of one track: each track's first
+    pair and, for :class:`~sb3_psgail.experts.demonstrations.Demonstration` objects, each pair after a gap in its
+    ``frames`` (a window of pairs never crosses either).
+
+    :param demonstrations: as for :func:`demonstration_arrays`
+    :return: (N,) bool, or None for an ``(observations, actions)`` pair of arrays, which has no track structure
+    """
+    sequences = demonstration_sequences(demonstrations)
+    if sequences is None:
+        return None
+    items = list(demonstrations)
+    frames = [np.asarray(d.frames) for d in items] if all(hasattr(d, "frames") for d in items) else None
+    return track_starts(np.array([len(a) for _, a in sequences], dtype=np.int64), frames)
 
 
 def unwrap_driving_env(env: VecEnv) -> Any:

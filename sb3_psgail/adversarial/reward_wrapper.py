@@ -28,6 +28,13 @@ to the action-space bounds, the one the env applies, while passing the actions o
 trained on clipped policy actions too (``DiscriminatorTrainer(action_space=...)``; SB3's rollout buffer keeps the unclipped
 Gaussian sample), or on the pairs this wrapper records (``record_samples=True``).
 
+Windows. With ``sequence_length`` L > 1 the discriminator scores the window of the last L pairs of the slot's
+episode ending at :math:`(o_t, a_t)`, not the pair alone. The wrapper keeps, per slot, that window of the last L
+pairs (scored actions, raw observations); a slot's first pair of an episode (after ``reset()`` or a done) fills its
+whole window, and each later pair shifts in from the right, so a vehicle that entered :math:`k < L - 1` steps ago has
+its first pair repeated at the front: the padding rule of :mod:`sb3_psgail.adversarial.sequences`, which the expert
+windows and the discriminator's training windows follow too.
+
 Wrap the raw environment: the discriminator compares against raw expert features. An observation-normalising
 ``VecNormalize`` goes *above* this wrapper, with ``norm_reward=False``.
 """
@@ -47,8 +54,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 from sb3_psgail.adversarial.discriminator import WGANGPDiscriminator
+from sb3_psgail.adversarial.sequences import check_sequence_length
 
-#: ``reward_fn(obs, acts) -> scores``: obs (num_envs, obs_dim), acts (num_envs, act_dim) -> (num_envs,), expert is high.
+#: ``reward_fn(obs, acts) -> scores``: obs (num_envs, obs_dim), acts (num_envs, act_dim) -> (num_envs,), expert is high;
+#: with ``sequence_length`` L > 1, windows obs (num_envs, L, obs_dim), acts (num_envs, L, act_dim).
 RewardFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -79,8 +88,11 @@ class VecDiscriminatorReward(VecEnvWrapper):
         a value α in (0, 1] keeps exponential moving averages instead, updated once per step batch with weight α
         (the original: α = 0.01)
     :param stats_window_size: episodes kept for ``rollout/ep_rew_wrapped_mean`` (as SB3's ``ep_info_buffer``)
-    :param record_samples: keep every scored (observation, action) pair for :meth:`pop_samples`, so the discriminator can
-        be trained on exactly what it scored
+    :param record_samples: keep every scored (observation, action) pair (with L > 1: every scored window) for
+        :meth:`pop_samples`, so the discriminator can be trained on exactly what it scored
+    :param sequence_length: L, pairs per scored window (1: the pair alone); see the module docstring. A discriminator
+        given as ``reward_fn`` must score windows of this length. The adversarial trainers set it from their
+        ``discriminator_sequence_length``
     """
 
     def __init__(
@@ -99,8 +111,10 @@ class VecDiscriminatorReward(VecEnvWrapper):
         stats_momentum: float | None = None,
         stats_window_size: int = 100,
         record_samples: bool = False,
+        sequence_length: int = 1,
     ) -> None:
         super().__init__(venv)
+        sequence_length = check_sequence_length(sequence_length, "sequence_length")
         obs_space, act_space = self.observation_space, self.action_space
         if not isinstance(obs_space, spaces.Box) or len(obs_space.shape) != 1:
             raise ValueError(f"VecDiscriminatorReward needs a flat Box observation space, got {obs_space}")
@@ -118,6 +132,11 @@ class VecDiscriminatorReward(VecEnvWrapper):
                     f"discriminator takes obs_dim={reward_fn.observation_dim}, act_dim={reward_fn.action_dim}, but the env "
                     f"has "
                     f"observations {obs_space.shape} and actions {act_space.shape}"
+                )
+            if reward_fn.sequence_length != sequence_length:
+                raise ValueError(
+                    f"the discriminator scores windows of sequence_length={reward_fn.sequence_length} pairs, the wrapper "
+                    f"was given sequence_length={sequence_length}"
                 )
             self.reward_fn: RewardFn = reward_fn.predict_scores
         else:
@@ -139,6 +158,15 @@ class VecDiscriminatorReward(VecEnvWrapper):
         self._last_obs: np.ndarray | None = None
         self._last_actions: np.ndarray | None = None
         self._samples: list[tuple[np.ndarray, np.ndarray]] = []
+        self.sequence_length = sequence_length
+        # (num_envs, L, dim) each slot's window of its last L pairs, oldest first (L > 1 only), and the slots whose
+        # next pair starts an episode
+        self._window_obs: np.ndarray | None = None
+        self._window_acts: np.ndarray | None = None
+        self._window_starts = np.ones(self.num_envs, dtype=bool)
+        if sequence_length > 1:
+            self._window_obs = np.zeros((self.num_envs, sequence_length, obs_space.shape[0]), dtype=np.float32)
+            self._window_acts = np.zeros((self.num_envs, sequence_length, act_space.shape[0]), dtype=np.float32)
         self.reset_reward_stats()
 
     # --- VecEnv interface -------------------------------------------------------------------------------------------
@@ -152,6 +180,7 @@ class VecDiscriminatorReward(VecEnvWrapper):
         self._last_obs = np.array(obs, copy=True)
         self._last_actions = None
         self._episode_returns[:] = 0.0
+        self._window_starts[:] = True
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -178,9 +207,16 @@ class VecDiscriminatorReward(VecEnvWrapper):
         if self._last_obs is None or self._last_actions is None:
             raise RuntimeError("VecDiscriminatorReward: call reset() and step_async() before step_wait()")
         obs, env_rewards, dones, infos = self.venv.step_wait()
-        scores = self._score(self._last_obs, self._last_actions)
-        if self.record_samples:
-            self._samples.append((self._last_obs, self._last_actions))
+        if self.sequence_length == 1:
+            scores = self._score(self._last_obs, self._last_actions)
+            if self.record_samples:
+                self._samples.append((self._last_obs, self._last_actions))
+        else:
+            scores = self._score_window(self._last_obs, self._last_actions)
+            self._window_starts = np.array(dones, dtype=bool, copy=True)
+            if self.record_samples:
+                assert self._window_obs is not None and self._window_acts is not None
+                self._samples.append((self._window_obs.copy(), self._window_acts.copy()))
         discriminator_rewards = self.normalize_score(scores, update=self.update_stats)
         rewards = (discriminator_rewards + self.env_reward_weight * env_rewards).astype(np.float32)
         for i, info in enumerate(infos):
@@ -203,13 +239,8 @@ class VecDiscriminatorReward(VecEnvWrapper):
 
     # --- scoring and normalisation ----------------------------------------------------------------------------------
 
-    def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """Discriminator scores of (obs, actions), checked for NaN on the way in and out.
-
-        :param obs: (num_envs, obs_dim) observations
-        :param actions: (num_envs, act_dim) actions
-        :return: (num_envs,) float64 scores
-        """
+    @staticmethod
+    def _check_finite(obs: np.ndarray, actions: np.ndarray) -> None:
         for name, array in (("observation", obs), ("action", actions)):
             finite = np.isfinite(array)
             if not finite.all():
@@ -218,7 +249,52 @@ class VecDiscriminatorReward(VecEnvWrapper):
                     f"VecDiscriminatorReward: non-finite {name} (NaN or inf) in env slots {slots[:10].tolist()}; "
                     "the discriminator cannot score it"
                 )
-        scores = np.asarray(self.reward_fn(obs, actions), dtype=np.float64)
+
+    def _score(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Discriminator scores of (obs, actions), checked for NaN on the way in and out.
+
+        :param obs: (num_envs, obs_dim) observations
+        :param actions: (num_envs, act_dim) actions
+        :return: (num_envs,) float64 scores
+        """
+        self._check_finite(obs, actions)
+        return self._checked_scores(self.reward_fn(obs, actions))
+
+    def _score_window(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Shift the pair (obs, actions) into each slot's window (filling it at an episode's first pair) and score the
+        windows.
+
+        :param obs: (num_envs, obs_dim) observations
+        :param actions: (num_envs, act_dim) actions
+        :return: (num_envs,) float64 scores
+        """
+        self._check_finite(obs, actions)
+        w_obs, w_acts, starts = self._window_obs, self._window_acts, self._window_starts
+        assert w_obs is not None and w_acts is not None
+        # numpy copies overlapping slices correctly: each window loses its oldest pair
+        w_obs[:, :-1] = w_obs[:, 1:]
+        w_acts[:, :-1] = w_acts[:, 1:]
+        w_obs[:, -1] = obs
+        w_acts[:, -1] = actions
+        # a slot's first pair of an episode is its whole window: the padding rule (repeat the first pair)
+        w_obs[starts] = obs[starts][:, None, :]
+        w_acts[starts] = actions[starts][:, None, :]
+        return self._checked_scores(self.reward_fn(w_obs, w_acts))
+
+    def window_history(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each slot's last L - 1 pairs (of the window that ends at its latest pair), time-major: what a window of the
+        next step reaches back to (see :func:`~sb3_psgail.adversarial.sequences.rollout_windows`). Meaningless for a
+        slot whose next pair starts an episode; zeros before the first step.
+
+        :return: observations (L - 1, num_envs, obs_dim) and actions (L - 1, num_envs, act_dim), copies
+        """
+        if self._window_obs is None or self._window_acts is None:
+            raise ValueError("window_history() needs sequence_length > 1")
+        # (num_envs, L - 1, d) -> (L - 1, num_envs, d)
+        return self._window_obs[:, 1:].transpose(1, 0, 2).copy(), self._window_acts[:, 1:].transpose(1, 0, 2).copy()
+
+    def _checked_scores(self, raw: np.ndarray) -> np.ndarray:
+        scores = np.asarray(raw, dtype=np.float64)
         if scores.shape != (self.num_envs,):
             raise ValueError(f"reward_fn must return shape ({self.num_envs},), got {scores.shape}")
         if not np.isfinite(scores).all():
@@ -289,6 +365,9 @@ class VecDiscriminatorReward(VecEnvWrapper):
                 "last_obs": self._last_obs,
                 "episode_returns": self._episode_returns,
                 "episode_rewards": list(self.episode_rewards),
+                "window_obs": self._window_obs,
+                "window_acts": self._window_acts,
+                "window_starts": self._window_starts,
             }
         )
 
@@ -308,6 +387,15 @@ class VecDiscriminatorReward(VecEnvWrapper):
         self._episode_returns = state["episode_returns"]
         self.episode_rewards.clear()
         self.episode_rewards.extend(state["episode_rewards"])
+        if self.sequence_length > 1:
+            window_obs = state.get("window_obs")
+            if window_obs is None or window_obs.shape != self._window_obs.shape:  # type: ignore[union-attr]
+                raise ValueError(
+                    f"the reward wrapper state holds no windows of sequence_length={self.sequence_length} "
+                    f"(got {None if window_obs is None else window_obs.shape}); it was taken with another sequence_length"
+                )
+            self._window_obs, self._window_acts = window_obs, state["window_acts"]
+            self._window_starts = state["window_starts"]
 
     # --- statistics and samples -------------------------------------------------------------------------------------
 
@@ -332,7 +420,8 @@ class VecDiscriminatorReward(VecEnvWrapper):
     def pop_samples(self) -> tuple[np.ndarray, np.ndarray]:
         """The (observation, action) pairs scored since the last call (``record_samples=True`` only), then forget them.
 
-        :return: obs (num_steps * num_envs, obs_dim) and the clipped acts (num_steps * num_envs, act_dim), step-major
+        :return: obs (num_steps * num_envs, obs_dim) and the clipped acts (num_steps * num_envs, act_dim), step-major;
+            with ``sequence_length`` L > 1 the scored windows, (num_steps * num_envs, L, obs_dim) and (..., L, act_dim)
         """
         if not self.record_samples:
             raise RuntimeError("pop_samples() needs VecDiscriminatorReward(record_samples=True)")

@@ -24,6 +24,10 @@ class PolicySampleReplay:
     (to 1.5x what is needed) only when the union outgrows it, e.g. when the curriculum raises the batch; with a
     constant batch it is allocated once, at the first :meth:`add`, for ``n_iterations`` such batches.
 
+    For a discriminator of windows (``discriminator_sequence_length`` > 1), each iteration also brings its windows:
+    row indices into its own pairs (see :mod:`sb3_psgail.adversarial.sequences`); :meth:`windows` gives those of the
+    union as indices into :meth:`arrays`.
+
     :param n_iterations: how many iterations to keep (3 in the original code)
     """
 
@@ -34,6 +38,8 @@ class PolicySampleReplay:
         self._sizes: deque[int] = deque()
         self._obs = np.empty((0, 0), dtype=np.float32)
         self._acts = np.empty((0, 0), dtype=np.float32)
+        #: per stored iteration, (num_windows, L) int64 row indices into its own rows (empty without windows)
+        self._windows: deque[np.ndarray] = deque()
 
     @property
     def num_iterations(self) -> int:
@@ -55,12 +61,30 @@ class PolicySampleReplay:
         """Rows allocated per field (at least :attr:`num_samples`)."""
         return len(self._obs)
 
-    def add(self, obs: np.ndarray, acts: np.ndarray) -> None:
+    @property
+    def num_windows(self) -> int:
+        """Number of windows in the union of the stored iterations (0 without windows)."""
+        return sum(len(w) for w in self._windows)
+
+    def add(self, obs: np.ndarray, acts: np.ndarray, windows: np.ndarray | None = None) -> None:
         """Store the samples of one policy iteration, dropping the oldest iteration when full.
 
         :param obs: (num_samples, obs_dim) observations
         :param acts: (num_samples, act_dim) actions taken at those observations
+        :param windows: (num_windows, L) row indices into ``obs`` of the windows to train on (the memory holds
+            windows in every iteration or in none)
         """
+        if self._sizes and (windows is None) != (not self._windows):
+            raise ValueError("the replay memory holds windows in every iteration or in none: windows given in one only")
+        if windows is not None:
+            windows = np.array(windows, dtype=np.int64, copy=True)
+            if windows.ndim != 2 or len(windows) == 0 or windows.min() < 0 or windows.max() >= len(obs):
+                raise ValueError(
+                    f"windows must be a non-empty (num_windows, L) array of row indices in [0, {len(obs)}), got shape "
+                    f"{windows.shape}"
+                )
+            if self._windows and windows.shape[1] != self._windows[0].shape[1]:
+                raise ValueError(f"window length changed: memory holds {self._windows[0].shape[1]}, got {windows.shape[1]}")
         obs = np.asarray(obs)
         acts = np.asarray(acts)
         if obs.ndim != 2 or acts.ndim != 2 or len(obs) != len(acts) or len(obs) == 0:
@@ -88,6 +112,8 @@ class PolicySampleReplay:
         self._obs[used : used + n_new] = obs
         self._acts[used : used + n_new] = acts
         self._sizes.append(n_new)
+        if windows is not None:
+            self._windows.append(windows)
 
     @staticmethod
     def _grow(block: np.ndarray, capacity: int, dim: int, used: int) -> np.ndarray:
@@ -100,6 +126,8 @@ class PolicySampleReplay:
     def _drop_oldest(self) -> None:
         """Forget the oldest iteration and move the others to the front of the blocks, without a temporary copy."""
         dropped, used = self._sizes.popleft(), self.num_samples
+        if self._windows:
+            self._windows.popleft()
         # Chunks no longer than the shift never overlap their source, so no hidden temporary is made.
         for start in range(0, used, dropped):
             stop = min(start + dropped, used)
@@ -120,6 +148,16 @@ class PolicySampleReplay:
         acts.flags.writeable = False
         return obs, acts
 
+    def windows(self) -> np.ndarray:
+        """The windows of the union of the stored iterations, oldest first, as row indices into :meth:`arrays`.
+
+        :return: (num_windows, L) int64
+        """
+        if not self._windows:
+            raise ValueError("the replay memory holds no windows; add() them with the samples")
+        offsets = np.cumsum([0, *self._sizes])[:-1]
+        return np.concatenate([w + off for w, off in zip(self._windows, offsets, strict=True)])
+
     def sample(self, n_samples: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Draw samples uniformly, with replacement, from the union of the stored iterations.
 
@@ -134,23 +172,29 @@ class PolicySampleReplay:
     def clear(self) -> None:
         """Forget every stored iteration (the blocks stay allocated for the next ones)."""
         self._sizes.clear()
+        self._windows.clear()
 
     def get_state(self) -> dict[str, list[np.ndarray]]:
         """Copies of the stored iterations, for a checkpoint.
 
-        :return: ``{"obs": [...], "acts": [...]}``, one array per iteration, oldest first
+        :return: ``{"obs": [...], "acts": [...]}``, one array per iteration, oldest first, and ``"windows"`` when the
+            memory holds windows
         """
         bounds = np.cumsum([0, *self._sizes])
-        return {
+        state = {
             "obs": [self._obs[lo:hi].copy() for lo, hi in itertools.pairwise(bounds)],
             "acts": [self._acts[lo:hi].copy() for lo, hi in itertools.pairwise(bounds)],
         }
+        if self._windows:
+            state["windows"] = [w.copy() for w in self._windows]
+        return state
 
     def set_state(self, state: dict[str, list[np.ndarray]]) -> None:
         """Replace the memory by what :meth:`get_state` returned.
 
-        :param state: ``{"obs": [...], "acts": [...]}``, oldest first
+        :param state: ``{"obs": [...], "acts": [...]}`` (and ``"windows"``), oldest first
         """
         self.clear()
-        for obs, acts in zip(state["obs"], state["acts"], strict=True):
-            self.add(obs, acts)
+        windows: list[np.ndarray | None] = list(state.get("windows") or [None] * len(state["obs"]))
+        for obs, acts, win in zip(state["obs"], state["acts"], windows, strict=True):
+            self.add(obs, acts, win)

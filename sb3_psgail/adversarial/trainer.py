@@ -41,6 +41,7 @@ from sb3_psgail.adversarial.inputs import (
     _check_model_zip,
     _has_monitor,
     demonstration_arrays,
+    demonstration_segment_starts,
     demonstration_sequences,
     renamed_model_zip,
     unwrap_driving_env,
@@ -48,6 +49,7 @@ from sb3_psgail.adversarial.inputs import (
 from sb3_psgail.adversarial.diagnostics import action_statistics, discriminator_action_sensitivity
 from sb3_psgail.adversarial.presets import apply_preset
 from sb3_psgail.adversarial.reward_wrapper import VecDiscriminatorReward, WrappedRewardCallback
+from sb3_psgail.adversarial.sequences import check_sequence_length, rollout_windows, window_indices
 from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
 from sb3_psgail.sim.config import DynamicsConfig
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
@@ -100,6 +102,14 @@ class AdversarialTrainer(RecurrentTRPO):
     :param discriminator_normalize_actions: z-score the actions in the discriminator's input with the expert statistics
         (default
         True), so that the two action inputs weigh like the ``NUM_FEATURES`` observation features
+    :param discriminator_sequence_length: L, how many of a vehicle's last (observation, action) pairs the discriminator
+        scores at once: 1 (default) scores the pair alone, as PS-GAIL; L > 1 scores the window of the last L pairs of
+        the vehicle's episode ending at step t (a GRU over the window, then the MLP head: ``sequence_length`` of
+        :class:`WGANGPDiscriminator`), and that score is the reward of step t. Expert windows are L consecutive pairs of
+        one track; a window never crosses an episode start, a track's start or a gap in its frames, and is padded at
+        the front with the segment's first pair, for both (:mod:`~sb3_psgail.adversarial.sequences`). Needs the
+        demonstrations as tracks, and the discriminator is trained through autograd (``dropout_rng="pcg64"`` and
+        ``compute_dtype="bfloat16"`` are refused)
     :param bc_epochs: epochs of behaviour cloning of the policy on the demonstrations before the first iteration
         (0: none); see :meth:`pretrain_bc`
     :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
@@ -126,6 +136,7 @@ class AdversarialTrainer(RecurrentTRPO):
         discriminator_action: str | None = None,
         discriminator_obs_normalization: str | None = None,
         discriminator_normalize_actions: bool | None = None,
+        discriminator_sequence_length: int = 1,
         bc_epochs: int = 0,
         bc_kwargs: dict[str, Any] | None = None,
         log_diagnostics: bool = True,
@@ -154,6 +165,14 @@ class AdversarialTrainer(RecurrentTRPO):
         self.discriminator_action = settings.pop("discriminator_action", "applied")
         self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")
         self.discriminator_normalize_actions = bool(settings.pop("discriminator_normalize_actions", True))
+        self.discriminator_sequence_length = check_sequence_length(discriminator_sequence_length)
+        # one owner per setting: the components get the length from the trainer
+        for name, given_kwargs in (("discriminator_kwargs", self.discriminator_kwargs), ("reward_kwargs", self.reward_kwargs)):
+            if "sequence_length" in given_kwargs:
+                raise ValueError(
+                    f"{name}['sequence_length'] is set by discriminator_sequence_length; pass "
+                    f"discriminator_sequence_length={given_kwargs['sequence_length']!r} instead"
+                )
         kwargs = settings
         if _accepts_squash(policy):
             policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
@@ -182,6 +201,10 @@ class AdversarialTrainer(RecurrentTRPO):
         self.log_diagnostics = log_diagnostics
         self._bc_done = False
         self._expert_sequences: list[tuple[np.ndarray, np.ndarray]] | None = None
+        #: (N,) True where an expert row starts a run of consecutive pairs (None: no track structure)
+        self._expert_starts: np.ndarray | None = None
+        #: the reward wrapper's window history at the start of the current rollout (sequence length > 1)
+        self._rollout_window_history: tuple[np.ndarray, np.ndarray] | None = None
         #: (mean, std) of the policy's observations of the last rollout, for discriminator_obs_normalization="policy"
         self._policy_obs_stats: tuple[np.ndarray, np.ndarray] | None = None
         self._diag_expert: tuple[np.ndarray, np.ndarray] | None = None
@@ -198,6 +221,7 @@ class AdversarialTrainer(RecurrentTRPO):
         if demonstrations is not None:
             self._expert = demonstration_arrays(demonstrations)
             self._expert_sequences = demonstration_sequences(demonstrations)
+            self._expert_starts = demonstration_segment_starts(demonstrations)
             if env is not None:
                 self._check_expert_shapes(env)
             if normalize_observations:
@@ -227,10 +251,21 @@ class AdversarialTrainer(RecurrentTRPO):
     def _wrap_driving_env(self, env: GymEnv) -> VecDiscriminatorReward:
         """Wrap a driving env in VecMonitor and the discriminator reward (an already wrapped one is re-wrapped from its
         base)."""
-        wrapper = VecDiscriminatorReward(self._prepare_driving_env(env), self._discriminator_scores, **self.reward_kwargs)
+        wrapper = VecDiscriminatorReward(
+            self._prepare_driving_env(env),
+            self._discriminator_scores,
+            **self.reward_kwargs,
+            **self._sequence_kwargs(),
+        )
         if self._reward_wrapper_state is not None:
             wrapper.set_state(self._reward_wrapper_state)
         return wrapper
+
+    def _sequence_kwargs(self) -> dict[str, int]:
+        """``sequence_length`` for the components when the discriminator scores windows (nothing at 1, so that a
+        discriminator class without the argument still works)."""
+        length = getattr(self, "discriminator_sequence_length", 1)  # zips saved before the option
+        return {"sequence_length": length} if length > 1 else {}
 
     def _check_expert_shapes(self, env: VecEnv) -> None:
         assert self._expert is not None
@@ -263,11 +298,17 @@ class AdversarialTrainer(RecurrentTRPO):
                 unwrap_driving_env(self.env).set_agents_per_scene(self._saved_agents_per_scene)
         discriminator_class = check_discriminator_class(self.discriminator_class)
         discriminator = discriminator_class(
-            self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs
+            self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs, **self._sequence_kwargs()
         )
         check_discriminator_instance(
             discriminator, discriminator_class, self.observation_space.shape[0], self.action_space.shape[0]
         )
+        if getattr(discriminator, "sequence_length", 1) != self.discriminator_sequence_length:
+            raise ValueError(
+                f"discriminator_sequence_length={self.discriminator_sequence_length}: discriminator_class "
+                f"{discriminator_class.__qualname__} built a discriminator of sequence_length="
+                f"{getattr(discriminator, 'sequence_length', 1)}"
+            )
         self.discriminator = discriminator.to(self.device)
         opt_class = self.discriminator_trainer_kwargs.get("optimizer_class", th.optim.Adam)
         # lr 4e-4 and, for Adam, the multi-tensor step (bitwise the per-tensor one on CPU, fewer kernel launches)
@@ -279,6 +320,7 @@ class AdversarialTrainer(RecurrentTRPO):
     def _build_discriminator_trainer(self, fit_normalization: bool) -> None:
         assert self._expert is not None
         obs, acts = self._expert
+        expert_windows = self._expert_windows()
         if fit_normalization:
             self.discriminator.fit_input_normalization(obs, acts, normalize_actions=self.discriminator_normalize_actions)
         self.discriminator_trainer = DiscriminatorTrainer(
@@ -292,9 +334,21 @@ class AdversarialTrainer(RecurrentTRPO):
             device=self.device,
             seed=self.seed,
             **self.discriminator_trainer_kwargs,
+            **({} if expert_windows is None else {"expert_windows": expert_windows}),
         )
         # one optimizer object (built alike), saved with the model, whatever the trainer's life
         self.discriminator_trainer.optimizer = self.discriminator_optimizer
+
+    def _expert_windows(self) -> np.ndarray | None:
+        """(N, L) row indices of the expert windows, one ending at each expert pair (None for single pairs)."""
+        if self.discriminator_sequence_length == 1:
+            return None
+        if self._expert_starts is None:
+            raise ValueError(
+                f"discriminator_sequence_length={self.discriminator_sequence_length} needs the demonstrations as tracks "
+                "(Demonstration or imitation Trajectory objects); an (observations, actions) pair of arrays has no time order"
+            )
+        return window_indices(self._expert_starts, self.discriminator_sequence_length)
 
     def set_demonstrations(self, demonstrations: Any) -> None:
         """Give (or replace) the expert data, e.g. after :meth:`load`; the discriminator's input normalisation is kept.
@@ -303,6 +357,7 @@ class AdversarialTrainer(RecurrentTRPO):
         """
         self._expert = demonstration_arrays(demonstrations)
         self._expert_sequences = demonstration_sequences(demonstrations)
+        self._expert_starts = demonstration_segment_starts(demonstrations)
         self._diag_expert = None
         if self.env is not None:
             self._check_expert_shapes(self.env)
@@ -402,6 +457,36 @@ class AdversarialTrainer(RecurrentTRPO):
             self.pretrain_bc()
         return total, cb
 
+    def collect_rollouts(
+        self, env: VecEnv, callback: BaseCallback, rollout_buffer: Any, n_rollout_steps: int
+    ) -> bool:
+        """Collect a rollout (see :class:`RecurrentTRPO`); with windows, first take each slot's last pairs before it, the
+        history that the windows of the rollout's first steps reach back to."""
+        if self.discriminator_sequence_length > 1:
+            self._rollout_window_history = self.reward_wrapper.window_history()
+        return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+
+    def _policy_windows(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows and windows of the last rollout, as the reward wrapper scored them (raw observations, scored
+        actions).
+
+        :return: obs rows ((L - 1 + n_steps) * n_envs, obs_dim), act rows, and windows (n_steps * n_envs, L) as row
+            indices, step-major like the rollout buffer's flat arrays
+        """
+        if self._rollout_window_history is None:
+            raise RuntimeError("no rollout was collected with windows (collect_rollouts takes the history)")
+        buf = self.rollout_buffer
+        raw = buf.actions.reshape(-1, buf.actions.shape[-1])  # (n_steps, n_envs, a) -> (n_steps * n_envs, a)
+        scored = raw if self.discriminator_action == "sampled" else self._env_actions(raw)
+        history_obs, history_acts = self._rollout_window_history
+        return rollout_windows(
+            history_obs,
+            history_acts,
+            buf.observations,
+            np.asarray(scored, dtype=np.float32).reshape(buf.actions.shape),
+            buf.episode_starts,
+        )
+
     def _extra_callbacks(self) -> list[BaseCallback]:
         """Callbacks a variant always runs (PS-GAIL's curriculum)."""
         return []
@@ -415,7 +500,12 @@ class AdversarialTrainer(RecurrentTRPO):
         # the discriminator learns on the pairs the reward wrapper scored during this rollout
         acts = raw_acts if self.discriminator_action == "sampled" else self._env_actions(raw_acts)
         try:
-            self.discriminator_trainer.train(self._policy_obs_for_discriminator(obs), acts)
+            if self.discriminator_sequence_length == 1:
+                self.discriminator_trainer.train(self._policy_obs_for_discriminator(obs), acts)
+            else:
+                # the windows the wrapper scored during this rollout, the ones reaching into the previous rollout included
+                rows_obs, rows_acts, windows = self._policy_windows()
+                self.discriminator_trainer.train(self._policy_obs_for_discriminator(rows_obs), rows_acts, windows)
         except FloatingPointError as exc:
             raise FloatingPointError(
                 f"{exc} (iteration {self.n_iterations}): training stopped before the policy step; nothing was saved, "
@@ -453,7 +543,9 @@ class AdversarialTrainer(RecurrentTRPO):
         if self._diag_expert is None:
             rng = np.random.default_rng(0)
             idx = rng.choice(len(self._expert[0]), size=min(256, len(self._expert[0])), replace=False)
-            self._diag_expert = (self._expert[0][idx], self._expert[1][idx])
+            windows = self._expert_windows()
+            rows = idx if windows is None else windows[idx]  # (256,) pairs, or (256, L) windows
+            self._diag_expert = (self._expert[0][rows], self._expert[1][rows])
             self._expert_action_stats = action_statistics(self._expert[1], self._expert[1], accel_bound, turn_bound)
         stats["diag/expert_mean_abs_accel"] = self._expert_action_stats["diag/mean_abs_accel"]
         stats["diag/expert_mean_abs_turn_rate"] = self._expert_action_stats["diag/mean_abs_turn_rate"]
@@ -474,6 +566,8 @@ class AdversarialTrainer(RecurrentTRPO):
             *super()._excluded_save_params(),
             "_expert",
             "_expert_sequences",
+            "_expert_starts",
+            "_rollout_window_history",
             "_diag_expert",
             "discriminator_trainer",
             "discriminator",

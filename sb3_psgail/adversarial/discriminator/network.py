@@ -1,4 +1,5 @@
-"""The WGAN-GP discriminator network: input normalisation, the MLP, its dropout and the gradient penalty.
+"""The WGAN-GP discriminator network: input normalisation, the MLP (after a GRU over a window of pairs, when it scores
+sequences), its dropout and the gradient penalty.
 
 The loss it is trained with is in :mod:`sb3_psgail.adversarial.discriminator`; the training loop in
 :mod:`sb3_psgail.adversarial.discriminator.trainer`.
@@ -32,6 +33,62 @@ def _check_samples(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int
                 f"{what}: non-finite {name} (NaN or inf) at rows {rows[:10].tolist()} (of {len(array)}), "
                 f"columns {cols[:10].tolist()}"
             )
+
+
+def _check_windows(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int, length: int, what: str) -> None:
+    """Raise a ValueError naming the problem if (obs, acts) are not finite (n, L, obs_dim), (n, L, act_dim) windows."""
+    if obs.ndim != 3 or acts.ndim != 3 or obs.shape[:2] != acts.shape[:2] or obs.shape[1:] != (length, obs_dim):
+        raise ValueError(
+            f"{what}: expected windows obs (n, {length}, {obs_dim}) and acts (n, {length}, {act_dim}), got {obs.shape} and "
+            f"{acts.shape}"
+        )
+    _check_samples(obs.reshape(-1, obs_dim), acts.reshape(-1, act_dim), obs_dim, act_dim, what)
+
+
+class WindowGRU(nn.Module):
+    """A one-layer GRU that returns its last hidden state, written with plain tensor operations.
+
+    The same equations and parameter layout as ``nn.GRU`` (gates r, z, n; ``weight_ih``, ``weight_hh``, ``bias_ih``,
+    ``bias_hh``) and its initialisation, U(-1/sqrt(H), 1/sqrt(H)). The gradient penalty differentiates the score's
+    gradient once more; the fused RNN kernels (cuDNN's among them) provide no second derivative, these operations
+    do on every device.
+
+    :param input_size: features per step
+    :param hidden_size: H, the hidden state's size
+    """
+
+    def __init__(self, input_size: int, hidden_size: int) -> None:
+        super().__init__()
+        if hidden_size < 1:
+            raise ValueError(f"gru_hidden_size must be >= 1, got {hidden_size}")
+        self.input_size, self.hidden_size = input_size, hidden_size
+        self.weight_ih = nn.Parameter(th.empty(3 * hidden_size, input_size))
+        self.weight_hh = nn.Parameter(th.empty(3 * hidden_size, hidden_size))
+        self.bias_ih = nn.Parameter(th.empty(3 * hidden_size))
+        self.bias_hh = nn.Parameter(th.empty(3 * hidden_size))
+        bound = 1.0 / math.sqrt(hidden_size)
+        for param in self.parameters():
+            nn.init.uniform_(param, -bound, bound)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """Run over the window from a zero state.
+
+        :param x: (batch, L, input_size) the window, oldest step first
+        :return: (batch, hidden_size) the hidden state after the last step
+        """
+        gates_x = th.nn.functional.linear(x, self.weight_ih, self.bias_ih)  # (batch, L, 3H), every step in one product
+        h = x.new_zeros(x.shape[0], self.hidden_size)
+        for t in range(x.shape[1]):
+            x_r, x_z, x_n = gates_x[:, t].chunk(3, dim=-1)
+            h_r, h_z, h_n = th.nn.functional.linear(h, self.weight_hh, self.bias_hh).chunk(3, dim=-1)
+            r = th.sigmoid(x_r + h_r)
+            z = th.sigmoid(x_z + h_z)
+            n = th.tanh(x_n + r * h_n)
+            h = (1 - z) * n + z * h
+        return h
+
+    def extra_repr(self) -> str:
+        return f"{self.input_size}, {self.hidden_size}"
 
 
 class UniformDropout(nn.Module):
@@ -80,6 +137,12 @@ class WGANGPDiscriminator(nn.Module):
     :param activation_fn: activation after every hidden layer
     :param dropout: dropout probability after every hidden activation (the original keeps 0.8, so 0.2); active in
         ``train()`` mode only
+    :param sequence_length: L, pairs per scored window (1: single pairs, the PS-GAIL discriminator). With L > 1 the
+        input is a window (batch, L, input_dim) of one vehicle's last L pairs (see :mod:`sb3_psgail.adversarial.sequences`),
+        normalised pair by pair; a :class:`WindowGRU` runs over it, and the MLP scores its last hidden state next to the
+        window's last pair, so the current pair keeps the direct path it has at L = 1 and the GRU adds what the
+        history says. The trainers set it from ``discriminator_sequence_length``
+    :param gru_hidden_size: hidden size of the GRU (L > 1 only)
     """
 
     input_mean: th.Tensor
@@ -93,8 +156,12 @@ class WGANGPDiscriminator(nn.Module):
         net_arch: Sequence[int] = (128, 128, 64),
         activation_fn: type[nn.Module] = nn.ReLU,
         dropout: float = 0.2,
+        sequence_length: int = 1,
+        gru_hidden_size: int = 64,
     ) -> None:
         super().__init__()
+        if isinstance(sequence_length, bool) or not isinstance(sequence_length, int | np.integer) or sequence_length < 1:
+            raise ValueError(f"sequence_length must be an integer >= 1, got {sequence_length!r}")
         if observation_dim < 1 or action_dim < 1:
             raise ValueError(f"observation_dim and action_dim must be >= 1, got {observation_dim} and {action_dim}")
         if not 0.0 <= dropout < 1.0:
@@ -104,8 +171,15 @@ class WGANGPDiscriminator(nn.Module):
         self.net_arch = tuple(net_arch)
         self.activation_fn = activation_fn
         self.dropout = dropout
+        self.sequence_length = int(sequence_length)
+        self.gru_hidden_size = gru_hidden_size
         layers: list[nn.Module] = []
         last = self.input_dim
+        # built only for windows, so that a per-pair discriminator draws the same initial weights as before
+        self.gru: WindowGRU | None = None
+        if self.sequence_length > 1:
+            self.gru = WindowGRU(self.input_dim, gru_hidden_size)
+            last = gru_hidden_size + self.input_dim
         for width in self.net_arch:
             layers += [nn.Linear(last, width), activation_fn()]
             if dropout > 0:
@@ -158,29 +232,34 @@ class WGANGPDiscriminator(nn.Module):
         self.input_clip.fill_(clip_std)
 
     def normalize_inputs(self, inputs: th.Tensor) -> th.Tensor:
-        """Apply the input normalisation.
+        """Apply the input normalisation (pair by pair: windows are normalised on their last axis).
 
-        :param inputs: (batch, input_dim) raw observation ⊕ action
-        :return: (batch, input_dim) normalised inputs ``z``
+        :param inputs: (batch, input_dim) raw observation ⊕ action, or (batch, L, input_dim) windows of them
+        :return: normalised inputs ``z`` of the same shape
         """
         return th.clamp((inputs - self.input_mean) / self.input_std, -self.input_clip, self.input_clip)
 
     def score_normalized(self, z: th.Tensor) -> th.Tensor:
         """Score inputs that are already normalised.
 
-        :param z: (batch, input_dim) normalised inputs
+        :param z: (batch, input_dim) normalised inputs; with ``sequence_length`` L > 1, (batch, L, input_dim) windows
         :return: (batch,) scores, expert is high
         """
-        return self.net(z).squeeze(-1)
+        if self.gru is None:
+            return self.net(z).squeeze(-1)
+        hidden = self.gru(z)  # (batch, L, input_dim) -> (batch, gru_hidden_size)
+        return self.net(th.cat([hidden, z[:, -1]], dim=-1)).squeeze(-1)
 
     def forward(self, inputs: th.Tensor) -> th.Tensor:
         """Score raw observation ⊕ action inputs.
 
-        :param inputs: (batch, input_dim) observation ⊕ action
+        :param inputs: (batch, input_dim) observation ⊕ action; with ``sequence_length`` L > 1, (batch, L, input_dim)
+            windows
         :return: (batch,) scores, expert is high
         """
-        if inputs.shape[-1] != self.input_dim:
-            raise ValueError(f"discriminator expects inputs (batch, {self.input_dim}), got {tuple(inputs.shape)}")
+        expected = (self.input_dim,) if self.sequence_length == 1 else (self.sequence_length, self.input_dim)
+        if inputs.ndim != len(expected) + 1 or tuple(inputs.shape[1:]) != expected:
+            raise ValueError(f"discriminator expects inputs (batch, {', '.join(map(str, expected))}), got {tuple(inputs.shape)}")
         return self.score_normalized(self.normalize_inputs(inputs))
 
     def scores_expert_is_high(self, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:
@@ -197,18 +276,21 @@ class WGANGPDiscriminator(nn.Module):
 
         The previous train/eval mode is restored afterwards.
 
-        :param obs: (batch, obs_dim) observations
-        :param acts: (batch, act_dim) actions
+        :param obs: (batch, obs_dim) observations; with ``sequence_length`` L > 1, (batch, L, obs_dim) windows
+        :param acts: (batch, act_dim) actions; with L > 1, (batch, L, act_dim)
         :return: (batch,) float32 scores, expert is high
         """
         obs, acts = np.asarray(obs), np.asarray(acts)
-        _check_samples(obs, acts, self.observation_dim, self.action_dim, "discriminator input")
+        if self.sequence_length == 1:
+            _check_samples(obs, acts, self.observation_dim, self.action_dim, "discriminator input")
+        else:
+            _check_windows(obs, acts, self.observation_dim, self.action_dim, self.sequence_length, "discriminator input")
         was_training = self.training
         self.eval()
         try:
             # inference_mode: no autograd bookkeeping at all (cheaper than no_grad); the scores are plain numbers.
             with th.inference_mode():
-                inputs = th.as_tensor(np.concatenate([obs, acts], axis=1), dtype=self.input_mean.dtype, device=self.device)
+                inputs = th.as_tensor(np.concatenate([obs, acts], axis=-1), dtype=self.input_mean.dtype, device=self.device)
                 scores = self(inputs)
         finally:
             self.train(was_training)
@@ -234,26 +316,30 @@ def gradient_penalty(
     its graph (``create_graph=True``), so it can be back-propagated into the discriminator's parameters. Dropout follows the
     discriminator's mode (in ``train()`` mode the penalised function is the dropped-out network, as in the original).
 
+    With windows (batch, L, input_dim), α is drawn per window and the norm is taken over the whole window.
+
     :param discriminator: the discriminator
-    :param expert: (batch, input_dim) raw expert observation ⊕ action
-    :param generated: (batch, input_dim) raw policy observation ⊕ action, same shape as ``expert``
+    :param expert: (batch, input_dim) raw expert observation ⊕ action, or (batch, L, input_dim) windows of them
+    :param generated: (batch, input_dim) raw policy observation ⊕ action (or windows), same shape as ``expert``
     :param generator: torch generator (on the inputs' device) for α
     :param alpha: fixed interpolation coefficient: a float, or a (batch,) or (batch, 1) tensor
     :return: scalar tensor, the penalty
     """
-    if expert.shape != generated.shape or expert.ndim != 2:
+    if expert.shape != generated.shape or expert.ndim not in (2, 3):
         raise ValueError(
-            f"expert and generated must both be (batch, input_dim) of the same shape, got {tuple(expert.shape)} "
-            f"and {tuple(generated.shape)}"
+            f"expert and generated must both be (batch, input_dim) or (batch, L, input_dim) of the same shape, got "
+            f"{tuple(expert.shape)} and {tuple(generated.shape)}"
         )
+    trailing = (1,) * (expert.ndim - 1)  # alpha broadcasts over a pair, or over a whole window
     if alpha is None:
-        alpha = th.rand(expert.shape[0], 1, generator=generator, device=expert.device, dtype=expert.dtype)
+        alpha = th.rand(expert.shape[0], *trailing, generator=generator, device=expert.device, dtype=expert.dtype)
     elif isinstance(alpha, th.Tensor):
-        alpha = alpha.reshape(-1, 1) if alpha.ndim > 0 else alpha
+        alpha = alpha.reshape(-1, *trailing) if alpha.ndim > 0 else alpha
     z_hat = alpha * discriminator.normalize_inputs(expert) + (1 - alpha) * discriminator.normalize_inputs(generated)
     z_hat = z_hat.detach().requires_grad_(True)
     scores = discriminator.score_normalized(z_hat)
     (grads,) = th.autograd.grad(scores.sum(), z_hat, create_graph=True)
     # The tiny offset keeps the backward pass finite where the gradient vanishes (sqrt'(0) is infinite).
-    slopes = th.sqrt(grads.pow(2).sum(dim=1) + 1e-12)
+    squares = grads.pow(2)
+    slopes = th.sqrt((squares.sum(dim=1) if expert.ndim == 2 else squares.flatten(1).sum(dim=1)) + 1e-12)
     return (slopes - 1.0).pow(2).mean()

@@ -154,6 +154,9 @@ class DiscriminatorTrainer:
         PCG64 raw bits seeded from this trainer's generator, compared with a 24-bit threshold (the resolution of a
         float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
         draw on CPU (``benchmarks/results/critic_speed/critic_speed.json``). Training stays reproducible given ``seed``
+    :param expert_windows: for a discriminator of windows (``sequence_length`` L > 1): (num_windows, L) row indices into
+        the expert pairs, one window per pair (:func:`~sb3_psgail.adversarial.sequences.window_indices` over the
+        tracks); the expert half of a batch is then drawn from the windows, and :meth:`train` needs the policy's
     :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
         masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons; the
         parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS CHANGES THE
@@ -181,6 +184,7 @@ class DiscriminatorTrainer:
         logger: Logger | None = None,
         dropout_rng: str = "torch",
         compute_dtype: str | th.dtype | None = None,
+        expert_windows: np.ndarray | None = None,
     ) -> None:
         if n_epochs < 1:
             raise ValueError(f"n_epochs must be >= 1, got {n_epochs}")
@@ -238,6 +242,31 @@ class DiscriminatorTrainer:
         self._expert_inputs = th.as_tensor(
             np.concatenate([expert_obs, expert_acts], axis=1), dtype=self._dtype, device=self.device
         )  # (num_expert, input_dim)
+        self.sequence_length = int(getattr(discriminator, "sequence_length", 1))
+        #: (num_windows, L) expert windows as row indices into _expert_inputs (None: single pairs)
+        self._expert_windows: th.Tensor | None = None
+        if self.sequence_length > 1:
+            if expert_windows is None:
+                raise ValueError(
+                    f"the discriminator scores windows of {self.sequence_length} pairs: pass expert_windows (num_windows, "
+                    f"{self.sequence_length}), row indices into the expert pairs"
+                )
+            windows = np.asarray(expert_windows)
+            if (
+                windows.ndim != 2
+                or windows.shape[1] != self.sequence_length
+                or len(windows) == 0
+                or not np.issubdtype(windows.dtype, np.integer)
+                or windows.min() < 0
+                or windows.max() >= len(expert_obs)
+            ):
+                raise ValueError(
+                    f"expert_windows must be a non-empty (num_windows, {self.sequence_length}) integer array of rows in "
+                    f"[0, {len(expert_obs)}), got shape {windows.shape}, dtype {windows.dtype}"
+                )
+            self._expert_windows = th.as_tensor(windows, dtype=th.long, device=self.device)
+        elif expert_windows is not None:
+            raise ValueError("expert_windows are for a discriminator of windows (sequence_length > 1); this one scores pairs")
         self._expert_perm = th.empty(0, dtype=th.long, device=self.device)
         self._expert_pos = 0
         self._n_updates = 0
@@ -248,7 +277,9 @@ class DiscriminatorTrainer:
 
     @property
     def num_expert(self) -> int:
-        """Number of expert pairs."""
+        """Number of expert samples drawn from: pairs, or windows for a discriminator of windows."""
+        if self._expert_windows is not None:
+            return self._expert_windows.shape[0]
         return self._expert_inputs.shape[0]
 
     @property
@@ -295,8 +326,8 @@ class DiscriminatorTrainer:
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
         """Set the parameter gradients of one update through autograd (the reference formulation).
 
-        :param x_expert: (half, input_dim) raw expert inputs
-        :param x_gen: (half, input_dim) raw policy inputs
+        :param x_expert: (half, input_dim) raw expert inputs, or (half, L, input_dim) windows
+        :param x_gen: (half, input_dim) raw policy inputs, or (half, L, input_dim) windows
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
         :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
         """
@@ -353,11 +384,14 @@ class DiscriminatorTrainer:
         inputs.sub_(discriminator.input_mean).div_(discriminator.input_std)
         return inputs.clamp_(-discriminator.input_clip, discriminator.input_clip)
 
-    def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray) -> dict[str, float]:
+    def train(self, gen_obs: np.ndarray, gen_acts: np.ndarray, gen_windows: np.ndarray | None = None) -> dict[str, float]:
         """Add one iteration of policy samples to the replay memory and train the discriminator for ``n_epochs`` epochs.
 
         :param gen_obs: (num_new, obs_dim) observations of the policy's latest rollout (raw features)
         :param gen_acts: (num_new, act_dim) actions taken at them
+        :param gen_windows: a discriminator of windows only: (num_windows, L) row indices into ``gen_obs``, the windows
+            to train on (see :func:`~sb3_psgail.adversarial.sequences.rollout_windows`); an epoch is then sized by
+            ``num_windows``
         :return: ``discriminator/...`` key -> mean over this call's updates, measured on the training batches (dropout on)
             before each step; ``disc/n_updates`` is the running total
         """
@@ -365,19 +399,27 @@ class DiscriminatorTrainer:
         _check_samples(gen_obs, gen_acts, self.discriminator.observation_dim, self.discriminator.action_dim, "policy samples")
         if len(gen_obs) == 0:
             raise ValueError("policy samples are empty")
+        if (gen_windows is None) != (self.sequence_length == 1):
+            raise ValueError(
+                f"the discriminator scores {'windows' if self.sequence_length > 1 else 'single pairs'}: gen_windows must be "
+                f"{'given' if self.sequence_length > 1 else 'None'}"
+            )
         if self.action_space is not None:
             # The env applies, and VecDiscriminatorReward scores, the clipped action: the discriminator must learn on the
             # same one.
             gen_acts = np.clip(gen_acts, self.action_space.low, self.action_space.high)
-        self.replay.add(gen_obs, gen_acts)
+        self.replay.add(gen_obs, gen_acts, gen_windows)
         union_obs, union_acts = self.replay.arrays()
         gen_inputs = th.as_tensor(np.concatenate([union_obs, union_acts], axis=1), dtype=self._dtype, device=self.device)
+        gen_windows_t = None if gen_windows is None else th.as_tensor(self.replay.windows(), device=self.device)
+        num_new = len(gen_obs) if gen_windows is None else len(gen_windows)
+        num_union = len(gen_inputs) if gen_windows_t is None else len(gen_windows_t)
 
         # Draw every index and interpolation coefficient of the call up front: fewer small kernel launches per update.
         half = self.batch_size // 2
-        n_batches = self.n_batches_per_epoch if self.n_batches_per_epoch is not None else math.ceil(len(gen_obs) / half)
+        n_batches = self.n_batches_per_epoch if self.n_batches_per_epoch is not None else math.ceil(num_new / half)
         n_updates = self.n_epochs * n_batches
-        gen_idx = th.randint(0, len(gen_inputs), (n_updates, half), generator=self.generator, device=self.device)
+        gen_idx = th.randint(0, num_union, (n_updates, half), generator=self.generator, device=self.device)
         expert_idx = self._expert_indices(n_updates * half).view(n_updates, half)
         alphas = th.rand(n_updates, half, 1, generator=self.generator, device=self.device, dtype=self._dtype)
         dropout_seed = int(th.randint(0, 2**62, (1,), generator=self.generator, device=self.device).item())
@@ -385,11 +427,15 @@ class DiscriminatorTrainer:
         # A ReLU MLP (the default discriminator) is differentiated by hand, without autograd's double backward.
         relu_mlp = _relu_mlp_layers(self.discriminator) if self.fused_relu_gradients else None
         if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
+            windows = (
+                f" (discriminator_sequence_length={self.sequence_length}: a discriminator of windows always is)"
+                if self.sequence_length > 1
+                else ""
+            )
             raise ValueError(
                 f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
                 "ReLU MLP discriminator (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this discriminator is "
-                "trained "
-                "through autograd: leave them at 'torch' and None"
+                f"trained through autograd{windows}: leave them at 'torch' and None"
             )
         # dropout_rng="pcg64": a numpy stream seeded from the trainer's generator, so training stays reproducible.
         mask_rng = np.random.Generator(np.random.PCG64(dropout_seed)) if self.dropout_rng == "pcg64" else None
@@ -426,9 +472,14 @@ class DiscriminatorTrainer:
                     # the same operations as clip_grad_norm_ (one device, one dtype), without its per-call grouping
                     grad_norm = _clip_grad_norm([p.grad for p in relu_params], self.max_grad_norm)  # type: ignore[misc]
                 else:
-                    # index_select: the same rows as x[idx], without advanced indexing's overhead on CPU.
-                    x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
-                    x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
+                    if self._expert_windows is not None and gen_windows_t is not None:
+                        # windows gathered from their rows: (half, L) indices -> (half, L, input_dim)
+                        x_expert = self._expert_inputs[self._expert_windows[expert_idx[update]]]
+                        x_gen = gen_inputs[gen_windows_t[gen_idx[update]]]
+                    else:
+                        # index_select: the same rows as x[idx], without advanced indexing's overhead on CPU.
+                        x_expert = th.index_select(self._expert_inputs, 0, expert_idx[update])  # (half, input_dim)
+                        x_gen = th.index_select(gen_inputs, 0, gen_idx[update])  # (half, input_dim)
                     scores, penalty, loss = self._autograd_update(x_expert, x_gen, alphas[update])
                     grad_norm = th.nn.utils.clip_grad_norm_(
                         self.discriminator.parameters(), self.max_grad_norm if self.max_grad_norm is not None else math.inf
