@@ -74,6 +74,7 @@ NON_DEFAULT: dict[str, Any] = {
     "discriminator_action": "sampled",
     "discriminator_obs_normalization": "expert",
     "discriminator_normalize_actions": False,
+    "discriminator_sequence_length": 3,
     "bc_epochs": 1,
     "bc_kwargs": {"seq_len": 5, "batch_size": 4},
     "log_diagnostics": False,
@@ -139,6 +140,8 @@ NOT_SET_HERE = {
     "discriminator": "the discriminator itself",
     "expert_obs": "the demonstrations",
     "expert_acts": "the demonstrations",
+    "expert_windows": "the demonstrations' tracks and discriminator_sequence_length",
+    "sequence_length": "discriminator_sequence_length (the discriminator's and the reward wrapper's)",
     "action_space": "the env's, per discriminator_action",
     "logger": "the model's",
     "observation_space": "the env's",
@@ -244,6 +247,10 @@ def same(a: Any, b: Any) -> bool:
 _STORED_AS = {"policy": "policy_class", "stats_window_size": "_stats_window_size"}
 
 
+#: components' arguments that are inputs, not settings
+_INPUTS = ("venv", "reward_fn", "discriminator", "expert_obs", "expert_acts", "expert_windows", "logger", "lr_schedule")
+
+
 def settings(model: AdversarialTrainer) -> dict[str, Any]:
     """Every setting of the model and of its components, by ``component.argument``, plus the normalisers' states."""
     out: dict[str, Any] = {}
@@ -259,7 +266,7 @@ def settings(model: AdversarialTrainer) -> dict[str, Any]:
         if component is None:
             continue
         for key in _params(type(component).__init__):
-            if key in ("venv", "reward_fn", "discriminator", "expert_obs", "expert_acts", "logger", "lr_schedule"):
+            if key in _INPUTS:
                 continue
             if key in ("observation_space", "action_space") and where == "policy":
                 continue

@@ -47,8 +47,10 @@ def check_discriminator_class(discriminator_class: Any) -> type[WGANGPDiscrimina
     return discriminator_class  # type: ignore[return-value]
 
 
-def check_discriminator_instance(discriminator: Any, discriminator_class: type, obs_dim: int, act_dim: int) -> None:
-    """Check a built discriminator: its attributes, and dimensions that match the env's.
+def check_discriminator_instance(
+    discriminator: Any, discriminator_class: type, obs_dim: int, act_dim: int, sequence_length: int = 1
+) -> None:
+    """Check a built discriminator: its attributes, and dimensions (and window length) that match the env's.
 
     :raises TypeError: an attribute of the interface is missing
     :raises ValueError: the dimensions differ
@@ -61,6 +63,11 @@ def check_discriminator_instance(discriminator: Any, discriminator_class: type, 
             f"discriminator_class {discriminator_class.__qualname__} built a discriminator of "
             f"observation_dim={discriminator.observation_dim}, "
             f"action_dim={discriminator.action_dim} for an env of {obs_dim} and {act_dim}"
+        )
+    if getattr(discriminator, "sequence_length", 1) != sequence_length:
+        raise ValueError(
+            f"discriminator_sequence_length={sequence_length}: discriminator_class {discriminator_class.__qualname__} "
+            f"built a discriminator of sequence_length={getattr(discriminator, 'sequence_length', 1)}"
         )
 
 

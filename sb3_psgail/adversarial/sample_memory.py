@@ -12,6 +12,8 @@ from collections import deque
 
 import numpy as np
 
+from sb3_psgail.adversarial.sequences import check_windows
+
 
 class PolicySampleReplay:
     """Replay memory holding the policy samples of the ``n_iterations`` most recent iterations.
@@ -77,12 +79,8 @@ class PolicySampleReplay:
         if self._sizes and (windows is None) != (not self._windows):
             raise ValueError("the replay memory holds windows in every iteration or in none: windows given in one only")
         if windows is not None:
-            windows = np.array(windows, dtype=np.int64, copy=True)
-            if windows.ndim != 2 or len(windows) == 0 or windows.min() < 0 or windows.max() >= len(obs):
-                raise ValueError(
-                    f"windows must be a non-empty (num_windows, L) array of row indices in [0, {len(obs)}), got shape "
-                    f"{windows.shape}"
-                )
+            length = windows.shape[1] if np.ndim(windows) == 2 else 0
+            windows = check_windows(windows, length, len(obs), "windows").copy()
             if self._windows and windows.shape[1] != self._windows[0].shape[1]:
                 raise ValueError(f"window length changed: memory holds {self._windows[0].shape[1]}, got {windows.shape[1]}")
         obs = np.asarray(obs)

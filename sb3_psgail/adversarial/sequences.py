@@ -30,6 +30,65 @@ def check_sequence_length(value: Any, name: str = "discriminator_sequence_length
     return int(value)
 
 
+def check_sequence_options(length: Any, **component_kwargs: dict[str, Any]) -> int:
+    """Check ``discriminator_sequence_length`` and that no component's ``*_kwargs`` sets the length itself.
+
+    :param length: the trainer's ``discriminator_sequence_length``
+    :param component_kwargs: ``name=kwargs`` of the components the trainer gives the length to
+    :return: the length
+    :raises ValueError: naming the argument
+    """
+    length = check_sequence_length(length)
+    for name, kwargs in component_kwargs.items():
+        if "sequence_length" in kwargs:  # one owner per setting
+            raise ValueError(
+                f"{name}['sequence_length'] is set by discriminator_sequence_length; pass "
+                f"discriminator_sequence_length={kwargs['sequence_length']!r} instead"
+            )
+    return length
+
+
+def check_windows(windows: Any, length: int, num_rows: int, what: str) -> np.ndarray:
+    """``windows`` as int64 if it is a non-empty (num_windows, length) integer array of rows in [0, num_rows).
+
+    :param windows: the windows to check
+    :param length: L
+    :param num_rows: rows the indices point into
+    :param what: what they are, for the message
+    :return: (num_windows, L) int64
+    """
+    array = np.asarray(windows)
+    if (
+        array.ndim != 2
+        or array.shape[1] != length
+        or len(array) == 0
+        or not np.issubdtype(array.dtype, np.integer)
+        or array.min() < 0
+        or array.max() >= num_rows
+    ):
+        raise ValueError(
+            f"{what} must be a non-empty (num_windows, {length}) integer array of rows in [0, {num_rows}), got shape "
+            f"{array.shape}, dtype {array.dtype}"
+        )
+    return array.astype(np.int64, copy=False)
+
+
+def expert_window_indices(is_start: np.ndarray | None, length: int) -> np.ndarray:
+    """The expert windows, one ending at each expert pair (see :func:`window_indices`).
+
+    :param is_start: (N,) segment starts of the expert rows, None when the demonstrations have no track structure
+    :param length: L
+    :return: (N, L) int64 row indices
+    :raises ValueError: without track structure
+    """
+    if is_start is None:
+        raise ValueError(
+            f"discriminator_sequence_length={length} needs the demonstrations as tracks (Demonstration or imitation "
+            "Trajectory objects); an (observations, actions) pair of arrays has no time order"
+        )
+    return window_indices(is_start, length)
+
+
 def window_indices(is_start: np.ndarray, sequence_length: int) -> np.ndarray:
     """Row indices of the window of the last ``sequence_length`` pairs ending at each row, padded as the module says.
 
@@ -103,7 +162,11 @@ def rollout_windows(
     """
     n_hist, num_envs = history_obs.shape[:2]
     num_steps = obs.shape[0]
-    if obs.shape[1] != num_envs or episode_starts.shape != (num_steps, num_envs) or history_acts.shape[:2] != (n_hist, num_envs):
+    if (
+        obs.shape[1] != num_envs
+        or episode_starts.shape != (num_steps, num_envs)
+        or history_acts.shape[:2] != (n_hist, num_envs)
+    ):
         raise ValueError(
             f"rollout_windows: history {history_obs.shape}/{history_acts.shape}, observations {obs.shape} and episode "
             f"starts {episode_starts.shape} disagree on the number of slots or steps"
@@ -119,4 +182,12 @@ def rollout_windows(
     )
 
 
-__all__ = ["check_sequence_length", "rollout_windows", "track_starts", "window_indices"]
+__all__ = [
+    "check_sequence_length",
+    "check_sequence_options",
+    "check_windows",
+    "expert_window_indices",
+    "rollout_windows",
+    "track_starts",
+    "window_indices",
+]

@@ -49,7 +49,7 @@ from sb3_psgail.adversarial.inputs import (
 from sb3_psgail.adversarial.diagnostics import action_statistics, discriminator_action_sensitivity
 from sb3_psgail.adversarial.presets import apply_preset
 from sb3_psgail.adversarial.reward_wrapper import VecDiscriminatorReward, WrappedRewardCallback
-from sb3_psgail.adversarial.sequences import check_sequence_length, rollout_windows, window_indices
+from sb3_psgail.adversarial.sequences import check_sequence_options, expert_window_indices, rollout_windows
 from sb3_psgail.common.normalization import ExpertNormalizedExtractor, expert_statistics
 from sb3_psgail.sim.config import DynamicsConfig
 from sb3_psgail.trpo_recurrent import RecurrentTRPO
@@ -165,14 +165,9 @@ class AdversarialTrainer(RecurrentTRPO):
         self.discriminator_action = settings.pop("discriminator_action", "applied")
         self.discriminator_obs_normalization = settings.pop("discriminator_obs_normalization", "policy")
         self.discriminator_normalize_actions = bool(settings.pop("discriminator_normalize_actions", True))
-        self.discriminator_sequence_length = check_sequence_length(discriminator_sequence_length)
-        # one owner per setting: the components get the length from the trainer
-        for name, given_kwargs in (("discriminator_kwargs", self.discriminator_kwargs), ("reward_kwargs", self.reward_kwargs)):
-            if "sequence_length" in given_kwargs:
-                raise ValueError(
-                    f"{name}['sequence_length'] is set by discriminator_sequence_length; pass "
-                    f"discriminator_sequence_length={given_kwargs['sequence_length']!r} instead"
-                )
+        self.discriminator_sequence_length = check_sequence_options(
+            discriminator_sequence_length, discriminator_kwargs=self.discriminator_kwargs, reward_kwargs=self.reward_kwargs
+        )
         kwargs = settings
         if _accepts_squash(policy):
             policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
@@ -301,14 +296,12 @@ class AdversarialTrainer(RecurrentTRPO):
             self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs, **self._sequence_kwargs()
         )
         check_discriminator_instance(
-            discriminator, discriminator_class, self.observation_space.shape[0], self.action_space.shape[0]
+            discriminator,
+            discriminator_class,
+            self.observation_space.shape[0],
+            self.action_space.shape[0],
+            self.discriminator_sequence_length,
         )
-        if getattr(discriminator, "sequence_length", 1) != self.discriminator_sequence_length:
-            raise ValueError(
-                f"discriminator_sequence_length={self.discriminator_sequence_length}: discriminator_class "
-                f"{discriminator_class.__qualname__} built a discriminator of sequence_length="
-                f"{getattr(discriminator, 'sequence_length', 1)}"
-            )
         self.discriminator = discriminator.to(self.device)
         opt_class = self.discriminator_trainer_kwargs.get("optimizer_class", th.optim.Adam)
         # lr 4e-4 and, for Adam, the multi-tensor step (bitwise the per-tensor one on CPU, fewer kernel launches)
@@ -341,14 +334,8 @@ class AdversarialTrainer(RecurrentTRPO):
 
     def _expert_windows(self) -> np.ndarray | None:
         """(N, L) row indices of the expert windows, one ending at each expert pair (None for single pairs)."""
-        if self.discriminator_sequence_length == 1:
-            return None
-        if self._expert_starts is None:
-            raise ValueError(
-                f"discriminator_sequence_length={self.discriminator_sequence_length} needs the demonstrations as tracks "
-                "(Demonstration or imitation Trajectory objects); an (observations, actions) pair of arrays has no time order"
-            )
-        return window_indices(self._expert_starts, self.discriminator_sequence_length)
+        length = self.discriminator_sequence_length
+        return None if length == 1 else expert_window_indices(self._expert_starts, length)
 
     def set_demonstrations(self, demonstrations: Any) -> None:
         """Give (or replace) the expert data, e.g. after :meth:`load`; the discriminator's input normalisation is kept.
@@ -457,9 +444,7 @@ class AdversarialTrainer(RecurrentTRPO):
             self.pretrain_bc()
         return total, cb
 
-    def collect_rollouts(
-        self, env: VecEnv, callback: BaseCallback, rollout_buffer: Any, n_rollout_steps: int
-    ) -> bool:
+    def collect_rollouts(self, env: VecEnv, callback: BaseCallback, rollout_buffer: Any, n_rollout_steps: int) -> bool:
         """Collect a rollout (see :class:`RecurrentTRPO`); with windows, first take each slot's last pairs before it, the
         history that the windows of the rollout's first steps reach back to."""
         if self.discriminator_sequence_length > 1:

@@ -28,9 +28,15 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "step, the value fit) override OnPolicyAlgorithm together, as contrib keeps trpo.py and ppo_recurrent.py whole",
     ),
     "adversarial/trainer.py": (
-        570,
+        650,
         "the one AdversarialTrainer class, most of it its :param: docstring; its helpers already live in inputs.py, "
-        "discriminator_interface.py, diagnostics.py, presets.py and bc.py",
+        "discriminator_interface.py, diagnostics.py, presets.py, bc.py and sequences.py (the window arithmetic of "
+        "discriminator_sequence_length, whose rollout hook and buffer windows stay here)",
+    ),
+    "adversarial/discriminator/trainer.py": (
+        560,
+        "the one DiscriminatorTrainer class, whose train() holds the hand-written and the autograd update paths, for "
+        "pairs and for windows; not yet reviewed for a split of the update paths out of the loop",
     ),
     "traffic/vec_env.py": (
         600,

@@ -259,7 +259,9 @@ class WGANGPDiscriminator(nn.Module):
         """
         expected = (self.input_dim,) if self.sequence_length == 1 else (self.sequence_length, self.input_dim)
         if inputs.ndim != len(expected) + 1 or tuple(inputs.shape[1:]) != expected:
-            raise ValueError(f"discriminator expects inputs (batch, {', '.join(map(str, expected))}), got {tuple(inputs.shape)}")
+            raise ValueError(
+                f"discriminator expects inputs (batch, {', '.join(map(str, expected))}), got {tuple(inputs.shape)}"
+            )
         return self.score_normalized(self.normalize_inputs(inputs))
 
     def scores_expert_is_high(self, obs: th.Tensor, acts: th.Tensor) -> th.Tensor:

@@ -17,6 +17,7 @@ from torch import nn
 from sb3_psgail.adversarial.discriminator.fused_gradients import _relu_mlp_layers, _relu_mlp_update_grads, _workspace_buffer
 from sb3_psgail.adversarial.discriminator.network import WGANGPDiscriminator, _check_samples, gradient_penalty
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
+from sb3_psgail.adversarial.sequences import check_windows
 
 
 @contextlib.contextmanager
@@ -251,19 +252,7 @@ class DiscriminatorTrainer:
                     f"the discriminator scores windows of {self.sequence_length} pairs: pass expert_windows (num_windows, "
                     f"{self.sequence_length}), row indices into the expert pairs"
                 )
-            windows = np.asarray(expert_windows)
-            if (
-                windows.ndim != 2
-                or windows.shape[1] != self.sequence_length
-                or len(windows) == 0
-                or not np.issubdtype(windows.dtype, np.integer)
-                or windows.min() < 0
-                or windows.max() >= len(expert_obs)
-            ):
-                raise ValueError(
-                    f"expert_windows must be a non-empty (num_windows, {self.sequence_length}) integer array of rows in "
-                    f"[0, {len(expert_obs)}), got shape {windows.shape}, dtype {windows.dtype}"
-                )
+            windows = check_windows(expert_windows, self.sequence_length, len(expert_obs), "expert_windows")
             self._expert_windows = th.as_tensor(windows, dtype=th.long, device=self.device)
         elif expert_windows is not None:
             raise ValueError("expert_windows are for a discriminator of windows (sequence_length > 1); this one scores pairs")
