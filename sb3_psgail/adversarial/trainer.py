@@ -256,7 +256,7 @@ class AdversarialTrainer(RecurrentTRPO):
             wrapper.set_state(self._reward_wrapper_state)
         return wrapper
 
-    def _sequence_kwargs(self) -> dict[str, int]:
+    def _sequence_kwargs(self) -> dict[str, Any]:
         """``sequence_length`` for the components when the discriminator scores windows (nothing at 1, so that a
         discriminator class without the argument still works)."""
         length = getattr(self, "discriminator_sequence_length", 1)  # zips saved before the option
@@ -314,6 +314,7 @@ class AdversarialTrainer(RecurrentTRPO):
         assert self._expert is not None
         obs, acts = self._expert
         expert_windows = self._expert_windows()
+        window_kwargs: dict[str, Any] = {} if expert_windows is None else {"expert_windows": expert_windows}
         if fit_normalization:
             self.discriminator.fit_input_normalization(obs, acts, normalize_actions=self.discriminator_normalize_actions)
         self.discriminator_trainer = DiscriminatorTrainer(
@@ -327,7 +328,7 @@ class AdversarialTrainer(RecurrentTRPO):
             device=self.device,
             seed=self.seed,
             **self.discriminator_trainer_kwargs,
-            **({} if expert_windows is None else {"expert_windows": expert_windows}),
+            **window_kwargs,
         )
         # one optimizer object (built alike), saved with the model, whatever the trainer's life
         self.discriminator_trainer.optimizer = self.discriminator_optimizer
