@@ -137,7 +137,9 @@ def summarise(out: Path, baseline: dict[str, float]) -> dict[str, Any]:
             else {"train_cpu_s": hit["train_cpu_s"], "train_wall_s": hit["train_wall_s"], "iterations": hit["iterations"]}
         )
     for entry in table.values():
-        entry["mean_std"] = {k: [float(np.mean(v)), float(np.std(v))] for k, v in entry["final"].items()}
+        entry["mean_std"] = {
+            k: [float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else 0.0] for k, v in entry["final"].items()
+        }
     lines = ["| arm | seeds | iterations | " + " | ".join(keys) + " | time to beat CV @4 s (train CPU s) |",
              "|" + "---|" * (len(keys) + 4)]  # fmt: skip
     for arm, entry in table.items():

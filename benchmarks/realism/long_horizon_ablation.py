@@ -71,6 +71,8 @@ ARMS: dict[str, dict[str, Any]] = {
     "d_bc": {"horizon": 200, "min_horizon": 40, "bc_epochs": 5},
     "e_lambda": {"horizon": 200, "min_horizon": 40, "gae_lambda": 0.95},
     "f_recdisc": {"horizon": 200, "min_horizon": 40, "recurrent_discriminator": True},
+    # b, starting from the committed US-101-only model of the same algorithm and seed (RAIL from PS-GAIL's)
+    "h_warm": {"horizon": 200, "min_horizon": 40, "init_from": "reference"},
     # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
     "g_synth": {
         "horizon": 200,
@@ -165,6 +167,9 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
             raise RuntimeError("this library has no recurrent discriminator option")
         kwargs.update(extra)
     model = cls("MlpGruPolicy", env, demos, **kwargs)
+    init_from = None
+    if settings.get("init_from") == "reference":
+        init_from = warm_start(model, algo, seed)
     log_dir = Path(out) / "train_logs" / f"{name}_seed{seed}"
     model.set_logger(configure(str(log_dir), ["csv"]))
     setup_s = time.perf_counter() - t0
@@ -184,6 +189,7 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
         "algo": algo,
         "settings": settings,
         "curriculum": curriculum,
+        "init_from": init_from,
         "data": data_info,
         "n_iterations": int(model.n_iterations),
         "setup_s": setup_s,
@@ -195,6 +201,20 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
     }
     lh.write_json(Path(out) / "runs" / f"{name}_seed{seed}.json", rec)
     return rec
+
+
+def warm_start(model: Any, algo: str, seed: int) -> str:
+    """Copy the policy and discriminator weights of the committed US-101-only model of this algorithm and seed.
+
+    Only the weights move: every setting of the new run (horizon, data, discriminator trainer, curriculum) stays the
+    arm's own, and the optimisers and reward normaliser start fresh. RAIL, which has no committed model, starts from
+    PS-GAIL's (the same networks).
+    """
+    source = REFERENCE_MODELS / f"{'psgail' if algo == 'rail' else algo}_seed{seed}.zip"
+    ref = lh.algo_class("psgail" if algo == "rail" else algo).load(source, device="cpu")
+    model.policy.load_state_dict(ref.policy.state_dict())
+    model.discriminator.load_state_dict(ref.discriminator.state_dict())
+    return str(source.relative_to(lh.REPO))
 
 
 def read_curves(path: Path) -> dict[str, Any]:
