@@ -73,6 +73,9 @@ ARMS: dict[str, dict[str, Any]] = {
     "f_recdisc": {"horizon": 200, "min_horizon": 40, "recurrent_discriminator": True},
     # b, starting from the committed US-101-only model of the same algorithm and seed (RAIL from PS-GAIL's)
     "h_warm": {"horizon": 200, "min_horizon": 40, "init_from": "reference"},
+    # b, with the selection scenes held out of training and the checkpoint (every 10 iterations) that scores best
+    # on them kept: long_horizon_common.selection_score
+    "k_select": {"horizon": 200, "min_horizon": 40, "select_every": 10},
     # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
     "g_synth": {
         "horizon": 200,
@@ -102,7 +105,7 @@ def make_env_and_demos(settings: dict[str, Any], seed: int) -> tuple[Any, list[A
     from sb3_psgail.envs import DrivingVecEnv
     from sb3_psgail.sim.simulator import Simulator
 
-    ts = lh.training_set(settings.get("shares", lh.DEFAULT_SHARES))
+    ts = lh.training_set(settings.get("shares", lh.DEFAULT_SHARES), hold_out_selection=bool(settings.get("select_every")))
     sim = Simulator(ts.scenes)
     env = DrivingVecEnv(
         ts.scenes,
@@ -174,11 +177,30 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
     model.set_logger(configure(str(log_dir), ["csv"]))
     setup_s = time.perf_counter() - t0
     t1 = time.perf_counter()
-    model.learn(settings["iterations"] * settings["n_slots"] * settings["n_steps"])
-    train_s = time.perf_counter() - t1
     path = Path(out) / "models" / f"{name}_seed{seed}.zip"
     path.parent.mkdir(parents=True, exist_ok=True)
-    model.save(path)
+    batch = settings["n_slots"] * settings["n_steps"]
+    every = settings.get("select_every")
+    selection: list[dict[str, Any]] = []
+    select_s = 0.0
+    if not every:
+        model.learn(settings["iterations"] * batch)
+        model.save(path)
+    else:  # train in chunks; keep the checkpoint that scores best on the held-out selection scenes
+        best = float("inf")
+        while model.n_iterations < settings["iterations"]:
+            chunk = min(every, settings["iterations"] - model.n_iterations)
+            model.learn(chunk * batch, reset_num_timesteps=model.n_iterations == 0)
+            t2 = time.perf_counter()
+            score = {"iteration": int(model.n_iterations), **lh.selection_score(model)}
+            select_s += time.perf_counter() - t2
+            score["kept"] = score["score"] < best
+            if score["kept"]:
+                best = score["score"]
+                model.save(path)
+            selection.append(score)
+            print(f"{name} seed {seed}: it {model.n_iterations} selection {score}", flush=True)
+    train_s = time.perf_counter() - t1 - select_s
     env.close()
     loaded = cls.load(path, device="cpu")  # the saved zip, as a user would load it
     evaluation = lh.evaluate_all(loaded, f"{name}_seed{seed}", with_synthetic=bool(settings.get("eval_synthetic")))
@@ -190,6 +212,8 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
         "settings": settings,
         "curriculum": curriculum,
         "init_from": init_from,
+        "selection": selection,
+        "selection_s": select_s,
         "data": data_info,
         "n_iterations": int(model.n_iterations),
         "setup_s": setup_s,

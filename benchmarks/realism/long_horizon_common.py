@@ -52,6 +52,10 @@ SYNTH: dict[str, Any] = {
 }
 SYNTH_MAX_PAIRS = 30_000
 SYNTH_CACHE = Path(os.environ.get("SB3_PSGAIL_SYNTH_CACHE", Path.home() / ".cache" / "sb3_psgail" / "synthetic"))
+#: Held out of the training data for checkpoint selection (never the validation data): the last US-101 training
+#: scenes by file name and the latest I-80 training pairs by start time
+N_SELECT_US101 = 3
+N_SELECT_PAIRS = 7
 #: Share of the controlled vehicles per road in the training env
 DEFAULT_SHARES = {"us101": 0.5, "i80": 0.5, "synthetic": 0.0}
 
@@ -109,14 +113,31 @@ class TrainingSet:
     road: list[str]
 
 
-def training_set(shares: dict[str, float]) -> TrainingSet:
-    """Every training scene of the roads with a positive share, their controllable masks and scene weights."""
+def selection_split() -> tuple[list[Any], list[Any]]:
+    """The scenes held out of training for checkpoint selection: ``(US-101 scenes, I-80 pairs)``."""
+    us, _ = load_us101()
+    pairs, _ = load_pairs()
+    us = sorted(us, key=lambda s: Path(s.source).name)
+    return us[-N_SELECT_US101:], pairs[-N_SELECT_PAIRS:]
+
+
+def training_set(shares: dict[str, float], hold_out_selection: bool = False) -> TrainingSet:
+    """Every training scene of the roads with a positive share, their controllable masks and scene weights.
+
+    With ``hold_out_selection`` the scenes of :func:`selection_split` are left out (of the env and the experts).
+    """
     parts: list[tuple[str, list[Any], list[np.ndarray | None]]] = []
+    held = set()
+    if hold_out_selection:
+        sel_us, sel_pairs = selection_split()
+        held = {s.scene_id for s in [*sel_us, *sel_pairs]}
     if shares.get("us101", 0) > 0:
         train, _ = load_us101()
+        train = [s for s in train if s.scene_id not in held]
         parts.append(("us101", train, [None] * len(train)))
     if shares.get("i80", 0) > 0:
         train, _ = load_pairs()
+        train = [s for s in train if s.scene_id not in held]
         parts.append(("i80", train, [follower_mask(s) for s in train]))
     if shares.get("synthetic", 0) > 0:
         train = load_synthetic(0)
@@ -276,6 +297,44 @@ def validation(with_synthetic: bool = False) -> Validation:
         synth = Simulator(load_synthetic(1)) if with_synthetic else None
         _VAL[with_synthetic] = Validation(Simulator(pairs), Simulator(us), synth)
     return _VAL[with_synthetic]
+
+
+_SELECT: dict[str, Any] = {}
+
+
+def selection_score(method: Any) -> dict[str, float]:
+    """The checkpoint-selection score on the held-out selection split (lower is better).
+
+    ``score`` is the sum over both roads of the position RMSE relative to constant velocity's on the same instances:
+    US-101 at 5 s with every vehicle controlled (30 windows) and I-80 car following at 20 s.
+    """
+    from sb3_psgail.evaluation import BASELINES, evaluate, rmse_by_horizon
+    from sb3_psgail.sim.simulator import Simulator
+
+    if not _SELECT:
+        us, pairs = selection_split()
+        _SELECT["us101"], _SELECT["i80"] = Simulator(us), Simulator(pairs)
+
+    def both(m: Any) -> tuple[float, float]:
+        df_us = evaluate(m, None, n_controlled="all", n_rollouts=30, horizon=50, seed=0, simulator=_SELECT["us101"])
+        sim = _SELECT["i80"]
+        df_i80 = evaluate(m, None, instances=i80_instances(sim, 200), horizon=200, simulator=sim)
+        return (
+            float(rmse_by_horizon(df_us, [5])["rmse_position"].iloc[0]),
+            float(rmse_by_horizon(df_i80, [20])["rmse_position"].iloc[0]),
+        )
+
+    if "cv" not in _SELECT:
+        _SELECT["cv"] = both(BASELINES["constant_velocity"]())
+    us_rmse, i80_rmse = both(method)
+    cv_us, cv_i80 = _SELECT["cv"]
+    return {
+        "us101_rmse_pos_5s": us_rmse,
+        "i80_rmse_pos_20s": i80_rmse,
+        "score": us_rmse / cv_us + i80_rmse / cv_i80,
+        "cv_us101_rmse_pos_5s": cv_us,
+        "cv_i80_rmse_pos_20s": cv_i80,
+    }
 
 
 def evaluate_all(method: Any, name: str, with_synthetic: bool = False, synth_agents: int = 100) -> dict[str, Any]:
