@@ -73,6 +73,8 @@ ARMS: dict[str, dict[str, Any]] = {
     "f_recdisc": {"horizon": 200, "min_horizon": 40, "recurrent_discriminator": True},
     # b, starting from the committed US-101-only model of the same algorithm and seed (RAIL from PS-GAIL's)
     "h_warm": {"horizon": 200, "min_horizon": 40, "init_from": "reference"},
+    # b trained on US-101 only (the data arm: what adding the I-80 pairs changes at the same budget)
+    "l_us101only": {"horizon": 200, "min_horizon": 40, "shares": {"us101": 1.0, "i80": 0.0, "synthetic": 0.0}},
     # b, with the selection scenes held out of training and the checkpoint (every 10 iterations) that scores best
     # on them kept: long_horizon_common.selection_score
     "k_select": {"horizon": 200, "min_horizon": 40, "select_every": 10},
