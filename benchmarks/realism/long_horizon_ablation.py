@@ -78,6 +78,8 @@ ARMS: dict[str, dict[str, Any]] = {
     # b, with the selection scenes held out of training and the checkpoint (every 10 iterations) that scores best
     # on them kept: long_horizon_common.selection_score
     "k_select": {"horizon": 200, "min_horizon": 40, "select_every": 10},
+    # k with the paper's first-phase discount (0.95) instead of 0.99
+    "m_gamma95": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95},
     # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
     "g_synth": {
         "horizon": 200,
