@@ -155,14 +155,15 @@ class DiscriminatorTrainer:
         PCG64 raw bits seeded from this trainer's generator, compared with a 24-bit threshold (the resolution of a
         float32 uniform): the same Bernoulli(1 - p) distribution exactly, another random stream, about 3x cheaper to
         draw on CPU (``benchmarks/results/critic_speed/critic_speed.json``). Training stays reproducible given ``seed``
-    :param expert_windows: for a discriminator of windows (``sequence_length`` L > 1): (num_windows, L) row indices into
-        the expert pairs, one window per pair (:func:`~sb3_psgail.adversarial.sequences.window_indices` over the
-        tracks); the expert half of a batch is then drawn from the windows, and :meth:`train` needs the policy's
     :param compute_dtype: dtype of the operands of the hand-written path's matrix products, its activations and
         masks: None (default, the parameters' dtype: exact) or ``"bfloat16"`` (bf16 units, e.g. AMX on recent Xeons; the
         parameters, Adam and the penalty's derivative stay float32, the gradients are rounded to bf16). THIS CHANGES THE
         MATHS, an opt-in; its effect on learning is measured in
         ``benchmarks/results/critic_options/critic_options.json``
+    :param expert_windows: for a discriminator of windows (``sequence_length`` L > 1): (num_windows, L) row indices into
+        the expert pairs, one window per pair (:func:`~sb3_psgail.adversarial.sequences.window_indices` over the
+        tracks); the expert half of a batch is then drawn from the windows, and :meth:`train` takes the policy's
+        windows (``gen_windows``)
     """
 
     def __init__(
