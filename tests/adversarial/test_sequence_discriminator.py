@@ -265,3 +265,30 @@ def test_what_windows_cannot_work_with_is_refused(scene, demos) -> None:
     )
     with pytest.raises(ValueError, match=r"dropout_rng='pcg64'.*discriminator_sequence_length=3"):
         model.learn(8 * 4)
+
+
+def test_the_wrapper_fills_a_new_episode_with_its_first_pair_and_records_windows(scene) -> None:
+    from sb3_psgail.adversarial import VecDiscriminatorReward
+
+    env = make_env(scene)
+    seen: list[np.ndarray] = []
+
+    def last_accel(obs: np.ndarray, acts: np.ndarray) -> np.ndarray:
+        seen.append(acts[..., 0].copy())  # (num_envs, L)
+        return acts[:, -1, 0].astype(np.float64)
+
+    wrapper = VecDiscriminatorReward(env, last_accel, sequence_length=3, normalize_reward=False, record_samples=True)
+    wrapper.reset()
+    for step in range(3):
+        wrapper.step_async(np.full((4, 2), 0.1 * (step + 1), np.float32))
+        wrapper.step_wait()
+    assert np.allclose(seen[0], 0.1) and np.allclose(seen[1], [0.1, 0.1, 0.2]) and np.allclose(seen[2], [0.1, 0.2, 0.3])
+    obs, acts = wrapper.pop_samples()
+    assert obs.shape == (12, 3, env.observation_space.shape[0]) and acts.shape == (12, 3, 2)
+    history_obs, history_acts = wrapper.window_history()
+    assert history_obs.shape == (2, 4, obs.shape[-1]) and history_acts.shape == (2, 4, 2)
+    assert np.allclose(history_acts[..., 0], [[0.2], [0.3]])
+    with pytest.raises(ValueError, match="sequence_length=4 pairs, the wrapper was given sequence_length=3"):
+        VecDiscriminatorReward(env, WGANGPDiscriminator(obs.shape[-1], 2, sequence_length=4), sequence_length=3)
+    with pytest.raises(ValueError, match="sequence_length must be an integer >= 1"):
+        VecDiscriminatorReward(env, last_accel, sequence_length=0)
