@@ -13,7 +13,7 @@ from sb3_psgail.evaluation.baselines import (
     LoggedReplayDriver,
     RandomDriver,
 )
-from sb3_psgail.evaluation.callbacks import ValidationEvalCallback
+from sb3_psgail.evaluation.callbacks import BestCheckpointCallback, ValidationEvalCallback
 from sb3_psgail.evaluation.drivers import Driver, PolicyDriver, as_driver
 from sb3_psgail.evaluation.long_horizon import car_following_summary, evaluate_car_following, n_controlled_sweep
 from sb3_psgail.evaluation.metrics import (
@@ -53,6 +53,7 @@ __all__ = [
     "BASELINES",
     "METRICS",
     "ROLLOUT_METRICS",
+    "BestCheckpointCallback",
     "CollisionRateMetric",
     "ConstantVelocityDriver",
     "DataFrameMetric",

@@ -54,6 +54,8 @@ class ValidationEvalCallback(BaseCallback):
     :param protocol: ``"sampled"`` (``n_rollouts`` sampled instances of ``n_controlled`` vehicles) or
         ``"car_following"`` (one instance per leader-follower recording, its follower controlled from 0.5 s after its
         first frame for ``horizon`` steps; ``n_rollouts`` and ``n_controlled`` are unused)
+    :param log_prefix: the logger section of the recorded values (``eval/...`` by default), so that several
+        validation sets can be logged side by side
     """
 
     def __init__(
@@ -69,8 +71,11 @@ class ValidationEvalCallback(BaseCallback):
         best_model_save_path: str | os.PathLike[str] | None = None,
         verbose: int = 0,
         protocol: str = "sampled",
+        log_prefix: str = "eval",
     ) -> None:
         super().__init__(verbose)
+        if not log_prefix or "/" in log_prefix:
+            raise ValueError(f"log_prefix must be a non-empty name without '/', got {log_prefix!r}")
         if eval_every < 1 or n_rollouts < 1 or horizon < 1:
             raise ValueError(f"eval_every, n_rollouts and horizon must be >= 1, got {eval_every}, {n_rollouts} and {horizon}")
         if not scenes:
@@ -91,6 +96,7 @@ class ValidationEvalCallback(BaseCallback):
         self.horizons_s = tuple(horizons_s)
         self.best_model_save_path = best_model_save_path
         self.protocol = protocol
+        self.log_prefix = log_prefix
         self._instances: list[InstanceSpec] | None = None
         self.history: list[dict[str, float]] = []
         self.best_rmse = np.inf
@@ -148,16 +154,17 @@ class ValidationEvalCallback(BaseCallback):
     def evaluate_now(self) -> dict[str, float]:
         """Evaluate the current policy, record it to the logger and the history, and save it if it is the best.
 
-        :return: the recorded ``eval/`` values
+        :return: the recorded values (``eval/...``, or under ``log_prefix``)
         """
         values = {**self._evaluate(self.model), **self._baseline}
         for key, cv in self._baseline.items():
             model_key = key.replace("eval/cv_rmse_pos", "eval/rmse_pos")
             if model_key in values and cv > 0:
                 values[key.replace("eval/cv_rmse_pos", "eval/rmse_pos_vs_cv")] = values[model_key] / cv
-        for key, value in values.items():
+        recorded = {f"{self.log_prefix}/{k[len('eval/'):]}": v for k, v in values.items()}
+        for key, value in recorded.items():
             self.logger.record(key, value)
-        self.history.append({"num_timesteps": float(self.num_timesteps), **values})
+        self.history.append({"num_timesteps": float(self.num_timesteps), **recorded})
         rmse_keys = [k for k in values if k.startswith("eval/rmse_pos_") and k.endswith("s") and "_vs_" not in k]
         last = max(rmse_keys, key=lambda k: float(k[len("eval/rmse_pos_") : -1])) if rmse_keys else None
         if last is not None:
@@ -171,4 +178,87 @@ class ValidationEvalCallback(BaseCallback):
                 if self.best_model_save_path is not None:
                     os.makedirs(self.best_model_save_path, exist_ok=True)
                     self.model.save(os.path.join(self.best_model_save_path, "best_model"))
-        return values
+        return recorded
+
+
+class BestCheckpointCallback(BaseCallback):
+    """Keep the checkpoint that drives best on several validation sets at once, each judged against constant velocity.
+
+    Every ``eval_every`` policy iterations (and at the end of training) each validation callback evaluates the current
+    policy; the score is the sum, over the sets, of the position RMSE at each set's last horizon divided by constant
+    velocity's on the same instances (``rmse_pos_vs_cv``): 2.0 means "as good as keeping the speed" on two sets. A
+    better score saves the model to ``save_path/best_model.zip``, as SB3's ``EvalCallback`` does with its best model.
+    Use scenes held out of training for this selection and other scenes for the final verdict: the selected
+    checkpoint's score on the sets it was chosen by is biased low.
+
+    :param validations: name -> a :class:`ValidationEvalCallback` over that set; the callbacks are driven by this one
+        (their own ``eval_every`` and ``best_model_save_path`` are not used), and log under their own ``log_prefix``
+    :param save_path: folder of ``best_model.zip``
+    :param eval_every: policy iterations between evaluations
+    :param verbose: 1 prints one line per evaluation
+    """
+
+    def __init__(
+        self,
+        validations: dict[str, ValidationEvalCallback],
+        save_path: str | os.PathLike[str],
+        eval_every: int = 10,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        if not validations:
+            raise ValueError("BestCheckpointCallback needs at least one validation callback")
+        if eval_every < 1:
+            raise ValueError(f"eval_every must be >= 1, got {eval_every}")
+        prefixes = [cb.log_prefix for cb in validations.values()]
+        if len(set(prefixes)) != len(prefixes):
+            raise ValueError(f"the validation callbacks need distinct log_prefix values, got {prefixes}")
+        self.validations = dict(validations)
+        self.save_path = save_path
+        self.eval_every = eval_every
+        self.best_score = np.inf
+        self.best_num_timesteps: int | None = None
+        self.history: list[dict[str, float]] = []
+        self._n_rollouts_done = 0
+
+    def _init_callback(self) -> None:
+        for cb in self.validations.values():
+            cb.init_callback(self.model)
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        if self._n_rollouts_done > 0 and self._n_rollouts_done % self.eval_every == 0:
+            self.evaluate_now()
+
+    def _on_rollout_end(self) -> None:
+        self._n_rollouts_done += 1
+
+    def _on_training_end(self) -> None:
+        self.evaluate_now()
+        self.logger.dump(self.num_timesteps)
+
+    def evaluate_now(self) -> float:
+        """Evaluate on every validation set, record the score and save the model if it is the best so far.
+
+        :return: the score (lower is better)
+        """
+        parts: dict[str, float] = {}
+        for name, cb in self.validations.items():
+            values = cb.evaluate_now()
+            last = max(cb.horizons_s)
+            parts[name] = float(values[f"{cb.log_prefix}/rmse_pos_vs_cv_{last:g}s"])
+        score = float(sum(parts.values()))
+        self.logger.record("select/score", score)
+        kept = score < self.best_score
+        if kept:
+            self.best_score = score
+            self.best_num_timesteps = int(self.num_timesteps)
+            os.makedirs(self.save_path, exist_ok=True)
+            self.model.save(os.path.join(self.save_path, "best_model"))
+        self.history.append({"num_timesteps": float(self.num_timesteps), "score": score, "kept": float(kept), **parts})
+        if self.verbose >= 1:
+            detail = ", ".join(f"{k} {v:.2f}" for k, v in parts.items())
+            print(f"selection at {self.num_timesteps} steps: score {score:.2f} ({detail}){' kept' if kept else ''}")
+        return score

@@ -102,3 +102,58 @@ def test_bad_protocol_and_horizons():
         ValidationEvalCallback([scene], protocol="pairs")
     with pytest.raises(ValueError, match=r"beyond the horizon of 40 steps"):
         ValidationEvalCallback([scene], horizons_s=(5, 20))
+
+
+def test_best_checkpoint_over_two_validation_sets(tmp_path):
+    from sb3_psgail.evaluation import BestCheckpointCallback
+
+    train = make_straight_road_scene(30, 200, rng=np.random.default_rng(0), num_lanes=3)
+    val_a = make_straight_road_scene(30, 200, rng=np.random.default_rng(1), num_lanes=3)
+    val_b = make_straight_road_scene(20, 200, rng=np.random.default_rng(2), num_lanes=2)
+    env = DrivingVecEnv([train], n_slots=10, agents_per_scene=5, horizon=30, seed=0)
+    model = PSGAIL("MlpGruPolicy", env, extract_demonstrations([train]), **TINY)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    a = ValidationEvalCallback([val_a], n_rollouts=3, horizon=20, horizons_s=(1, 2), log_prefix="val_a")
+    b = ValidationEvalCallback([val_b], n_rollouts=3, horizon=10, horizons_s=(1,), log_prefix="val_b")
+    select = BestCheckpointCallback({"a": a, "b": b}, save_path=tmp_path / "best", eval_every=1)
+    model.learn(3 * 200, callback=select)
+    # at the start of iterations 2 and 3, and at the end
+    assert len(select.history) == 3
+    for h in select.history:
+        assert h["score"] == pytest.approx(h["a"] + h["b"])
+    assert select.best_score == min(h["score"] for h in select.history)
+    kept = [h for h in select.history if h["kept"]]
+    assert kept[0] is select.history[0] and kept[-1]["score"] == select.best_score
+    assert select.best_num_timesteps == int(kept[-1]["num_timesteps"])
+    # each set is logged under its own prefix, its score part is its RMSE over constant velocity's at its last horizon
+    log = pd.read_csv(tmp_path / "progress.csv")
+    assert log["val_a/rmse_pos_vs_cv_2s"].notna().sum() == 3 and log["val_b/rmse_pos_vs_cv_1s"].notna().sum() == 3
+    assert log["select/score"].notna().sum() == 3 and "eval/rmse_pos_2s" not in log
+    assert select.history[-1]["a"] == pytest.approx(a.history[-1]["val_a/rmse_pos_vs_cv_2s"])
+    # the saved model is the kept checkpoint: it scores the best score again
+    best = PSGAIL.load(tmp_path / "best" / "best_model.zip", device="cpu")
+    parts = []
+    for cb in (a, b):
+        df = evaluate(best, cb.scenes, n_controlled="all", n_rollouts=3, horizon=cb.horizon, seed=0)
+        cv = evaluate(
+            BASELINES["constant_velocity"](), cb.scenes, n_controlled="all", n_rollouts=3, horizon=cb.horizon, seed=0
+        )
+        h = max(cb.horizons_s)
+        parts.append(rmse_by_horizon(df, [h])["rmse_position"].iloc[0] / rmse_by_horizon(cv, [h])["rmse_position"].iloc[0])
+    assert sum(parts) == pytest.approx(select.best_score)
+
+
+def test_best_checkpoint_bad_arguments(tmp_path):
+    from sb3_psgail.evaluation import BestCheckpointCallback
+
+    scene = make_straight_road_scene(5, 50, rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="at least one validation"):
+        BestCheckpointCallback({}, save_path=tmp_path)
+    with pytest.raises(ValueError, match="distinct log_prefix"):
+        BestCheckpointCallback(
+            {"a": ValidationEvalCallback([scene]), "b": ValidationEvalCallback([scene])}, save_path=tmp_path
+        )
+    with pytest.raises(ValueError, match="eval_every"):
+        BestCheckpointCallback({"a": ValidationEvalCallback([scene])}, save_path=tmp_path, eval_every=0)
+    with pytest.raises(ValueError, match="log_prefix"):
+        ValidationEvalCallback([scene], log_prefix="a/b")
