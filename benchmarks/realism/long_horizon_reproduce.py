@@ -59,6 +59,37 @@ def evaluate_baseline(name: str, out: str) -> dict[str, Any]:
     return rec
 
 
+def reuse_run(source: str, algo: str, seed: int, settings: dict[str, Any], out: str) -> dict[str, Any]:
+    """Take a trained run of the ablation with the same settings: copy its model, evaluate it here (worker).
+
+    The ablation's runs are evaluated without the synthetic long road; this adds it, so a reused run has every
+    part of a trained one. Its training record (curves, selection, times, provenance of the training) is kept.
+    """
+    import shutil
+
+    import torch as th
+
+    th.set_num_threads(1)
+    rec = json.loads((Path(source) / "runs" / f"{settings['arm']}_seed{seed}.json").read_text())
+    mine = {k: v for k, v in settings.items() if k not in ("eval_synthetic", "arm", "algo")}
+    theirs = {k: v for k, v in rec["settings"].items() if k not in ("eval_synthetic", "arm", "algo")}
+    if mine != theirs or rec.get("algo", "psgail") != algo:
+        raise ValueError(f"{source}: run {rec['name']} was trained with other settings: {theirs} (here: {mine})")
+    model_path = Path(out) / "models" / f"{algo}_seed{seed}.zip"
+    model_path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(Path(source) / "models" / f"{settings['arm']}_seed{seed}.zip", model_path)
+    loaded = lh.algo_class(algo).load(model_path, device="cpu")
+    rec.update(
+        name=f"{algo}_seed{seed}",
+        arm=algo,
+        reused_from=str((Path(source) / "runs" / f"{settings['arm']}_seed{seed}.json").resolve().relative_to(lh.REPO)),
+        evaluation=lh.evaluate_all(loaded, f"{algo}_seed{seed}", with_synthetic=True),
+        evaluation_provenance=lh.provenance(),
+    )
+    lh.write_json(Path(out) / "runs" / f"{algo}_seed{seed}.json", rec)
+    return rec
+
+
 #: (setting, metric, label, format)
 SUMMARY: tuple[tuple[str, str, str, str], ...] = (
     ("us101_5s_all", "rmse_pos_5s", "US-101 5 s pos RMSE [m]", "{:.2f}"),
@@ -160,6 +191,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default=str(lh.REPO / "benchmarks" / "results" / "long_horizon_v1"))
     p.add_argument("--table-only", action="store_true")
+    p.add_argument(
+        "--reuse", default=None, help="an ablation output folder: its runs of this arm (PS-GAIL) are evaluated, not retrained"
+    )
     ns = p.parse_args(argv)
     out = Path(ns.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -173,7 +207,11 @@ def main(argv: list[str] | None = None) -> None:
                 settings = {**base, "algo": algo}
                 if algo == "rail":
                     settings.setdefault("penalty_weight", 0.3)
-                tasks.append((abl.train_run, (settings, algo, seed, str(out)), f"{algo}_seed{seed}"))
+                done = ns.reuse and algo == "psgail" and (Path(ns.reuse) / "runs" / f"{ns.arm}_seed{seed}.json").exists()
+                if done:
+                    tasks.append((reuse_run, (ns.reuse, algo, seed, settings, str(out)), f"{algo}_seed{seed}"))
+                else:
+                    tasks.append((abl.train_run, (settings, algo, seed, str(out)), f"{algo}_seed{seed}"))
         pending = [t for t in tasks if not (out / "runs" / f"{t[2]}.json").exists()]
         print(f"{len(tasks) - len(pending)} kept, {len(pending)} to do", flush=True)
         t0 = time.perf_counter()
