@@ -57,8 +57,9 @@ def measure(length: int, calls: int, seed: int = 0) -> dict[str, float]:
         if length == 1:
             trainer.train(obs.reshape(-1, OBS_DIM), acts.reshape(-1, ACT_DIM))
         else:
-            history = np.zeros((length - 1, N_SLOTS, OBS_DIM), np.float32), np.zeros((length - 1, N_SLOTS, ACT_DIM), np.float32)
-            trainer.train(*rollout_windows(*history, obs, acts, episode_starts))
+            history_obs = np.zeros((length - 1, N_SLOTS, OBS_DIM), np.float32)
+            history_acts = np.zeros((length - 1, N_SLOTS, ACT_DIM), np.float32)
+            trainer.train(*rollout_windows(history_obs, history_acts, obs, acts, episode_starts))
         train_s.append(time.process_time() - t0)
     # the reward: one batch of 200 slots per step (the wrapper's window shift is included for L > 1)
     window_obs = np.zeros((N_SLOTS, length, OBS_DIM), np.float32)
