@@ -24,6 +24,13 @@ Run (about 15 CPU-minutes at the default budget)::
         --data ../shared/data/ngsim_us101_commonroad \
         --traffic-model benchmarks/results/reproduce_small_v2_full/models/psgail_seed0.zip \
         --out benchmarks/results/ego_traffic_table
+
+The sanity row alone, for several traffic models (``--sanity-models name=path,...``; replay and IDM are always
+included), written to ``--out`` as ``sanity.json`` and ``sanity.md``::
+
+    OMP_NUM_THREADS=1 nice -n 10 python benchmarks/realism/ego_traffic_table.py --stage sanity \
+        --sanity-models psgail=benchmarks/results/reproduce_small_v2_full/models/psgail_seed0.zip \
+        --out benchmarks/results/traffic_sanity_long_horizon
 """
 
 from __future__ import annotations
@@ -157,9 +164,15 @@ def main() -> None:
     p.add_argument("--eval-seed", type=int, default=1000)
     p.add_argument(
         "--stage",
-        choices=("all", "train", "evaluate"),
+        choices=("all", "train", "evaluate", "sanity"),
         default="all",
-        help="train: only the egos (skipping saved ones); evaluate: only the table, from the saved egos",
+        help="train: only the egos (skipping saved ones); evaluate: only the table, from the saved egos; sanity: only "
+        "the sanity row, for replay, IDM and each of --sanity-models",
+    )
+    p.add_argument(
+        "--sanity-models",
+        default="",
+        help="sanity stage: comma-separated name=model.zip traffic models (default: psgail=--traffic-model)",
     )
     p.add_argument("--train-against", default="replay,idm,psgail", help="traffics to train egos against (train stage)")
     args = p.parse_args()
@@ -167,7 +180,7 @@ def main() -> None:
 
     th.set_num_threads(1)
     out = Path(args.out)
-    (out / "models").mkdir(parents=True, exist_ok=True)
+    (out if args.stage == "sanity" else out / "models").mkdir(parents=True, exist_ok=True)
     run: dict[str, Any] = {
         "command": " ".join([Path(sys.executable).name, *sys.argv]),
         "cwd": os.getcwd(),
@@ -188,6 +201,9 @@ def main() -> None:
     run["split"] = {"train": [s.scene_id for s in train], "validation": [s.scene_id for s in val]}
     from sb3_psgail.traffic import make_traffic
 
+    if args.stage == "sanity":
+        sanity_only(val, args, run, out)
+        return
     traffics = {"replay": "replay", "idm": "idm", "psgail": args.traffic_model}
     drivers = {name: make_traffic(spec) for name, spec in traffics.items()}  # the model file is read once
     run["training"] = {}
@@ -246,6 +262,35 @@ def main() -> None:
     print(markdown(table, sanity, list(drivers), seeds))
 
 
+def sanity_only(val: list[Any], args: argparse.Namespace, run: dict[str, Any], out: Path) -> None:
+    """The sanity row for replay, IDM and every ``--sanity-models`` traffic; writes ``sanity.json`` and ``sanity.md``."""
+    from sb3_psgail.sim.simulator import Simulator
+    from sb3_psgail.traffic import make_traffic
+
+    traffics: dict[str, str] = {"replay": "replay", "idm": "idm"}
+    for item in [v for v in args.sanity_models.split(",") if v] or [f"psgail={args.traffic_model}"]:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            raise SystemExit(f"--sanity-models: expected name=path.zip, got {item!r}")
+        traffics[name] = path
+    run["traffic_models"] = traffics
+    sim = Simulator(val)
+    sanity: dict[str, Any] = {}
+    for name, spec in traffics.items():
+        cpu = time.process_time()
+        sanity[name] = evaluate_cell(val, make_traffic(spec), None, args, follows_log=True, simulator=sim)
+        sanity[name]["cpu_s"] = time.process_time() - cpu
+        print(name, {k: round(v, 4) for k, v in sanity[name].items() if k.endswith("rate")}, flush=True)
+    run["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    run["load_average_end"] = os.getloadavg()
+    tmp = out / "sanity.json.tmp"
+    tmp.write_text(json.dumps({"run": run, "sanity": sanity}, indent=2))
+    tmp.replace(out / "sanity.json")
+    text = "\n".join(markdown({}, sanity, list(traffics), {}, sanity_only=True).splitlines()[2:]) + "\n"
+    (out / "sanity.md").write_text(text)
+    print(text)
+
+
 METRICS = (
     "collisions_per_episode", "rear_ended_per_episode", "at_fault_per_episode", "progress_m",
     "caused_hard_brakes_per_episode", "ego_offroad_rate", "traffic_collision_rate",
@@ -255,7 +300,7 @@ METRICS = (
 def summarise(cells: dict[str, Any], names: list[str], seeds: dict[str, list[int]]) -> dict[str, Any]:
     """Mean and standard deviation over the seeds of each (trained against, evaluated against) cell."""
     table: dict[str, Any] = {}
-    for trained in names:
+    for trained in [] if sanity_only else names:
         if not seeds[trained]:
             continue
         for name in names:
@@ -268,13 +313,15 @@ def summarise(cells: dict[str, Any], names: list[str], seeds: dict[str, list[int
     return table
 
 
-def markdown(table: dict[str, Any], sanity: dict[str, Any], names: list[str], seeds: dict[str, list[int]]) -> str:
+def markdown(
+    table: dict[str, Any], sanity: dict[str, Any], names: list[str], seeds: dict[str, list[int]], sanity_only: bool = False
+) -> str:
     lines = [
         "| ego trained vs (seeds) | evaluated vs | collisions / ep | rear-ended / ep | at fault / ep | progress [m] | "
         "caused hard brakes / ep | ego offroad |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for trained in names:
+    for trained in [] if sanity_only else names:
         if not seeds[trained]:
             lines.append(f"| {trained} (0) | — | not trained in the budget | | | | | |")
             continue

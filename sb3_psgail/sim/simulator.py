@@ -400,31 +400,56 @@ class Simulator:
         :param turn_rate: (num_controlled,) turn rates in slot order, clipped to the bounds here. Units: rad/s
         :return: the new state and the controlled vehicles' observations and metrics
         """
-        cfg = self.dynamics_config
-        accel, turn_rate = dynamics.clip_action(np.asarray(accel, np.float64), np.asarray(turn_rate, np.float64), cfg)
+        accel, turn_rate = dynamics.clip_action(
+            np.asarray(accel, np.float64), np.asarray(turn_rate, np.float64), self.dynamics_config
+        )
+        new = self._advance(state, state.controlled, accel, turn_rate)
+        return new, self._observe(new, accel)
+
+    def advance(self, state: SimState, moving: np.ndarray, accel: np.ndarray, turn_rate: np.ndarray) -> SimState:
+        """Advance every instance by one frame: ``moving`` vehicles follow the dynamics, every other one its log.
+
+        :meth:`step` is this with ``moving = state.controlled``, followed by the observation; an env that drives
+        another set of vehicles each step (the traffic of a traffic env) calls it directly. ``is_controlled`` is kept.
+
+        :param state: the current state
+        :param moving: (n,) flat indices of the vehicles driven this step (present now)
+        :param accel: (n,) accelerations, clipped to the bounds here. Units: m/s²
+        :param turn_rate: (n,) turn rates, clipped to the bounds here. Units: rad/s
+        :return: the new state
+        """
+        accel, turn_rate = dynamics.clip_action(
+            np.asarray(accel, np.float64), np.asarray(turn_rate, np.float64), self.dynamics_config
+        )
+        return self._advance(state, np.asarray(moving, dtype=np.int64), accel, turn_rate)
+
+    def _advance(self, state: SimState, moving: np.ndarray, accel: np.ndarray, turn_rate: np.ndarray) -> SimState:
+        """:meth:`advance` with the actions already clipped."""
         done = state.done
         if done.any():  # past the horizon the log gather would run into the next vehicle's row of the bank
             k = int(np.flatnonzero(done)[0])
             raise ValueError(f"instance {k} reached its horizon of {state.specs[k].horizon} steps: reset it before stepping")
         t = state.t + 1
         idx = state.log_row + (_spec_columns(state.specs)[0] + t)[state.inst]
-        # logged vehicles replay the recording
+        # logged vehicles replay the recording (fancy indexing copies)
         present = self.bank_present[idx]
         x = self.bank_x[idx]
         y = self.bank_y[idx]
         heading = self.bank_heading[idx]
         speed = self.bank_speed[idx]
-        phi = self.bank_phi[idx].copy()
-        frenet = [a[idx] for a in self.bank_frenet]  # fancy indexing copies
-        # controlled vehicles follow the dynamics and are projected onto the roadway
-        c = state.controlled
-        cx, cy, ch, cv = kernels.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
-        x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
-        cf = kernels.project(self.roads, state.road[c], cx, cy)
-        for arr, val in zip(frenet, cf, strict=True):
-            arr[c] = val
-        phi[c] = wrap_angle(ch - cf.lane_heading)
-        new = _evolve(
+        phi = self.bank_phi[idx]
+        frenet = [a[idx] for a in self.bank_frenet]
+        # the moving vehicles follow the dynamics and are projected onto the roadway
+        c = moving
+        if len(c):
+            cfg = self.dynamics_config
+            cx, cy, ch, cv = kernels.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn_rate, cfg)
+            x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
+            cf = kernels.project(self.roads, state.road[c], cx, cy)
+            for arr, val in zip(frenet, cf, strict=True):
+                arr[c] = val
+            phi[c] = wrap_angle(ch - cf.lane_heading)
+        return _evolve(
             state,
             t=t,
             x=x,
@@ -439,7 +464,6 @@ class Simulator:
             prev_valid=_shifted(state.present, state.prev_valid),
             frenet=Frenet(*frenet),
         )
-        return new, self._observe(new, accel)
 
     def observe(self, state: SimState) -> StepResult:
         """Observations and metrics of the controlled vehicles at the current state (applied accel read as 0)."""

@@ -162,9 +162,9 @@ class IDMTraffic(TrafficDriver):
 class LearnedTraffic(TrafficDriver):
     """A trained recurrent policy driving all traffic vehicles, in one batched forward pass per step.
 
-    Each vehicle has its own GRU state, kept in one (n_layers, num_vehicles, hidden) tensor over the flat vehicles of
-    the state; a vehicle's state starts at zeros at its first step (``episode_start``), as in training. A feed-forward
-    SB3 model is called through ``predict`` without a state.
+    Each vehicle has its own GRU state, kept in one (n_layers, num_vehicles, hidden) float32 array over the flat
+    vehicles of the state; a vehicle's state starts at zeros at its first step (``episode_start``), as in training. A
+    feed-forward SB3 model is called through ``predict`` without a state.
 
     :param model: an SB3 model or policy with ``predict`` (our PSGAIL / GAIL / RecurrentTRPO, contrib's RecurrentPPO)
     :param deterministic: use the mode of the action distribution
@@ -189,9 +189,9 @@ class LearnedTraffic(TrafficDriver):
         self.deterministic = deterministic
         self.name = name or "learned"
         self._policy = _recurrent_policy(model)
-        self._hidden: Any = None
-        # deterministic actions of our GRU policies skip the distribution objects (the same numbers; see the test)
-        self._fast = deterministic and self._policy is not None and _has_fast_mode(self._policy)
+        self._hidden = np.zeros((0, 0, 0), dtype=np.float32)
+        # deterministic actions of our GRU policies on CPU call the layers directly (the same numbers; see the test)
+        self._fast = _GruMode(self._policy) if deterministic and _GruMode.supports(self._policy) else None
         if self._policy is not None:
             self._policy.set_training_mode(False)
 
@@ -202,28 +202,25 @@ class LearnedTraffic(TrafficDriver):
 
             th.manual_seed(int(rng.integers(2**31 - 1)))
 
+    def _arrays(self) -> tuple[str, ...]:
+        return ()
+
     def _fresh(self, vehicles: np.ndarray, num_vehicles: int) -> None:
         if self._policy is None:
             return
-        import torch as th
-
         layers, _, size = self._policy.lstm_hidden_state_shape
-        if self._hidden is None or self._hidden.shape[1] != num_vehicles:
-            self._hidden = th.zeros((layers, num_vehicles, size), device=self._policy.device)
+        if self._hidden.shape != (layers, num_vehicles, size):
+            self._hidden = np.zeros((layers, num_vehicles, size), dtype=np.float32)
         # zeros are also what episode_start gives at a vehicle's first step; set here so remapped rows start clean
-        self._hidden[:, th.as_tensor(vehicles, dtype=th.long)] = 0.0
+        self._hidden[:, vehicles] = 0.0
 
     def remap(self, old_of_new: np.ndarray) -> None:
-        if self._policy is not None and self._hidden is not None:
-            import torch as th
-
+        if self._policy is not None:
             old_of_new = np.asarray(old_of_new, dtype=np.int64)
-            src = th.as_tensor(np.where(old_of_new >= 0, old_of_new, 0), dtype=th.long)
-            self._hidden = (
-                self._hidden[:, src]
-                if self._hidden.shape[1]
-                else self._hidden.new_zeros((self._hidden.shape[0], len(old_of_new), self._hidden.shape[2]))
-            )
+            if self._hidden.shape[1]:
+                self._hidden = self._hidden[:, np.where(old_of_new >= 0, old_of_new, 0)]
+            else:
+                self._hidden = np.zeros((self._hidden.shape[0], len(old_of_new), self._hidden.shape[2]), np.float32)
         super().remap(old_of_new)
 
     def act(
@@ -235,59 +232,103 @@ class LearnedTraffic(TrafficDriver):
         if self._policy is None:
             actions, _ = self.model.predict(obs, deterministic=self.deterministic)
             return np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
-        import torch as th
-
-        idx = th.as_tensor(vehicles, dtype=th.long)
-        h = self._hidden[:, idx]
-        if self._fast:
-            actions, h_new = _mode_recurrent(self._policy, obs, h, entered)
+        h = self._hidden[:, vehicles]
+        if self._fast is not None:
+            actions, self._hidden[:, vehicles] = self._fast(obs, h, entered)
         else:
-            actions, (h_new, _) = _predict_recurrent(self._policy, obs, (h, h), entered, self.deterministic)
-        self._hidden[:, idx] = h_new
+            import torch as th
+
+            h_t = th.as_tensor(h, device=self._policy.device)
+            actions, (h_new, _) = _predict_recurrent(self._policy, obs, (h_t, h_t), entered, self.deterministic)
+            self._hidden[:, vehicles] = h_new.cpu().numpy()
         return np.asarray(actions, dtype=np.float64).reshape(len(obs), 2)
 
 
-def _has_fast_mode(policy: Any) -> bool:
-    """Whether :func:`_mode_recurrent` gives ``predict``'s deterministic actions for this policy: a GRU actor with a
-    diagonal Gaussian head over a flat Box (the policies of sb3-psgail), without SB3's own output squashing."""
-    from stable_baselines3.common.distributions import DiagGaussianDistribution
-    from torch import nn
+class _GruMode:
+    """The deterministic action of a GRU policy in one step, its layers called directly (no distribution objects).
 
-    return (
-        isinstance(getattr(policy, "lstm_actor", None), nn.GRU)
-        and isinstance(getattr(policy, "action_dist", None), DiagGaussianDistribution)
-        and not policy.squash_output
-        and len(policy.observation_space.shape) == 1
-    )
+    The same layers and the same torch kernels as contrib's ``get_distribution`` (features extractor, GRU with the
+    state zeroed where an episode starts, actor MLP, ``action_net``); the mode of a diagonal Gaussian is its mean,
+    then ``tanh`` where the policy squashes its actions, and the clip to the action space that ``predict`` applies.
+    What it saves is the Python around them: ``nn.Module`` calls, the GRU's argument checks, the tensor conversions
+    of ``predict``. :class:`~sb3_psgail.common.normalization.ExpertNormalizedExtractor`'s z-score is computed in
+    numpy (the same float32 subtraction, division and clip as its torch ops).
 
-
-def _mode_recurrent(policy: Any, obs: np.ndarray, hidden: Any, episode_start: np.ndarray) -> tuple[np.ndarray, Any]:
-    """The deterministic action of a GRU policy in one step, without building the action distribution.
-
-    The same layers as contrib's ``get_distribution`` (features extractor, GRU with the state zeroed where an episode
-    starts, actor MLP, ``action_net``); the mode of a diagonal Gaussian is its mean, then ``tanh`` where the policy
-    squashes its actions, and the clip to the action space that ``predict`` applies.
-
-    :param policy: a policy for which :func:`_has_fast_mode` holds
-    :param obs: (n, obs_dim) float32
-    :param hidden: (n_layers, n, hidden) GRU state
-    :param episode_start: (n,) bool
-    :return: (n, action_dim) actions and the next (n_layers, n, hidden) state
+    :param policy: a policy for which :meth:`supports` holds
     """
-    import torch as th
 
-    if policy.training:
-        policy.set_training_mode(False)
-    with th.inference_mode():
-        x = th.as_tensor(obs, device=policy.device)
-        features = policy.pi_features_extractor(x)
-        keep = th.as_tensor(~episode_start, dtype=th.float32, device=policy.device).view(1, -1, 1)
-        out, h_new = policy.lstm_actor(features.unsqueeze(0), keep * hidden)
-        mean = policy.action_net(policy.mlp_extractor.forward_actor(out[0]))
-        if getattr(policy, "squash_actions", False):
-            mean = th.tanh(mean)
-        actions = mean.cpu().numpy()
-    return np.clip(actions, policy.action_space.low, policy.action_space.high), h_new
+    def __init__(self, policy: Any) -> None:
+        from sb3_psgail.common.normalization import ExpertNormalizedExtractor
+
+        self.policy = policy
+        self.gru = policy.lstm_actor
+        ext = policy.pi_features_extractor
+        self._normalize = isinstance(ext, ExpertNormalizedExtractor)
+        self._extractor = ext
+        self._actor_net = policy.mlp_extractor.policy_net
+        self._actor_empty = len(self._actor_net) == 0
+        self._low, self._high = policy.action_space.low, policy.action_space.high
+        self._squash = bool(getattr(policy, "squash_actions", False))
+
+    @staticmethod
+    def supports(policy: Any) -> bool:
+        """Whether the direct path gives ``predict``'s deterministic actions: a CPU GRU actor (one direction,
+        sequence-first) with a diagonal Gaussian head over a flat Box, an ``nn.Sequential`` actor MLP, without SB3's
+        own output squashing."""
+        if policy is None:
+            return False
+        from stable_baselines3.common.distributions import DiagGaussianDistribution
+        from torch import nn
+
+        gru = getattr(policy, "lstm_actor", None)
+        return (
+            isinstance(gru, nn.GRU)
+            and not gru.bidirectional
+            and not gru.batch_first
+            and gru.bias
+            and isinstance(getattr(policy, "action_dist", None), DiagGaussianDistribution)
+            and isinstance(getattr(getattr(policy, "mlp_extractor", None), "policy_net", None), nn.Sequential)
+            and isinstance(getattr(policy, "action_net", None), nn.Linear)
+            and not policy.squash_output
+            and len(policy.observation_space.shape) == 1
+            and policy.device.type == "cpu"
+        )
+
+    def __call__(self, obs: np.ndarray, hidden: np.ndarray, episode_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Actions and next GRU states.
+
+        :param obs: (n, obs_dim) float32
+        :param hidden: (n_layers, n, hidden) float32 GRU states (a copy: rows where an episode starts are zeroed here)
+        :param episode_start: (n,) bool
+        :return: (n, action_dim) float32 actions and the (n_layers, n, hidden) float32 next states
+        """
+        import torch as th
+        from torch import _VF
+        from torch.nn import functional
+
+        policy, gru = self.policy, self.gru
+        if policy.training:
+            policy.set_training_mode(False)
+        hidden[:, episode_start] = 0.0
+        with th.inference_mode():
+            if self._normalize:
+                ext = self._extractor
+                z = np.clip((obs - ext.mean.numpy()) / ext.std.numpy(), -ext.clip, ext.clip)
+                features = th.from_numpy(z)
+            else:
+                features = self._extractor(th.from_numpy(obs))
+            # what nn.GRU.forward calls after its checks; the weights read anew (a reloaded or moved model)
+            weights = [getattr(gru, name) for name in gru._flat_weights_names]
+            out, h_new = _VF.gru(
+                features.unsqueeze(0), th.from_numpy(hidden), weights, True, gru.num_layers, 0.0, False, False, False
+            )
+            latent = out[0] if self._actor_empty else self._actor_net(out[0])
+            mean = functional.linear(latent, policy.action_net.weight, policy.action_net.bias)
+            if self._squash:
+                mean = th.tanh(mean)
+            actions = mean.numpy()
+            h_next = h_new.numpy()
+        return np.clip(actions, self._low, self._high), h_next
 
 
 #: the traffic drivers by name
@@ -302,7 +343,9 @@ _ALIASES = {"cv": "constant_velocity", "logged_replay": "replay", "idm_mobil": "
 def load_policy(path: str | os.PathLike, device: str = "cpu") -> Any:
     """The policy of a model saved by SB3 or sb3-psgail (a ``.zip``), without the trainer around it.
 
-    The discriminator, the optimizers and the expert statistics stay in the file: driving needs the policy only.
+    The discriminator, the optimizers and the expert statistics stay in the file: driving needs the policy only. A
+    model saved while the discriminator was called "critic" is read through the same name conversion as
+    :meth:`~sb3_psgail.adversarial.trainer.AdversarialTrainer.load`.
 
     :param path: the saved model
     :param device: torch device of the policy
@@ -310,10 +353,12 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> Any:
     """
     from stable_baselines3.common.save_util import load_from_zip_file
 
+    from sb3_psgail.adversarial.inputs import renamed_model_zip
+
     file = Path(path)
     if not file.is_file():
         raise FileNotFoundError(f"{file}: no such model file")
-    data, params, _ = load_from_zip_file(file, device=device)
+    data, params, _ = load_from_zip_file(renamed_model_zip(str(file)), device=device)
     if data is None or "policy_class" not in data or "policy" not in params:
         raise ValueError(f"{file}: not a model saved by Stable-Baselines3 / sb3-psgail (no policy_class or policy.pth)")
     policy = data["policy_class"](

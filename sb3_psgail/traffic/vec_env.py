@@ -12,7 +12,7 @@ driven in one batched call (one forward pass of a learned model).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -20,9 +20,8 @@ import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from sb3_psgail.datatypes.operations import group_table, wrap_angle
-from sb3_psgail.datatypes.roadway import Frenet
 from sb3_psgail.datatypes.scene import Scene
-from sb3_psgail.sim import dynamics, kernels
+from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, NUM_FEATURES, boxes_overlap, compute_features, find_leaders
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator, SimState
@@ -253,12 +252,15 @@ class TrafficVecEnv(VecEnv):
 
     def _set_state(self, state: SimState) -> None:
         """Take a new state and observe it: ego and traffic features in one call, the traffic's leaders."""
+        old = self._state
         self._state = state
-        self._starts = np.array([s.start for s in state.specs], dtype=np.int64)
-        ego = state.controlled  # one per instance, in instance order
-        is_ego = np.zeros(state.num_vehicles, dtype=bool)
-        is_ego[ego] = True
-        self._ego, self._is_ego = ego, is_ego
+        if old is None or old.specs is not state.specs or old.controlled is not state.controlled:  # a reset
+            self._starts = np.array([s.start for s in state.specs], dtype=np.int64)
+            ego = state.controlled  # one per instance, in instance order
+            is_ego = np.zeros(state.num_vehicles, dtype=bool)
+            is_ego[ego] = True
+            self._ego, self._is_ego = ego, is_ego
+        ego, is_ego = self._ego, self._is_ego
         self._traffic_idx = np.flatnonzero(state.present & ~is_ego)
         observed = np.concatenate([ego, self._traffic_idx])
         feats = compute_features(state.snapshot(), state.frenet, observed, self.sim.dt, self.sim.observation_config)
@@ -314,7 +316,7 @@ class TrafficVecEnv(VecEnv):
         else:
             moving = np.concatenate([self._ego, moving_traffic])
             accel, turn = np.concatenate([ego_accel, t_accel]), np.concatenate([ego_turn, t_turn])
-        new = _advance(self.sim, st, self._starts, moving, accel, turn)
+        new = _advance(self.sim, st, moving, accel, turn)
         # ---- traffic metrics of the step (per instance): hard brakes, those the ego caused
         both = st.present & new.present & ~self._is_ego
         hard = both & ((new.speed - st.speed) <= self.sim.metrics_config.hard_brake_accel * self.sim.dt)
@@ -521,42 +523,22 @@ class TrafficVecEnv(VecEnv):
         return self._traffic_idx
 
 
-def _advance(
-    sim: Simulator, state: SimState, starts: np.ndarray, moving: np.ndarray, accel: np.ndarray, turn: np.ndarray
-) -> SimState:
+def _advance(sim: Simulator, state: SimState, moving: np.ndarray, accel: np.ndarray, turn: np.ndarray) -> SimState:
     """One frame: ``moving`` vehicles follow the dynamics, every other vehicle its log (entering as described above).
 
     :param sim: the simulator (log bank, roadways, dynamics)
     :param state: the current state
-    :param starts: (num_instances,) start frame of each instance
     :param moving: (n,) flat indices of the vehicles driven this step (each present now and in the log at the next frame)
     :param accel: (n,) accelerations. Units: m/s²
     :param turn: (n,) turn rates. Units: rad/s
     :return: the next state
     """
-    cfg = sim.dynamics_config
-    if state.done.any():
-        k = int(np.flatnonzero(state.done)[0])
-        raise ValueError(f"instance {k} reached its horizon of {state.specs[k].horizon} steps: reset it before stepping")
-    accel, turn = dynamics.clip_action(np.asarray(accel, np.float64), np.asarray(turn, np.float64), cfg)
-    t = state.t + 1
-    idx = state.log_row + (starts + t)[state.inst]
-    present = sim.bank_present[idx]
-    x, y = sim.bank_x[idx], sim.bank_y[idx]
-    heading, speed = sim.bank_heading[idx], sim.bank_speed[idx]
-    phi = sim.bank_phi[idx]
-    frenet = [a[idx] for a in sim.bank_frenet]
-    c = moving
-    if len(c):
-        cx, cy, ch, cv = kernels.forward(state.x[c], state.y[c], state.heading[c], state.speed[c], accel, turn, cfg)
-        x[c], y[c], heading[c], speed[c], present[c] = cx, cy, ch, cv, True
-        cf = kernels.project(sim.roads, state.road[c], cx, cy)
-        for arr, val in zip(frenet, cf, strict=True):
-            arr[c] = val
-        phi[c] = wrap_angle(ch - cf.lane_heading)
+    new = sim.advance(state, moving, accel, turn)
+    present = new.present
     # a vehicle entering where another one already is waits for a later frame
     entering = np.flatnonzero(present & ~state.present)
     if len(entering):
+        x, y, heading = new.x, new.y, new.heading
         settled = present.copy()
         settled[entering] = False
         table, _ = group_table(state.inst, settled)
@@ -566,22 +548,8 @@ def _advance(
             x[entering, None], y[entering, None], heading[entering, None], state.length[entering, None],
             state.width[entering, None], x[m], y[m], heading[m], state.length[m], state.width[m],
         )  # fmt: skip
-        present[entering[hit.any(axis=1)]] = False
+        present[entering[hit.any(axis=1)]] = False  # the new state's own array: nothing else holds it
     is_controlled = np.zeros(state.num_vehicles, dtype=bool)
-    is_controlled[c] = True
-    return replace(
-        state,
-        t=t,
-        x=x,
-        y=y,
-        heading=heading,
-        speed=speed,
-        present=present,
-        phi=phi,
-        is_controlled=is_controlled,
-        prev_speed=np.stack([state.speed, state.prev_speed[:, 0]], axis=1),
-        prev_heading=np.stack([state.heading, state.prev_heading[:, 0]], axis=1),
-        prev_phi=np.stack([state.phi, state.prev_phi[:, 0]], axis=1),
-        prev_valid=np.stack([state.present, state.prev_valid[:, 0]], axis=1),
-        frenet=Frenet(*frenet),
-    )
+    is_controlled[moving] = True
+    object.__setattr__(new, "is_controlled", is_controlled)  # the new state's field, before anyone reads it
+    return new

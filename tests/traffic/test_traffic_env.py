@@ -16,7 +16,7 @@ from sb3_psgail.evaluation.drivers import _predict_recurrent
 from sb3_psgail.sim.features import NUM_FEATURES
 from sb3_psgail.testing.scenes import make_straight_road_scene, make_straight_roadway
 from sb3_psgail.traffic import KinematicsConfig, LearnedTraffic, TrafficDriver, TrafficEnv, TrafficVecEnv
-from sb3_psgail.traffic.drivers import _mode_recurrent
+from sb3_psgail.traffic.drivers import _GruMode
 from sb3_psgail.traffic.render import EGO
 
 ENTERS, LEAVES = 20, 50  # frames of the entering vehicle's first and the leaving vehicle's first absent frame
@@ -125,14 +125,20 @@ def test_a_vehicle_is_new_exactly_at_its_first_step(road):
 def test_learned_traffic_one_forward_pass_per_step_and_gru_reset_at_entry(road):
     policy = _policy()
     calls = []
-    policy.lstm_actor.register_forward_hook(lambda *a: calls.append(1))
     env = TrafficVecEnv(
         [road, road], traffic=policy, n_envs=2, ego=1, scene=0, horizon=30,
         terminate_on_collision=False, terminate_on_offroad=False,
     )  # fmt: skip
     env.reset()
     driver = env.traffic
-    assert isinstance(driver, LearnedTraffic) and driver._fast
+    assert isinstance(driver, LearnedTraffic) and driver._fast is not None
+    fast = driver._fast
+
+    def counted(obs, hidden, start):
+        calls.append(len(obs))
+        return fast(obs, hidden, start)
+
+    driver._fast = counted
     for _ in range(29):
         st = env.current_state()
         traffic = env.traffic_vehicles
@@ -142,23 +148,61 @@ def test_learned_traffic_one_forward_pass_per_step_and_gru_reset_at_entry(road):
         n_calls = len(calls)
         env.step(np.zeros((2, 2), np.float32))
         assert len(calls) == n_calls + 1  # the traffic of both instances in one call
+        assert calls[-1] == len(traffic)
         if new_entry:  # its GRU state starts at zeros: one step from zeros gives what it holds now
             with th.no_grad():
                 feats = policy.pi_features_extractor(th.as_tensor(obs))
                 _, h = policy.lstm_actor(feats.unsqueeze(0), th.zeros(1, len(obs), 64))
-            th.testing.assert_close(driver._hidden[:, th.as_tensor(entering)], h)
+            th.testing.assert_close(th.as_tensor(driver._hidden[:, entering]), h)
 
 
-def test_fast_mode_matches_predict():
+def _modules_mode(policy, obs, hidden, episode_start):
+    """The deterministic action by the policy's modules, as the traffic driver computed it before its direct path."""
+    with th.inference_mode():
+        features = policy.pi_features_extractor(th.as_tensor(obs))
+        keep = th.as_tensor(~episode_start, dtype=th.float32).view(1, -1, 1)
+        out, h_new = policy.lstm_actor(features.unsqueeze(0), keep * hidden)
+        mean = th.tanh(policy.action_net(policy.mlp_extractor.forward_actor(out[0])))
+    return np.clip(mean.numpy(), policy.action_space.low, policy.action_space.high), h_new
+
+
+def test_fast_mode_matches_predict_and_the_modules_exactly():
     policy = _policy()
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(7, NUM_FEATURES)).astype(np.float32)
     h = th.randn(1, 7, 64)
     start = np.array([1, 0, 0, 1, 0, 0, 1], dtype=bool)
-    fast, h_fast = _mode_recurrent(policy, obs, h, start)
+    assert _GruMode.supports(policy)
+    fast, h_fast = _GruMode(policy)(obs, h.numpy().copy(), start)
     slow, (h_slow, _) = _predict_recurrent(policy, obs, (h, h), start, True)
     np.testing.assert_allclose(fast, slow, atol=1e-6)
-    th.testing.assert_close(h_fast, h_slow)
+    th.testing.assert_close(th.as_tensor(h_fast), h_slow)
+    ref, h_ref = _modules_mode(policy, obs, h, start)  # bit for bit: the same kernels on the same inputs
+    np.testing.assert_array_equal(fast, ref)
+    np.testing.assert_array_equal(h_fast, h_ref.numpy())
+
+
+def test_learned_traffic_steps_as_the_module_path_over_100_steps(road):
+    # the whole env, driven by the direct path and by the policy's modules, gives the same observations and states
+    def roll(direct):
+        env = TrafficVecEnv([road, road], traffic=_policy(), n_envs=2, horizon=30, seed=0)
+        if not direct:
+            policy = env.traffic._policy
+
+            def modules(obs, hidden, start):
+                a, h = _modules_mode(policy, obs, th.as_tensor(hidden), start)
+                return a, h.numpy()
+
+            env.traffic._fast = modules
+        out = [env.reset()]
+        rng = np.random.default_rng(1)
+        for _ in range(100):
+            obs, rew, _, _ = env.step(rng.uniform(-1, 1, (2, 2)).astype(np.float32))
+            out += [obs, rew, env.current_state().x]
+        return out
+
+    for a, b in zip(roll(True), roll(False), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_reset_of_one_instance_keeps_the_others_gru_states(road):
@@ -168,13 +212,13 @@ def test_reset_of_one_instance_keeps_the_others_gru_states(road):
         env.step(np.zeros((2, 2), np.float32))
     st = env.current_state()
     rows = np.flatnonzero(st.inst == 1)
-    before = env.traffic._hidden[:, th.as_tensor(rows)].clone()
+    before = env.traffic._hidden[:, rows].copy()
     keys = list(zip(st.vid[rows].tolist(), st.x[rows].tolist(), strict=True))
     env._reset_instances(np.array([0]))
     st2 = env.current_state()
     rows2 = np.flatnonzero(st2.inst == 1)
     assert list(zip(st2.vid[rows2].tolist(), st2.x[rows2].tolist(), strict=True)) == keys
-    th.testing.assert_close(env.traffic._hidden[:, th.as_tensor(rows2)], before)
+    np.testing.assert_array_equal(env.traffic._hidden[:, rows2], before)
     assert not env._acted[st2.inst == 0].any()
 
 
