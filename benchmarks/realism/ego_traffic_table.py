@@ -10,7 +10,8 @@ default ``TrafficReward`` and episodes ending on a collision or offroad. Every t
 every contact is counted). Per cell, means over the episodes of the three seeds:
 
 - ``collisions_per_episode``: contact onsets of the ego, split into ``rear_ended`` (the other vehicle struck the ego's
-  rear) and ``at_fault`` (front or side contacts; see ``TrafficVecEnv``);
+  rear), ``sideswiped`` (the other vehicle moved sideways into the ego) and ``at_fault`` (front contacts, and side
+  contacts where the ego closed the lateral gap; see ``TrafficVecEnv``);
 - ``progress_m``: distance the ego travels along its lane per episode;
 - ``caused_hard_brakes_per_episode``: hard brakes (≤ -3 m/s²) of traffic vehicles whose leader was the ego;
 - ``offroad_rate``: fraction of ego steps offroad.
@@ -106,7 +107,8 @@ def evaluate_cell(
     )  # fmt: skip
     obs = env.reset()
     tot = dict.fromkeys(
-        ("episodes", "ego_steps", "ego_colliding_steps", "ego_offroad_steps", "rear_ended", "front", "side", "progress_m",
+        ("episodes", "ego_steps", "ego_colliding_steps", "ego_offroad_steps", "rear_ended", "front", "side",
+         "sideswiped", "progress_m",
          "traffic_steps", "traffic_colliding_steps", "traffic_offroad_steps", "traffic_hard_brakes", "caused_hard_brakes",
          "episodes_with_collision"),
         0.0,
@@ -135,8 +137,9 @@ def evaluate_cell(
     n = tot["episodes"]
     return {
         **{k: float(v) for k, v in tot.items()},
-        "collisions_per_episode": (tot["rear_ended"] + tot["front"] + tot["side"]) / n,
+        "collisions_per_episode": (tot["rear_ended"] + tot["front"] + tot["side"] + tot["sideswiped"]) / n,
         "rear_ended_per_episode": tot["rear_ended"] / n,
+        "sideswiped_per_episode": tot["sideswiped"] / n,
         "at_fault_per_episode": (tot["front"] + tot["side"]) / n,
         "episode_collision_rate": tot["episodes_with_collision"] / n,
         "ego_collision_rate": tot["ego_colliding_steps"] / tot["ego_steps"],

@@ -33,7 +33,7 @@ def simulate_command(args: SimulateArgs, scenes: Sequence[Any]) -> dict[str, flo
         scenes, traffic=args.traffic, horizon=args.horizon, prime_steps=args.prime_steps, seed=args.seed,
         terminate_on_collision=False, terminate_on_offroad=False, **ego_kwargs, **ego.env_kwargs,
     )  # fmt: skip
-    keys = ("steps", "colliding", "offroad", "rear_ended", "front", "side", "progress", "traffic_steps",
+    keys = ("steps", "colliding", "offroad", "rear_ended", "front", "side", "sideswiped", "progress", "traffic_steps",
             "traffic_colliding", "traffic_offroad", "traffic_hard_brakes", "caused")  # fmt: skip
     tot = dict.fromkeys(keys, 0.0)
     frames = []
@@ -63,6 +63,7 @@ def simulate_command(args: SimulateArgs, scenes: Sequence[Any]) -> dict[str, flo
         "ego_collision_rate": tot["colliding"] / tot["steps"],
         "ego_offroad_rate": tot["offroad"] / tot["steps"],
         "ego_rear_ended_per_episode": tot["rear_ended"] / args.episodes,
+        "ego_sideswiped_per_episode": tot["sideswiped"] / args.episodes,
         "ego_at_fault_per_episode": (tot["front"] + tot["side"]) / args.episodes,
         "ego_progress_m_per_episode": tot["progress"] / args.episodes,
         "traffic_collision_rate": tot["traffic_colliding"] / n_traffic,

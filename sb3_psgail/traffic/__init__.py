@@ -23,9 +23,10 @@ from sb3_psgail.traffic.drivers import (
 from sb3_psgail.traffic.ego import EGO_NAMES, Ego
 from sb3_psgail.traffic.ego_observation import KINEMATICS_COLUMNS, KinematicsConfig, kinematics_table
 from sb3_psgail.traffic.env import TrafficEnv
-from sb3_psgail.traffic.vec_env import COLLISION_KINDS, TrafficReward, TrafficVecEnv
+from sb3_psgail.traffic.vec_env import AT_FAULT_KINDS, COLLISION_KINDS, TrafficReward, TrafficVecEnv
 
 __all__ = [
+    "AT_FAULT_KINDS",
     "COLLISION_KINDS",
     "EGO_NAMES",
     "KINEMATICS_COLUMNS",

@@ -30,7 +30,9 @@ from sb3_psgail.traffic.ego_observation import KINEMATICS_COLUMNS, KinematicsCon
 
 EgoObservation = Literal["features", "kinematics"]
 #: collision kinds of the ego, at the first step of a contact (``info["collision_kind"]``)
-COLLISION_KINDS = ("rear_ended", "front", "side")
+COLLISION_KINDS = ("rear_ended", "front", "side", "sideswiped")
+#: the kinds that count as the ego's fault
+AT_FAULT_KINDS = ("front", "side")
 
 
 @dataclass(frozen=True)
@@ -79,8 +81,11 @@ class TrafficVecEnv(VecEnv):
     nearest by centre, if several): in the ego's frame (x along its heading), with ``L`` and ``W`` the sums of the two
     vehicles' lengths and widths, the other vehicle's centre ``(dx, dy)`` lies beyond one face of the combined box:
     ``rear_ended`` when ``dx < 0`` and ``|dy| / W < |dx| / L`` (it struck the ego's rear: not the ego's fault),
-    ``front`` when ``dx > 0`` and ``|dy| / W < dx / L`` (the ego ran into it), else ``side``. Front and side contacts
-    count as the ego's fault.
+    ``front`` when ``dx > 0`` and ``|dy| / W < dx / L`` (the ego ran into it: the follower is the one to keep its
+    distance), else a side contact. A side contact is the fault of whoever closed the lateral gap: with each
+    vehicle's lateral speed across its lane, ``v sin(phi)``, taken towards the other one, it is ``side`` (the
+    ego's fault) when the ego's is at least the other's, else ``sideswiped`` (the other moved into the ego). ``front``
+    and ``side`` count as the ego's fault (:data:`AT_FAULT_KINDS`).
 
     **Hard brakes caused by the ego.** A traffic vehicle's step is a hard brake when its speed falls by at least
     ``-MetricsConfig.hard_brake_accel * dt``; it is caused by the ego when the ego was its leader (the nearest vehicle
@@ -411,6 +416,11 @@ class TrafficVecEnv(VecEnv):
         big_l = st.length[e] + st.length[other]
         big_w = st.width[e] + st.width[other]
         beyond_end = np.abs(lat) / big_w < np.abs(lon) / big_l
+        # lateral speeds across the lane, towards the other vehicle (its side of the ego in the lane frame at the ego)
+        psi = st.frenet.lane_heading[e]
+        side_of_other = np.sign(-dx[rows, col] * np.sin(psi) + dy[rows, col] * np.cos(psi))
+        ego_towards = st.speed[e] * np.sin(st.phi[e]) * side_of_other
+        other_towards = -st.speed[other] * np.sin(st.phi[other]) * side_of_other
         out = {}
         for i, slot in enumerate(slots):  # the few egos that start a contact this step
             if not np.isfinite(dist[i, col[i]]):
@@ -418,7 +428,7 @@ class TrafficVecEnv(VecEnv):
             elif beyond_end[i]:
                 out[int(slot)] = "rear_ended" if lon[i] < 0 else "front"
             else:
-                out[int(slot)] = "side"
+                out[int(slot)] = "side" if ego_towards[i] >= other_towards[i] else "sideswiped"
         return out
 
     def _reset_instances(self, ended: np.ndarray) -> None:

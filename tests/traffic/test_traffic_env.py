@@ -222,10 +222,19 @@ def test_reset_of_one_instance_keeps_the_others_gru_states(road):
     assert not env._acted[st2.inst == 0].any()
 
 
-@pytest.mark.parametrize("gap, ego_action, kind", [(8.0, -1.0, "rear_ended"), (-8.0, 1.0, "front")])
-def test_collision_kind(gap, ego_action, kind):
-    # gap > 0: the replayed follower runs into a braking ego; gap < 0: the ego accelerates into the replayed leader
-    env = TrafficVecEnv([_pair_scene(gap)], traffic="replay", ego=1, horizon=40)
+@pytest.mark.parametrize(
+    "gap, ego_action, traffic, kind",
+    [
+        (8.0, -1.0, "replay", "rear_ended"),
+        (8.0, -1.0, "constant_velocity", "rear_ended"),
+        (-8.0, 1.0, "replay", "front"),
+        (-8.0, 1.0, "constant_velocity", "front"),
+    ],
+)
+def test_collision_kind(gap, ego_action, traffic, kind):
+    # gap > 0: the follower (replayed, or at constant velocity) runs into a braking ego; gap < 0: the ego accelerates
+    # into its leader
+    env = TrafficVecEnv([_pair_scene(gap)], traffic=traffic, ego=1, horizon=40)
     env.reset()
     for _ in range(39):
         _, reward, done, infos = env.step(np.array([[ego_action, 0.0]], np.float32))
@@ -235,6 +244,38 @@ def test_collision_kind(gap, ego_action, kind):
             assert reward[0] < -5
             return
     pytest.fail("no collision")
+
+
+def _side_scene(drift: float, num_frames: int = 60) -> Scene:
+    """The ego (id 1) in lane 0 and id 2 beside it in lane 1 (3.7 m to its left), both at 20 m/s along x; id 2's log
+    drifts towards lane 0 at ``drift`` m/s (0: it keeps its lane)."""
+    t = np.arange(num_frames) * 0.1
+    n = 2
+    y = np.stack([np.zeros(num_frames), 3.7 - drift * t])
+    heading = np.stack([np.zeros(num_frames), np.full(num_frames, np.arctan2(-drift, 20.0))])
+    return Scene(
+        scene_id="side", dt=0.1, roadway=make_straight_roadway(3, road_length=2000.0),
+        vehicle_ids=np.array([1, 2]), length=np.full(n, 4.5), width=np.full(n, 1.9),
+        x=np.stack([50.0 + 20 * t, 50.0 + 20 * t]), y=y, heading=heading, speed=np.full((n, num_frames), 20.0),
+        present=np.ones((n, num_frames), dtype=bool), source="side",
+    ).validate()  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "drift, ego_turn, kind",
+    [
+        (2.0, 0.0, "sideswiped"),  # the replayed neighbour merges into an ego that keeps its lane: not the ego's fault
+        (0.0, 0.3, "side"),  # the ego steers into a neighbour that keeps its lane: the ego's fault
+    ],
+)
+def test_side_contact_fault_follows_who_closed_the_gap(drift, ego_turn, kind):
+    # the old rule counted every side contact as the ego's fault, the first case included
+    env = TrafficVecEnv([_side_scene(drift)], traffic="replay", ego=1, horizon=40, terminate_on_collision=False)
+    env.reset()
+    kinds = []
+    for _ in range(39):
+        kinds += [k for k in [env.step(np.array([[0.0, ego_turn]], np.float32))[3][0]["collision_kind"]] if k]
+    assert kinds[:1] == [kind]
 
 
 def test_hard_brakes_caused_by_the_ego():
