@@ -13,6 +13,9 @@ ego actions and reports:
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/speed/traffic_env_revisions.py --base 55d0036 \\
         --out benchmarks/results/traffic_env_throughput/old_vs_new.json
+
+``--bench simulator`` times ``Simulator.step`` instead (8 instances, 10 controlled vehicles each, features included),
+the step that the traffic env now shares with it.
 """
 
 from __future__ import annotations
@@ -44,7 +47,40 @@ def _digest_update(h: Any, obs: np.ndarray, reward: float, terminated: bool, tru
     h.update(json.dumps([reward, terminated, truncated, sorted((k, repr(v)) for k, v in info.items())]).encode())
 
 
+def child_simulator(args: argparse.Namespace) -> dict[str, Any]:
+    """``Simulator.step`` (features included) of 8 instances with 10 controlled vehicles each: steps per CPU second."""
+    from sb3_psgail.data.synthetic import synthetic_scenes
+    from sb3_psgail.sim.simulator import InstanceSpec, Simulator
+
+    scenes = synthetic_scenes()
+    sim = Simulator(scenes)
+    horizon = args.steps + 20
+    specs = []
+    for k in range(8):
+        start = 10 + 5 * k
+        cand = sim.window_candidates(0, start, horizon, 5)
+        specs.append(InstanceSpec(scene=0, start=start, controlled=cand[:10], horizon=horizon))
+    rng = np.random.default_rng(0)
+    n = sum(len(s.controlled) for s in specs)
+    actions = rng.uniform(-1, 1, (horizon, 2, n))
+    h = hashlib.sha256()
+    best = np.inf
+    for _ in range(args.repeats):
+        state, _ = sim.reset(specs)
+        for a in actions[:20]:
+            state, res = sim.step(state, a[0], a[1])
+        start_cpu = time.process_time()
+        for a in actions[20:]:
+            state, res = sim.step(state, a[0], a[1])
+        best = min(best, time.process_time() - start_cpu)
+        h.update(res.observation.tobytes())
+        h.update(state.x.tobytes())
+    return {"sim_steps_per_cpu_s": args.steps / best, "controlled": n, "digest": h.hexdigest()}
+
+
 def child(args: argparse.Namespace) -> dict[str, Any]:
+    if args.bench == "simulator":
+        return child_simulator(args)
     import gymnasium as gym
     import torch as th
 
@@ -104,6 +140,12 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3, help="timed blocks per run (the fastest counts)")
     p.add_argument("--check-steps", type=int, default=100)
     p.add_argument("--out", default="benchmarks/results/traffic_env_throughput/old_vs_new.json")
+    p.add_argument(
+        "--bench",
+        choices=("traffic", "simulator"),
+        default="traffic",
+        help="traffic: Traffic-v0 as above; simulator: Simulator.step with 80 controlled vehicles (the shared step)",
+    )
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.child:
@@ -121,7 +163,7 @@ def main() -> None:
             tar.extractall(old_root, filter="data")
         trees = {"old": old_root, "new": ROOT}
         runs: dict[str, list[dict[str, Any]]] = {"old": [], "new": []}
-        forwarded = ["--model", args.model, "--steps", str(args.steps), "--repeats", str(args.repeats),
+        forwarded = ["--bench", args.bench, "--model", args.model, "--steps", str(args.steps), "--repeats", str(args.repeats),
                      "--check-steps", str(args.check_steps)]  # fmt: skip
         for r in range(args.rounds):
             for name, tree in trees.items():
@@ -130,7 +172,8 @@ def main() -> None:
                                      check=True, capture_output=True, text=True).stdout  # fmt: skip
                 runs[name].append(json.loads(out.strip().splitlines()[-1]))
                 print(r, name, runs[name][-1], flush=True)
-    best = {name: max(x["env_steps_per_cpu_s"] for x in rs) for name, rs in runs.items()}
+    key = "env_steps_per_cpu_s" if args.bench == "traffic" else "sim_steps_per_cpu_s"
+    best = {name: max(x[key] for x in rs) for name, rs in runs.items()}
     digests = {x["digest"] for rs in runs.values() for x in rs}
     import torch as th
 
@@ -144,11 +187,10 @@ def main() -> None:
         "data": "synthetic_scenes() (the default SyntheticConfig)",
         "traffic_model": args.model,
         "runs": runs,
-        "best_env_steps_per_cpu_s": best,
+        "bench": args.bench,
+        "best_" + key: best,
         "speedup_best": best["new"] / best["old"],
-        "speedup_per_round": [
-            n["env_steps_per_cpu_s"] / o["env_steps_per_cpu_s"] for o, n in zip(runs["old"], runs["new"], strict=True)
-        ],
+        "speedup_per_round": [n[key] / o[key] for o, n in zip(runs["old"], runs["new"], strict=True)],
         "same_outputs": len(digests) == 1,
     }
     path = Path(args.out)
@@ -156,7 +198,7 @@ def main() -> None:
     tmp_path = path.with_suffix(".json.tmp")
     tmp_path.write_text(json.dumps(result, indent=2))
     tmp_path.replace(path)
-    print(json.dumps({k: result[k] for k in ("best_env_steps_per_cpu_s", "speedup_best", "same_outputs")}))
+    print(json.dumps({k: result[k] for k in ("best_" + key, "speedup_best", "same_outputs")}))
 
 
 if __name__ == "__main__":
