@@ -370,3 +370,17 @@ def test_synthetic_inflow_lasts_the_whole_episode():
         env.step(np.zeros((1, 2), np.float32))
         entries.append(int((env.current_state().present & ~before).sum()))
     assert sum(entries[-20:]) > 0  # vehicles still enter in the last quarter
+
+
+def test_load_policy_reads_a_model_saved_with_the_old_discriminator_name():
+    # the committed long-horizon models hold critic.pth and a discriminator class pickled by its old module path
+    from pathlib import Path
+
+    from sb3_psgail.traffic import load_policy
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks/results/long_horizon_v1/models/psgail_seed0.zip"
+    if not path.is_file():
+        pytest.skip("the committed long-horizon model is not in this checkout")
+    policy = load_policy(path)
+    assert tuple(policy.observation_space.shape) == (NUM_FEATURES,)
+    assert LearnedTraffic(policy)._fast is not None
