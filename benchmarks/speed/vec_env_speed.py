@@ -102,8 +102,59 @@ def measure(data: Path, steps: int, repeats: int) -> dict[str, Any]:
         "env_agent_steps_per_s_wall": pairs / min(wall),
         "env_agent_steps_per_s_cpu": pairs / min(cpu),
         "bare_sim_agent_steps_per_s_cpu": (HORIZON - 1) * N_SLOTS / min(bare),
+        "split_us_per_step": _split(env, actions, repeats),
+        "load_average_1min": os.getloadavg()[0],
         "digest": h.hexdigest(),
     }
+
+
+def _split(env: Any, actions: np.ndarray, repeats: int) -> dict[str, float]:
+    """CPU microseconds per env step in each part of ``env.step``, best pass of ``repeats`` (timed by wrappers).
+
+    Parts: ``sim_step`` (``Simulator.step``: dynamics, projection, features, metrics), ``repack`` (``_reset_ended``:
+    sampling the new instances, assembling and observing them; every 30th step), ``info_columns``, ``info_dicts``
+    (``StepBatch.infos``) and ``rest`` (action checks and scaling, rewards, dones, the VecEnv wrappers). The wrappers'
+    own clock reads (8 per step, about 1 us each) land in the parts they wrap.
+    """
+    from sb3_psgail.envs import infos as infos_module
+
+    acc: dict[str, float] = {}
+
+    def timed(name: str, fn: Any) -> Any:
+        def wrapper(*args: Any) -> Any:
+            c0 = time.process_time()
+            out = fn(*args)
+            acc[name] = acc.get(name, 0.0) + time.process_time() - c0
+            return out
+
+        return wrapper
+
+    sim = env.sim
+    sim.step = timed("sim_step", sim.step)  # instance attributes shadow the methods
+    env._reset_ended = timed("repack", env._reset_ended)
+    env._info_columns = timed("info_columns", env._info_columns)
+    original_infos = infos_module.StepBatch.infos
+    infos_module.StepBatch.infos = timed("info_dicts", original_infos)  # type: ignore[method-assign]
+    best: dict[str, float] | None = None
+    try:
+        for _ in range(repeats):
+            acc.clear()
+            env.seed(0)
+            env.reset()
+            c0 = time.process_time()
+            for a in actions:
+                env.step(a)
+            total = time.process_time() - c0
+            row = {k: 1e6 * acc.get(k, 0.0) / len(actions) for k in ("sim_step", "repack", "info_columns", "info_dicts")}
+            row["total"] = 1e6 * total / len(actions)
+            row["rest"] = row["total"] - sum(row[k] for k in ("sim_step", "repack", "info_columns", "info_dicts"))
+            if best is None or row["total"] < best["total"]:
+                best = row
+    finally:
+        infos_module.StepBatch.infos = original_infos  # type: ignore[method-assign]
+        del sim.step, env._reset_ended, env._info_columns
+    assert best is not None
+    return best
 
 
 def _git(*args: str) -> str:
@@ -148,8 +199,10 @@ def main() -> None:
         finally:
             for tree in trees.values():
                 _git("worktree", "remove", "--force", str(tree))
-    keys = [k for k in runs[opts.revisions[0]][0] if k != "digest"]
+    keys = [k for k in runs[opts.revisions[0]][0] if k not in ("digest", "split_us_per_step", "load_average_1min")]
     medians = {rev: {k: statistics.median(run[k] for run in rs) for k in keys} for rev, rs in runs.items()}
+    parts = list(runs[opts.revisions[0]][0]["split_us_per_step"])
+    split = {rev: {k: statistics.median(run["split_us_per_step"][k] for run in rs) for k in parts} for rev, rs in runs.items()}
     digests = {rev: sorted({run["digest"] for run in rs}) for rev, rs in runs.items()}
     base = opts.revisions[0]
     report = {
@@ -163,6 +216,8 @@ def main() -> None:
         "steps": opts.steps,
         "median": medians,
         "ratio_to_first": {rev: {k: m[k] / medians[base][k] for k in keys} for rev, m in medians.items()},
+        "split_us_per_step": split,
+        "split_note": "CPU us per env step in each part (wrapped calls, a separate pass; median over the rounds)",
         "same_steps_as_first": {rev: d == digests[base] for rev, d in digests.items()},
         "digests": digests,
         "target_agent_steps_per_s": 150_000,
@@ -170,6 +225,7 @@ def main() -> None:
     }
     for rev, m in medians.items():
         print(rev, {k: round(v) for k, v in m.items()}, "same steps:", report["same_steps_as_first"][rev])
+        print("  split (us per step):", {k: round(v, 1) for k, v in split[rev].items()})
     if opts.out:
         opts.out.parent.mkdir(parents=True, exist_ok=True)
         opts.out.write_text(json.dumps(report, indent=2) + "\n")

@@ -384,6 +384,9 @@ class DrivingVecEnv(VecEnv):
     def _update_slots(self) -> None:
         assert self._state is not None
         self._slot_instance = self._state.inst[self._state.controlled]
+        # read-only: the "scene_index" info column is this array, so StepBatch.infos keeps it in the per-slot templates
+        # (built once per re-pack) instead of setting it in every dict of every step
+        self._slot_instance.flags.writeable = False
 
     # ------------------------------------------------------------------------------------------------------------------
     # VecEnv API

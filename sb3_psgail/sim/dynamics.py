@@ -56,8 +56,10 @@ def inverse(heading: np.ndarray, speed: np.ndarray, dt: float) -> tuple[np.ndarr
 
 
 def clip_action(accel: np.ndarray, turn_rate: np.ndarray, config: DynamicsConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Clip physical actions to the model's bounds."""
-    return np.clip(accel, *config.accel_bounds), np.clip(turn_rate, *config.turn_rate_bounds)
+    """Clip physical actions to the model's bounds (NaN stays NaN, as with ``np.clip``)."""
+    (alo, ahi), (wlo, whi) = config.accel_bounds, config.turn_rate_bounds
+    # np.minimum(np.maximum(.)) is np.clip's result, in a third of its fixed cost per call (every step calls this)
+    return np.minimum(np.maximum(accel, alo), ahi), np.minimum(np.maximum(turn_rate, wlo), whi)
 
 
 def normalize_action(accel: np.ndarray, turn_rate: np.ndarray, config: DynamicsConfig) -> np.ndarray:
@@ -77,7 +79,7 @@ def denormalize_action(action: np.ndarray, config: DynamicsConfig) -> tuple[np.n
     :param action: (..., 2) normalised (accel, turn_rate)
     :return: ``(accel, turn_rate)`` in m/s² and rad/s
     """
-    action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    action = np.minimum(np.maximum(np.asarray(action, dtype=np.float64), -1.0), 1.0)  # np.clip, cheaper per call
     (alo, ahi), (wlo, whi) = config.accel_bounds, config.turn_rate_bounds
     accel = alo + (action[..., 0] + 1) * (ahi - alo) / 2
     turn = wlo + (action[..., 1] + 1) * (whi - wlo) / 2
