@@ -59,19 +59,17 @@ DEFAULT_SHARES = {"us101": 0.5, "i80": 0.5, "synthetic": 0.0}
 # ----------------------------------------------------------------------------------------------------------------------
 # data
 def follower_id(scene: Any) -> int:
-    """The follower's vehicle id of an I-80 pair, from ``trajectories-i80-pair-<follower>-<leader>.txt``."""
-    stem = Path(scene.source or scene.scene_id).stem
-    parts = stem.split("-")
-    if len(parts) != 5 or parts[:3] != ["trajectories", "i80", "pair"]:
-        raise ValueError(f"{scene.source or scene.scene_id}: not named trajectories-i80-pair-<follower>-<leader>")
-    return int(parts[3])
+    """The follower's vehicle id of an I-80 pair (the library's rule: the file name's first id)."""
+    from sb3_psgail.data.sources import pair_follower_id
+
+    return pair_follower_id(scene)
 
 
 def follower_mask(scene: Any) -> np.ndarray:
-    mask = scene.vehicle_ids == follower_id(scene)
-    if mask.sum() != 1:
-        raise ValueError(f"{scene.source}: follower {follower_id(scene)} not found once among {scene.vehicle_ids}")
-    return mask
+    """The follower of an I-80 pair as a mask over its vehicles (the library's ``controlled=follower`` rule)."""
+    from sb3_psgail.data.sources import follower_mask as mask
+
+    return mask(scene)
 
 
 def load_pairs() -> tuple[list[Any], list[Any]]:
@@ -121,12 +119,15 @@ def training_set(shares: dict[str, float]) -> TrainingSet:
     if shares.get("synthetic", 0) > 0:
         train = load_synthetic(0)
         parts.append(("synthetic", train, [None] * len(train)))
+    from sb3_psgail.data.sources import scene_weights
+
     out = TrainingSet([], [], [], [])
     for road, scenes, masks in parts:
         out.scenes += scenes
         out.masks += masks
-        out.weights += [shares[road] / len(scenes)] * len(scenes)
         out.road += [road] * len(scenes)
+    # each road's share over its scenes (normalised: the shares in use sum to 1, as before)
+    out.weights = scene_weights([len(p[1]) for p in parts], [shares[p[0]] for p in parts])
     return out
 
 
@@ -137,12 +138,10 @@ def demonstrations(ts: TrainingSet, sim: Any, seed: int = 0) -> tuple[list[Any],
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         demos = extract_demonstrations(ts.scenes, simulator=sim)
-    allowed: dict[str, set[int] | None] = {}
-    road_of: dict[str, str] = {}
-    for scene, mask, road in zip(ts.scenes, ts.masks, ts.road, strict=True):
-        allowed[scene.scene_id] = None if mask is None else set(scene.vehicle_ids[mask].tolist())
-        road_of[scene.scene_id] = road
-    keep = [d for d in demos if allowed[d.scene_id] is None or d.vehicle_id in allowed[d.scene_id]]
+    from sb3_psgail.experts import keep_controllable
+
+    road_of = {scene.scene_id: road for scene, road in zip(ts.scenes, ts.road, strict=True)}
+    keep = keep_controllable(demos, ts.scenes, ts.masks)
     synth = [d for d in keep if road_of[d.scene_id] == "synthetic"]
     if sum(len(d) for d in synth) > SYNTH_MAX_PAIRS:
         rng = np.random.default_rng(seed)

@@ -22,7 +22,7 @@ T = TypeVar("T")
 
 
 #: metadata keys of :func:`_opt` that are checks, not argparse keywords
-_CHECKS = ("min", "max", "min_open", "even")
+_CHECKS = ("min", "max", "min_open", "even", "sources")
 
 #: the names of :data:`sb3_psgail.adversarial.presets.PRESETS` (not imported: it needs torch, and --help should not)
 PRESET_NAMES = ("original", "legacy")
@@ -70,7 +70,12 @@ class TrainArgs:
     data: str | None = _opt(
         None,
         "file or folder of recordings (NGSIM trajectories-*.txt / portal CSV, CommonRoad XML), several separated by "
-        "commas, or 'synthetic[:SEED]'; when not given: the embedded synthetic traffic (dense, with an on-ramp)",
+        "commas, or 'synthetic[:SEED]'; each may take options PATH[:SHARE][:controlled=all|follower][:holdout=spread|last]"
+        ": its share of the controlled vehicles (every source or none), which vehicles are controlled and are experts "
+        "(follower: only the follower of each trajectories-i80-pair-<follower>-<leader> recording; judged by car "
+        "following), how its --val-split share is held out (last: the latest by start time); when not given: the "
+        "embedded synthetic traffic (dense, with an on-ramp)",
+        sources=True,
     )
     recipe: str | None = _opt(
         None, "start from this recipe's options ('sb3-psgail recipes' lists them); flags and --config win over it"
@@ -90,6 +95,12 @@ class TrainArgs:
     n_slots: int = _opt(80, "env slots = controlled vehicles in total", min=1)
     n_steps: int = _opt(50, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
     horizon: int = _opt(50, "steps per episode (200 = 20 s in the paper)", min=1)
+    min_horizon: int = _opt(
+        0,
+        "episodes follow the data: as long as the recording allows up to --horizon, at least this many steps, so that "
+        "recordings shorter than --horizon still train (0: every episode lasts --horizon)",
+        min=0,
+    )
     agents_per_scene: int = _opt(10, "controlled vehicles per scene at the start (PS-GAIL; GAIL always uses 1)", min=1)
     curriculum_increment: int = _opt(10, "PS-GAIL curriculum: agents added per stage (0 disables the curriculum)", min=0)
     curriculum_every: int = _opt(15, "PS-GAIL curriculum: iterations per stage (200 in the paper)", min=1)
@@ -97,6 +108,7 @@ class TrainArgs:
         40, "PS-GAIL curriculum: most agents per scene (capped at what the recordings hold over one window)", min=1
     )
     gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)", min=0.0, max=1.0)
+    gae_lambda: float = _opt(1.0, "GAE factor (1: Monte-Carlo returns minus the value, as in the paper's code)", min=0.0, max=1.0)
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
@@ -109,6 +121,11 @@ class TrainArgs:
     finetune_n_steps: int = _opt(0, "steps per slot per fine-tune iteration (0: --n-steps)", min=0)
     finetune_agents: int = _opt(
         0, "controlled vehicles per scene in the fine-tune, no curriculum (PS-GAIL, RAIL; 0: --curriculum-max)", min=0
+    )
+    init_from: str | None = _opt(
+        None,
+        "start from the policy and discriminator weights of this saved model (a model zip or a pretrained driver's "
+        "name) instead of random ones; its optimizers and iteration count are not taken",
     )
     penalty_weight: float = _opt(1.0, "RAIL: weight of the collision, offroad and hard-brake penalties", min=0.0)
     smoothing_time: float = _opt(0.5, "trajectory smoothing time constant in seconds (NGSIM loaders)", min=0.0)
@@ -209,11 +226,12 @@ class EvaluateArgs:
         min=0,
     )
     protocol: str = _opt(
-        "sampled",
+        "auto",
         "sampled: --n-rollouts instances of --n-controlled vehicles; car_following: one instance per recording of a "
         "leader-follower pair (e.g. the I-80 pairs), its follower controlled from 0.5 s after its first frame for "
-        "--horizon steps, its leader replaying (--n-controlled and --n-rollouts are then unused)",
-        choices=("sampled", "car_following"),
+        "--horizon steps (default 200, 20 s), its leader replaying (--n-controlled and --n-rollouts are then unused); "
+        "auto: car_following when every recording is named trajectories-i80-pair-<follower>-<leader>, else sampled",
+        choices=("auto", "sampled", "car_following"),
     )
     realism_rollouts: int = _opt(0, "k rollouts per scene for the realism score (0: skip it)", min=0)
     baselines: bool = _opt(True, "also evaluate constant velocity and IDM on the same instances, as rows of the table")
@@ -410,6 +428,18 @@ def _coerce_file_value(kind: Any, value: Any, where: str) -> Any:
     raise ConfigError(f"{where}: expected a string{' or null' if optional else ''}, got {value!r}")
 
 
+def _sources_text(f: dataclasses.Field, value: Any, where: str) -> Any:
+    """A file's list of data sources (paths, ``PATH:OPTION`` specs or mappings) as the one string ``--data`` takes."""
+    if not f.metadata.get("sources") or not isinstance(value, list):
+        return value
+    from sb3_psgail.data.sources import format_sources, parse_sources
+
+    try:
+        return format_sources(parse_sources(value, where))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def check_value(f: dataclasses.Field, value: Any, where: str) -> None:
     """The checks of a field's metadata (choices, min, max, even; floats finite), shared by flags and config files.
 
@@ -432,6 +462,13 @@ def check_value(f: dataclasses.Field, value: Any, where: str) -> None:
         raise ConfigError(f"{where}: expected a value <= {meta['max']}, got {value}")
     if meta.get("even") and value % 2 != 0:
         raise ConfigError(f"{where}: expected an even number, got {value}")
+    if meta.get("sources"):
+        from sb3_psgail.data.sources import parse_sources
+
+        try:
+            parse_sources(value, where)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
@@ -451,7 +488,7 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
             if name not in by_name:
                 raise ConfigError(f"recipe {recipe_name}: unknown train option {name!r}; known: {', '.join(sorted(by_name))}")
             where[name] = f"{name!r} in recipe {recipe_name}"
-            values[name] = _coerce_file_value(hints[name], v, where[name])
+            values[name] = _coerce_file_value(hints[name], _sources_text(by_name[name], v, where[name]), where[name])
     if config:
         for f in fields(cls):  # type: ignore[arg-type]
             for alias in f.metadata.get("aliases", ()):  # a config file may use the old spelling too (``path:``)
@@ -463,7 +500,7 @@ def build_args(cls: type[T], namespace: argparse.Namespace) -> T:
             raise ConfigError(f"unknown option(s) in {config}: {', '.join(unknown)}; known: {', '.join(sorted(by_name))}")
         for name, v in from_file.items():
             where[name] = f"{name!r} in {config}"
-            values[name] = _coerce_file_value(hints[name], v, where[name])
+            values[name] = _coerce_file_value(hints[name], _sources_text(by_name[name], v, where[name]), where[name])
     for name in by_name:
         v = getattr(namespace, name, None)
         if v is not None:

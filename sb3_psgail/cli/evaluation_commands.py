@@ -78,6 +78,15 @@ def _eval_scenes(args: Any, run: dict[str, Any] | None, load: Any) -> tuple[list
     from sb3_psgail.cli.data_commands import describe_data
     from sb3_psgail.cli.protocol import Validation, check_no_overlap, held_out_indices, validation_from_record
 
+    if args.data is None and run and run.get("validation", {}).get("how") == "sources":
+        from sb3_psgail.cli.config import ConfigError
+
+        parts = run["validation"]["parts"]
+        raise ConfigError(
+            f"this model trained on {len(parts)} sources ({', '.join(p['source'] for p in parts)}); evaluate one at a "
+            "time with --data set to its validation files (config.json lists them under validation.parts[].files; "
+            "train's 'next:' lines give the commands)"
+        )
     if args.data is None and run and run.get("validation", {}).get("how") in ("split", "val_data", "synthetic"):
         validation = validation_from_record(run["validation"], load)
         return validation.scenes, validation.words()
@@ -128,6 +137,7 @@ def compare_with_baselines(
     baselines: bool = True,
     n_controlled: Any = "all",
     protocol: str = "sampled",
+    followers: Sequence[int] | None = None,
     **kwargs: Any,
 ) -> tuple[list[EvaluationResult], list[pd.DataFrame]]:
     """Evaluate a method and (optionally) constant velocity and IDM + MOBIL on the same sampled instances.
@@ -141,6 +151,7 @@ def compare_with_baselines(
     :param n_controlled: controlled vehicles per rollout, or ``"all"``
     :param protocol: ``"sampled"`` (:func:`~sb3_psgail.evaluation.evaluate`) or ``"car_following"``
         (:func:`~sb3_psgail.evaluation.long_horizon.evaluate_car_following`, with ``horizon`` in steps)
+    :param followers: car following: the follower's vehicle id per scene (None: found by position)
     :param kwargs: passed on to :func:`~sb3_psgail.evaluation.evaluate` (``n_rollouts``, ``horizon``, ``seed``)
     :return: the summaries (the method first) and their rollout rows
     """
@@ -155,7 +166,7 @@ def compare_with_baselines(
     for m, label in methods:
         if protocol == "car_following":
             horizon_s = int(kwargs.get("horizon", 200)) * sim.dt
-            df = evaluate_car_following(m, simulator=sim, horizon_s=horizon_s, method=label)
+            df = evaluate_car_following(m, simulator=sim, horizon_s=horizon_s, followers=followers, method=label)
         else:
             df = evaluate(m, None, simulator=sim, n_controlled=n_controlled, method=label, **kwargs)
         results.append(summarize(df, label, realism=False))
@@ -176,9 +187,11 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
     name = args.label or name
     run = read_run_config(args.model)
     scenes, where = _eval_scenes(args, run, load)
+    kind, followers = resolve_protocol(args.protocol, scenes)
     protocol = (run or {}).get("verdict") or {}
     n_rollouts = args.n_rollouts or int(protocol.get("n_rollouts") or DEFAULT_ROLLOUTS)
-    horizon = args.horizon or int(protocol.get("horizon") or DEFAULT_HORIZON)
+    default_horizon = CAR_FOLLOWING_HORIZON if kind == "car_following" else int(protocol.get("horizon") or DEFAULT_HORIZON)
+    horizon = args.horizon or default_horizon
     seed = args.seed if args.seed is not None else int(protocol.get("seed", 0))
     out = Path(args.output)
     kwargs: dict[str, Any] = {"n_rollouts": n_rollouts, "horizon": horizon, "seed": seed}
@@ -186,12 +199,14 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
         kwargs["min_horizon"] = args.min_horizon
     n_controlled = _n_controlled(args.n_controlled)
     results, frames = compare_with_baselines(
-        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=args.protocol, **kwargs
+        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=kind, followers=followers,
+        **kwargs,
     )
     result = results[0]
     result.config["model"] = args.model
     result.config["label"] = name
-    if args.n_controlled == "all" and args.protocol == "sampled":
+    result.config["protocol"] = kind
+    if args.n_controlled == "all" and kind == "sampled":
         from sb3_psgail.sim.simulator import Simulator
 
         most = Simulator(list(scenes)).max_window_count(horizon, PRIME_STEPS)  # the counts the recordings can serve
@@ -211,13 +226,41 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
         if is_available("matplotlib"):
             print(f"wrote {plot_rates_over_time(results, out / 'fig2_over_time.png')}")
     dt = float(scenes[0].dt)
-    if args.protocol == "car_following":
-        words = f"{name} on {where}: car following, {result.config.get('n_rollouts')} pairs, {horizon} steps"
+    if kind == "car_following":
+        words = (
+            f"{name} against constant velocity and IDM + MOBIL on {where}: car following, {len(scenes)} pairs, each "
+            f"follower controlled for {horizon * dt:g} s ({horizon} steps) from 0.5 s after its first frame, its leader "
+            "replaying, deterministic" + (" (--protocol auto: every recording is a named pair)" if args.protocol == "auto" else "")
+        )
     else:
         words = protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)
     print_comparison(results, words)
     print(f"wrote {out / 'results.json'}")
     return out
+
+
+#: steps of a car-following evaluation when --horizon is not given (20 s at 10 Hz)
+CAR_FOLLOWING_HORIZON = 200
+
+
+def resolve_protocol(protocol: str, scenes: Sequence[Any]) -> tuple[str, list[int] | None]:
+    """The protocol of ``evaluate --protocol`` and, for car following, each pair's follower id.
+
+    :param protocol: ``auto``, ``sampled`` or ``car_following``
+    :param scenes: the recordings
+    :return: ``(sampled | car_following, followers)``: ``auto`` is car following when every recording is named as a
+        pair (``trajectories-i80-pair-<follower>-<leader>``: the ``controlled=follower`` rule of training), else sampled;
+        the followers are the named ones (None: found by position, for pairs named otherwise)
+    """
+    from sb3_psgail.data.sources import pair_follower_id
+
+    try:
+        named = [pair_follower_id(s) for s in scenes]
+    except ValueError:
+        named = None
+    if protocol == "auto":
+        return ("car_following", named) if named else ("sampled", None)
+    return protocol, named if protocol == "car_following" else None
 
 
 #: controlled counts of the Fig. 3 sweep (those above what the recordings hold over one window are left out)

@@ -9,7 +9,6 @@ apart by their ``scene_id`` (the file stem, plus a suffix when one file holds se
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 
 from sb3_psgail.cli.config import ConfigError
 from sb3_psgail.cli.data_commands import describe_data, synthetic_seed
+from sb3_psgail.data.sources import spread_indices
 
 
 def held_out_indices(n: int, val_split: float) -> list[int]:
@@ -26,10 +26,7 @@ def held_out_indices(n: int, val_split: float) -> list[int]:
     :param val_split: share held out, in [0, 0.5]
     :return: ascending indices; at least one when ``n >= 2`` and ``val_split > 0`` (the last scene), none otherwise
     """
-    if n < 2 or val_split <= 0:
-        return []
-    held = [i for i in range(n) if math.floor((i + 1) * val_split + 1e-9) > math.floor(i * val_split + 1e-9)]
-    return held or [n - 1]
+    return spread_indices(n, val_split)
 
 
 def scene_names(scenes: Sequence[Any]) -> list[str]:
@@ -76,6 +73,11 @@ class Validation:
             return (
                 f"{n} validation scene(s) of {self.n_of} in {describe_data(self.data)}, held out from training "
                 f"({rule}--val-split {self.val_split:g})"
+            )
+        if self.how == "split_last":
+            return (
+                f"{n} validation scene(s) of {self.n_of} in {describe_data(self.data)}, the latest by start time, held "
+                f"out from training (--val-split {self.val_split:g})"
             )
         if self.how == "synthetic":
             return f"a fresh recording of {describe_data(self.data)}, never trained on"

@@ -3,8 +3,9 @@
 from sb3_psgail.experts.demonstrations import (
     Demonstration,
     extract_demonstrations,
+    keep_controllable,
     stack_demonstrations,
     to_imitation_trajectories,
 )
 
-__all__ = ["Demonstration", "extract_demonstrations", "stack_demonstrations", "to_imitation_trajectories"]
+__all__ = ["Demonstration", "extract_demonstrations", "keep_controllable", "stack_demonstrations", "to_imitation_trajectories"]

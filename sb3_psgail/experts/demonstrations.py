@@ -287,3 +287,25 @@ def to_imitation_trajectories(demos: Sequence[Demonstration]) -> list[Any]:
     from imitation.data.types import Trajectory
 
     return [Trajectory(obs=d.observations, acts=d.actions[:-1], infos=None, terminal=True) for d in demos if len(d) >= 2]
+
+
+def keep_controllable(
+    demos: Sequence[Demonstration], scenes: Sequence[Scene], controllable: Sequence[np.ndarray | None]
+) -> list[Demonstration]:
+    """The demonstrations of the vehicles that may be controlled, so that the experts are the vehicles the policy drives.
+
+    :param demos: demonstrations of the scenes (:func:`extract_demonstrations`)
+    :param scenes: the scenes
+    :param controllable: per scene, a (num_vehicles,) bool mask of the vehicles that may be controlled, or None for all
+        (the ``controllable`` argument of :class:`~sb3_psgail.envs.DrivingVecEnv`)
+    :return: the demonstrations kept, in their order
+    """
+    if len(controllable) != len(scenes):
+        raise ValueError(f"controllable has {len(controllable)} entries for {len(scenes)} scenes")
+    allowed: dict[str, set[int] | None] = {}
+    for scene, mask in zip(scenes, controllable, strict=True):
+        allowed[scene.scene_id] = None if mask is None else set(np.asarray(scene.vehicle_ids)[mask].tolist())
+    unknown = sorted({d.scene_id for d in demos} - set(allowed))
+    if unknown:
+        raise ValueError(f"demonstrations of scenes not given: {', '.join(unknown[:3])}")
+    return [d for d in demos if allowed[d.scene_id] is None or d.vehicle_id in allowed[d.scene_id]]  # type: ignore[operator]
