@@ -10,14 +10,18 @@
 
 The command line takes the same names: ``sb3-psgail evaluate --model us101-psgail``, ``render --model us101-psgail``.
 
-Each entry of :data:`PRETRAINED` names a model zip of a committed result folder (``benchmarks/results/<run>/``) and,
-for the ones shipped inside the package, a copy of that zip and a card (``models/<name>.json``: recipe, data, commit,
-validation figures) next to this file. :func:`card_from_results` makes the card from the result folder's JSON, and
-a test checks that the shipped card still matches it. Adding a driver is one entry::
+Each entry of :data:`PRETRAINED` (the one place that maps a name to its files) names a model zip of a committed
+result folder (``benchmarks/results/<run>/``) and, for the ones shipped inside the package, a copy of that zip and a
+card (``models/<name>.json``: recipe, data, commit, validation figures) next to this file. :func:`card_from_results`
+makes the card from the result folder's JSON, in either of two layouts: the reproduction's (``run.json`` and
+``per_model/<model>.json``) and the long-horizon one's (``runs/<model>.json`` with the evaluations ``i80_20s``,
+``us101_5s_all`` and ``synthetic_20s_100agents``); a test checks that each shipped card still matches it. Swapping a
+driver for a better model is one entry's ``results`` / ``model``, then a new copy of the zip and the card
+(``python -m sb3_psgail.pretrained NAME`` rewrites both); adding one is one more entry::
 
-    PRETRAINED["us101-i80-psgail"] = PretrainedDriver(
-        name="us101-i80-psgail", algo="psgail", recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v1", model="models/psgail_seed0.zip", shipped=False,
+    PRETRAINED["us101-i80-gail"] = PretrainedDriver(
+        name="us101-i80-gail", algo="gail", recipe="us101-i80-long",
+        results="benchmarks/results/long_horizon_v1", model="models/gail_seed0.zip", shipped=False,
     )
 
 A driver that is not shipped loads from a checkout of the repository (its result folder must be there).
@@ -84,6 +88,22 @@ PRETRAINED: dict[str, PretrainedDriver] = {
         results="benchmarks/results/reproduce_small_v2_full",
         model="models/gail_seed0.zip",
     ),
+    # both roads: the best I-80 mean at 20 s of the long-horizon reproduction and its lowest rates on the synthetic road
+    "us101-i80-rail": PretrainedDriver(
+        name="us101-i80-rail",
+        algo="rail",
+        recipe="us101-i80-long",
+        results="benchmarks/results/long_horizon_v1",
+        model="models/rail_seed0.zip",
+    ),
+    # both roads: the PS-GAIL seed with the lowest I-80 position RMSE at 20 s (4.9 m)
+    "us101-i80-psgail": PretrainedDriver(
+        name="us101-i80-psgail",
+        algo="psgail",
+        recipe="us101-i80-long",
+        results="benchmarks/results/long_horizon_v1",
+        model="models/psgail_seed2.zip",
+    ),
 }
 
 
@@ -134,6 +154,8 @@ def card_from_results(name: str, root: Path | None = None) -> dict[str, Any]:
     """
     entry = _entry(name)
     folder = (root or REPO_ROOT) / entry.results
+    if not (folder / "run.json").is_file() and (folder / "runs").is_dir():
+        return _card_from_long_horizon(entry, folder)
     run = json.loads((folder / "run.json").read_text())
     stem = Path(entry.model).stem
     record = json.loads((folder / "per_model" / f"{stem}.json").read_text())
@@ -170,6 +192,55 @@ def card_from_results(name: str, root: Path | None = None) -> dict[str, Any]:
     }
 
 
+#: the validation protocols of the long-horizon layout, in words
+LONG_HORIZON_PROTOCOLS = {
+    "i80_20s": "car following on the last 14 I-80 pairs by start time: each follower controlled for 20 s from 0.5 s "
+    "after its first frame, its leader replaying, deterministic",
+    "us101_5s_all": "the 5 held-out US-101 scenes (sorted file names, every 4th), every vehicle controlled, 5 s, "
+    "100 windows, deterministic",
+    "synthetic_20s_100agents": "the synthetic long road of generator seed 1 (2 km, on-ramp; never trained on), 100 "
+    "agents controlled, 20 s, 4 instances, deterministic",
+}
+
+
+def _card_from_long_horizon(entry: PretrainedDriver, folder: Path) -> dict[str, Any]:
+    """The card of a model of the long-horizon layout (``runs/<model>.json``, ``runs/constant_velocity.json``)."""
+    stem = Path(entry.model).stem
+    record = json.loads((folder / "runs" / f"{stem}.json").read_text())
+    cv = json.loads((folder / "runs" / "constant_velocity.json").read_text())["evaluation"]
+    ev = record["evaluation"]
+    i80 = ev["i80_20s"]
+    validations: dict[str, Any] = {}
+    for key, words in LONG_HORIZON_PROTOCOLS.items():
+        if key in ev:
+            validations[key] = {"protocol": words, **ev[key], "constant_velocity": cv.get(key)}
+    return {
+        "name": entry.name,
+        "algo": entry.algo,
+        "recipe": entry.recipe,
+        "results": entry.results,
+        "model": entry.model,
+        "commit": record["provenance"]["commit"],
+        "command": record["provenance"]["command"],
+        "data": "ngsim_us101_commonroad (16 training scenes) + ngsim_i80_pairs (56 earliest pairs, followers only)",
+        "training_seed": record["seed"],
+        "n_iterations": record["n_iterations"],
+        "settings": record["settings"],
+        "validation": {
+            "protocol": "car_following",
+            "scenes": f"the last {i80['n_rollouts']} I-80 pairs of ngsim_i80_pairs by start time",
+            "n_scenes": i80["n_rollouts"],
+            "n_rollouts": i80["n_rollouts"],
+            "horizon_s": 20.0,
+            "n_controlled": "the follower of each pair",
+            "rmse_position": i80["rmse_pos_20s"],
+            "constant_velocity_rmse_position": cv["i80_20s"]["rmse_pos_20s"],
+            "rates": {"collision_frac": i80["collision_frac"], "offroad_frac": i80["offroad_frac"]},
+        },
+        "validations": validations,
+    }
+
+
 def info(name: str) -> dict[str, Any]:
     """A driver's card: the shipped one, else made from its result folder (a checkout).
 
@@ -185,12 +256,44 @@ def describe(name: str) -> str:
     """A driver's card in one line of words."""
     card = info(name)
     v = card["validation"]
-    return (
+    head = (
         f"{name}: {card['algo']} trained by recipe {card['recipe']} on {card['data']} (commit {str(card['commit'])[:7]}, "
         f"seed {card['training_seed']}, {card['n_iterations']} iterations); validation: position RMSE @{v['horizon_s']:g} s "
         f"{v['rmse_position']:.2f} m against {v['constant_velocity_rmse_position']:.2f} m for constant velocity, "
-        f"{len(v['scenes'])} held-out scenes, {v['n_rollouts']} rollouts, every vehicle controlled"
     )
+    if v.get("protocol") == "car_following":
+        us = card.get("validations", {}).get("us101_5s_all")
+        tail = f"car following on {v['scenes']}"
+        if us:
+            tail += (
+                f"; US-101 @5 s every vehicle controlled {us['rmse_pos_5s']:.2f} m against "
+                f"{us['constant_velocity']['rmse_pos_5s']:.2f} m for constant velocity"
+            )
+        return head + tail
+    return head + f"{len(v['scenes'])} held-out scenes, {v['n_rollouts']} rollouts, every vehicle controlled"
 
 
-__all__ = ["PRETRAINED", "PretrainedDriver", "card_from_results", "describe", "info", "load", "load_pretrained_path"]
+def write_shipped(name: str) -> tuple[Path, Path]:
+    """Copy a driver's model zip from its result folder into the package and write its card beside it (a checkout).
+
+    :param name: a key of :data:`PRETRAINED`
+    :return: the zip and the card written
+    """
+    import shutil
+
+    from sb3_psgail.common.files import atomic_write_text, partial_path
+
+    entry = _entry(name)
+    card = card_from_results(name)
+    tmp = partial_path(entry.shipped_zip)
+    try:
+        shutil.copyfile(entry.results_zip, tmp)
+        tmp.replace(entry.shipped_zip)
+    finally:
+        tmp.unlink(missing_ok=True)
+    atomic_write_text(entry.shipped_card, json.dumps(card, indent=2, sort_keys=True) + "\n")
+    return entry.shipped_zip, entry.shipped_card
+
+
+__all__ = ["PRETRAINED", "PretrainedDriver", "card_from_results", "describe", "info", "load", "load_pretrained_path", "write_shipped"]
+
