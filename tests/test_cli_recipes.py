@@ -14,6 +14,7 @@ import pytest
 from sb3_psgail.cli.config import ConfigError, TrainArgs, build_args
 from sb3_psgail.cli.main import build_parser, main
 from sb3_psgail.cli.protocol import held_out_indices, split_for_training
+from sb3_psgail.data.sources import format_sources, parse_sources
 from sb3_psgail.recipes import get_recipe, list_recipes, recipe_from_mapping, register_recipe
 
 REPO = Path(__file__).resolve().parents[1]
@@ -34,6 +35,8 @@ def test_the_shipped_recipes_are_listed_and_each_sets_valid_options():
     for name in SHIPPED:
         args = build_args(TrainArgs, _train_ns(["--recipe", name]))
         for key, value in recipes[name].train.items():
+            if key == "data" and isinstance(value, list):  # a list of sources becomes the one string --data takes
+                value = format_sources(parse_sources(value))
             assert getattr(args, key) == value, f"recipe {name}: {key}"
 
 
