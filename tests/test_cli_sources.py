@@ -148,7 +148,7 @@ def _tiny_model(seed: int, **kwargs):
 
 
 def test_init_from_copies_the_policy_and_discriminator_weights(tmp_path):
-    from sb3_psgail.cli.train import init_weights
+    from sb3_psgail.cli.training_data import init_from as init_weights
 
     source = _tiny_model(seed=1)
     source.save(tmp_path / "source.zip")
@@ -164,12 +164,12 @@ def test_init_from_copies_the_policy_and_discriminator_weights(tmp_path):
 
 
 def test_init_from_refuses_a_missing_model_and_one_of_other_shapes(tmp_path):
-    from sb3_psgail.cli.train import init_weights
+    from sb3_psgail.cli.training_data import init_from as init_weights
 
-    with pytest.raises(ConfigError, match="--init-from .*nope.zip: no such model file"):
+    with pytest.raises(ConfigError, match=r"--init-from .*nope\.zip: no such model file"):
         init_weights(_tiny_model(seed=0), str(tmp_path / "nope.zip"), "cpu")
     _tiny_model(seed=0, policy_kwargs={"gru_hidden_size": 16}).save(tmp_path / "small.zip")
-    with pytest.raises(ConfigError, match="--init-from .*small.zip: its policy does not fit this model's"):
+    with pytest.raises(ConfigError, match=r"--init-from .*small\.zip: its policy does not fit this model's"):
         init_weights(_tiny_model(seed=0), str(tmp_path / "small.zip"), "cpu")
 
 

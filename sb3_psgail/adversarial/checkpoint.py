@@ -87,6 +87,30 @@ def load_model(
     return cls.load(path, env, device, **kwargs)
 
 
+def copy_weights(source: Any, model: Any) -> None:
+    """Copy the policy and discriminator weights (with their input normalisation) of one adversarial model into another.
+
+    A warm start: the target keeps its own optimizers, iteration count and curriculum position, so training it starts
+    afresh from the copied weights.
+
+    :param source: a loaded GAIL / PSGAIL / RAIL model
+    :param model: the model to initialise (of the same network settings)
+    :raises ValueError: the source has no discriminator, or a network of other shapes
+    """
+    for name in ("policy", "discriminator"):
+        theirs = getattr(source, name, None)
+        if theirs is None:
+            raise ValueError(f"a {type(source).__name__} has no {name} to start from")
+        try:
+            getattr(model, name).load_state_dict(theirs.state_dict())
+        except RuntimeError as exc:  # torch: missing keys or other shapes
+            first = str(exc).strip().splitlines()
+            raise ValueError(
+                f"its {name} does not fit this model's ({first[0] if first else exc}); start from a model of the same "
+                "algorithm and network settings"
+            ) from exc
+
+
 def checkpoint_name(n_iterations: int) -> str:
     """Folder name of the checkpoint taken after ``n_iterations`` policy iterations."""
     return f"iter_{n_iterations:06d}"

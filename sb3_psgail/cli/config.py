@@ -108,7 +108,9 @@ class TrainArgs:
         40, "PS-GAIL curriculum: most agents per scene (capped at what the recordings hold over one window)", min=1
     )
     gamma: float = _opt(0.95, "discount factor (0.95 in phase 1 of the paper, 0.99 in the fine-tune)", min=0.0, max=1.0)
-    gae_lambda: float = _opt(1.0, "GAE factor (1: Monte-Carlo returns minus the value, as in the paper's code)", min=0.0, max=1.0)
+    gae_lambda: float = _opt(
+        1.0, "GAE factor (1: Monte-Carlo returns minus the value, as in the paper's code)", min=0.0, max=1.0
+    )
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
@@ -187,7 +189,8 @@ class TrainArgs:
 
 
 MODEL_HELP = (
-    "model zip, a pretrained driver's name (sb3_psgail.pretrained lists them: us101-psgail, us101-gail), or a baseline: "
+    "model zip, a pretrained driver's name (sb3_psgail.pretrained lists them: us101-psgail, us101-gail, us101-i80-rail, "
+    "us101-i80-psgail), or a baseline: "
     "logged_replay (replay), constant_velocity (cv), idm_mobil (idm), random"
 )
 

@@ -199,7 +199,13 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
         kwargs["min_horizon"] = args.min_horizon
     n_controlled = _n_controlled(args.n_controlled)
     results, frames = compare_with_baselines(
-        method, name, scenes, baselines=args.baselines, n_controlled=n_controlled, protocol=kind, followers=followers,
+        method,
+        name,
+        scenes,
+        baselines=args.baselines,
+        n_controlled=n_controlled,
+        protocol=kind,
+        followers=followers,
         **kwargs,
     )
     result = results[0]
@@ -230,7 +236,8 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
         words = (
             f"{name} against constant velocity and IDM + MOBIL on {where}: car following, {len(scenes)} pairs, each "
             f"follower controlled for {horizon * dt:g} s ({horizon} steps) from 0.5 s after its first frame, its leader "
-            "replaying, deterministic" + (" (--protocol auto: every recording is a named pair)" if args.protocol == "auto" else "")
+            "replaying, deterministic"
+            + (" (--protocol auto: every recording is a named pair)" if args.protocol == "auto" else "")
         )
     else:
         words = protocol_words(name, where, n_rollouts, horizon, dt, n_controlled, count_vehicles(frames[0]), seed)

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_psgail.cli.config import RESUME_OVERRIDES, ConfigError, TrainArgs, build_args, dump_args, load_config_file
-from sb3_psgail.cli.data_commands import _load, describe_data
+from sb3_psgail.cli.data_commands import _load
 from sb3_psgail.cli.progress import line_callback
-from sb3_psgail.cli.protocol import file_names
+from sb3_psgail.cli.training_data import training_scenes
+from sb3_psgail.cli.verdict import print_next, print_verdict
 from sb3_psgail.common.files import OutputInUseError, OutputLock, partial_path
 from sb3_psgail.extras import MissingExtraError, is_available
 
@@ -45,13 +46,8 @@ def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int, simulator: Any
     :param env_kwargs: more :class:`~sb3_psgail.envs.DrivingVecEnv` arguments (``min_horizon``, ``controllable``,
         ``scene_weights``)
     """
-    kwargs: dict[str, Any] = {
-        "n_slots": args.n_slots,
-        "agents_per_scene": agents,
-        "horizon": args.horizon,
-        "seed": args.seed,
-        **env_kwargs,
-    }
+    kwargs: dict[str, Any] = {"n_slots": args.n_slots, "agents_per_scene": agents, "horizon": args.horizon, "seed": args.seed}
+    kwargs.update(env_kwargs)
     if args.ray:
         from sb3_psgail.envs.ray_env import make_ray_vec_env
 
@@ -348,8 +344,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
 def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     """:func:`run_train` once the output folder is checked and locked."""
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, TrainingCheckpointCallback, load_checkpoint
-    from sb3_psgail.cli.protocol import split_for_training
-    from sb3_psgail.experts.demonstrations import extract_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations, keep_controllable
     from sb3_psgail.sim.simulator import Simulator
 
     if args.algo != "rail" and args.penalty_weight != 1.0:
@@ -359,28 +354,9 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     with _SignalGuard(verbose=1) as guard:  # the CLI always says why it stops
-        sources = data_sources(args)
-        env_kwargs: dict[str, Any] = {"min_horizon": args.min_horizon} if args.min_horizon > 0 else {}
-        controllable = None
-        if sources is None:
-            scenes = _load(args)
-            val_scenes = _load(args, args.val_data) if args.val_data else None
-            # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0
-            scenes, validation = split_for_training(scenes, args.data, args.val_split, val_scenes, args.val_data)
-            data_words = f"{len(scenes)} training scene(s) of {describe_data(args.data)}"
-        else:
-            from sb3_psgail.cli.training_data import load_sources
-
-            if args.val_data:
-                raise ConfigError(
-                    f"--val-data with the source options of --data {args.data}: each source holds out its own "
-                    "--val-split share (and is judged by its own protocol); drop --val-data"
-                )
-            assert args.data is not None
-            td = load_sources(sources, args.data, args.val_split, lambda path: _load(args, path), data_where(args))
-            scenes, validation, controllable = td.scenes, td.validation, td.controllable
-            env_kwargs = td.env_kwargs(args.min_horizon)
-            data_words = td.words()
+        # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0
+        td = training_scenes(args, lambda data: _load(args, data))
+        scenes, validation, controllable, env_kwargs = td.scenes, td.validation, td.controllable, td.env_kwargs
         sim = Simulator(scenes)
         if env_kwargs:  # masks, weights and data-long episodes change what one window serves: the env counts it
             env = make_env(args, scenes, 1, simulator=sim, **env_kwargs)
@@ -390,13 +366,11 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         counts = _effective_counts(args, most)
         print(_config_line(args, counts, most))
         print(
-            f"data: {data_words}; validation: "
+            f"data: {td.words}; validation: "
             + (validation.words() if validation is not None else "none (nothing held out; give --val-data for a verdict)")
         )
         demos = extract_demonstrations(scenes, simulator=sim)
         if controllable is not None:  # the experts are the vehicles the policy may drive
-            from sb3_psgail.experts.demonstrations import keep_controllable
-
             demos = keep_controllable(demos, scenes, controllable)
         if env_kwargs:
             env.set_agents_per_scene(counts["agents_per_scene"])
@@ -414,7 +388,9 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         else:
             model = _build_model(args, env, demos, counts, out)
             if args.init_from:
-                init_weights(model, args.init_from, args.device)
+                from sb3_psgail.cli.training_data import init_from
+
+                init_from(model, args.init_from, args.device)
                 print(f"init: policy and discriminator weights from {args.init_from}")
         config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
         ckpt = TrainingCheckpointCallback(
@@ -467,14 +443,14 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         f"({time.process_time() - cpu0:.0f} s CPU in this process)"
     )
     if validation is not None and args.eval_rollouts > 0:
-        _print_verdict(model, args, validation)
-    _print_next(args, validation)
+        print_verdict(model, args, validation)
+    print_next(args, validation)
     return path
 
 
 def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts: dict[str, int], label: str) -> dict[str, Any]:
     """What ``config.json`` adds to the options: the label, the split, the counts used and the verdict's protocol."""
-    from sb3_psgail.cli.protocol import scene_names
+    from sb3_psgail.cli.protocol import file_names, scene_names
     from sb3_psgail.recipes import get_recipe
 
     record: dict[str, Any] = {
@@ -500,148 +476,6 @@ def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts:
         recipe = get_recipe(args.recipe)
         record["recipe_version"] = {"name": recipe.name, "version": recipe.version}
     return record
-
-
-def _print_verdict(model: Any, args: TrainArgs, validation: Any) -> None:
-    """Evaluate the trained model and the baselines on the validation scenes with the verdict protocol; print it.
-
-    With several sources, one verdict per source: car following over ``--horizon`` steps on a ``controlled=follower``
-    source (its follower driven, its leader replaying), sampled rollouts of ``--eval-horizon`` steps on the others.
-    """
-    from sb3_psgail.cli.evaluation_commands import compare_with_baselines, count_vehicles
-    from sb3_psgail.cli.protocol import protocol_words
-    from sb3_psgail.cli.report import print_comparison
-
-    horizon = min(args.horizon, args.eval_horizon)
-    label = default_label(args)
-    if getattr(validation, "how", None) == "sources":
-        from sb3_psgail.cli.training_data import car_following_followers
-
-        for part in validation.parts:
-            if part.protocol == "sampled":
-                _print_verdict(model, args, part.validation)
-                continue
-            scenes = part.validation.scenes
-            results, _ = compare_with_baselines(
-                model, label, scenes, protocol="car_following", followers=car_following_followers(scenes),
-                horizon=args.horizon,
-            )  # fmt: skip
-            dt = float(scenes[0].dt)
-            print_comparison(
-                results,
-                f"{label} against constant velocity and IDM + MOBIL on {part.validation.words()}: car following, "
-                f"{len(scenes)} pairs, each follower controlled for {args.horizon * dt:g} s ({args.horizon} steps) from "
-                "0.5 s after its first frame, its leader replaying, deterministic",
-            )
-        return
-    results, frames = compare_with_baselines(
-        model, label, validation.scenes, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=horizon, seed=args.seed
-    )
-    dt = float(validation.scenes[0].dt)
-    print_comparison(
-        results,
-        protocol_words(
-            label, validation.words(), args.eval_rollouts, horizon, dt, "all", count_vehicles(frames[0]), args.seed
-        ),
-    )
-
-
-def _print_next(args: TrainArgs, validation: Any) -> None:
-    """The commands to run next; evaluate and render default to the validation scenes, never the training ones."""
-    out = Path(args.output)
-    print("next:")
-    if getattr(validation, "how", None) == "sources":
-        for k, part in enumerate(validation.parts):
-            files = ",".join(file_names(part.validation.scenes))
-            extra = f" --protocol car_following --horizon {args.horizon}" if part.protocol == "car_following" else ""
-            print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data {files}{extra} --output {out / f'eval{k}'}")
-    elif validation is not None:
-        print(
-            f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}   # validation scenes, same protocol"
-        )
-    else:
-        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data RECORDINGS-NOT-TRAINED-ON --output {out / 'eval'}")
-    if getattr(validation, "how", None) != "sources":
-        print(f"  sb3-psgail plot {out / 'eval'} --output {out / 'figures'}")
-    else:
-        print(f"  sb3-psgail plot {out / 'eval0'} --output {out / 'figures'}")
-    if getattr(validation, "how", None) == "sources":
-        first = ",".join(file_names(validation.parts[0].validation.scenes[:1]))
-        print(f"  sb3-psgail render --model {out / 'model.zip'} --data {first} --output {out / 'rollout.gif'}")
-    else:
-        print(f"  sb3-psgail render --model {out / 'model.zip'} --output {out / 'rollout.gif'}")
-    if args.tensorboard:
-        print(f"  tensorboard --logdir {out / 'tb'}")
-
-
-def data_sources(args: TrainArgs) -> list[Any] | None:
-    """The sources of ``--data`` when any has an option (share, controlled, holdout), else None (plain paths)."""
-    if args.data is None:
-        return None
-    from sb3_psgail.data.sources import is_plain, parse_sources
-
-    try:
-        sources = parse_sources(args.data, data_where(args))
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
-    return None if is_plain(sources) else sources
-
-
-def data_where(args: TrainArgs) -> str:
-    """How the user gave ``--data``: the flag, or the recipe whose default it is."""
-    if args.recipe:
-        from sb3_psgail.recipes import get_recipe
-
-        if get_recipe(args.recipe).train.get("data") is not None and _recipe_data(args.recipe) == args.data:
-            return f"'data' of recipe {args.recipe} (give --data to train on other paths)"
-    return "--data"
-
-
-def _recipe_data(name: str) -> str | None:
-    from sb3_psgail.cli.config import recipe_values
-    from sb3_psgail.data.sources import format_sources, parse_sources
-
-    value = recipe_values(name).get("data")
-    if value is None:
-        return None
-    return value if isinstance(value, str) else format_sources(parse_sources(value))
-
-
-def init_weights(model: Any, source: str, device: str = "auto") -> None:
-    """Copy the policy and discriminator weights (with their input normalisation) of a saved model into ``model``.
-
-    The saved model's optimizers, iteration count and curriculum position are not taken: training starts afresh from
-    those weights (a warm start).
-
-    :param model: a new GAIL / PSGAIL / RAIL model
-    :param source: a model zip or a pretrained driver's name (:data:`sb3_psgail.pretrained.PRETRAINED`)
-    :param device: torch device to load on
-    :raises ConfigError: no such model, or one whose networks have other shapes
-    """
-    from sb3_psgail.adversarial.checkpoint import load_model
-    from sb3_psgail.pretrained import PRETRAINED, load_pretrained_path
-
-    path = load_pretrained_path(source) if source in PRETRAINED else Path(source)
-    if not path.is_file():
-        raise ConfigError(
-            f"--init-from {source}: no such model file, and not a pretrained driver ({', '.join(sorted(PRETRAINED))})"
-        )
-    try:
-        saved = load_model(path, device=device)
-    except ValueError as exc:
-        raise ConfigError(f"--init-from {source}: {exc}") from exc
-    for name in ("policy", "discriminator"):
-        theirs = getattr(saved, name, None)
-        if theirs is None:
-            raise ConfigError(f"--init-from {source}: a {type(saved).__name__} has no {name} to start from")
-        try:
-            getattr(model, name).load_state_dict(theirs.state_dict())
-        except RuntimeError as exc:  # torch: missing keys or other shapes
-            first = str(exc).strip().splitlines()
-            raise ConfigError(
-                f"--init-from {source}: its {name} does not fit this model's ({first[0] if first else exc}); start "
-                "from a model of the same algorithm and network settings"
-            ) from exc
 
 
 def _asdict(args: Any) -> dict[str, Any]:

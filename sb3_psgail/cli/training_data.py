@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -80,45 +81,61 @@ class SourcesValidation:
 
 @dataclass
 class TrainingData:
-    """What ``train`` trains on when its sources have options.
+    """What ``train`` trains on.
 
     :param scenes: the training scenes, in source order
+    :param validation: the held-out scenes (a :class:`~sb3_psgail.cli.protocol.Validation` for plain paths, a
+        :class:`SourcesValidation` for sources with options; None: nothing held out)
     :param controllable: per scene, the mask of the vehicles that may be controlled (None: all of every scene)
-    :param weights: per-scene sampling weights (None: uniform)
-    :param validation: the held-out scenes per source (None: nothing held out)
-    :param per_source: training scenes per source, for the first lines
+    :param env_kwargs: the ``DrivingVecEnv`` arguments of the sources and ``--min-horizon`` (``controllable``,
+        ``scene_weights``, ``min_horizon``); empty for plain paths of fixed-length episodes
+    :param words: the training scenes in words, per source
     """
 
     scenes: list[Any]
+    validation: Any
     controllable: list[np.ndarray | None] | None
-    weights: list[float] | None
-    validation: SourcesValidation | None
-    per_source: list[tuple[DataSource, int]]
+    env_kwargs: dict[str, Any]
+    words: str
 
-    def env_kwargs(self, min_horizon: int) -> dict[str, Any]:
-        """The ``DrivingVecEnv`` arguments of the sources (and ``min_horizon``, 0 for none)."""
-        out: dict[str, Any] = {}
-        if self.controllable is not None:
-            out["controllable"] = self.controllable
-        if self.weights is not None:
-            out["scene_weights"] = self.weights
-        if min_horizon > 0:
-            out["min_horizon"] = min_horizon
-        return out
 
-    def words(self) -> str:
-        """The training scenes per source, in words."""
-        parts = []
-        for src, n in self.per_source:
-            opts = [f"share {src.share:g}" if src.share is not None else "", "only followers controlled" if src.controlled ==
-                    "follower" else ""]  # fmt: skip
-            extra = ", ".join(o for o in opts if o)
-            parts.append(f"{n} of {describe_data(src.path)}" + (f" ({extra})" if extra else ""))
-        return "; ".join(parts)
+def _source_words(per_source: Sequence[tuple[DataSource, int]]) -> str:
+    parts = []
+    for src, n in per_source:
+        opts = [f"share {src.share:g}" if src.share is not None else "", "only followers controlled" if src.controlled ==
+                "follower" else ""]  # fmt: skip
+        extra = ", ".join(o for o in opts if o)
+        parts.append(f"{n} of {describe_data(src.path)}" + (f" ({extra})" if extra else ""))
+    return "; ".join(parts)
+
+
+def training_scenes(args: Any, load: Any) -> TrainingData:
+    """The training scenes and the validation of ``train``, held out before anything else sees the scenes.
+
+    Plain paths: one list, split by :func:`~sb3_psgail.cli.protocol.split_for_training` (or ``--val-data``). Sources
+    with options: :func:`load_sources`.
+
+    :param args: the run's :class:`~sb3_psgail.cli.config.TrainArgs`
+    :param load: ``load(data) -> scenes`` with the command's loader options
+    """
+    from sb3_psgail.cli.protocol import split_for_training
+
+    sources = data_sources(args)
+    base: dict[str, Any] = {"min_horizon": args.min_horizon} if args.min_horizon > 0 else {}
+    if sources is None:
+        val_scenes = load(args.val_data) if args.val_data else None
+        scenes, validation = split_for_training(load(args.data), args.data, args.val_split, val_scenes, args.val_data)
+        return TrainingData(scenes, validation, None, base, f"{len(scenes)} training scene(s) of {describe_data(args.data)}")
+    if args.val_data:
+        raise ConfigError(
+            f"--val-data with the source options of --data {args.data}: each source holds out its own --val-split share "
+            "(and is judged by its own protocol); drop --val-data"
+        )
+    return load_sources(sources, args.data, args.val_split, load, args.min_horizon, data_where(args))
 
 
 def load_sources(
-    sources: Sequence[DataSource], data: str, val_split: float, load: Any, where: str = "--data"
+    sources: Sequence[DataSource], data: str, val_split: float, load: Any, min_horizon: int = 0, where: str = "--data"
 ) -> TrainingData:
     """Load every source, hold out its ``val_split`` share by its rule, and build the masks and weights.
 
@@ -126,6 +143,7 @@ def load_sources(
     :param data: the data argument as written (recorded)
     :param val_split: share of each source held out
     :param load: ``load(path) -> scenes`` with the command's loader options
+    :param min_horizon: ``--min-horizon`` (0: fixed-length episodes)
     :param where: how the user gave the sources, for error messages
     :raises FileNotFoundError: a path does not exist (named with the argument)
     :raises ConfigError: a source gives no scene, or its rule does not fit its scenes
@@ -160,10 +178,70 @@ def load_sources(
             v = Validation(val, src.path, "split" if src.holdout == "spread" else "split_last", share, n_of=len(scenes))
             parts.append(SourcePart(src, v, protocol))
     shares = [s.share for s in sources]
-    weights = scene_weights(sizes, [float(s) for s in shares if s is not None]) if all(s is not None for s in shares) else None
+    kwargs: dict[str, Any] = {"min_horizon": min_horizon} if min_horizon > 0 else {}
+    if all(s is not None for s in shares):
+        kwargs["scene_weights"] = scene_weights(sizes, [float(s) for s in shares if s is not None])
     controllable = masks if any(m is not None for m in masks) else None
+    if controllable is not None:
+        kwargs["controllable"] = controllable
     validation = SourcesValidation(parts, data, val_split) if parts else None
-    return TrainingData(train, controllable, weights, validation, per_source)
+    return TrainingData(train, validation, controllable, kwargs, _source_words(per_source))
+
+
+def data_sources(args: Any) -> list[Any] | None:
+    """The sources of ``--data`` when any has an option (share, controlled, holdout), else None (plain paths)."""
+    if args.data is None:
+        return None
+    from sb3_psgail.data.sources import is_plain, parse_sources
+
+    try:
+        sources = parse_sources(args.data, data_where(args))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    return None if is_plain(sources) else sources
+
+
+def data_where(args: Any) -> str:
+    """How the user gave ``--data``: the flag, or the recipe whose default it is."""
+    if args.recipe:
+        from sb3_psgail.recipes import get_recipe
+
+        if get_recipe(args.recipe).train.get("data") is not None and _recipe_data(args.recipe) == args.data:
+            return f"'data' of recipe {args.recipe} (give --data to train on other paths)"
+    return "--data"
+
+
+def _recipe_data(name: str) -> str | None:
+    from sb3_psgail.cli.config import recipe_values
+    from sb3_psgail.data.sources import format_sources, parse_sources
+
+    value = recipe_values(name).get("data")
+    if value is None:
+        return None
+    return value if isinstance(value, str) else format_sources(parse_sources(value))
+
+
+def init_from(model: Any, source: str, device: str = "auto") -> None:
+    """``train --init-from``: the weights of a saved model or a pretrained driver, copied into a new model
+    (:func:`~sb3_psgail.adversarial.checkpoint.copy_weights`).
+
+    :param model: a new GAIL / PSGAIL / RAIL model
+    :param source: a model zip or a pretrained driver's name (:data:`sb3_psgail.pretrained.PRETRAINED`)
+    :param device: torch device to load on
+    :raises ConfigError: no such model, or one whose networks do not fit
+    """
+    from sb3_psgail.adversarial.checkpoint import copy_weights, load_model
+    from sb3_psgail.pretrained import PRETRAINED, load_pretrained_path
+
+    path = load_pretrained_path(source) if source in PRETRAINED else Path(source)
+    if not path.is_file():
+        raise ConfigError(
+            f"--init-from {source}: no such model file, and not a pretrained driver ({', '.join(sorted(PRETRAINED))})"
+        )
+    try:
+        copy_weights(load_model(path, device=device), model)
+    except ValueError as exc:
+        raise ConfigError(f"--init-from {source}: {exc}") from exc
 
 
 def car_following_followers(scenes: Sequence[Any]) -> list[int]:
@@ -173,4 +251,14 @@ def car_following_followers(scenes: Sequence[Any]) -> list[int]:
     return [pair_follower_id(s) for s in scenes]
 
 
-__all__ = ["SourcePart", "SourcesValidation", "TrainingData", "car_following_followers", "load_sources"]
+__all__ = [
+    "SourcePart",
+    "SourcesValidation",
+    "TrainingData",
+    "car_following_followers",
+    "data_sources",
+    "data_where",
+    "init_from",
+    "load_sources",
+    "training_scenes",
+]

@@ -132,7 +132,7 @@ def load_pretrained_path(name: str) -> Path:
 def load(name: str, env: Any = None, device: str = "cpu", **kwargs: Any) -> Any:
     """Load a pretrained driver by name.
 
-    :param name: a key of :data:`PRETRAINED` (``us101-psgail``, ``us101-gail``)
+    :param name: a key of :data:`PRETRAINED` (``us101-psgail``, ``us101-gail``, ``us101-i80-rail``, ``us101-i80-psgail``)
     :param env: an env to continue training on (optional; evaluation needs none)
     :param device: torch device
     :param kwargs: passed on to the class's ``load`` (``demonstrations=`` to go on training, SB3 overrides)
@@ -295,5 +295,13 @@ def write_shipped(name: str) -> tuple[Path, Path]:
     return entry.shipped_zip, entry.shipped_card
 
 
-__all__ = ["PRETRAINED", "PretrainedDriver", "card_from_results", "describe", "info", "load", "load_pretrained_path", "write_shipped"]
-
+__all__ = [
+    "PRETRAINED",
+    "PretrainedDriver",
+    "card_from_results",
+    "describe",
+    "info",
+    "load",
+    "load_pretrained_path",
+    "write_shipped",
+]

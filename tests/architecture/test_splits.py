@@ -20,8 +20,12 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "grew with the episodes that follow the data (min_horizon, controllable, scene_weights); not yet reviewed "
         "for a split of the instance sampler out of the VecEnv",
     ),
+    "cli/config.py": (
+        550,
+        "one options dataclass per sub-command with a help text per field (the --help and docs tables), and the one "
+        "parser that checks them from flags, config files and recipes alike; a table rather than logic",
+    ),
     "sim/simulator.py": (530, "grew with the cached instance layout of the step path; not yet reviewed for a split"),
-    "cli/train.py": (540, "grew with the output lock and the verdict protocol; not yet reviewed for a split"),
     "trpo_recurrent/trpo_recurrent.py": (
         720,
         "the one RecurrentTRPO class, whose hooks (rollout collection with the truncation bootstrap, the trust-region "
