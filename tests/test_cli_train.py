@@ -114,7 +114,9 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
         ("gamma: 1.5", "'gamma' in {cfg}: expected a value <= 1.0, got 1.5"),
         ("smoothing_time: .nan", "'smoothing_time' in {cfg}: expected a finite number, got nan"),
         ("disc_batch_size: 301", "'disc_batch_size' in {cfg}: expected an even number, got 301"),
-        ("data: [a, b]", "'data' in {cfg}: expected a string or null, got ['a', 'b']"),
+        ("data: {a: 1}", "'data' in {cfg}: expected a string or null, got {{'a': 1}}"),
+        # a list is a list of sources (a recipe's form), each a path or a mapping with 'path'
+        ("data: [a, 1]", "'data' in {cfg}: expected a source (a path or a mapping with 'path'), got 1"),
         ("iterations: [", "cannot be parsed"),
     ],
 )
