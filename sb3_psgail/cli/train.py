@@ -20,8 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_psgail.cli.config import RESUME_OVERRIDES, ConfigError, TrainArgs, build_args, dump_args, load_config_file
-from sb3_psgail.cli.data_commands import _load, describe_data
+from sb3_psgail.cli.data_commands import _load
 from sb3_psgail.cli.progress import line_callback
+from sb3_psgail.cli.training_data import training_scenes
+from sb3_psgail.cli.verdict import print_next, print_verdict
 from sb3_psgail.common.files import OutputInUseError, OutputLock, partial_path
 from sb3_psgail.extras import MissingExtraError, is_available
 
@@ -38,9 +40,14 @@ def value_batch_size(buffer_size: int, most: int = 1000) -> int:
     return next((b for b in range(top, top // 4, -1) if buffer_size % b == 0), top)
 
 
-def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int, simulator: Any = None) -> Any:
-    """The training env: in-process (sharing ``simulator`` when given), in worker processes, or in Ray actors."""
+def make_env(args: TrainArgs, scenes: Sequence[Any], agents: int, simulator: Any = None, **env_kwargs: Any) -> Any:
+    """The training env: in-process (sharing ``simulator`` when given), in worker processes, or in Ray actors.
+
+    :param env_kwargs: more :class:`~sb3_psgail.envs.DrivingVecEnv` arguments (``min_horizon``, ``controllable``,
+        ``scene_weights``)
+    """
     kwargs: dict[str, Any] = {"n_slots": args.n_slots, "agents_per_scene": agents, "horizon": args.horizon, "seed": args.seed}
+    kwargs.update(env_kwargs)
     if args.ray:
         from sb3_psgail.envs.ray_env import make_ray_vec_env
 
@@ -229,9 +236,10 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
     if args.finetune_iterations:
         ft = args.n_slots * (args.finetune_n_steps or args.n_steps)
         parts.append(f"then {args.finetune_iterations} fine-tune iterations of {ft} pairs at gamma {args.finetune_gamma:g}")
-    parts.append(
-        f"horizon {args.horizon} steps, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}"
+    episodes = f"horizon {args.horizon} steps" + (
+        f" (at least {args.min_horizon}, as long as the recording allows)" if args.min_horizon > 0 else ""
     )
+    parts.append(f"{episodes}, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}")
     if args.algo != "gail":
         agents = f"{counts['agents_per_scene']} agents per scene"
         if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
@@ -252,6 +260,7 @@ def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], 
     common: dict[str, Any] = {
         "n_steps": args.n_steps,
         "gamma": args.gamma,
+        "gae_lambda": args.gae_lambda,
         "target_kl": args.target_kl,
         "batch_size": value_batch_size(batch),
         "discriminator_trainer_kwargs": {"n_epochs": args.disc_epochs, "batch_size": args.disc_batch_size},
@@ -335,8 +344,7 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
 def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     """:func:`run_train` once the output folder is checked and locked."""
     from sb3_psgail.adversarial.checkpoint import MODEL_FILE, TrainingCheckpointCallback, load_checkpoint
-    from sb3_psgail.cli.protocol import split_for_training
-    from sb3_psgail.experts.demonstrations import extract_demonstrations
+    from sb3_psgail.experts.demonstrations import extract_demonstrations, keep_controllable
     from sb3_psgail.sim.simulator import Simulator
 
     if args.algo != "rail" and args.penalty_weight != 1.0:
@@ -346,20 +354,28 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     with _SignalGuard(verbose=1) as guard:  # the CLI always says why it stops
-        scenes = _load(args)
-        val_scenes = _load(args, args.val_data) if args.val_data else None
         # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0
-        scenes, validation = split_for_training(scenes, args.data, args.val_split, val_scenes, args.val_data)
+        td = training_scenes(args, lambda data: _load(args, data))
+        scenes, validation, controllable, env_kwargs = td.scenes, td.validation, td.controllable, td.env_kwargs
         sim = Simulator(scenes)
-        most = sim.max_window_count(args.horizon, ENV_PRIME_STEPS)  # what the recordings can serve
+        if env_kwargs:  # masks, weights and data-long episodes change what one window serves: the env counts it
+            env = make_env(args, scenes, 1, simulator=sim, **env_kwargs)
+            most = int(env.max_agents_per_scene)
+        else:
+            most = sim.max_window_count(args.horizon, ENV_PRIME_STEPS)  # what the recordings can serve
         counts = _effective_counts(args, most)
         print(_config_line(args, counts, most))
         print(
-            f"data: {len(scenes)} training scene(s) of {describe_data(args.data)}; validation: "
+            f"data: {td.words}; validation: "
             + (validation.words() if validation is not None else "none (nothing held out; give --val-data for a verdict)")
         )
         demos = extract_demonstrations(scenes, simulator=sim)
-        env = make_env(args, scenes, counts["agents_per_scene"], simulator=sim)
+        if controllable is not None:  # the experts are the vehicles the policy may drive
+            demos = keep_controllable(demos, scenes, controllable)
+        if env_kwargs:
+            env.set_agents_per_scene(counts["agents_per_scene"])
+        else:
+            env = make_env(args, scenes, counts["agents_per_scene"], simulator=sim)
         total = args.iterations + args.finetune_iterations
         if checkpoint is not None:
             model: Any = load_checkpoint(checkpoint, env, demos, device=args.device)
@@ -371,12 +387,18 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
                 )
         else:
             model = _build_model(args, env, demos, counts, out)
+            if args.init_from:
+                from sb3_psgail.cli.training_data import init_from
+
+                init_from(model, args.init_from, args.device)
+                print(f"init: policy and discriminator weights from {args.init_from}")
         config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
         ckpt = TrainingCheckpointCallback(
             out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config
         )
         guard.on_signal = ckpt.request_stop
-        lines = line_callback(args.log_every, validation, min(args.horizon, args.eval_horizon), args.seed)
+        line_validation = validation.sampled() if hasattr(validation, "sampled") else validation
+        lines = line_callback(args.log_every, line_validation, min(args.horizon, args.eval_horizon), args.seed)
         phases = [(args.iterations, args.n_steps, "training")]
         if args.finetune_iterations:
             phases.append((total, args.finetune_n_steps or args.n_steps, "fine-tune"))
@@ -421,8 +443,8 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         f"({time.process_time() - cpu0:.0f} s CPU in this process)"
     )
     if validation is not None and args.eval_rollouts > 0:
-        _print_verdict(model, args, validation)
-    _print_next(args, validation)
+        print_verdict(model, args, validation)
+    print_next(args, validation)
     return path
 
 
@@ -454,42 +476,6 @@ def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts:
         recipe = get_recipe(args.recipe)
         record["recipe_version"] = {"name": recipe.name, "version": recipe.version}
     return record
-
-
-def _print_verdict(model: Any, args: TrainArgs, validation: Any) -> None:
-    """Evaluate the trained model and the baselines on the validation scenes with the verdict protocol; print it."""
-    from sb3_psgail.cli.evaluation_commands import compare_with_baselines, count_vehicles
-    from sb3_psgail.cli.protocol import protocol_words
-    from sb3_psgail.cli.report import print_comparison
-
-    horizon = min(args.horizon, args.eval_horizon)
-    label = default_label(args)
-    results, frames = compare_with_baselines(
-        model, label, validation.scenes, n_controlled="all", n_rollouts=args.eval_rollouts, horizon=horizon, seed=args.seed
-    )
-    dt = float(validation.scenes[0].dt)
-    print_comparison(
-        results,
-        protocol_words(
-            label, validation.words(), args.eval_rollouts, horizon, dt, "all", count_vehicles(frames[0]), args.seed
-        ),
-    )
-
-
-def _print_next(args: TrainArgs, validation: Any) -> None:
-    """The commands to run next; evaluate and render default to the validation scenes, never the training ones."""
-    out = Path(args.output)
-    print("next:")
-    if validation is not None:
-        print(
-            f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}   # validation scenes, same protocol"
-        )
-    else:
-        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data RECORDINGS-NOT-TRAINED-ON --output {out / 'eval'}")
-    print(f"  sb3-psgail plot {out / 'eval'} --output {out / 'figures'}")
-    print(f"  sb3-psgail render --model {out / 'model.zip'} --output {out / 'rollout.gif'}")
-    if args.tensorboard:
-        print(f"  tensorboard --logdir {out / 'tb'}")
 
 
 def _asdict(args: Any) -> dict[str, Any]:
