@@ -161,7 +161,7 @@ class ValidationEvalCallback(BaseCallback):
             model_key = key.replace("eval/cv_rmse_pos", "eval/rmse_pos")
             if model_key in values and cv > 0:
                 values[key.replace("eval/cv_rmse_pos", "eval/rmse_pos_vs_cv")] = values[model_key] / cv
-        recorded = {f"{self.log_prefix}/{k[len('eval/'):]}": v for k, v in values.items()}
+        recorded = {f"{self.log_prefix}/{k[len('eval/') :]}": v for k, v in values.items()}
         for key, value in recorded.items():
             self.logger.record(key, value)
         self.history.append({"num_timesteps": float(self.num_timesteps), **recorded})
