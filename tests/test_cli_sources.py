@@ -189,7 +189,8 @@ def _benchmark(name: str):
 
 def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction():
     abl = _benchmark("long_horizon_ablation")
-    settings = {**abl.BUDGET, **abl.ARMS["b_20s"], "iterations": 100}  # long_horizon_v1: arm b_20s, 100 iterations
+    # long_horizon_v3: arm m_gamma95 at the ablation's budget (its checkpoint selection is not a train option)
+    settings = {**abl.BUDGET, **abl.ARMS["m_gamma95"]}
     args = build_args(TrainArgs, build_parser().parse_args(["train", "--recipe", "us101-i80-long"]))
     assert (args.iterations, args.n_slots, args.n_steps) == (settings["iterations"], settings["n_slots"], settings["n_steps"])
     assert (args.horizon, args.min_horizon) == (settings["horizon"], settings["min_horizon"])

@@ -1,13 +1,13 @@
-# One driver for both roads: the settings of the long-horizon reproduction (benchmarks/results/long_horizon_v1/, arm
-# b_20s of benchmarks/realism/long_horizon_ablation.py at 100 iterations), as options of `sb3-psgail train`. Bump
-# `version` whenever `train` changes. A warm start from a saved model is one more option: `init_from: <model zip or
+# One driver for both roads: the settings of the long-horizon reproduction (benchmarks/results/long_horizon_v3/, arm
+# m_gamma95 of benchmarks/realism/long_horizon_ablation.py), as options of `sb3-psgail train`. Bump `version`
+# whenever `train` changes. A warm start from a saved model is one more option: `init_from: <model zip or
 # pretrained name>` (the policy and discriminator weights, before training).
 name: us101-i80-long
-version: 2
+version: 3
 description: >
   PS-GAIL on both roads in one env: the US-101 CommonRoad scenes (every 4th held out) and the I-80 leader-follower
   pairs (the latest fifth by start time held out; only each pair's follower is controlled and is an expert), half of
-  the controlled vehicles on each road, episodes of up to 20 s following the data (at least 4 s), gamma 0.99,
+  the controlled vehicles on each road, episodes of up to 20 s following the data (at least 4 s), gamma 0.95,
   curriculum 10 -> 30 agents per scene. Judged by car following at 20 s on the held-out pairs and at 5 s with every
   vehicle controlled on the held-out US-101 scenes.
 data: >
@@ -16,17 +16,19 @@ data: >
   repository root as in this project's CI); give --data with the same options to use copies elsewhere
 expected:
   wall_time: >
-    PS-GAIL seeds 0-2: 1 105 / 860 / 521 s of training (100 iterations) plus 4-18 s of set-up and 6-12 s of
-    evaluation, i.e. about 9-19 min per model on 2 cores with a second training on the other core and a load average
-    of 10-15; measured through benchmarks/realism/long_horizon_reproduce.py (its runs/*.json, train_s), not yet
-    through `train --recipe`
+    PS-GAIL seeds 0-2: 466 / 332 / 325 s of training (60 iterations) plus set-up and evaluation, about 6-8 min per
+    model on 2 cores with other trainings beside it (load average 4-13); measured through
+    benchmarks/realism/long_horizon_ablation.py (its runs/m_gamma95_seed*.json, train_s), not yet through
+    `train --recipe`
   validation: >
     measured by the reproduction on its split (the same one as here: US-101 sorted file names every 4th, the last 14
-    I-80 pairs by start time): I-80 car following, 14 pairs, position RMSE at 20 s 15.1 +- 15.9 m over seeds 0-2
-    (33.3 / 7.0 / 4.9 m) against 48.7 m for constant velocity and 49.2 m for IDM, speed RMSE 1.04 m/s, no collision
-    or off-road step; US-101 at 5 s, every vehicle controlled, 100 windows: 7.46 +- 0.12 m against 6.15 m for
-    constant velocity (missed by 1.3 m) and 8.49 m for IDM + MOBIL
-  source: benchmarks/results/long_horizon_v1/README.md
+    I-80 pairs by start time), which also held 3 US-101 and 7 I-80 training recordings out and kept the best of six
+    checkpoints on them (this recipe trains on them and keeps the last iteration; for seed 2 the kept checkpoint was
+    the last): US-101 at 5 s, every vehicle controlled, 100 windows: 5.86 +- 0.80 m over seeds 0-2 (5.04 / 6.65 /
+    5.87 m) against 6.15 m for constant velocity and 8.49 m for IDM + MOBIL; I-80 car following, 14 pairs, position
+    RMSE at 20 s 7.1 +- 1.4 m (6.7 / 6.0 / 8.7 m) against 48.7 m for constant velocity and 49.2 m for IDM, speed
+    RMSE 0.76 m/s, no collision or off-road step
+  source: benchmarks/results/long_horizon_v3/README.md
 train:
   algo: psgail
   data:
@@ -39,16 +41,16 @@ train:
       val_split: 0.2
   val_split: 0.25
   ignore_unknown: true
-  iterations: 100
+  iterations: 60
   n_slots: 200
   n_steps: 40
   horizon: 200
   min_horizon: 40
   agents_per_scene: 10
   curriculum_increment: 10
-  curriculum_every: 33
+  curriculum_every: 20
   curriculum_max: 30
-  gamma: 0.99
+  gamma: 0.95
   gae_lambda: 1.0
   target_kl: 0.01
   disc_epochs: 10
