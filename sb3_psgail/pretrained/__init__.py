@@ -21,7 +21,7 @@ driver for a better model is one entry's ``results`` / ``model``, then a new cop
 
     PRETRAINED["us101-i80-gail"] = PretrainedDriver(
         name="us101-i80-gail", algo="gail", recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v1", model="models/gail_seed0.zip", shipped=False,
+        results="benchmarks/results/long_horizon_v3", model="models/gail_seed0.zip", shipped=False,
     )
 
 A driver that is not shipped loads from a checkout of the repository (its result folder must be there).
@@ -88,21 +88,21 @@ PRETRAINED: dict[str, PretrainedDriver] = {
         results="benchmarks/results/reproduce_small_v2_full",
         model="models/gail_seed0.zip",
     ),
-    # both roads: the best I-80 mean at 20 s of the long-horizon reproduction and its lowest rates on the synthetic road
+    # both roads: the RAIL seed of the long-horizon reproduction with the lowest I-80 position RMSE at 20 s (5.0 m)
     "us101-i80-rail": PretrainedDriver(
         name="us101-i80-rail",
         algo="rail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v1",
+        results="benchmarks/results/long_horizon_v3",
         model="models/rail_seed0.zip",
     ),
-    # both roads: the PS-GAIL seed with the lowest I-80 position RMSE at 20 s (4.9 m)
+    # both roads: the PS-GAIL seed with the lowest US-101 position RMSE at 5 s (5.04 m; I-80 at 20 s: 6.7 m)
     "us101-i80-psgail": PretrainedDriver(
         name="us101-i80-psgail",
         algo="psgail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v1",
-        model="models/psgail_seed2.zip",
+        results="benchmarks/results/long_horizon_v3",
+        model="models/psgail_seed0.zip",
     ),
 }
 
@@ -203,6 +203,17 @@ LONG_HORIZON_PROTOCOLS = {
 }
 
 
+def _long_horizon_data(record: dict[str, Any]) -> str:
+    """The training data of a long-horizon run, in words, from the counts its record keeps."""
+    counts = record.get("data", {}).get("scenes_per_road", {})
+    us, i80 = counts.get("us101"), counts.get("i80")
+    held = " (the selection recordings held out)" if record.get("settings", {}).get("select_every") else ""
+    return (
+        f"ngsim_us101_commonroad ({us if us is not None else 'the'} training scenes) + ngsim_i80_pairs "
+        f"({i80 if i80 is not None else 'the'} earliest pairs, followers only){held}"
+    )
+
+
 def _card_from_long_horizon(entry: PretrainedDriver, folder: Path) -> dict[str, Any]:
     """The card of a model of the long-horizon layout (``runs/<model>.json``, ``runs/constant_velocity.json``)."""
     stem = Path(entry.model).stem
@@ -222,7 +233,7 @@ def _card_from_long_horizon(entry: PretrainedDriver, folder: Path) -> dict[str, 
         "model": entry.model,
         "commit": record["provenance"]["commit"],
         "command": record["provenance"]["command"],
-        "data": "ngsim_us101_commonroad (16 training scenes) + ngsim_i80_pairs (56 earliest pairs, followers only)",
+        "data": _long_horizon_data(record),
         "training_seed": record["seed"],
         "n_iterations": record["n_iterations"],
         "settings": record["settings"],
