@@ -36,6 +36,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 from sb3_psgail.common.files import partial_path, remove_stale_partials
 from sb3_psgail.adversarial.bc import BCResult, behavior_clone
 from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, WGANGPDiscriminator, discriminator_optimizer_kwargs
+from sb3_psgail.adversarial.discriminator.trainer import DEFAULT_N_EPOCHS, LEGACY_DEFAULT_N_EPOCHS
 from sb3_psgail.adversarial.discriminator_interface import check_discriminator_class, check_discriminator_instance
 from sb3_psgail.adversarial.inputs import (
     _check_model_zip,
@@ -159,6 +160,8 @@ class AdversarialTrainer(RecurrentTRPO):
         )
         self.discriminator_kwargs = dict(settings.pop("discriminator_kwargs", None) or {})
         self.discriminator_trainer_kwargs = dict(settings.pop("discriminator_trainer_kwargs", None) or {})
+        # recorded, so that a saved model keeps its epochs whatever later versions take by default
+        self.discriminator_trainer_kwargs.setdefault("n_epochs", DEFAULT_N_EPOCHS)
         self.reward_kwargs = dict(settings.pop("reward_kwargs", None) or {})
         # Defaults chosen by the realism ablation (benchmarks/results/ablation_realism/): a squashed policy, z-scored
         # discriminator actions and self-normalised policy observations end the saturation together, none of them alone.
@@ -291,6 +294,8 @@ class AdversarialTrainer(RecurrentTRPO):
             self.env = self._wrap_driving_env(self.env)
             if self._saved_agents_per_scene is not None and self.fixed_agents_per_scene is None:
                 unwrap_driving_env(self.env).set_agents_per_scene(self._saved_agents_per_scene)
+        if "n_epochs" not in self.discriminator_trainer_kwargs:  # a zip of a version that did not record it
+            self.discriminator_trainer_kwargs["n_epochs"] = LEGACY_DEFAULT_N_EPOCHS
         discriminator_class = check_discriminator_class(self.discriminator_class)
         discriminator = discriminator_class(
             self.observation_space.shape[0], self.action_space.shape[0], **self.discriminator_kwargs, **self._sequence_kwargs()

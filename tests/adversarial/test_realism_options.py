@@ -267,3 +267,28 @@ def test_the_policy_already_observes_its_previous_action(scene):
         obs, _, dones, _ = env.step(act)
         np.testing.assert_allclose(obs[~dones, ia], act[~dones, 0] * low, atol=1e-5)
         np.testing.assert_allclose(obs[~dones, it], act[~dones, 1] * high, atol=1e-6)
+
+
+def test_default_discriminator_epochs_are_recorded_and_old_zips_keep_theirs(scene, demos, tmp_path):
+    import json
+    import zipfile
+
+    from sb3_psgail.adversarial.discriminator.trainer import DEFAULT_N_EPOCHS, LEGACY_DEFAULT_N_EPOCHS
+
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, n_steps=20, batch_size=100, seed=0)
+    assert model.discriminator_trainer.n_epochs == DEFAULT_N_EPOCHS == 10
+    assert model.discriminator_trainer_kwargs["n_epochs"] == DEFAULT_N_EPOCHS  # saved with the model
+    model.save(tmp_path / "new.zip")
+    loaded = PSGAIL.load(tmp_path / "new.zip", device="cpu", demonstrations=demos)
+    assert loaded.discriminator_trainer.n_epochs == DEFAULT_N_EPOCHS
+    # a zip written before the epochs were recorded trained with the default of its day
+    with zipfile.ZipFile(tmp_path / "new.zip") as src, zipfile.ZipFile(tmp_path / "old.zip", "w") as dst:
+        for item in src.infolist():
+            payload = src.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(payload)
+                data["discriminator_trainer_kwargs"].pop("n_epochs")
+                payload = json.dumps(data).encode()
+            dst.writestr(item, payload)
+    old = PSGAIL.load(tmp_path / "old.zip", device="cpu", demonstrations=demos)
+    assert old.discriminator_trainer.n_epochs == LEGACY_DEFAULT_N_EPOCHS == 40

@@ -99,6 +99,12 @@ def compute_discriminator_stats(
     }
 
 
+#: Discriminator epochs per policy iteration by default
+DEFAULT_N_EPOCHS = 10
+#: The default of the models saved before :data:`DEFAULT_N_EPOCHS` was recorded in every save (they trained with 40)
+LEGACY_DEFAULT_N_EPOCHS = 40
+
+
 class DiscriminatorTrainer:
     """Trains a :class:`WGANGPDiscriminator` once per policy iteration on expert data and replayed policy samples.
 
@@ -133,7 +139,8 @@ class DiscriminatorTrainer:
     :param discriminator: the discriminator to train; moved to ``device``
     :param expert_obs: (num_expert, obs_dim) expert observations (raw features: the discriminator normalises them)
     :param expert_acts: (num_expert, act_dim) expert actions, in the policy's [-1, 1] units
-    :param n_epochs: epochs per :meth:`train` call (40 in PS-GAIL)
+    :param n_epochs: epochs per :meth:`train` call (40 in PS-GAIL; 10 here: at an equal CPU budget they reach the same
+        validation RMSE sooner, ``benchmarks/results/iteration_defaults/``)
     :param n_batches_per_epoch: updates per epoch; None (default) sizes the epoch as the original does, from the
         number of new samples (see above). A fixed small number trades fidelity for speed: the cost of a call is
         ``n_epochs * n_batches_per_epoch`` updates
@@ -172,7 +179,7 @@ class DiscriminatorTrainer:
         expert_obs: np.ndarray,
         expert_acts: np.ndarray,
         *,
-        n_epochs: int = 40,
+        n_epochs: int = DEFAULT_N_EPOCHS,
         n_batches_per_epoch: int | None = None,
         batch_size: int = 2000,
         gp_weight: float = 2.0,
