@@ -193,6 +193,7 @@ class PolicySampleReplay:
         :param state: ``{"obs": [...], "acts": [...]}`` (and ``"windows"``), oldest first
         """
         self.clear()
-        windows: list[np.ndarray | None] = list(state.get("windows") or [None] * len(state["obs"]))
+        saved: list[np.ndarray] = state.get("windows") or []
+        windows: list[np.ndarray | None] = list(saved) if saved else [None] * len(state["obs"])
         for obs, acts, win in zip(state["obs"], state["acts"], windows, strict=True):
             self.add(obs, acts, win)
