@@ -44,7 +44,7 @@ def error_line(capsys: pytest.CaptureFixture[str], argv: list[str], code: int = 
 def no_loading(monkeypatch):
     """Training must stop before it loads any data: loading fails the test."""
 
-    def loaded(args):
+    def loaded(*args):
         raise AssertionError("the recordings were loaded before the output folder was checked")
 
     monkeypatch.setattr("sb3_psgail.cli.train._load", loaded)

@@ -4,5 +4,6 @@ import sys
 
 from sb3_psgail.pretrained import write_shipped
 
-for name in sys.argv[1:]:
-    print(*write_shipped(name))
+if __name__ == "__main__":
+    for name in sys.argv[1:]:
+        print(*write_shipped(name))

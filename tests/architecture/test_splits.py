@@ -25,17 +25,21 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "one options dataclass per sub-command with a help text per field (the --help and docs tables), and the one "
         "parser that checks them from flags, config files and recipes alike; a table rather than logic",
     ),
-    "sim/simulator.py": (530, "grew with the cached instance layout of the step path; not yet reviewed for a split"),
+    "sim/simulator.py": (
+        550,
+        "grew with the cached instance layout of the step path and advance(), the step core the traffic env shares; "
+        "not yet reviewed for a split",
+    ),
     "trpo_recurrent/trpo_recurrent.py": (
         720,
         "the one RecurrentTRPO class, whose hooks (rollout collection with the truncation bootstrap, the trust-region "
         "step, the value fit) override OnPolicyAlgorithm together, as contrib keeps trpo.py and ppo_recurrent.py whole",
     ),
     "adversarial/trainer.py": (
-        650,
+        660,
         "the one AdversarialTrainer class, most of it its :param: docstring; its helpers already live in inputs.py, "
         "discriminator_interface.py, diagnostics.py, presets.py, bc.py and sequences.py (the window arithmetic of "
-        "discriminator_sequence_length, whose rollout hook and buffer windows stay here)",
+        "discriminator_sequence_length, whose rollout hook and buffer windows stay here) and the recorded default epochs",
     ),
     "adversarial/discriminator/trainer.py": (
         560,
