@@ -37,7 +37,32 @@ from sb3_psgail.common.observation_config import model_observation_config
 from sb3_psgail.sim.simulator import InstanceSpec, Simulator
 
 
-class ValidationEvalCallback(BaseCallback):
+class _EveryNIterations(BaseCallback):
+    """Calls :meth:`evaluate_now` every ``eval_every`` policy iterations and once at the end of training."""
+
+    eval_every: int
+    _n_rollouts_done: int
+
+    def evaluate_now(self) -> object:
+        raise NotImplementedError
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # the policy here is the one the previous update produced
+        if self._n_rollouts_done > 0 and self._n_rollouts_done % self.eval_every == 0:
+            self.evaluate_now()
+
+    def _on_rollout_end(self) -> None:
+        self._n_rollouts_done += 1
+
+    def _on_training_end(self) -> None:
+        self.evaluate_now()
+        self.logger.dump(self.num_timesteps)
+
+
+class ValidationEvalCallback(_EveryNIterations):
     """Evaluate on validation scenes every ``eval_every`` iterations and at the end of training (see module docstring).
 
     :param scenes: validation recordings (never the training ones)
@@ -136,21 +161,6 @@ class ValidationEvalCallback(BaseCallback):
         cv = self._evaluate(ConstantVelocityDriver())
         self._baseline = {k.replace("eval/rmse_pos", "eval/cv_rmse_pos"): v for k, v in cv.items() if "rmse_pos" in k}
 
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_start(self) -> None:
-        # the policy here is the one the previous update produced
-        if self._n_rollouts_done > 0 and self._n_rollouts_done % self.eval_every == 0:
-            self.evaluate_now()
-
-    def _on_rollout_end(self) -> None:
-        self._n_rollouts_done += 1
-
-    def _on_training_end(self) -> None:
-        self.evaluate_now()
-        self.logger.dump(self.num_timesteps)
-
     def evaluate_now(self) -> dict[str, float]:
         """Evaluate the current policy, record it to the logger and the history, and save it if it is the best.
 
@@ -181,7 +191,7 @@ class ValidationEvalCallback(BaseCallback):
         return recorded
 
 
-class BestCheckpointCallback(BaseCallback):
+class BestCheckpointCallback(_EveryNIterations):
     """Keep the checkpoint that drives best on several validation sets at once, each judged against constant velocity.
 
     Every ``eval_every`` policy iterations (and at the end of training) each validation callback evaluates the current
@@ -224,20 +234,6 @@ class BestCheckpointCallback(BaseCallback):
     def _init_callback(self) -> None:
         for cb in self.validations.values():
             cb.init_callback(self.model)
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_rollout_start(self) -> None:
-        if self._n_rollouts_done > 0 and self._n_rollouts_done % self.eval_every == 0:
-            self.evaluate_now()
-
-    def _on_rollout_end(self) -> None:
-        self._n_rollouts_done += 1
-
-    def _on_training_end(self) -> None:
-        self.evaluate_now()
-        self.logger.dump(self.num_timesteps)
 
     def evaluate_now(self) -> float:
         """Evaluate on every validation set, record the score and save the model if it is the best so far.
