@@ -239,9 +239,9 @@ def warm_start(model: Any, algo: str, seed: int) -> str:
     PS-GAIL's (the same networks).
     """
     source = REFERENCE_MODELS / f"{'psgail' if algo == 'rail' else algo}_seed{seed}.zip"
-    ref = lh.algo_class("psgail" if algo == "rail" else algo).load(source, device="cpu")
-    model.policy.load_state_dict(ref.policy.state_dict())
-    model.discriminator.load_state_dict(ref.discriminator.state_dict())
+    from sb3_psgail.adversarial.checkpoint import copy_weights
+
+    copy_weights(lh.algo_class("psgail" if algo == "rail" else algo).load(source, device="cpu"), model)
     return str(source.relative_to(lh.REPO))
 
 
