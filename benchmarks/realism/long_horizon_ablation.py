@@ -80,6 +80,14 @@ ARMS: dict[str, dict[str, Any]] = {
     "k_select": {"horizon": 200, "min_horizon": 40, "select_every": 10},
     # k with the paper's first-phase discount (0.95) instead of 0.99
     "m_gamma95": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95},
+    # m with a recurrent discriminator (a GRU over each vehicle's last 10 observation-action pairs)
+    "n_recdisc95": {
+        "horizon": 200,
+        "min_horizon": 40,
+        "select_every": 10,
+        "gamma": 0.95,
+        "recurrent_discriminator": True,
+    },
     # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
     "g_synth": {
         "horizon": 200,
@@ -192,6 +200,18 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
         model.save(path)
     else:  # train in chunks; keep the checkpoint that scores best on the held-out selection scenes
         best = float("inf")
+        # after every chunk the whole training state is saved, so a run stopped between chunks resumes there
+        resume = Path(out) / "resume" / f"{name}_seed{seed}"
+        done_s = 0.0
+        if (resume / "progress.json").exists():
+            from sb3_psgail.adversarial.checkpoint import load_checkpoint
+
+            progress = json.loads((resume / "progress.json").read_text())
+            model = load_checkpoint(resume / "checkpoint", env, demos, cls=cls, device="cpu")
+            model.set_logger(configure(str(log_dir), ["csv"]))
+            selection, best = progress["selection"], progress["best"]
+            select_s, done_s = progress["selection_s"], progress["train_and_selection_s"]
+            print(f"{name} seed {seed}: resumed at iteration {model.n_iterations}", flush=True)
         while model.n_iterations < settings["iterations"]:
             chunk = min(every, settings["iterations"] - model.n_iterations)
             model.learn(chunk * batch, reset_num_timesteps=model.n_iterations == 0)
@@ -204,6 +224,18 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
                 model.save(path)
             selection.append(score)
             print(f"{name} seed {seed}: it {model.n_iterations} selection {score}", flush=True)
+            if model.n_iterations < settings["iterations"]:
+                from sb3_psgail.adversarial.checkpoint import save_checkpoint
+
+                save_checkpoint(model, resume / "checkpoint")
+                progress = {
+                    "selection": selection,
+                    "best": best,
+                    "selection_s": select_s,
+                    "train_and_selection_s": done_s + time.perf_counter() - t1,
+                }
+                lh.write_json(resume / "progress.json", progress)
+        t1 -= done_s
     train_s = time.perf_counter() - t1 - select_s
     env.close()
     loaded = cls.load(path, device="cpu")  # the saved zip, as a user would load it
