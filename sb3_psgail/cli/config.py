@@ -153,6 +153,22 @@ class TrainArgs:
         min=0,
     )
     eval_horizon: int = _opt(50, "steps per rollout of the verdict (at most --horizon)", min=1)
+    keep_best: int = _opt(
+        0,
+        "every N iterations (and at the end), judge the driver against constant velocity on selection scenes held out "
+        "of training and of the verdict, and save the best as model.zip (the last iteration stays in "
+        "OUTPUT/checkpoints); 0: model.zip is the last iteration",
+        min=0,
+    )
+    select_split: float = _opt(
+        0.15,
+        "with --keep-best: share of the training scenes of each source held out for the selection (by the source's "
+        "holdout rule); the synthetic traffic uses a fresh recording of a third seed instead",
+        min=0.0,
+        min_open=True,
+        max=0.5,
+    )
+    select_rollouts: int = _opt(20, "with --keep-best: sampled rollouts per selection (car following: every pair)", min=1)
     seed: int = _opt(0, "random seed")
     device: str = _opt("auto", "torch device (auto, cpu, cuda)")
     threads: int = _opt(1, THREADS_HELP, min=1)

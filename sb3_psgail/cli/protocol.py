@@ -79,6 +79,12 @@ class Validation:
                 f"{n} validation scene(s) of {self.n_of} in {describe_data(self.data)}, the latest by start time, held "
                 f"out from training (--val-split {self.val_split:g})"
             )
+        if self.how in ("select", "select_last"):
+            rule = "the latest by start time" if self.how == "select_last" else "evenly spread"
+            return (
+                f"{n} selection scene(s) of the {self.n_of} training scenes in {describe_data(self.data)} ({rule}, "
+                f"--select-split {self.val_split:g}), held out of training and of the verdict"
+            )
         if self.how == "synthetic":
             return f"a fresh recording of {describe_data(self.data)}, never trained on"
         return f"{n} scene(s) of --val-data {describe_data(self.data)}"

@@ -357,6 +357,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         # held back before anything (demonstrations included) sees them, and the same with --eval-rollouts 0
         td = training_scenes(args, lambda data: _load(args, data))
         scenes, validation, controllable, env_kwargs = td.scenes, td.validation, td.controllable, td.env_kwargs
+        selection = td.selection
         sim = Simulator(scenes)
         if env_kwargs:  # masks, weights and data-long episodes change what one window serves: the env counts it
             env = make_env(args, scenes, 1, simulator=sim, **env_kwargs)
@@ -369,6 +370,10 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
             f"data: {td.words}; validation: "
             + (validation.words() if validation is not None else "none (nothing held out; give --val-data for a verdict)")
         )
+        if selection is not None:
+            from sb3_psgail.cli.selection import words as selection_words
+
+            print(f"selection (--keep-best {args.keep_best}): {selection_words(selection)}")
         demos = extract_demonstrations(scenes, simulator=sim)
         if controllable is not None:  # the experts are the vehicles the policy may drive
             demos = keep_controllable(demos, scenes, controllable)
@@ -392,7 +397,8 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
 
                 init_from(model, args.init_from, args.device)
                 print(f"init: policy and discriminator weights from {args.init_from}")
-        config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args))}
+        best = _selection_callback(selection, args, out, fresh=checkpoint is None)
+        config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args), selection)}
         ckpt = TrainingCheckpointCallback(
             out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config
         )
@@ -409,7 +415,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
             if name == "fine-tune" and model.n_iterations == args.iterations:  # at the phase boundary, once
                 model = _start_finetune(model, args, env, demos, counts, out)
             print(f"{name}: iterations {model.n_iterations + 1} to {end} of {total}")
-            callbacks = [ckpt] + ([lines] if lines is not None else [])
+            callbacks = [ckpt] + ([best] if best is not None else []) + ([lines] if lines is not None else [])
             model.learn(
                 (end - model.n_iterations) * args.n_slots * n_steps,
                 callback=callbacks,
@@ -424,13 +430,17 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         folder = ckpt.last_path if ckpt.last_saved == model.n_iterations and ckpt.last_path else ckpt.save()
         # the model and the configuration that describes it, each replaced atomically, the model first
         path = out / "model.zip"
+        kept = Path(best.best_model_path) if best is not None and Path(best.best_model_path).is_file() else folder / MODEL_FILE
         tmp = partial_path(path)
         try:
-            shutil.copyfile(folder / MODEL_FILE, tmp)
+            shutil.copyfile(kept, tmp)
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
-        dump_args(args, out / "config.json", extra=_run_record(args, validation, scenes, counts, default_label(args)))
+        record = _run_record(args, validation, scenes, counts, default_label(args), selection)
+        if best is not None:
+            record["kept"] = _kept_record(best, int(model.n_iterations))
+        dump_args(args, out / "config.json", extra=record)
         env.close()
     if guard.signum is not None and model.n_iterations < total:
         raise TrainingInterrupted(
@@ -438,18 +448,57 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
             f"{signal.Signals(guard.signum).name}: stopped at iteration {model.n_iterations} of {total}; "
             f"saved {folder} and {path}; continue with 'sb3-psgail train --resume {out}'",
         )
-    print(
-        f"saved {path} and its checkpoint {folder} after {time.perf_counter() - t0:.0f} s "
-        f"({time.process_time() - cpu0:.0f} s CPU in this process)"
-    )
+    took = f"after {time.perf_counter() - t0:.0f} s ({time.process_time() - cpu0:.0f} s CPU in this process)"
+    if best is not None and kept != folder / MODEL_FILE:
+        info = _kept_record(best, int(model.n_iterations))
+        print(
+            f"saved {path} {took}: iteration {info['iteration']} of {model.n_iterations}, kept by its selection score "
+            f"{info['score']:.3f} (RMSE / constant velocity, summed over {len(best.validations)} set(s); the last "
+            f"iteration scored {info['last_score']:.3f} and is in {folder})"
+        )
+        model = type(model).load(kept, device=args.device)
+    else:
+        print(f"saved {path} and its checkpoint {folder} {took}")
     if validation is not None and args.eval_rollouts > 0:
         print_verdict(model, args, validation)
     print_next(args, validation)
     return path
 
 
-def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts: dict[str, int], label: str) -> dict[str, Any]:
-    """What ``config.json`` adds to the options: the label, the split, the counts used and the verdict's protocol."""
+def _selection_callback(selection: Any, args: TrainArgs, out: Path, fresh: bool) -> Any:
+    """The callback of ``--keep-best`` (None without selection scenes); a fresh run first clears ``OUTPUT/best``, so
+    that it never keeps another run's model."""
+    if selection is None:
+        return None
+    from sb3_psgail.cli.selection import BEST_DIR, best_checkpoint_callback
+
+    if fresh:
+        shutil.rmtree(out / BEST_DIR, ignore_errors=True)
+    return best_checkpoint_callback(selection, args, out)
+
+
+def _kept_record(best: Any, n_iterations: int) -> dict[str, Any]:
+    """What ``config.json`` records of ``--keep-best``: the iteration kept, its score, and every selection."""
+    kept = [h for h in best.history if h["kept"]]
+    return {
+        "iteration": int(kept[-1].get("iteration", n_iterations)) if kept else n_iterations,
+        "score": float(best.best_score),
+        "last_score": float(best.history[-1]["score"]) if best.history else float("nan"),
+        "of_iterations": n_iterations,
+        "history": best.history,
+    }
+
+
+def _run_record(
+    args: TrainArgs,
+    validation: Any,
+    scenes: Sequence[Any],
+    counts: dict[str, int],
+    label: str,
+    selection: Any = None,
+) -> dict[str, Any]:
+    """What ``config.json`` adds to the options: the label, the split (and the selection scenes of ``--keep-best``),
+    the counts used and the verdict's protocol."""
     from sb3_psgail.cli.protocol import file_names, scene_names
     from sb3_psgail.recipes import get_recipe
 
@@ -472,6 +521,8 @@ def _run_record(args: TrainArgs, validation: Any, scenes: Sequence[Any], counts:
             "seed": args.seed,
         },
     }
+    if selection is not None:
+        record["selection"] = selection.record(scenes)
     if args.recipe:
         recipe = get_recipe(args.recipe)
         record["recipe_version"] = {"name": recipe.name, "version": recipe.version}

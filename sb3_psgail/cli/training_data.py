@@ -90,6 +90,8 @@ class TrainingData:
     :param env_kwargs: the ``DrivingVecEnv`` arguments of the sources and ``--min-horizon`` (``controllable``,
         ``scene_weights``, ``min_horizon``); empty for plain paths of fixed-length episodes
     :param words: the training scenes in words, per source
+    :param selection: with ``--keep-best``, the scenes that choose the checkpoint kept, held out of training and of
+        the verdict (same types as ``validation``); None otherwise
     """
 
     scenes: list[Any]
@@ -97,6 +99,7 @@ class TrainingData:
     controllable: list[np.ndarray | None] | None
     env_kwargs: dict[str, Any]
     words: str
+    selection: Any = None
 
 
 def _source_words(per_source: Sequence[tuple[DataSource, int]]) -> str:
@@ -122,20 +125,61 @@ def training_scenes(args: Any, load: Any) -> TrainingData:
 
     sources = data_sources(args)
     base: dict[str, Any] = {"min_horizon": args.min_horizon} if args.min_horizon > 0 else {}
+    select_split = args.select_split if args.keep_best > 0 else 0.0
     if sources is None:
         val_scenes = load(args.val_data) if args.val_data else None
         scenes, validation = split_for_training(load(args.data), args.data, args.val_split, val_scenes, args.val_data)
-        return TrainingData(scenes, validation, None, base, f"{len(scenes)} training scene(s) of {describe_data(args.data)}")
+        scenes, selection = split_selection(scenes, args.data, select_split)
+        return TrainingData(
+            scenes, validation, None, base, f"{len(scenes)} training scene(s) of {describe_data(args.data)}", selection
+        )
     if args.val_data:
         raise ConfigError(
             f"--val-data with the source options of --data {args.data}: each source holds out its own --val-split share "
             "(and is judged by its own protocol); drop --val-data"
         )
-    return load_sources(sources, args.data, args.val_split, load, args.min_horizon, data_where(args))
+    return load_sources(sources, args.data, args.val_split, load, args.min_horizon, data_where(args), select_split)
+
+
+def split_selection(scenes: list[Any], data: str | None, select_split: float) -> tuple[list[Any], Validation | None]:
+    """The selection scenes of ``--keep-best`` on plain paths, held out of the training scenes that remain.
+
+    :param scenes: the training scenes (the verdict's are already out)
+    :param data: ``--data`` (None: the synthetic traffic, which selects on a fresh recording of a third seed)
+    :param select_split: ``--select-split`` (0: no selection)
+    :return: ``(training scenes, selection or None)``
+    :raises ConfigError: fewer than two training scenes to split
+    """
+    from sb3_psgail.cli.data_commands import synthetic_seed
+    from sb3_psgail.cli.protocol import held_out_indices
+
+    if select_split <= 0:
+        return scenes, None
+    seed = synthetic_seed(data)
+    if seed is not None and len(scenes) == 1:
+        from sb3_psgail.cli.data_commands import load_data
+
+        spec = f"synthetic:{seed + 2}"  # seed + 1 is the verdict's recording
+        return scenes, Validation(load_data(spec), spec, "synthetic", n_of=1)
+    held = set(held_out_indices(len(scenes), select_split))
+    if len(scenes) < 2 or not held:
+        raise ConfigError(
+            f"--keep-best: {len(scenes)} training scene(s) of {describe_data(data)} cannot spare selection scenes; "
+            "give more recordings, or drop --keep-best"
+        )
+    train = [s for i, s in enumerate(scenes) if i not in held]
+    select = [s for i, s in enumerate(scenes) if i in held]
+    return train, Validation(select, data if data is not None else "synthetic", "select", select_split, n_of=len(scenes))
 
 
 def load_sources(
-    sources: Sequence[DataSource], data: str, val_split: float, load: Any, min_horizon: int = 0, where: str = "--data"
+    sources: Sequence[DataSource],
+    data: str,
+    val_split: float,
+    load: Any,
+    min_horizon: int = 0,
+    where: str = "--data",
+    select_split: float = 0.0,
 ) -> TrainingData:
     """Load every source, hold out its ``val_split`` share by its rule, and build the masks and weights.
 
@@ -145,6 +189,8 @@ def load_sources(
     :param load: ``load(path) -> scenes`` with the command's loader options
     :param min_horizon: ``--min-horizon`` (0: fixed-length episodes)
     :param where: how the user gave the sources, for error messages
+    :param select_split: share of each source's remaining training scenes held out, by the same rule, to select the
+        checkpoint kept (``--keep-best``; 0: none)
     :raises FileNotFoundError: a path does not exist (named with the argument)
     :raises ConfigError: a source gives no scene, or its rule does not fit its scenes
     """
@@ -152,6 +198,7 @@ def load_sources(
     train: list[Any] = []
     masks: list[np.ndarray | None] = []
     parts: list[SourcePart] = []
+    select_parts: list[SourcePart] = []
     per_source: list[tuple[DataSource, int]] = []
     sizes = []
     for src in sources:
@@ -164,6 +211,19 @@ def load_sources(
         val = [s for i, s in enumerate(scenes) if i in held]
         if not kept:
             raise ConfigError(f"{where}: every scene of {src.path} is held out; lower its val_split")
+        if select_split > 0:
+            chosen = set(held_out(kept, select_split, src.holdout))
+            if not chosen or len(chosen) == len(kept):
+                raise ConfigError(
+                    f"--keep-best: {len(kept)} training scene(s) of {src.path} cannot spare selection scenes; give more "
+                    "recordings, or drop --keep-best"
+                )
+            select = [s for i, s in enumerate(kept) if i in chosen]
+            kept = [s for i, s in enumerate(kept) if i not in chosen]
+            how = "select" if src.holdout == "spread" else "select_last"
+            protocol = "car_following" if src.controlled == "follower" else "sampled"
+            part = Validation(select, src.path, how, select_split, n_of=len(chosen) + len(kept))
+            select_parts.append(SourcePart(src, part, protocol))
         try:
             masks += [controllable_mask(s, src.controlled) for s in kept]
             for s in val:  # the rule must hold for the validation scenes too (their protocol uses it)
@@ -185,7 +245,8 @@ def load_sources(
     if controllable is not None:
         kwargs["controllable"] = controllable
     validation = SourcesValidation(parts, data, val_split) if parts else None
-    return TrainingData(train, validation, controllable, kwargs, _source_words(per_source))
+    selection = SourcesValidation(select_parts, data, select_split) if select_parts else None
+    return TrainingData(train, validation, controllable, kwargs, _source_words(per_source), selection)
 
 
 def data_sources(args: Any) -> list[Any] | None:
@@ -260,5 +321,6 @@ __all__ = [
     "data_where",
     "init_from",
     "load_sources",
+    "split_selection",
     "training_scenes",
 ]

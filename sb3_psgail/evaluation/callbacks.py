@@ -21,6 +21,7 @@ For 20 s car following on leader-follower pairs (the I-80 pairs), use ``protocol
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_psgail.common.files import atomic_write_text
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.evaluation.baselines import ConstantVelocityDriver
 from sb3_psgail.evaluation.long_horizon import car_following_instances
@@ -203,9 +205,16 @@ class BestCheckpointCallback(_EveryNIterations):
 
     :param validations: name -> a :class:`ValidationEvalCallback` over that set; the callbacks are driven by this one
         (their own ``eval_every`` and ``best_model_save_path`` are not used), and log under their own ``log_prefix``
-    :param save_path: folder of ``best_model.zip``
+    After every evaluation the scores so far are written to ``save_path/selection.json`` (atomically), as SB3's
+    ``EvalCallback`` writes ``evaluations.npz``; with ``resume=True`` a callback whose ``save_path`` already holds a
+    record and its model starts from that record's best score, so that a resumed run keeps the better of the two.
+
+    :param validations: name -> a :class:`ValidationEvalCallback` over that set; the callbacks are driven by this one
+        (their own ``eval_every`` and ``best_model_save_path`` are not used), and log under their own ``log_prefix``
+    :param save_path: folder of ``best_model.zip`` and ``selection.json``
     :param eval_every: policy iterations between evaluations
     :param verbose: 1 prints one line per evaluation
+    :param resume: start from the record in ``save_path``, when there is one
     """
 
     def __init__(
@@ -214,6 +223,7 @@ class BestCheckpointCallback(_EveryNIterations):
         save_path: str | os.PathLike[str],
         eval_every: int = 10,
         verbose: int = 0,
+        resume: bool = False,
     ) -> None:
         super().__init__(verbose)
         if not validations:
@@ -230,6 +240,16 @@ class BestCheckpointCallback(_EveryNIterations):
         self.best_num_timesteps: int | None = None
         self.history: list[dict[str, float]] = []
         self._n_rollouts_done = 0
+        record = read_selection_record(save_path) if resume else None
+        if record is not None:
+            self.best_score = float(record["best_score"])
+            self.best_num_timesteps = record["best_num_timesteps"]
+            self.history = list(record["history"])
+
+    @property
+    def best_model_path(self) -> str:
+        """Where the best model is saved."""
+        return os.path.join(self.save_path, BEST_MODEL_FILE)
 
     def _init_callback(self) -> None:
         for cb in self.validations.values():
@@ -252,9 +272,53 @@ class BestCheckpointCallback(_EveryNIterations):
             self.best_score = score
             self.best_num_timesteps = int(self.num_timesteps)
             os.makedirs(self.save_path, exist_ok=True)
-            self.model.save(os.path.join(self.save_path, "best_model"))
-        self.history.append({"num_timesteps": float(self.num_timesteps), "score": score, "kept": float(kept), **parts})
+            self.model.save(self.best_model_path)
+        iteration = getattr(self.model, "n_iterations", None)
+        self.history.append(
+            {
+                "num_timesteps": float(self.num_timesteps),
+                **({"iteration": float(iteration)} if iteration is not None else {}),
+                "score": score,
+                "kept": float(kept),
+                **parts,
+            }
+        )
+        self._write_record()
         if self.verbose >= 1:
             detail = ", ".join(f"{k} {v:.2f}" for k, v in parts.items())
             print(f"selection at {self.num_timesteps} steps: score {score:.2f} ({detail}){' kept' if kept else ''}")
         return score
+
+    def _write_record(self) -> None:
+        kept = [h for h in self.history if h["kept"]]
+        record = {
+            "best_score": self.best_score,
+            "best_num_timesteps": self.best_num_timesteps,
+            "best_iteration": int(kept[-1]["iteration"]) if kept and "iteration" in kept[-1] else None,
+            "sets": list(self.validations),
+            "history": self.history,
+        }
+        os.makedirs(self.save_path, exist_ok=True)
+        atomic_write_text(os.path.join(self.save_path, SELECTION_RECORD_FILE), json.dumps(record, indent=2))
+
+
+#: file names of :class:`BestCheckpointCallback` in its ``save_path``
+BEST_MODEL_FILE = "best_model.zip"
+SELECTION_RECORD_FILE = "selection.json"
+
+
+def read_selection_record(save_path: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The record a :class:`BestCheckpointCallback` wrote in ``save_path`` (None when it or its model is missing).
+
+    :raises ValueError: the record cannot be read, naming the file
+    """
+    path = os.path.join(save_path, SELECTION_RECORD_FILE)
+    if not os.path.isfile(path) or not os.path.isfile(os.path.join(save_path, BEST_MODEL_FILE)):
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            record = json.load(f)
+        float(record["best_score"]), list(record["history"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a selection record of BestCheckpointCallback ({type(exc).__name__}: {exc})") from exc
+    return dict(record)

@@ -2,7 +2,7 @@
 # benchmarks/results/reproduce_small_v2_full/), as options of `sb3-psgail train`: phase 1 with the curriculum, then
 # the fine-tune at gamma 0.99. Bump `version` whenever `train` changes.
 name: us101
-version: 1
+version: 2
 description: >
   PS-GAIL on the 21 real NGSIM US-101 CommonRoad scenes (every 4th held out), 4 s windows, curriculum 10 -> 30
   agents per scene, then a fine-tune at gamma 0.99 with 30 agents: the reproduction's settings that beat constant
@@ -39,3 +39,6 @@ train:
   eval_rollouts: 100
   eval_horizon: 40
   checkpoint_every: 25
+  keep_best: 10
+  select_split: 0.15
+  select_rollouts: 20
