@@ -113,7 +113,7 @@ def test_a_resumed_selection_keeps_the_recorded_best(tmp_path):
     assert again.best_score == pytest.approx(first.best_score) and again.history == record["history"]
     assert callback(False).best_score == np.inf
     (tmp_path / "best" / "selection.json").write_text("{}")
-    with pytest.raises(ValueError, match="selection.json: not a selection record"):
+    with pytest.raises(ValueError, match=r"selection\.json: not a selection record"):
         callback(True)
 
 

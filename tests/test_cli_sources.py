@@ -250,5 +250,13 @@ def test_the_long_horizon_recipe_runs_end_to_end_on_both_roads(tmp_path, monkeyp
     assert [p["protocol"] for p in parts] == ["sampled", "car_following"]
     assert len(parts[1]["files"]) == 14 and len(config["validation"]["train_scenes"]) == 16 + 56
     assert not set(config["validation"]["scenes"]) & set(config["validation"]["train_scenes"])
-    assert main(["evaluate", "--model", str(out / "model.zip"), "--output", str(tmp_path / "e")]) == 2
-    assert "evaluate one at a time with --data" in capsys.readouterr().err
+    # evaluate without --data: each source's validation files with the verdict's protocol for it
+    assert main(["evaluate", "--model", str(out / "model.zip"), "--n-rollouts", "2", "--output", str(tmp_path / "e")]) == 0
+    text = capsys.readouterr().out
+    assert "car following, 14 pairs, each follower controlled for 20 s (200 steps)" in text
+    assert "on 5 validation scene(s) of 21 in ../shared/data/ngsim_us101_commonroad" in text
+    assert "2 rollouts of 5 s (50 steps), every vehicle controlled" in text
+    for k, protocol in enumerate(("sampled", "car_following")):
+        saved = json.loads((tmp_path / "e" / f"source{k}" / "results.json").read_text())
+        assert saved["results"][0]["config"]["protocol"] == protocol
+    assert f"plot {tmp_path / 'e' / 'source0'} {tmp_path / 'e' / 'source1'}" in text

@@ -83,9 +83,8 @@ def _eval_scenes(args: Any, run: dict[str, Any] | None, load: Any) -> tuple[list
 
         parts = run["validation"]["parts"]
         raise ConfigError(
-            f"this model trained on {len(parts)} sources ({', '.join(p['source'] for p in parts)}); evaluate one at a "
-            "time with --data set to its validation files (config.json lists them under validation.parts[].files; "
-            "train's 'next:' lines give the commands)"
+            f"this model trained on {len(parts)} sources ({', '.join(p['source'] for p in parts)}): render one at a "
+            "time with --data set to its validation files (config.json lists them under validation.parts[].files)"
         )
     if args.data is None and run and run.get("validation", {}).get("how") in ("split", "val_data", "synthetic"):
         validation = validation_from_record(run["validation"], load)
@@ -174,19 +173,23 @@ def compare_with_baselines(
     return results, frames
 
 
-def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
+def evaluate_command(args: EvaluateArgs, load: Any, where: str | None = None) -> Path:
     """Evaluate, write ``OUTPUT/results.json`` (+ CSV tables and ``config.json``) and print a table of the method and
     the baselines. Nothing is written before every result is computed, so a run stopped by SIGINT leaves nothing.
 
     :param args: the options
     :param load: ``load(data) -> scenes`` with the command's loader options
+    :param where: the scenes in words, for the table's first line (default: from ``--data`` or the model's record)
     """
     from sb3_psgail.cli.protocol import protocol_words, read_run_config
 
+    run = read_run_config(args.model)
+    if args.data is None and run and run.get("validation", {}).get("how") == "sources":
+        return evaluate_sources(args, run, load)
     method, name = load_method(args.model)
     name = args.label or name
-    run = read_run_config(args.model)
-    scenes, where = _eval_scenes(args, run, load)
+    scenes, described = _eval_scenes(args, run, load)
+    where = where or described
     kind, followers = resolve_protocol(args.protocol, scenes)
     protocol = (run or {}).get("verdict") or {}
     n_rollouts = args.n_rollouts or int(protocol.get("n_rollouts") or DEFAULT_ROLLOUTS)
@@ -244,6 +247,45 @@ def evaluate_command(args: EvaluateArgs, load: Any) -> Path:
     print_comparison(results, words)
     print(f"wrote {out / 'results.json'}")
     return out
+
+
+def evaluate_sources(args: EvaluateArgs, run: dict[str, Any], load: Any) -> Path:
+    """``evaluate`` without ``--data`` of a model trained on several sources: each source's validation files with the
+    protocol of train's verdict for it (car following over the run's ``--horizon`` for a ``controlled=follower``
+    source, the sampled verdict on the others), into ``OUTPUT/source<k>``.
+
+    :param args: the options (``--horizon``, ``--n-rollouts``, ``--seed`` given here apply to every source)
+    :param run: the model's ``config.json``
+    :param load: ``load(data) -> scenes`` with the command's loader options
+    :return: the output folder
+    """
+    import dataclasses
+
+    out = Path(args.output)
+    parts = run["validation"]["parts"]
+    for k, part in enumerate(parts):
+        following = part["protocol"] == "car_following"
+        sub = dataclasses.replace(
+            args,
+            data=",".join(part["files"]),
+            output=str(out / f"source{k}"),
+            protocol="car_following" if following else "sampled",
+            horizon=args.horizon or (int(run.get("horizon") or CAR_FOLLOWING_HORIZON) if following else None),
+        )
+        print(f"source {k + 1} of {len(parts)}: {part['source']}")
+        evaluate_command(sub, load, where=_part_words(part))
+    folders = " ".join(str(out / f"source{k}") for k in range(len(parts)))
+    print(f"next: sb3-psgail plot {folders} --output {out / 'figures'}")
+    return out
+
+
+def _part_words(part: dict[str, Any]) -> str | None:
+    """A source's validation scenes in the words of train's verdict (None for a record without its scene count)."""
+    from sb3_psgail.cli.protocol import Validation
+
+    if not part.get("n_of"):
+        return None
+    return Validation(list(part["scenes"]), part["data"], part["how"], part["val_split"], n_of=part["n_of"]).words()
 
 
 #: steps of a car-following evaluation when --horizon is not given (20 s at 10 Hz)

@@ -95,6 +95,7 @@ class Validation:
             "how": self.how,
             "data": self.data,
             "val_split": self.val_split,
+            "n_of": self.n_of,
             "scenes": scene_names(self.scenes),
             "files": file_names(self.scenes),
             "train_scenes": scene_names(train_scenes),
