@@ -90,15 +90,15 @@ def print_sources_verdict(model: Any, args: Any, validation: Any, label: str) ->
 
 
 def print_sources_next(args: Any, validation: Any) -> None:
-    """The ``evaluate`` command of each source (its validation files and protocol), ``plot`` and ``render``."""
+    """``evaluate`` (each source's validation files with its protocol, into ``eval/source<k>``), ``plot`` and
+    ``render`` (on the first source's first validation file)."""
     out = Path(args.output)
-    for k, part in enumerate(validation.parts):
-        files = ",".join(file_names(part.validation.scenes))
-        extra = f" --protocol car_following --horizon {args.horizon}" if part.protocol == "car_following" else ""
-        print(f"  sb3-psgail evaluate --model {out / 'model.zip'} --data {files}{extra} --output {out / f'eval{k}'}")
     print(
-        f"  sb3-psgail plot {' '.join(str(out / f'eval{k}') for k in range(len(validation.parts)))} --output {out / 'figures'}"
+        f"  sb3-psgail evaluate --model {out / 'model.zip'} --output {out / 'eval'}"
+        "   # each source's validation scenes, same protocol"
     )
+    folders = " ".join(str(out / "eval" / f"source{k}") for k in range(len(validation.parts)))
+    print(f"  sb3-psgail plot {folders} --output {out / 'figures'}")
     first = ",".join(file_names(validation.parts[0].validation.scenes[:1]))
     print(f"  sb3-psgail render --model {out / 'model.zip'} --data {first} --output {out / 'rollout.gif'}")
 
