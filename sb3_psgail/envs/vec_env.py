@@ -14,10 +14,11 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
 from sb3_psgail.datatypes.scene import Scene
 from sb3_psgail.envs.infos import StepBatch
+from sb3_psgail.envs.one_world import OneWorldVecEnvMixin
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import NUM_FEATURES
@@ -27,7 +28,7 @@ from sb3_psgail.visualization.state_view import render_state
 AgentsPerScene = int | Literal["all"]
 
 
-class DrivingVecEnv(VecEnv):
+class DrivingVecEnv(OneWorldVecEnvMixin, VecEnv):
     """Vectorised highway scenes with one env slot per controlled vehicle.
 
     Each episode of a scene instance starts at a sampled frame of a sampled recording; the controlled vehicles are
@@ -503,43 +504,6 @@ class DrivingVecEnv(VecEnv):
             column.flags.writeable = False
         self._slot_identity = (st.specs, inst, columns)
         return columns
-
-    def close(self) -> None:
-        self._state = None
-
-    def _check_indices(self, indices: VecEnvIndices) -> list[int]:
-        """The requested slots, or an IndexError naming them (as a sharded env, or SB3's DummyVecEnv, raises)."""
-        idx = [int(i) for i in self._get_indices(indices)]
-        if any(not 0 <= i < self.num_envs for i in idx):
-            raise IndexError(f"slot indices must be in 0..{self.num_envs - 1}, got {idx}")
-        return idx
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """The attribute of this env, once per requested slot (all slots share one simulator)."""
-        return [getattr(self, attr_name) for _ in self._check_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Set an attribute of the env (shared by all slots, so ``indices`` only has to be valid)."""
-        self._check_indices(indices)
-        setattr(self, attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
-    ) -> list[Any]:
-        """Call a method of the env once and return its result for each requested slot."""
-        idx = self._check_indices(indices)
-        result = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [result for _ in idx]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
-
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Reseed the sampling; the next :meth:`reset` starts the same sequence as a fresh env with this seed."""
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
-        self._state = None
-        return [seed for _ in range(self.num_envs)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [self.render()]

@@ -17,10 +17,11 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn
 
 from sb3_psgail.datatypes.operations import group_table, wrap_angle
 from sb3_psgail.datatypes.scene import Scene
+from sb3_psgail.envs.one_world import OneWorldVecEnvMixin
 from sb3_psgail.sim import dynamics
 from sb3_psgail.sim.config import DynamicsConfig, MetricsConfig, ObservationConfig
 from sb3_psgail.sim.features import FEATURE_INDEX, NUM_FEATURES, boxes_overlap, compute_features, find_leaders
@@ -69,7 +70,7 @@ class TrafficReward:
             raise ValueError(f"TrafficReward.reference_speed must be > 0 m/s, got {self.reference_speed}")
 
 
-class TrafficVecEnv(VecEnv):
+class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
     """Egos driven by the user's policy (one per slot) among traffic driven by ``traffic``.
 
     An episode of a slot starts at a sampled window of a sampled recording (or at the first window of the vehicle
@@ -457,40 +458,6 @@ class TrafficVecEnv(VecEnv):
 
     # ------------------------------------------------------------------------------------------------------------------
     # VecEnv plumbing
-    def close(self) -> None:
-        self._state = None
-
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        idx = [int(i) for i in self._get_indices(indices)]
-        if any(not 0 <= i < self.num_envs for i in idx):
-            raise IndexError(f"slot indices must be in 0..{self.num_envs - 1}, got {idx}")
-        return idx
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """The attribute of this env, once per requested slot (all slots share one simulator)."""
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        self._indices(indices)
-        setattr(self, attr_name, value)
-
-    def env_method(
-        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
-    ) -> list[Any]:
-        idx = self._indices(indices)
-        result = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [result for _ in idx]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Reseed the sampling; the next :meth:`reset` starts the sequence of a fresh env with this seed."""
-        self._seed = seed
-        self._rng = np.random.default_rng(seed)
-        self._state = None
-        return [seed for _ in range(self.num_envs)]
-
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [self.render(instance=i) for i in range(self.num_envs)]
 
