@@ -88,6 +88,9 @@ ARMS: dict[str, dict[str, Any]] = {
         "gamma": 0.95,
         "recurrent_discriminator": True,
     },
+    # m with the collision and offroad fractions of the selection scenes in the selection score (weight 10: a 2 %
+    # collision rate weighs as much as 0.2 of an RMSE ratio)
+    "o_select_rates": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "select_rates_weight": 10.0},
     # b plus the synthetic long road (a fifth of the controlled vehicles), the curriculum growing to 100 agents there
     "g_synth": {
         "horizon": 200,
@@ -216,7 +219,10 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
             chunk = min(every, settings["iterations"] - model.n_iterations)
             model.learn(chunk * batch, reset_num_timesteps=model.n_iterations == 0)
             t2 = time.perf_counter()
-            score = {"iteration": int(model.n_iterations), **lh.selection_score(model)}
+            score = {
+                "iteration": int(model.n_iterations),
+                **lh.selection_score(model, rates_weight=float(settings.get("select_rates_weight", 0.0))),
+            }
             select_s += time.perf_counter() - t2
             score["kept"] = score["score"] < best
             if score["kept"]:

@@ -301,11 +301,12 @@ def validation(with_synthetic: bool = False) -> Validation:
 _SELECT: dict[str, Any] = {}
 
 
-def selection_score(method: Any) -> dict[str, float]:
+def selection_score(method: Any, rates_weight: float = 0.0) -> dict[str, float]:
     """The checkpoint-selection score on the held-out selection split (lower is better).
 
-    ``score`` is the sum over both roads of the position RMSE relative to constant velocity's on the same instances:
-    US-101 at 5 s with every vehicle controlled (30 windows) and I-80 car following at 20 s.
+    ``score_rmse`` is the sum over both roads of the position RMSE relative to constant velocity's on the same
+    instances: US-101 at 5 s with every vehicle controlled (30 windows) and I-80 car following at 20 s. ``score`` adds
+    ``rates_weight`` times the summed fractions of steps colliding and off road on both roads (0: the RMSE alone).
     """
     from sb3_psgail.evaluation import BASELINES, evaluate, rmse_by_horizon
     from sb3_psgail.sim.simulator import Simulator
@@ -314,25 +315,30 @@ def selection_score(method: Any) -> dict[str, float]:
         us, pairs = selection_split()
         _SELECT["us101"], _SELECT["i80"] = Simulator(us), Simulator(pairs)
 
-    def both(m: Any) -> tuple[float, float]:
+    def both(m: Any) -> dict[str, float]:
         df_us = evaluate(m, None, n_controlled="all", n_rollouts=30, horizon=50, seed=0, simulator=_SELECT["us101"])
         sim = _SELECT["i80"]
         df_i80 = evaluate(m, None, instances=i80_instances(sim, 200), horizon=200, simulator=sim)
-        return (
-            float(rmse_by_horizon(df_us, [5])["rmse_position"].iloc[0]),
-            float(rmse_by_horizon(df_i80, [20])["rmse_position"].iloc[0]),
-        )
+        return {
+            "us101_rmse_pos_5s": float(rmse_by_horizon(df_us, [5])["rmse_position"].iloc[0]),
+            "i80_rmse_pos_20s": float(rmse_by_horizon(df_i80, [20])["rmse_position"].iloc[0]),
+            "us101_collision": float(df_us["is_colliding"].mean()),
+            "us101_offroad": float(df_us["is_offroad"].mean()),
+            "i80_collision": float(df_i80["is_colliding"].mean()),
+            "i80_offroad": float(df_i80["is_offroad"].mean()),
+        }
 
     if "cv" not in _SELECT:
         _SELECT["cv"] = both(BASELINES["constant_velocity"]())
-    us_rmse, i80_rmse = both(method)
-    cv_us, cv_i80 = _SELECT["cv"]
+    got, cv = both(method), _SELECT["cv"]
+    rmse = got["us101_rmse_pos_5s"] / cv["us101_rmse_pos_5s"] + got["i80_rmse_pos_20s"] / cv["i80_rmse_pos_20s"]
+    rates = got["us101_collision"] + got["us101_offroad"] + got["i80_collision"] + got["i80_offroad"]
     return {
-        "us101_rmse_pos_5s": us_rmse,
-        "i80_rmse_pos_20s": i80_rmse,
-        "score": us_rmse / cv_us + i80_rmse / cv_i80,
-        "cv_us101_rmse_pos_5s": cv_us,
-        "cv_i80_rmse_pos_20s": cv_i80,
+        **got,
+        "score_rmse": rmse,
+        "score": rmse + rates_weight * rates,
+        "cv_us101_rmse_pos_5s": cv["us101_rmse_pos_5s"],
+        "cv_i80_rmse_pos_20s": cv["i80_rmse_pos_20s"],
     }
 
 
