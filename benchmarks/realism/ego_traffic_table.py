@@ -303,7 +303,7 @@ METRICS = (
 def summarise(cells: dict[str, Any], names: list[str], seeds: dict[str, list[int]]) -> dict[str, Any]:
     """Mean and standard deviation over the seeds of each (trained against, evaluated against) cell."""
     table: dict[str, Any] = {}
-    for trained in [] if sanity_only else names:
+    for trained in names:
         if not seeds[trained]:
             continue
         for name in names:
