@@ -90,7 +90,7 @@ class TrainArgs:
     )
     output: str = _opt("runs/psgail", "output folder: model.zip, config.json, TensorBoard logs")
     iterations: int = _opt(
-        50, "policy iterations (one rollout of n_slots x n_steps pairs, one discriminator and one TRPO update each)", min=1
+        70, "policy iterations (one rollout of n_slots x n_steps pairs, one discriminator and one TRPO update each)", min=1
     )
     n_slots: int = _opt(80, "env slots = controlled vehicles in total", min=1)
     n_steps: int = _opt(50, "steps per slot per iteration (batch = n_slots x n_steps)", min=1)
@@ -114,7 +114,13 @@ class TrainArgs:
     target_kl: float = _opt(
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
-    disc_epochs: int = _opt(10, "discriminator epochs per policy iteration (40 in the paper)", min=1)
+    disc_epochs: int = _opt(
+        5,
+        "discriminator epochs per policy iteration (5: the demo's budget, which beat constant velocity on 3 of 3 seeds "
+        "where 10 epochs over 50 iterations did on 2; the library's default is 10, the paper's 40; the recipes set "
+        "their own)",
+        min=1,
+    )
     disc_batch_size: int = _opt(1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True)
     finetune_iterations: int = _opt(
         0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0

@@ -1,22 +1,22 @@
 # What `sb3-psgail train` does with no arguments: the `train` block repeats the command's defaults (a test keeps the
 # two equal), so `--recipe demo` and no recipe train the same model.
 name: demo
-version: 1
+version: 2
 description: >
   PS-GAIL on the embedded synthetic traffic (dense, five lanes and an on-ramp, one minute), judged on a fresh
   recording of the next seed: the quick run that shows learning.
 data: ""
 expected:
   wall_time: >
-    not yet measured to the end: about 2.8 s of CPU per iteration (single-threaded) in a run cut short, so about
-    2.5-3 min next to one other busy process (an estimate from the CPU time)
+    80-110 s of CPU on one thread, 1.4-2 min wall next to other busy processes (seeds 0-2)
   validation: >
-    not yet measured to the end; at iteration 10 the progress line gave 6.64 m at 5 s against 6.74 m for constant
-    velocity (5 rollouts)
-  source: benchmarks/results/demo_verdict/README.md
+    position RMSE at 5 s on the fresh recording of seed 1, 10 rollouts, every vehicle controlled: 0.84-0.93x
+    constant velocity's over seeds 0-2 (seed 0: 5.93 m against 6.58 m); the previous 50 iterations of 10
+    discriminator epochs gave 0.66-1.01x and did not beat it on seed 0
+  source: benchmarks/results/demo_defaults/README.md
 train:
   algo: psgail
-  iterations: 50
+  iterations: 70
   n_slots: 80
   n_steps: 50
   horizon: 50
@@ -24,7 +24,7 @@ train:
   curriculum_increment: 10
   curriculum_every: 15
   curriculum_max: 40
-  disc_epochs: 10
+  disc_epochs: 5
   disc_batch_size: 1000
   eval_rollouts: 10
   eval_horizon: 50
