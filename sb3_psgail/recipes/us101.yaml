@@ -4,19 +4,19 @@
 name: us101
 version: 2
 description: >
-  PS-GAIL on the 21 real NGSIM US-101 CommonRoad scenes (every 4th held out), 4 s windows, curriculum 10 -> 30
-  agents per scene, then a fine-tune at gamma 0.99 with 30 agents: the reproduction's settings that beat constant
-  velocity.
+  PS-GAIL on the 21 real NGSIM US-101 CommonRoad scenes (every 4th held out for the verdict, 2 more to select the
+  checkpoint kept), 4 s windows, curriculum 10 -> 30 agents per scene, then a fine-tune at gamma 0.99 with 30
+  agents: the reproduction's settings, keeping the best checkpoint.
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
   wall_time: >
-    about 13 min per model on 2 cores with a second training on the other core (PS-GAIL seeds 0-2: 580 s phase 1 +
-    175 s fine-tune + evaluation, 780 s in all), measured through benchmarks/reproduce_paper.py, not yet through
-    `train --recipe`
+    22.3 min through `train --recipe us101` (867 s of CPU) next to two to three other training processes on 2 cores;
+    the settings without keep_best took 13 min per model through benchmarks/reproduce_paper.py
   validation: >
-    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances: 3.93 +- 0.34 m over seeds
-    0-2 (3.58 / 3.94 / 4.27 m), against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL
-  source: benchmarks/results/reproduce_small_v2_full/SUMMARY.md
+    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances: 3.56 m (iteration 160
+    kept of 350) against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL, seed 0; version 1 (the last
+    iteration) gave 4.41 m through train, and 3.93 +- 0.34 m over seeds 0-2 through the benchmark
+  source: benchmarks/results/cli_runs_s6/README.md
 train:
   algo: psgail
   iterations: 300
