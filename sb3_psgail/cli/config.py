@@ -115,11 +115,7 @@ class TrainArgs:
         0.01, "TRPO trust-region size (0.01 in the original code, 0.1 in the paper text)", min=0.0, min_open=True
     )
     disc_epochs: int = _opt(
-        5,
-        "discriminator epochs per policy iteration (5: the demo's budget, which beat constant velocity on 3 of 3 seeds "
-        "where 10 epochs over 50 iterations did on 2; the library's default is 10, the paper's 40; the recipes set "
-        "their own)",
-        min=1,
+        5, "discriminator epochs per policy iteration (the demo's 5; the library's 10; the paper's 40)", min=1
     )
     disc_batch_size: int = _opt(1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True)
     finetune_iterations: int = _opt(
@@ -168,11 +164,9 @@ class TrainArgs:
     )
     select_split: float = _opt(
         0.15,
-        "with --keep-best: share of the training scenes of each source held out for the selection (by the source's "
-        "holdout rule); the synthetic traffic uses a fresh recording of a third seed instead",
-        min=0.0,
-        min_open=True,
-        max=0.5,
+        "with --keep-best: share of each source's training scenes held out for the selection (by the source's holdout "
+        "rule); the synthetic traffic uses a fresh recording of a third seed instead",
+        **{"min": 0.0, "min_open": True, "max": 0.5},
     )
     select_rollouts: int = _opt(20, "with --keep-best: sampled rollouts per selection (car following: every pair)", min=1)
     seed: int = _opt(0, "random seed")

@@ -8,6 +8,7 @@ a third from one evaluation to the next. Keeping the best checkpoint by scenes t
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -59,10 +60,32 @@ def best_checkpoint_callback(selection: Any, args: Any, out: Path) -> Any:
     return BestCheckpointCallback(validations, out / BEST_DIR, eval_every=args.keep_best, resume=True)
 
 
+def selection_callback(selection: Any, args: Any, out: Path, fresh: bool) -> Any:
+    """The callback of ``--keep-best`` (None without selection scenes); a fresh run first clears ``OUTPUT/best``, so
+    that it never keeps another run's model."""
+    if selection is None:
+        return None
+    if fresh:
+        shutil.rmtree(out / BEST_DIR, ignore_errors=True)
+    return best_checkpoint_callback(selection, args, out)
+
+
+def kept_record(best: Any, n_iterations: int) -> dict[str, Any]:
+    """What ``config.json`` records of ``--keep-best``: the iteration kept, its score, and every selection."""
+    kept = [h for h in best.history if h["kept"]]
+    return {
+        "iteration": int(kept[-1].get("iteration", n_iterations)) if kept else n_iterations,
+        "score": float(best.best_score),
+        "last_score": float(best.history[-1]["score"]) if best.history else float("nan"),
+        "of_iterations": n_iterations,
+        "history": best.history,
+    }
+
+
 def words(selection: Any) -> str:
     """The selection scenes in words."""
     parts = selection_parts(selection)
     return "; ".join(val.words() + (" (car following)" if p == "car_following" else "") for val, p in parts)
 
 
-__all__ = ["BEST_DIR", "best_checkpoint_callback", "selection_parts", "words"]
+__all__ = ["BEST_DIR", "best_checkpoint_callback", "kept_record", "selection_callback", "selection_parts", "words"]

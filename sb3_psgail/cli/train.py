@@ -21,10 +21,12 @@ from typing import Any
 
 from sb3_psgail.cli.config import RESUME_OVERRIDES, ConfigError, TrainArgs, build_args, dump_args, load_config_file
 from sb3_psgail.cli.data_commands import _load
+from sb3_psgail.cli.output_folder import check_fresh_output, check_writable, lock_output
 from sb3_psgail.cli.progress import line_callback
+from sb3_psgail.cli.selection import kept_record, selection_callback
 from sb3_psgail.cli.training_data import training_scenes
 from sb3_psgail.cli.verdict import print_next, print_verdict
-from sb3_psgail.common.files import OutputInUseError, OutputLock, partial_path
+from sb3_psgail.common.files import partial_path
 from sb3_psgail.extras import MissingExtraError, is_available
 
 
@@ -101,67 +103,6 @@ class _SignalGuard:
         if self.verbose:
             print(f"\n{name}: stopping at the next step to save a checkpoint (again to quit without it)", file=sys.stderr)
         self.on_signal()
-
-
-def _check_writable(out: Path, tensorboard: bool) -> None:
-    """Create the output folders a run writes to and write a file in each, so that an unwritable ``--output`` stops
-    the run before it trains, not at its first checkpoint.
-
-    :param out: the output folder
-    :param tensorboard: whether the run writes TensorBoard logs (under ``OUTPUT/tb``)
-    :raises ConfigError: naming the folder that cannot be written and why
-    """
-    folders = [out, out / "checkpoints", *([out / "tb"] if tensorboard else [])]
-    for folder in folders:
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-            probe = partial_path(folder / "write-check")
-            probe.write_bytes(b"")
-            probe.unlink()
-        except OSError as exc:
-            reason = exc.strerror or type(exc).__name__
-            where = f" ({exc.filename})" if exc.filename and Path(exc.filename) != folder else ""
-            raise ConfigError(f"--output {out}: cannot write to {folder}: {reason}{where}") from exc
-
-
-def _lock_output(out: Path) -> OutputLock:
-    """Take the lock of the output folder, so that no other run writes there while this one does.
-
-    :raises ConfigError: naming the run that holds it
-    """
-    lock = OutputLock(out)
-    try:
-        lock.acquire()
-    except OutputInUseError as exc:
-        raise ConfigError(f"--output {exc}") from exc
-    except OSError as exc:
-        raise ConfigError(f"--output {out}: cannot write the lock file {lock.path}: {exc.strerror or exc}") from exc
-    note = lock.stale_note()
-    if note:
-        print(note, file=sys.stderr)
-    return lock
-
-
-def _check_fresh_output(out: Path) -> None:
-    """Refuse to start over the checkpoints of an unfinished run; clear those of a finished one."""
-    from sb3_psgail.adversarial.checkpoint import CONFIG_FILE, find_checkpoints
-
-    found = find_checkpoints(out / "checkpoints")
-    if not found:
-        return
-    last = found[-1]
-    done = int(last.name.split("_")[1])
-    try:
-        total = json.loads((last / CONFIG_FILE).read_text()).get("iterations")
-    except (OSError, ValueError):
-        total = None
-    if not isinstance(total, int) or done < total:
-        raise ConfigError(
-            f"{out} holds an unfinished run (iteration {done} of {total}, {last}): continue it with "
-            f"'sb3-psgail train --resume {out}', or use another --output, or delete {out / 'checkpoints'} to start over"
-        )
-    # a finished run: its model.zip and config.json stay until this run replaces both
-    shutil.rmtree(out / "checkpoints")
 
 
 def resume_args(ns: argparse.Namespace) -> tuple[TrainArgs, Path]:
@@ -329,12 +270,12 @@ def run_train(args: TrainArgs, checkpoint: Path | None = None) -> Path:
     """
     out = Path(args.output)
     args = dataclasses.replace(args, tensorboard=_use_tensorboard(args.tensorboard))  # config.json records the outcome
-    _check_writable(out, bool(args.tensorboard))
+    check_writable(out, bool(args.tensorboard))
     if args.ray and args.ray_address:  # before loading anything: an unreachable cluster fails in seconds
         from sb3_psgail.envs.ray_env import check_ray_address
 
         check_ray_address(args.ray_address)
-    lock = _lock_output(out)  # held to the end of the run: a second run on this folder is refused
+    lock = lock_output(out)  # held to the end of the run: a second run on this folder is refused
     try:
         return _train_locked(args, out, checkpoint)
     finally:
@@ -350,7 +291,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
     if args.algo != "rail" and args.penalty_weight != 1.0:
         raise ConfigError(f"--penalty-weight {args.penalty_weight} applies to --algo rail only (got --algo {args.algo})")
     if checkpoint is None:
-        _check_fresh_output(out)
+        check_fresh_output(out)
     t0 = time.perf_counter()
     cpu0 = time.process_time()
     with _SignalGuard(verbose=1) as guard:  # the CLI always says why it stops
@@ -397,7 +338,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
 
                 init_from(model, args.init_from, args.device)
                 print(f"init: policy and discriminator weights from {args.init_from}")
-        best = _selection_callback(selection, args, out, fresh=checkpoint is None)
+        best = selection_callback(selection, args, out, fresh=checkpoint is None)
         config = {**_asdict(args), **_run_record(args, validation, scenes, counts, default_label(args), selection)}
         ckpt = TrainingCheckpointCallback(
             out / "checkpoints", args.checkpoint_every, keep=args.keep_checkpoints, config=config
@@ -439,7 +380,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
             tmp.unlink(missing_ok=True)
         record = _run_record(args, validation, scenes, counts, default_label(args), selection)
         if best is not None:
-            record["kept"] = _kept_record(best, int(model.n_iterations))
+            record["kept"] = kept_record(best, int(model.n_iterations))
         dump_args(args, out / "config.json", extra=record)
         env.close()
     if guard.signum is not None and model.n_iterations < total:
@@ -450,7 +391,7 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         )
     took = f"after {time.perf_counter() - t0:.0f} s ({time.process_time() - cpu0:.0f} s CPU in this process)"
     if best is not None and kept != folder / MODEL_FILE:
-        info = _kept_record(best, int(model.n_iterations))
+        info = kept_record(best, int(model.n_iterations))
         print(
             f"saved {path} {took}: iteration {info['iteration']} of {model.n_iterations}, kept by its selection score "
             f"{info['score']:.3f} (RMSE / constant velocity, summed over {len(best.validations)} set(s); the last "
@@ -463,30 +404,6 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
         print_verdict(model, args, validation)
     print_next(args, validation)
     return path
-
-
-def _selection_callback(selection: Any, args: TrainArgs, out: Path, fresh: bool) -> Any:
-    """The callback of ``--keep-best`` (None without selection scenes); a fresh run first clears ``OUTPUT/best``, so
-    that it never keeps another run's model."""
-    if selection is None:
-        return None
-    from sb3_psgail.cli.selection import BEST_DIR, best_checkpoint_callback
-
-    if fresh:
-        shutil.rmtree(out / BEST_DIR, ignore_errors=True)
-    return best_checkpoint_callback(selection, args, out)
-
-
-def _kept_record(best: Any, n_iterations: int) -> dict[str, Any]:
-    """What ``config.json`` records of ``--keep-best``: the iteration kept, its score, and every selection."""
-    kept = [h for h in best.history if h["kept"]]
-    return {
-        "iteration": int(kept[-1].get("iteration", n_iterations)) if kept else n_iterations,
-        "score": float(best.best_score),
-        "last_score": float(best.history[-1]["score"]) if best.history else float("nan"),
-        "of_iterations": n_iterations,
-        "history": best.history,
-    }
 
 
 def _run_record(

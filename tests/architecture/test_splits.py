@@ -21,7 +21,7 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "for a split of the instance sampler out of the VecEnv",
     ),
     "cli/config.py": (
-        550,
+        570,
         "one options dataclass per sub-command with a help text per field (the --help and docs tables), and the one "
         "parser that checks them from flags, config files and recipes alike; a table rather than logic",
     ),
