@@ -3,7 +3,7 @@
 # whenever `train` changes. A warm start from a saved model is one more option: `init_from: <model zip or
 # pretrained name>` (the policy and discriminator weights, before training).
 name: us101-i80-long
-version: 3
+version: 4
 description: >
   PS-GAIL on both roads in one env: the US-101 CommonRoad scenes (every 4th held out) and the I-80 leader-follower
   pairs (the latest fifth by start time held out; only each pair's follower is controlled and is an expert), half of
@@ -58,3 +58,6 @@ train:
   eval_rollouts: 100
   eval_horizon: 50
   checkpoint_every: 25
+  keep_best: 10
+  select_split: 0.15
+  select_rollouts: 30

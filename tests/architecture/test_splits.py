@@ -16,9 +16,9 @@ LIMIT = 520
 #: Module (relative to the package) -> (most lines allowed, why it stays in one file).
 ALLOWED: dict[str, tuple[int, str]] = {
     "envs/vec_env.py": (
-        630,
-        "grew with the episodes that follow the data (min_horizon, controllable, scene_weights); not yet reviewed "
-        "for a split of the instance sampler out of the VecEnv",
+        600,
+        "grew with the episodes that follow the data (min_horizon, controllable, scene_weights); its VecEnv plumbing "
+        "is in envs/one_world.py; not yet reviewed for a split of the instance sampler out of the VecEnv",
     ),
     "cli/config.py": (
         570,
@@ -47,9 +47,9 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "pairs and for windows; not yet reviewed for a split of the update paths out of the loop",
     ),
     "traffic/vec_env.py": (
-        600,
-        "the one TrafficVecEnv class, whose VecEnv methods share the slot bookkeeping; not yet reviewed for a split: "
-        "its instance packing repeats envs/vec_env.py's (the duplicates report pairs them)",
+        540,
+        "the one TrafficVecEnv class, whose step, reset and observation share the slot bookkeeping; its VecEnv plumbing "
+        "is in envs/one_world.py (shared with DrivingVecEnv)",
     ),
 }
 
