@@ -23,6 +23,7 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -71,11 +72,31 @@ def run_one(algo: str, seed: int, out: Path) -> None:
         "train_wall_s": train_wall,
         "kept": config.get("kept"),
         "selection": config.get("selection"),
+        **training_fields(config),
         "evaluation": evaluation,
         "provenance": lh.provenance(),
     }
     lh.write_json(out / "runs" / f"{name}.json", rec)
     print(f"done {name}: train {train_wall:.0f} s, kept iteration {(config.get('kept') or {}).get('iteration')}", flush=True)
+
+
+def training_fields(config: dict[str, Any]) -> dict[str, Any]:
+    """What a run record keeps of its ``config.json`` for the pretrained cards: the settings, the iteration of the
+    kept model and the training scenes per road."""
+    keys = ("algo", "iterations", "n_slots", "n_steps", "horizon", "min_horizon", "gamma", "gae_lambda", "disc_epochs",
+            "disc_batch_size", "curriculum_increment", "curriculum_every", "curriculum_max", "keep_best",
+            "select_split", "penalty_weight")  # fmt: skip
+    train = config["validation"]["train_files"]
+    return {
+        "settings": {k: config[k] for k in keys if k in config},
+        "n_iterations": int((config.get("kept") or {}).get("iteration") or config["iterations"]),
+        "data": {
+            "scenes_per_road": {
+                "us101": sum("ngsim_us101" in f for f in train),
+                "i80": sum("ngsim_i80" in f for f in train),
+            }
+        },
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -103,6 +124,11 @@ def main(argv: list[str] | None = None) -> None:
                     f.result()
                 except Exception as exc:  # one failed run must not lose the others
                     print(f"FAILED: {exc}", flush=True)
+    for path in sorted((out / "runs").glob("*_seed*.json")):  # records written before these fields existed
+        rec = json.loads(path.read_text())
+        config = out / "train" / rec["name"] / "config.json"
+        if "settings" not in rec and config.exists():
+            lh.write_json(path, {**rec, **training_fields(json.loads(config.read_text()))})
     text, table = lr.summary(out)
     (out / "table.md").write_text(text)
     lh.write_json(out / "table.json", {"table": table, "provenance": lh.provenance()})
