@@ -1,9 +1,9 @@
 # Single-agent GAIL with the schedule of the `us101` recipe (benchmarks/results/reproduce_small_v2_full/, algos gail).
 name: us101-gail
-version: 1
+version: 2
 description: >
-  GAIL (one controlled vehicle per scene) on the US-101 scenes of the `us101` recipe, with its schedule and split:
-  PS-GAIL's single-agent baseline.
+  GAIL (one controlled vehicle per scene) on the US-101 scenes of the `us101` recipe, with its schedule, split and
+  checkpoint selection (version 2): PS-GAIL's single-agent baseline.
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
   wall_time: >
@@ -11,8 +11,8 @@ expected:
     fine-tune + evaluation, 590-625 s in all), measured through benchmarks/reproduce_paper.py, not yet through
     `train --recipe`
   validation: >
-    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances: 3.74 +- 0.18 m over seeds
-    0-2 (3.58 / 3.71 / 3.92 m), against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL
+    measured before version 2 (the last iteration kept, the 2 selection scenes trained on): position RMSE at 4 s
+    with every vehicle controlled, 5 validation scenes, 100 instances: 3.74 +- 0.18 m over seeds 0-2 (3.58 / 3.71 / 3.92 m), against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL
   source: benchmarks/results/reproduce_small_v2_full/SUMMARY.md
 train:
   algo: gail
@@ -31,3 +31,6 @@ train:
   eval_rollouts: 100
   eval_horizon: 40
   checkpoint_every: 25
+  keep_best: 10
+  select_split: 0.15
+  select_rollouts: 20

@@ -1,10 +1,10 @@
 # RAIL (reward-augmented PS-GAIL) with the schedule of the `us101` recipe: the env's collision, offroad and
 # hard-brake penalties added to the discriminator's reward with weight 1.
 name: us101-rail
-version: 1
+version: 2
 description: >
   RAIL (PS-GAIL plus penalties for collision, going offroad and hard braking, weight 1) on the US-101 scenes of the
-  `us101` recipe, with its schedule and split.
+  `us101` recipe, with its schedule, split and checkpoint selection (version 2).
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
   wall_time: not yet measured (the same schedule as `us101`, which takes about 13 min per model)
@@ -32,3 +32,6 @@ train:
   eval_rollouts: 100
   eval_horizon: 40
   checkpoint_every: 25
+  keep_best: 10
+  select_split: 0.15
+  select_rollouts: 20
