@@ -88,20 +88,20 @@ PRETRAINED: dict[str, PretrainedDriver] = {
         results="benchmarks/results/reproduce_small_v2_full",
         model="models/gail_seed0.zip",
     ),
-    # both roads: the RAIL seed of the long-horizon reproduction with the lowest I-80 position RMSE at 20 s (5.0 m)
+    # both roads: the RAIL seed of the long-horizon reproduction v4 with the lowest I-80 position RMSE at 20 s (5.0 m)
     "us101-i80-rail": PretrainedDriver(
         name="us101-i80-rail",
         algo="rail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v3",
-        model="models/rail_seed0.zip",
+        results="benchmarks/results/long_horizon_v4",
+        model="models/rail_seed2.zip",
     ),
-    # both roads: the PS-GAIL seed with the lowest US-101 position RMSE at 5 s (5.04 m; I-80 at 20 s: 6.7 m)
+    # both roads: the PS-GAIL seed of v4 with the lowest US-101 position RMSE at 5 s (5.52 m; I-80 at 20 s: 5.4 m)
     "us101-i80-psgail": PretrainedDriver(
         name="us101-i80-psgail",
         algo="psgail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v3",
+        results="benchmarks/results/long_horizon_v4",
         model="models/psgail_seed0.zip",
     ),
 }
@@ -207,7 +207,8 @@ def _long_horizon_data(record: dict[str, Any]) -> str:
     """The training data of a long-horizon run, in words, from the counts its record keeps."""
     counts = record.get("data", {}).get("scenes_per_road", {})
     us, i80 = counts.get("us101"), counts.get("i80")
-    held = " (the selection recordings held out)" if record.get("settings", {}).get("select_every") else ""
+    settings = record.get("settings", {})
+    held = " (the selection recordings held out)" if settings.get("select_every") or settings.get("keep_best") else ""
     return (
         f"ngsim_us101_commonroad ({us if us is not None else 'the'} training scenes) + ngsim_i80_pairs "
         f"({i80 if i80 is not None else 'the'} earliest pairs, followers only){held}"

@@ -1,5 +1,7 @@
 # One driver for both roads: the settings of the long-horizon reproduction (benchmarks/results/long_horizon_v3/, arm
-# m_gamma95 of benchmarks/realism/long_horizon_ablation.py), as options of `sb3-psgail train`. Bump `version`
+# m_gamma95 of benchmarks/realism/long_horizon_ablation.py), as options of `sb3-psgail train`, keeping the best
+# checkpoint on selection scenes held out of training (version 4; benchmarks/results/long_horizon_v4/ was trained
+# with this recipe). Bump `version`
 # whenever `train` changes. A warm start from a saved model is one more option: `init_from: <model zip or
 # pretrained name>` (the policy and discriminator weights, before training).
 name: us101-i80-long
@@ -8,7 +10,8 @@ description: >
   PS-GAIL on both roads in one env: the US-101 CommonRoad scenes (every 4th held out) and the I-80 leader-follower
   pairs (the latest fifth by start time held out; only each pair's follower is controlled and is an expert), half of
   the controlled vehicles on each road, episodes of up to 20 s following the data (at least 4 s), gamma 0.95,
-  curriculum 10 -> 30 agents per scene. Judged by car following at 20 s on the held-out pairs and at 5 s with every
+  curriculum 10 -> 30 agents per scene, the best of six checkpoints kept (scored on 2 more US-101 scenes and the
+  latest 8 training pairs, held out). Judged by car following at 20 s on the held-out pairs and at 5 s with every
   vehicle controlled on the held-out US-101 scenes.
 data: >
   both folders, with their options: ../shared/data/ngsim_us101_commonroad:0.5 and
@@ -16,19 +19,14 @@ data: >
   repository root as in this project's CI); give --data with the same options to use copies elsewhere
 expected:
   wall_time: >
-    PS-GAIL seeds 0-2: 466 / 332 / 325 s of training (60 iterations) plus set-up and evaluation, about 6-8 min per
-    model on 2 cores with other trainings beside it (load average 4-13); measured through
-    benchmarks/realism/long_horizon_ablation.py (its runs/m_gamma95_seed*.json, train_s), not yet through
-    `train --recipe`
+    259-473 s of training per model through `train --recipe us101-i80-long` (PS-GAIL 259 / 377 / 462 s for seeds
+    0-2), two trainings side by side next to a third training process on 2 cores; about 1 min more for the verdict
   validation: >
-    measured by the reproduction on its split (the same one as here: US-101 sorted file names every 4th, the last 14
-    I-80 pairs by start time), which also held 3 US-101 and 7 I-80 training recordings out and kept the best of six
-    checkpoints on them (this recipe trains on them and keeps the last iteration; for seed 2 the kept checkpoint was
-    the last): US-101 at 5 s, every vehicle controlled, 100 windows: 5.86 +- 0.80 m over seeds 0-2 (5.04 / 6.65 /
-    5.87 m) against 6.15 m for constant velocity and 8.49 m for IDM + MOBIL; I-80 car following, 14 pairs, position
-    RMSE at 20 s 7.1 +- 1.4 m (6.7 / 6.0 / 8.7 m) against 48.7 m for constant velocity and 49.2 m for IDM, speed
-    RMSE 0.76 m/s, no collision or off-road step
-  source: benchmarks/results/long_horizon_v3/README.md
+    US-101 at 5 s, every vehicle controlled, 100 windows: 5.58 +- 0.11 m over seeds 0-2 (5.52 / 5.51 / 5.71 m)
+    against 6.15 m for constant velocity and 8.49 m for IDM + MOBIL, collision rate 0.004; I-80 car following, 14
+    pairs, position RMSE at 20 s 6.0 +- 1.9 m (5.4 / 8.2 / 4.5 m) against 48.7 m for constant velocity and 49.2 m
+    for IDM, speed RMSE 0.73 m/s, no collision or off-road step
+  source: benchmarks/results/long_horizon_v4/README.md
 train:
   algo: psgail
   data:
