@@ -203,8 +203,6 @@ class BestCheckpointCallback(_EveryNIterations):
     Use scenes held out of training for this selection and other scenes for the final verdict: the selected
     checkpoint's score on the sets it was chosen by is biased low.
 
-    :param validations: name -> a :class:`ValidationEvalCallback` over that set; the callbacks are driven by this one
-        (their own ``eval_every`` and ``best_model_save_path`` are not used), and log under their own ``log_prefix``
     After every evaluation the scores so far are written to ``save_path/selection.json`` (atomically), as SB3's
     ``EvalCallback`` writes ``evaluations.npz``; with ``resume=True`` a callback whose ``save_path`` already holds a
     record and its model starts from that record's best score, so that a resumed run keeps the better of the two.
