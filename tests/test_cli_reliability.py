@@ -184,6 +184,9 @@ def test_sigint_during_evaluate_leaves_nothing_and_no_traceback(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONPATH": str(ROOT)},
+        # an ignored SIGINT is inherited across exec, and Python then installs no KeyboardInterrupt handler: the
+        # child must start with the default disposition whatever the test runner's is
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
     time.sleep(2.0)  # loading the traffic or evaluating: either way nothing is complete yet
