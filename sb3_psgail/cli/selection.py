@@ -72,9 +72,9 @@ def selection_callback(selection: Any, args: Any, out: Path, fresh: bool) -> Any
 
 def kept_record(best: Any, n_iterations: int) -> dict[str, Any]:
     """What ``config.json`` records of ``--keep-best``: the iteration kept, its score, and every selection."""
-    kept = [h for h in best.history if h["kept"]]
+    iteration = best.best_iteration
     return {
-        "iteration": int(kept[-1].get("iteration", n_iterations)) if kept else n_iterations,
+        "iteration": n_iterations if iteration is None else iteration,
         "score": float(best.best_score),
         "last_score": float(best.history[-1]["score"]) if best.history else float("nan"),
         "of_iterations": n_iterations,

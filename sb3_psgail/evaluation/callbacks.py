@@ -249,6 +249,13 @@ class BestCheckpointCallback(_EveryNIterations):
         """Where the best model is saved."""
         return os.path.join(self.save_path, BEST_MODEL_FILE)
 
+    @property
+    def best_iteration(self) -> int | None:
+        """The policy iteration of the best model (None before the first evaluation or for models without
+        ``n_iterations``)."""
+        kept = [h for h in self.history if h["kept"]]
+        return int(kept[-1]["iteration"]) if kept and "iteration" in kept[-1] else None
+
     def _init_callback(self) -> None:
         for cb in self.validations.values():
             cb.init_callback(self.model)
@@ -288,11 +295,10 @@ class BestCheckpointCallback(_EveryNIterations):
         return score
 
     def _write_record(self) -> None:
-        kept = [h for h in self.history if h["kept"]]
         record = {
             "best_score": self.best_score,
             "best_num_timesteps": self.best_num_timesteps,
-            "best_iteration": int(kept[-1]["iteration"]) if kept and "iteration" in kept[-1] else None,
+            "best_iteration": self.best_iteration,
             "sets": list(self.validations),
             "history": self.history,
         }

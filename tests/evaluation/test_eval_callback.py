@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -125,6 +126,9 @@ def test_best_checkpoint_over_two_validation_sets(tmp_path):
     kept = [h for h in select.history if h["kept"]]
     assert kept[0] is select.history[0] and kept[-1]["score"] == select.best_score
     assert select.best_num_timesteps == int(kept[-1]["num_timesteps"])
+    assert select.best_iteration == int(kept[-1]["iteration"])
+    record = json.loads((tmp_path / "best" / "selection.json").read_text())
+    assert record["best_iteration"] == select.best_iteration and record["best_score"] == select.best_score
     # each set is logged under its own prefix, its score part is its RMSE over constant velocity's at its last horizon
     log = pd.read_csv(tmp_path / "progress.csv")
     assert log["val_a/rmse_pos_vs_cv_2s"].notna().sum() == 3 and log["val_b/rmse_pos_vs_cv_1s"].notna().sum() == 3
