@@ -163,10 +163,10 @@ def forward(
         return dynamics.forward(x, y, heading, speed, accel, turn_rate, config)
     mod = _load()
     assert mod is not None
-    out = tuple(np.empty(len(x)) for _ in range(4))
+    out = [np.empty(len(x)) for _ in range(4)]
     mod.forward(_f64(x), _f64(y), _f64(heading), _f64(speed), _f64(accel), _f64(turn_rate),
                 config.dt / config.n_substeps, int(config.n_substeps), *out)  # fmt: skip
-    return out  # type: ignore[return-value]
+    return tuple(out)  # type: ignore[return-value]
 
 
 def _packed(batch: RoadwayBatch) -> dict[str, Any]:
@@ -216,7 +216,9 @@ def project(batch: RoadwayBatch, road: np.ndarray, x: np.ndarray, y: np.ndarray)
     assert mod is not None
     px, py = _f64(x).ravel(), _f64(y).ravel()
     n = len(px)
-    road = np.ascontiguousarray(np.broadcast_to(np.asarray(road, dtype=np.int64), np.shape(x))).ravel()
+    road = np.asarray(road, dtype=np.int64)
+    if road.shape != np.shape(x) or road.ndim != 1 or not road.flags.c_contiguous:  # one road per point: no copy
+        road = np.ascontiguousarray(np.broadcast_to(road, np.shape(x))).ravel()
     lane = np.empty(n, dtype=np.int64)
     fields = [np.empty(n) for _ in range(7)]
     p = _packed(batch)

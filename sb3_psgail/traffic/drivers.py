@@ -269,6 +269,11 @@ class _GruMode:
         self._actor_empty = len(self._actor_net) == 0
         self._low, self._high = policy.action_space.low, policy.action_space.high
         self._squash = bool(getattr(policy, "squash_actions", False))
+        import torch as th
+        from torch import _VF
+        from torch.nn import functional
+
+        self._th, self._vf, self._linear = th, _VF, functional.linear
 
     @staticmethod
     def supports(policy: Any) -> bool:
@@ -302,33 +307,31 @@ class _GruMode:
         :param episode_start: (n,) bool
         :return: (n, action_dim) float32 actions and the (n_layers, n, hidden) float32 next states
         """
-        import torch as th
-        from torch import _VF
-        from torch.nn import functional
-
+        th = self._th
         policy, gru = self.policy, self.gru
         if policy.training:
             policy.set_training_mode(False)
         hidden[:, episode_start] = 0.0
+        # np.minimum(np.maximum(.)) is np.clip's (and torch.clamp's) result at a fraction of its fixed cost per call
         with th.inference_mode():
             if self._normalize:
                 ext = self._extractor
-                z = np.clip((obs - ext.mean.numpy()) / ext.std.numpy(), -ext.clip, ext.clip)
+                z = np.minimum(np.maximum((obs - ext.mean.numpy()) / ext.std.numpy(), -ext.clip), ext.clip)
                 features = th.from_numpy(z)
             else:
                 features = self._extractor(th.from_numpy(obs))
-            # what nn.GRU.forward calls after its checks; the weights read anew (a reloaded or moved model)
-            weights = [getattr(gru, name) for name in gru._flat_weights_names]
-            out, h_new = _VF.gru(
-                features.unsqueeze(0), th.from_numpy(hidden), weights, True, gru.num_layers, 0.0, False, False, False
-            )
+            # what nn.GRU.forward calls after its checks, with the list of weights it keeps current (a reloaded model)
+            out, h_new = self._vf.gru(
+                features.unsqueeze(0), th.from_numpy(hidden), gru._flat_weights, True, gru.num_layers, 0.0, False, False,
+                False,
+            )  # fmt: skip
             latent = out[0] if self._actor_empty else self._actor_net(out[0])
-            mean = functional.linear(latent, policy.action_net.weight, policy.action_net.bias)
+            mean = self._linear(latent, policy.action_net.weight, policy.action_net.bias)
             if self._squash:
                 mean = th.tanh(mean)
             actions = mean.numpy()
             h_next = h_new.numpy()
-        return np.clip(actions, self._low, self._high), h_next
+        return np.minimum(np.maximum(actions, self._low), self._high), h_next
 
 
 #: the traffic drivers by name

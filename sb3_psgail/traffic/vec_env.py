@@ -257,7 +257,7 @@ class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
         return self._ego_obs()
 
     def _set_state(self, state: SimState) -> None:
-        """Take a new state and observe it: ego and traffic features in one call, the traffic's leaders."""
+        """Take a new state and observe it: ego and traffic features in one call."""
         old = self._state
         self._state = state
         if old is None or old.specs is not state.specs or old.controlled is not state.controlled:  # a reset
@@ -277,10 +277,15 @@ class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
         self._offroad = (feats[:, f["distance_road_edge_left"]] < -margin) | (
             feats[:, f["distance_road_edge_right"]] < -margin
         )
+
+    def _led_by_ego(self, state: SimState) -> np.ndarray:
+        """(num_vehicles,) bool: the vehicles whose leader (nearest ahead in their lane, within
+        ``caused_brake_distance``) is an ego, in ``state``."""
         leader, _ = find_leaders(state.inst, state.frenet.lane, state.frenet.s, state.present, self.caused_brake_distance)
-        self._led_by_ego = np.zeros(state.num_vehicles, dtype=bool)
+        led = np.zeros(state.num_vehicles, dtype=bool)
         has = leader >= 0
-        self._led_by_ego[has] = is_ego[leader[has]]
+        led[has] = self._is_ego[leader[has]]
+        return led
 
     def _ego_obs(self) -> np.ndarray:
         assert self._state is not None
@@ -328,7 +333,8 @@ class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
         hard = both & ((new.speed - st.speed) <= self.sim.metrics_config.hard_brake_accel * self.sim.dt)
         n_inst = self.num_envs
         hard_brakes = np.bincount(st.inst[hard], minlength=n_inst)
-        caused = np.bincount(st.inst[hard & self._led_by_ego], minlength=n_inst)
+        # who follows an ego is needed only for the (rare) steps with a hard brake
+        caused = np.bincount(st.inst[hard & self._led_by_ego(st)], minlength=n_inst) if hard.any() else hard_brakes * 0
         self._acted &= new.present  # a vehicle that left and comes back starts afresh
         self._set_state(new)
         # ---- the ego's outcome
