@@ -222,10 +222,14 @@ def _card_from_long_horizon(entry: PretrainedDriver, folder: Path) -> dict[str, 
     cv = json.loads((folder / "runs" / "constant_velocity.json").read_text())["evaluation"]
     ev = record["evaluation"]
     i80 = ev["i80_20s"]
+    # the held-out recordings by file, where the result folder records them (validation_files.json)
+    files_record = folder / "validation_files.json"
+    files = json.loads(files_record.read_text()) if files_record.is_file() else {}
     validations: dict[str, Any] = {}
     for key, words in LONG_HORIZON_PROTOCOLS.items():
         if key in ev:
-            validations[key] = {"protocol": words, **ev[key], "constant_velocity": cv.get(key)}
+            named = {"files": files[key]["files"]} if key in files else {}
+            validations[key] = {"protocol": words, **named, **ev[key], "constant_velocity": cv.get(key)}
     return {
         "name": entry.name,
         "algo": entry.algo,
@@ -240,7 +244,9 @@ def _card_from_long_horizon(entry: PretrainedDriver, folder: Path) -> dict[str, 
         "settings": record["settings"],
         "validation": {
             "protocol": "car_following",
-            "scenes": f"the last {i80['n_rollouts']} I-80 pairs of ngsim_i80_pairs by start time",
+            "scenes": files["i80_20s"]["files"]
+            if "i80_20s" in files
+            else f"the last {i80['n_rollouts']} I-80 pairs of ngsim_i80_pairs by start time",
             "n_scenes": i80["n_rollouts"],
             "n_rollouts": i80["n_rollouts"],
             "horizon_s": 20.0,
