@@ -1,6 +1,6 @@
-"""Discriminator settings compared by validation realism at an equal training-time budget (real US-101 split).
+"""Discriminator and TRPO settings compared by validation realism at an equal training-time budget (real US-101 split).
 
-Each run trains PS-GAIL (library defaults but for the arm's discriminator trainer settings) on the 16 training scenes
+Each run trains PS-GAIL (library defaults but for the arm's discriminator trainer or TRPO settings) on the 16 training scenes
 for ``--budget`` seconds of this process's CPU time spent training (rollouts, discriminator, TRPO; evaluation
 excluded), and every ``--eval-every`` seconds of it evaluates the deterministic policy on the 5 validation scenes,
 every vehicle controlled (``--eval-rollouts`` rollouts of ``--horizon`` steps, seed 1: the same instances for every
@@ -9,7 +9,8 @@ wall-clock is recorded beside it. The curve gives the time to a driver that beat
 evaluation with a lower position RMSE at 4 s), or says it was not reached in the budget.
 
 Training: 100 slots x 40 steps per iteration (4 000 pairs), horizon 40 (the scenes last 5-17 s), the curriculum
-10 -> 30 agents per scene in steps of 10 every ``--curriculum-every`` iterations, batch 1 000, one torch thread.
+10 -> 30 agents per scene in steps of 10 every ``--curriculum-every`` iterations, value-fit minibatch 1 000 unless the
+arm sets ``batch_size``, one torch thread.
 
 Each run writes ``runs/<arm>_seed<k>.json`` under ``--out`` (skipped when it exists); ``table.json`` / ``table.md``
 aggregate what exists. Run::
@@ -45,7 +46,15 @@ ARMS: dict[str, dict[str, Any]] = {
     "e10_bf16": {"n_epochs": 10, "compute_dtype": "bfloat16", "dropout_rng": "pcg64"},
     "e5_bf16": {"n_epochs": 5, "compute_dtype": "bfloat16", "dropout_rng": "pcg64"},
     "e10_nb2_bf16": {"n_epochs": 10, "n_batches_per_epoch": 2, "compute_dtype": "bfloat16", "dropout_rng": "pcg64"},
+    # the TRPO side, with the library's discriminator defaults: the value fit's minibatch (SB3-contrib's 128, the
+    # command line's 1 000) and the Fisher products on every k-th sequence
+    "vb128": {"batch_size": 128},
+    "vb1000": {"batch_size": 1000},
+    "vb1000_fisher4": {"batch_size": 1000, "fisher_sub_sampling_factor": 4},
+    "e5_vb1000_fisher4": {"n_epochs": 5, "batch_size": 1000, "fisher_sub_sampling_factor": 4},
 }
+#: arm keys that are the model's (RecurrentTRPO) arguments; the others are the discriminator trainer's
+MODEL_KEYS = ("batch_size", "fisher_sub_sampling_factor")
 
 
 def evaluate_rmse(args: argparse.Namespace, method: Any, sim: Any) -> dict[str, float]:
@@ -78,10 +87,10 @@ def run_one(args: argparse.Namespace, arm: str, seed: int, data: Any) -> dict[st
         demos,
         curriculum=curriculum,
         n_steps=args.n_steps,
-        batch_size=1000,
         seed=seed,
         device="cpu",
-        discriminator_trainer_kwargs=dict(ARMS[arm]),
+        discriminator_trainer_kwargs={k: v for k, v in ARMS[arm].items() if k not in MODEL_KEYS},
+        **{"batch_size": 1000, **{k: v for k, v in ARMS[arm].items() if k in MODEL_KEYS}},
     )
     batch = args.n_slots * args.n_steps
     train_cpu = train_wall = 0.0

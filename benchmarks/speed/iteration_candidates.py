@@ -7,7 +7,8 @@ load. Wall and CPU seconds are kept per iteration with the split into rollout, d
 of ``train`` (TRPO and the value fit). The first iteration (lazy initialisation) is untimed.
 
 Candidates are given as ``name=key:value,key:value`` (keys of the trainer: ``n_epochs``, ``n_batches_per_epoch``,
-``compute_dtype``, ``dropout_rng``); ``default`` is the library default.
+``compute_dtype``, ``dropout_rng``; of the model: ``batch_size``, ``fisher_sub_sampling_factor``); ``default`` is the
+library default but for the value fit's minibatch, 1 000 here (``--batch-size``).
 
 Run::
 
@@ -38,6 +39,8 @@ from sb3_psgail.envs import DrivingVecEnv
 from sb3_psgail.experts.demonstrations import extract_demonstrations
 
 SETTABLE = ("n_epochs", "n_batches_per_epoch", "compute_dtype", "dropout_rng")
+#: keys of the model (RecurrentTRPO): the value fit's minibatch and the Fisher products' sub-sampling
+MODEL_SETTABLE = ("batch_size", "fisher_sub_sampling_factor")
 
 
 def parse_candidate(text: str) -> tuple[str, dict[str, Any]]:
@@ -46,8 +49,8 @@ def parse_candidate(text: str) -> tuple[str, dict[str, Any]]:
     settings: dict[str, Any] = {}
     for part in filter(None, spec.split(",")):
         key, _, value = part.partition(":")
-        if key not in SETTABLE:
-            raise SystemExit(f"candidate {text!r}: unknown key {key!r}; known: {SETTABLE}")
+        if key not in SETTABLE + MODEL_SETTABLE:
+            raise SystemExit(f"candidate {text!r}: unknown key {key!r}; known: {SETTABLE + MODEL_SETTABLE}")
         settings[key] = None if value == "None" else (int(value) if value.isdigit() else value)
     return name, settings
 
@@ -59,6 +62,7 @@ def main() -> None:
     parser.add_argument("--n-slots", type=int, default=100)
     parser.add_argument("--n-steps", type=int, default=100)
     parser.add_argument("--candidates", nargs="+", default=["default"])
+    parser.add_argument("--batch-size", type=int, default=1000, help="the model's value-fit minibatch")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     th.set_num_threads(args.threads)
@@ -68,9 +72,10 @@ def main() -> None:
     scenes = synthetic_scenes(SyntheticConfig.large())
     env = DrivingVecEnv(scenes, n_slots=args.n_slots, agents_per_scene=10, horizon=200, seed=0)
     demos = extract_demonstrations(scenes, simulator=env.sim)
-    model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=1000, seed=0, device="cpu")
+    model = PSGAIL("MlpGruPolicy", env, demos, n_steps=args.n_steps, batch_size=args.batch_size, seed=0, device="cpu")
     trainer = model.discriminator_trainer
     defaults = {key: getattr(trainer, key) for key in SETTABLE}
+    model_defaults = {key: getattr(model, key) for key in MODEL_SETTABLE}
     cpu: dict[str, float] = {}
 
     def timed(name: str, fn: Any) -> Any:
@@ -93,6 +98,8 @@ def main() -> None:
             for key in SETTABLE:
                 value = settings.get(key, defaults[key])
                 setattr(trainer, key, getattr(th, value) if key == "compute_dtype" and isinstance(value, str) else value)
+            for key in MODEL_SETTABLE:
+                setattr(model, key, settings.get(key, model_defaults[key]))
             cpu.clear()
             w, c = time.perf_counter(), time.process_time()
             model.learn(batch, reset_num_timesteps=False)
