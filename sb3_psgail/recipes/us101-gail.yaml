@@ -7,13 +7,13 @@ description: >
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
   wall_time: >
-    about 10 min per model on 2 cores with a second training on the other core (GAIL seeds 0-2: 450 s phase 1 + 140 s
-    fine-tune + evaluation, 590-625 s in all), measured through benchmarks/reproduce_paper.py, not yet through
-    `train --recipe`
+    about 26 min on 2 cores with a second training on the other core (1 553 s wall, 1 290 s CPU, seed 0, through
+    `sb3-psgail train --recipe us101-gail`)
   validation: >
-    measured before version 2 (the last iteration kept, the 2 selection scenes trained on): position RMSE at 4 s
-    with every vehicle controlled, 5 validation scenes, 100 instances: 3.74 +- 0.18 m over seeds 0-2 (3.58 / 3.71 / 3.92 m), against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL
-  source: benchmarks/results/reproduce_small_v2_full/SUMMARY.md
+    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances, seed 0: 3.65 m (0.85x
+    constant velocity's 4.29 m; IDM + MOBIL 6.12 m); collision 0.8 % of steps, offroad 0.0 %, hard brake 0.0 %;
+    iteration 180 of 350 kept
+  source: benchmarks/results/cli_runs_s7/README.md
 train:
   algo: gail
   iterations: 300

@@ -7,8 +7,14 @@ description: >
   `us101` recipe, with its schedule, split and checkpoint selection (version 2).
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
-  wall_time: not yet measured (the same schedule as `us101`, which takes about 13 min per model)
-  validation: not yet measured
+  wall_time: >
+    about 26 min on 2 cores with a second training on the other core (1 568 s wall, 1 305 s CPU, seed 0, through
+    `sb3-psgail train --recipe us101-rail`)
+  validation: >
+    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances, seed 0: 3.57 m (0.83x
+    constant velocity's 4.29 m; IDM + MOBIL 6.12 m); collision 0.6 % of steps, offroad 0.0 %, hard brake 0.0 %;
+    iteration 60 of 350 kept
+  source: benchmarks/results/cli_runs_s7/README.md
 train:
   algo: rail
   penalty_weight: 1.0
