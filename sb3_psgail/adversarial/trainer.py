@@ -58,6 +58,11 @@ from sb3_psgail.trpo_recurrent import RecurrentTRPO
 SelfAdversarialTrainer = TypeVar("SelfAdversarialTrainer", bound="AdversarialTrainer")
 
 
+#: The value fit's minibatch of the adversarial trainers (RecurrentTRPO's is contrib's 128): an eighth of the Adam
+#: steps, and as good drivers or better at an equal CPU budget (benchmarks page). Saved models keep their own.
+DEFAULT_VALUE_BATCH_SIZE = 1000
+
+
 def _accepts_squash(policy: str | type) -> bool:
     """Whether the policy (an alias of RecurrentTRPO or a class) is the GRU policy, which has ``squash_actions``."""
     from sb3_psgail.common.recurrent.policies import GruActorCriticPolicy
@@ -116,7 +121,8 @@ class AdversarialTrainer(RecurrentTRPO):
     :param bc_kwargs: more keyword arguments of :func:`~sb3_psgail.adversarial.bc.behavior_clone`
     :param log_diagnostics: record the ``diag/`` statistics of :mod:`~sb3_psgail.adversarial.diagnostics` every
         iteration
-    :param kwargs: keyword arguments of :class:`RecurrentTRPO` (n_steps, gamma, target_kl, ...)
+    :param kwargs: keyword arguments of :class:`RecurrentTRPO` (n_steps, gamma, target_kl, ...); its ``batch_size``
+        (the value fit's minibatch) defaults to :data:`DEFAULT_VALUE_BATCH_SIZE` here, not to RecurrentTRPO's 128
     """
 
     #: agents per scene this variant forces on the env (None: whatever the env or the curriculum says)
@@ -172,6 +178,7 @@ class AdversarialTrainer(RecurrentTRPO):
             discriminator_sequence_length, discriminator_kwargs=self.discriminator_kwargs, reward_kwargs=self.reward_kwargs
         )
         kwargs = settings
+        kwargs.setdefault("batch_size", DEFAULT_VALUE_BATCH_SIZE)
         if _accepts_squash(policy):
             policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
             # the raw sample is what "sampled" scores, so its policy clips (the original's Gaussian) unless told otherwise

@@ -9,7 +9,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.logger import configure
 
-from sb3_psgail.adversarial import PRESETS, PSGAIL, RAIL, behavior_clone
+from sb3_psgail.adversarial import GAIL, PRESETS, PSGAIL, RAIL, behavior_clone
 from pathlib import Path
 
 from sb3_psgail.experts.demonstrations import extract_demonstrations
@@ -292,3 +292,22 @@ def test_default_discriminator_epochs_are_recorded_and_old_zips_keep_theirs(scen
             dst.writestr(item, payload)
     old = PSGAIL.load(tmp_path / "old.zip", device="cpu", demonstrations=demos)
     assert old.discriminator_trainer.n_epochs == LEGACY_DEFAULT_N_EPOCHS == 40
+
+
+def test_the_value_fit_minibatch_defaults_to_the_ablation_choice_and_saved_models_keep_theirs(scene, demos, tmp_path):
+    import warnings
+
+    from sb3_psgail.adversarial.trainer import DEFAULT_VALUE_BATCH_SIZE
+    from sb3_psgail.trpo_recurrent import RecurrentTRPO
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 1 000 does not divide this tiny rollout: RecurrentTRPO says so
+        model = PSGAIL("MlpGruPolicy", make_env(scene), demos, n_steps=20, seed=0)
+        assert model.batch_size == DEFAULT_VALUE_BATCH_SIZE == 1000
+        assert GAIL("MlpGruPolicy", make_env(scene, agents=1), demos, n_steps=20, seed=0).batch_size == 1000
+        # the generic algorithm keeps contrib's default
+        assert RecurrentTRPO("MlpGruPolicy", make_env(scene), n_steps=20, seed=0).batch_size == 128
+    explicit = PSGAIL("MlpGruPolicy", make_env(scene), demos, **TINY)
+    assert explicit.batch_size == 100
+    explicit.save(tmp_path / "b100.zip")
+    assert PSGAIL.load(tmp_path / "b100.zip", device="cpu", demonstrations=demos).batch_size == 100
