@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "benchmarks"))
+from provenance import result_provenance  # noqa: E402
 
 #: discriminator trainer settings of each arm (on top of the library defaults)
 ARMS: dict[str, dict[str, Any]] = {
@@ -210,6 +211,7 @@ def main() -> None:
                     continue
                 rec = run_one(args, arm, seed, data)
                 rec["config"] = {k: str(v) for k, v in vars(args).items()}
+                rec["provenance"] = result_provenance()
                 tmp = path.with_suffix(".tmp")
                 tmp.write_text(json.dumps(rec, indent=2))
                 tmp.replace(path)
