@@ -10,13 +10,13 @@ description: >
 data: the NGSIM US-101 CommonRoad folder (../shared/data/ngsim_us101_commonroad in this project's CI)
 expected:
   wall_time: >
-    22.3 min through `train --recipe us101` (867 s of CPU) next to two to three other training processes on 2 cores;
-    the settings without keep_best took 13 min per model through benchmarks/reproduce_paper.py
+    22-25 min through `train --recipe us101` on 2 cores (seed 0: 22.3 min next to two to three other training
+    processes; seeds 1 and 2: 24.8 and 25.0 min side by side)
   validation: >
-    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances: 3.56 m (iteration 160
-    kept of 350) against 4.29 m for constant velocity and 6.12 m for IDM + MOBIL, seed 0; version 1 (the last
-    iteration) gave 4.41 m through train, and 3.93 +- 0.34 m over seeds 0-2 through the benchmark
-  source: benchmarks/results/cli_runs_s6/README.md
+    position RMSE at 4 s with every vehicle controlled, 5 validation scenes, 100 instances drawn with the training
+    seed: 3.56 m vs 4.29 m for constant velocity (0.83x) on seed 0, 3.42 m vs 4.18 m (0.82x) on seed 1, 3.75 m vs
+    4.23 m (0.89x) on seed 2; IDM + MOBIL 6.07-6.12 m; version 1 (the last iteration) gave 4.41 m on seed 0
+  source: benchmarks/results/cli_runs_s7/README.md
 train:
   algo: psgail
   iterations: 300
