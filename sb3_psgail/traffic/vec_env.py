@@ -333,8 +333,9 @@ class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
         hard = both & ((new.speed - st.speed) <= self.sim.metrics_config.hard_brake_accel * self.sim.dt)
         n_inst = self.num_envs
         hard_brakes = np.bincount(st.inst[hard], minlength=n_inst)
-        # who follows an ego is needed only for the (rare) steps with a hard brake
-        caused = np.bincount(st.inst[hard & self._led_by_ego(st)], minlength=n_inst) if hard.any() else hard_brakes * 0
+        caused = np.zeros_like(hard_brakes)
+        if hard.any():  # who follows an ego is needed only for the (rare) steps with a hard brake
+            caused = np.bincount(st.inst[hard & self._led_by_ego(st)], minlength=n_inst)
         self._acted &= new.present  # a vehicle that left and comes back starts afresh
         self._set_state(new)
         # ---- the ego's outcome
