@@ -14,7 +14,8 @@ evaluates the saved model (see ``long_horizon_common.py`` for the data, the spli
 Arms (:data:`ARMS`): ``a_4s`` 4 s episodes; ``b_20s`` episodes of up to 20 s following the data (``min_horizon`` 40);
 ``c_rail`` b with RAIL penalties (weight 0.3); ``d_bc`` b with a behaviour-cloning warm start; ``e_lambda`` b with
 GAE lambda 0.95 instead of 1; ``f_recdisc`` b with a recurrent discriminator (only when the library has one);
-``g_synth`` b with the synthetic long road as a fifth of the controlled vehicles and a curriculum 10 -> 100. The
+``g_synth`` b with the synthetic long road as a fifth of the controlled vehicles and a curriculum 10 -> 100;
+``p_synth95`` the same data and curriculum with ``m_gamma95``'s discount and checkpoint selection. The
 no-training references are constant velocity, IDM (+ MOBIL on US-101) and the committed US-101-only models of
 ``benchmarks/results/reproduce_small_v2_full/models``.
 
@@ -98,6 +99,20 @@ ARMS: dict[str, dict[str, Any]] = {
         "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
         "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
     },
+    # m (gamma 0.95, keep-best) plus g's synthetic long road and curriculum to 100 agents: does living among many
+    # learned drivers on a long road lower the rates with 100 agents there, and at what cost on the real roads?
+    "p_synth95": {
+        "horizon": 200,
+        "min_horizon": 40,
+        "select_every": 10,
+        "gamma": 0.95,
+        "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
+        "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
+    },
+    # m with GAE lambda 0.95 (e_lambda's change, which had the lowest US-101 rates of the first round, on m)
+    "q_lambda95": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "gae_lambda": 0.95},
+    # m trained twice as long, still keeping the best of its checkpoints
+    "r_long120": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "iterations": 120},
 }
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
@@ -335,6 +350,9 @@ COLUMNS: tuple[tuple[str, str, str, str], ...] = (
     ("us101_5s_all", "offroad_rate", "offroad", "{:.3f}"),
     ("us101_5s_all", "hard_brake_rate", "hard brake", "{:.3f}"),
     ("us101_5s_all", "hard_accel_frac", "\\|accel\\| > 3", "{:.3f}"),
+    ("synthetic_20s_100agents", "rmse_pos_20s", "synthetic 100 agents pos 20 s [m]", "{:.1f}"),
+    ("synthetic_20s_100agents", "collision_rate", "collision", "{:.3f}"),
+    ("synthetic_20s_100agents", "offroad_rate", "offroad", "{:.3f}"),
 )
 
 
@@ -354,6 +372,9 @@ def aggregate(out: Path) -> tuple[str, dict[str, Any]]:
         row: dict[str, Any] = {"seeds": [r["seed"] for r in rs]}
         cells = []
         for part, key, _, fmt in COLUMNS:
+            if not all(part in r["evaluation"] for r in rs):  # evaluated without the synthetic road
+                cells.append("–")
+                continue
             vals = np.array([r["evaluation"][part][key] for r in rs], dtype=float)
             row[f"{part}/{key}"] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)) if len(vals) > 1 else 0.0,
                                     "values": vals.tolist()}  # fmt: skip
@@ -414,11 +435,16 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--arms", default=",".join(a for a in ARMS if a not in ("f_recdisc", "g_synth")))
     p.add_argument("--seeds", default="0,1,2")
-    p.add_argument("--iterations", type=int, default=BUDGET["iterations"])
+    p.add_argument("--iterations", type=int, default=None, help="every arm's iterations (default: the arm's own, else 60)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--no-references", action="store_true", help="skip the baselines and the committed models")
     p.add_argument("--table-only", action="store_true")
+    p.add_argument(
+        "--eval-synthetic",
+        action="store_true",
+        help="also evaluate every trained arm on the synthetic long road (100 agents, 20 s)",
+    )
     ns = p.parse_args(argv)
     out = Path(ns.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -435,7 +461,11 @@ def main(argv: list[str] | None = None) -> None:
         # seed-major order: the first seeds of every arm finish first, so a cut-short ablation has all arms
         for seed in seeds:
             for arm in ns.arms.split(","):
-                settings = {**BUDGET, **ARMS[arm], "iterations": ns.iterations}
+                settings = {**BUDGET, **ARMS[arm]}
+                if ns.iterations is not None:
+                    settings["iterations"] = ns.iterations
+                if ns.eval_synthetic:
+                    settings["eval_synthetic"] = True
                 tasks.append((train_run, (settings, arm, seed, str(out)), f"{arm}_seed{seed}"))
         pending = [t for t in tasks if not (out / "runs" / f"{t[2]}.json").exists()]
         print(f"{len(tasks) - len(pending)} runs kept, {len(pending)} to do", flush=True)
