@@ -13,7 +13,6 @@ Run (repository root)::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import long_horizon_common as lh  # noqa: E402
+import long_horizon_common as lh
 
 
 def breakdown(df: Any) -> dict[str, Any]:
