@@ -41,10 +41,10 @@ def train(threads: int, out: Path) -> None:
     demos = extract_demonstrations([scene])
     env = DrivingVecEnv([scene], n_slots=40, agents_per_scene=10, horizon=100, seed=5)
     model = PSGAIL("MlpGruPolicy", env, demos, n_steps=50, batch_size=400, seed=3,
-                   critic_trainer_kwargs={"n_epochs": 4, "batch_size": 2000})  # fmt: skip
+                   discriminator_trainer_kwargs={"n_epochs": 4, "batch_size": 2000})  # fmt: skip
     model.learn(2 * 50 * 40)
     params = {f"policy.{k}": v for k, v in model.policy.state_dict().items()}
-    params.update({f"critic.{k}": v for k, v in model.critic.state_dict().items()})
+    params.update({f"discriminator.{k}": v for k, v in model.discriminator.state_dict().items()})
     th.save({k: v.clone() for k, v in params.items()}, out)
     out.with_suffix(".json").write_text(json.dumps(provenance()))
 
