@@ -299,8 +299,13 @@ class RenderArgs:
 class SimulateArgs:
     """Drive an ego among traffic (a trained model, IDM, constant velocity or the log), render it and print the rates."""
 
-    traffic: str = _opt("idm", "what drives the other vehicles: a model zip, or replay, idm, constant_velocity (cv)")
-    ego: str = _opt("idm", "the ego: idm, constant_velocity (cv), replay (its own log), or a model zip")
+    traffic: str = _opt(
+        "idm",
+        "what drives the other vehicles: a model zip, a pretrained driver's name, or replay, idm, constant_velocity (cv)",
+    )
+    ego: str = _opt(
+        "idm", "the ego: idm, constant_velocity (cv), replay (its own log), a pretrained driver's name, or a model zip"
+    )
     data: str | None = _opt(None, "recordings (default: the embedded synthetic traffic)")
     output: str | None = _opt("simulate.gif", "video of the first episode (.gif or .mp4); 'none' renders nothing")
     episodes: int = _opt(1, "episodes to run (the rates are over all of them; the first is rendered)", min=1)

@@ -11,8 +11,8 @@ vehicles it is given in one vectorised call:
 - :class:`LearnedTraffic`: a trained recurrent policy, one batched forward pass for all traffic vehicles of all
   scenes, each vehicle's GRU state carried across steps and reset (to zeros) at its first step.
 
-:func:`make_traffic` turns ``"replay"``, ``"idm"``, ``"constant_velocity"``, a model file, a loaded model or a driver
-into one of these.
+:func:`make_traffic` turns ``"replay"``, ``"idm"``, ``"constant_velocity"``, a pretrained driver's name, a model file,
+a loaded model or a driver into one of these.
 """
 
 from __future__ import annotations
@@ -373,10 +373,24 @@ def load_policy(path: str | os.PathLike, device: str = "cpu") -> Any:
     return policy
 
 
+def _pretrained_names() -> tuple[str, ...]:
+    from sb3_psgail.pretrained import PRETRAINED
+
+    return tuple(PRETRAINED)
+
+
+def _pretrained_path(name: str) -> Path:
+    """The model zip of a pretrained driver (the shipped copy, else the checkout's result folder)."""
+    from sb3_psgail.pretrained import load_pretrained_path
+
+    return load_pretrained_path(name)
+
+
 def make_traffic(traffic: Any, deterministic: bool = True) -> TrafficDriver:
     """A traffic driver from a name, a model file, a loaded model or policy, or a driver (returned as is).
 
-    :param traffic: ``"replay"``, ``"idm"``, ``"constant_velocity"`` (``"cv"``), a path to a saved model (``.zip``),
+    :param traffic: ``"replay"``, ``"idm"``, ``"constant_velocity"`` (``"cv"``), the name of a pretrained driver
+        (:data:`sb3_psgail.pretrained.PRETRAINED`, e.g. ``"us101-i80-psgail"``), a path to a saved model (``.zip``),
         an object with ``predict``, or a :class:`TrafficDriver`
     :param deterministic: for models: use the mode of the action distribution
     """
@@ -384,12 +398,14 @@ def make_traffic(traffic: Any, deterministic: bool = True) -> TrafficDriver:
         return traffic
     if isinstance(traffic, str) and _ALIASES.get(traffic, traffic) in TRAFFIC_DRIVERS:
         return TRAFFIC_DRIVERS[_ALIASES.get(traffic, traffic)]()
+    if isinstance(traffic, str) and traffic in _pretrained_names():
+        return LearnedTraffic(load_policy(_pretrained_path(traffic)), deterministic=deterministic, name=traffic)
     if isinstance(traffic, (str, os.PathLike)):
         path = Path(traffic)
         if not path.is_file():
             raise ValueError(
-                f"traffic={str(traffic)!r} is neither a traffic driver name ({', '.join(sorted(TRAFFIC_DRIVERS))}) "
-                "nor an existing model file"
+                f"traffic={str(traffic)!r} is neither a traffic driver name ({', '.join(sorted(TRAFFIC_DRIVERS))}), "
+                f"a pretrained driver ({', '.join(sorted(_pretrained_names()))}) nor an existing model file"
             )
         return LearnedTraffic(load_policy(path), deterministic=deterministic, name=path.stem)
     if callable(getattr(traffic, "predict", None)):

@@ -1,4 +1,4 @@
-"""Built-in egos for a traffic env: IDM + MOBIL, constant velocity, the log, or a saved model.
+"""Built-in egos for a traffic env: IDM + MOBIL, constant velocity, the log, a pretrained driver or a saved model.
 
 A user's own ego is any policy with SB3's ``predict``; these are for the CLI's ``simulate`` and for comparisons.
 """
@@ -15,7 +15,7 @@ import numpy as np
 from sb3_psgail.evaluation.baselines import IDMDriver
 from sb3_psgail.evaluation.drivers import _predict_recurrent, _recurrent_policy
 from sb3_psgail.sim.features import NUM_FEATURES
-from sb3_psgail.traffic.drivers import load_policy
+from sb3_psgail.traffic.drivers import _pretrained_names, _pretrained_path, load_policy
 
 if TYPE_CHECKING:
     from sb3_psgail.traffic.vec_env import TrafficVecEnv
@@ -28,16 +28,21 @@ class Ego:
     """Acts for the egos of a :class:`~sb3_psgail.traffic.vec_env.TrafficVecEnv`, one episode start at a time.
 
     :param kind: ``"idm"``, ``"constant_velocity"`` (``"cv"``), ``"replay"`` (the ego follows its log: build the env
-        with :attr:`env_kwargs`), or a saved model's path
+        with :attr:`env_kwargs`), a pretrained driver's name, or a saved model's path
     """
 
     def __init__(self, kind: str | os.PathLike) -> None:
         name = {"cv": "constant_velocity"}.get(str(kind), str(kind))
         self.policy: Any = None
-        if name not in EGO_NAMES:
+        if name in _pretrained_names():
+            self.policy = load_policy(_pretrained_path(name))
+        elif name not in EGO_NAMES:
             path = Path(kind)
             if not path.is_file():
-                raise ValueError(f"ego={str(kind)!r} is neither one of {', '.join(EGO_NAMES)} nor an existing model file")
+                raise ValueError(
+                    f"ego={str(kind)!r} is neither one of {', '.join(EGO_NAMES)}, a pretrained driver "
+                    f"({', '.join(sorted(_pretrained_names()))}) nor an existing model file"
+                )
             self.policy = load_policy(path)
             name = path.stem
         self.name = name

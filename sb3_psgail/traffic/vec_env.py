@@ -93,8 +93,8 @@ class TrafficVecEnv(OneWorldVecEnvMixin, VecEnv):
     ahead in its lane, within ``caused_brake_distance``) at the start of the step.
 
     :param scenes: the recordings
-    :param traffic: what drives the other vehicles: ``"replay"``, ``"idm"``, ``"constant_velocity"``, a saved
-        model's path, a loaded model or policy, or a :class:`~sb3_psgail.traffic.drivers.TrafficDriver`
+    :param traffic: what drives the other vehicles, anything :func:`~sb3_psgail.traffic.drivers.make_traffic` takes: a
+        pretrained driver's name, a saved model's path, ``"replay"``, ``"idm"``, ``"constant_velocity"``, a model, a driver
     :param n_envs: slots (egos, each in its own scene instance)
     :param horizon: steps per episode; with ``ego`` set, at most the steps that the ego's log has after the start
     :param prime_steps: logged frames the ego must have before the start (at least 2)

@@ -28,3 +28,18 @@ def test_simulate_renders_and_prints_rates(tmp_path, recording, capsys):
 def test_simulate_bad_ego(recording, capsys):
     assert main(["simulate", "--ego", "nope.zip", "--data", str(recording), "--output", "none"]) == 2
     assert "neither one of idm, constant_velocity, replay" in capsys.readouterr().err
+
+
+def test_simulate_takes_pretrained_drivers_for_the_traffic_and_the_ego(tmp_path, recording, capsys):
+    code = main(["simulate", "--traffic", "us101-i80-psgail", "--ego", "us101-psgail", "--data", str(recording),
+                 "--horizon", "10", "--episodes", "1", "--output", "none"])  # fmt: skip
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "ego us101-psgail in us101-i80-psgail traffic" in printed
+    assert "traffic_collision_rate" in printed
+
+
+def test_simulate_bad_traffic_names_the_pretrained_drivers(recording, capsys):
+    assert main(["simulate", "--traffic", "us101-nope", "--data", str(recording), "--output", "none"]) == 2
+    err = capsys.readouterr().err
+    assert "us101-nope" in err and "us101-i80-psgail" in err and "replay" in err

@@ -384,3 +384,25 @@ def test_load_policy_reads_a_model_saved_with_the_old_discriminator_name():
     policy = load_policy(path)
     assert tuple(policy.observation_space.shape) == (NUM_FEATURES,)
     assert LearnedTraffic(policy)._fast is not None
+
+
+def test_a_pretrained_driver_drives_the_traffic_by_name(road):
+    from sb3_psgail.pretrained import load_pretrained_path
+    from sb3_psgail.traffic import load_policy, make_traffic
+
+    traffic = make_traffic("us101-i80-psgail")
+    assert isinstance(traffic, LearnedTraffic) and traffic.name == "us101-i80-psgail"
+    assert traffic._fast is not None  # the batched direct path, as for a zip
+    same = LearnedTraffic(load_policy(load_pretrained_path("us101-i80-psgail")))
+
+    def roll(driver: TrafficDriver) -> np.ndarray:
+        env = TrafficVecEnv([road], traffic=driver, n_envs=1, horizon=20, seed=0, ego_follows_log=True)
+        env.reset()
+        for _ in range(10):
+            env.step(np.zeros((1, 2), np.float32))
+        st = env.current_state()
+        return np.stack([st.x, st.y, st.speed])
+
+    learned, replayed = roll(traffic), roll(make_traffic("replay"))
+    np.testing.assert_array_equal(learned, roll(same))  # the name loads the pretrained zip's policy
+    assert not np.allclose(learned, replayed, equal_nan=True)  # and it drives, not replays
