@@ -111,19 +111,11 @@ ARMS: dict[str, dict[str, Any]] = {
     },
     # m with GAE lambda 0.95 (e_lambda's change, which had the lowest US-101 rates of the first round, on m)
     "q_lambda95": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "gae_lambda": 0.95},
-    # p and q together: the synthetic long road with GAE lambda 0.95
-    "s_synth_lambda95": {
-        "horizon": 200,
-        "min_horizon": 40,
-        "select_every": 10,
-        "gamma": 0.95,
-        "gae_lambda": 0.95,
-        "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
-        "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
-    },
     # m trained twice as long, still keeping the best of its checkpoints
     "r_long120": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "iterations": 120},
 }
+# p and q together: the synthetic long road with GAE lambda 0.95
+ARMS["s_synth_lambda95"] = {**ARMS["p_synth95"], "gae_lambda": 0.95}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 

@@ -15,7 +15,6 @@ Run (repository root)::
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+import long_horizon_common as lh
 from ego_traffic_table import split
 
 #: the age buckets (steps driven by the traffic), upper bounds inclusive
@@ -120,11 +120,7 @@ def main() -> None:
         print(name, f"total {r['total_rate']:.4f}", "start", np.round(r["present_at_start"]["rate"], 4).tolist(),
               "entered", np.round(r["entered"]["rate"], 4).tolist(), flush=True)  # fmt: skip
     result["load_average_end"] = os.getloadavg()
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    tmp.replace(out)
+    lh.write_json(Path(args.out), result)
 
 
 if __name__ == "__main__":
