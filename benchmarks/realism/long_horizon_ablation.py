@@ -114,13 +114,15 @@ ARMS: dict[str, dict[str, Any]] = {
     # m trained twice as long, still keeping the best of its checkpoints
     "r_long120": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "iterations": 120},
 }
+# n's recurrent discriminator over the last 4 observation-action pairs instead of 10 (cheaper, closer to m's critic)
+ARMS["t_recdisc4"] = {**ARMS["n_recdisc95"], "discriminator_sequence_length": 4}
 # p and q together: the synthetic long road with GAE lambda 0.95
 ARMS["s_synth_lambda95"] = {**ARMS["p_synth95"], "gae_lambda": 0.95}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
-def recurrent_discriminator_kwargs() -> dict[str, Any] | None:
-    """The library's sequence-discriminator option, when it has one (None otherwise)."""
+def recurrent_discriminator_kwargs(length: int = 10) -> dict[str, Any] | None:
+    """The library's sequence-discriminator option over ``length`` steps, when it has one (None otherwise)."""
     import inspect
 
     from sb3_psgail.adversarial.trainer import AdversarialTrainer
@@ -128,7 +130,7 @@ def recurrent_discriminator_kwargs() -> dict[str, Any] | None:
     params = inspect.signature(AdversarialTrainer.__init__).parameters
     for name in ("discriminator_sequence_length", "recurrent_discriminator", "discriminator_recurrent"):
         if name in params:
-            return {name: 10 if "length" in name else True}
+            return {name: length if "length" in name else True}
     return None
 
 
@@ -197,7 +199,7 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
     if algo == "rail":
         kwargs["penalty_weight"] = settings["penalty_weight"]
     if settings.get("recurrent_discriminator"):
-        extra = recurrent_discriminator_kwargs()
+        extra = recurrent_discriminator_kwargs(int(settings.get("discriminator_sequence_length", 10)))
         if extra is None:
             raise RuntimeError("this library has no recurrent discriminator option")
         kwargs.update(extra)
