@@ -116,6 +116,8 @@ ARMS: dict[str, dict[str, Any]] = {
 }
 # n's recurrent discriminator over the last 4 observation-action pairs instead of 10 (cheaper, closer to m's critic)
 ARMS["t_recdisc4"] = {**ARMS["n_recdisc95"], "discriminator_sequence_length": 4}
+# t trained twice as long (its selection scores were still falling at 60 iterations)
+ARMS["u_recdisc4_120"] = {**ARMS["t_recdisc4"], "iterations": 120}
 # p and q together: the synthetic long road with GAE lambda 0.95
 ARMS["s_synth_lambda95"] = {**ARMS["p_synth95"], "gae_lambda": 0.95}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
