@@ -379,11 +379,15 @@ def _pretrained_names() -> tuple[str, ...]:
     return tuple(PRETRAINED)
 
 
-def _pretrained_path(name: str) -> Path:
-    """The model zip of a pretrained driver (the shipped copy, else the checkout's result folder)."""
-    from sb3_psgail.pretrained import load_pretrained_path
+def model_file(spec: str | os.PathLike) -> tuple[Path, str] | None:
+    """The model zip that ``spec`` names and the name to show for it: a pretrained driver's name (its shipped copy,
+    else the checkout's result folder) or an existing file (its stem); None when it is neither."""
+    if str(spec) in _pretrained_names():
+        from sb3_psgail.pretrained import load_pretrained_path
 
-    return load_pretrained_path(name)
+        return load_pretrained_path(str(spec)), str(spec)
+    path = Path(spec)
+    return (path, path.stem) if path.is_file() else None
 
 
 def make_traffic(traffic: Any, deterministic: bool = True) -> TrafficDriver:
@@ -398,16 +402,14 @@ def make_traffic(traffic: Any, deterministic: bool = True) -> TrafficDriver:
         return traffic
     if isinstance(traffic, str) and _ALIASES.get(traffic, traffic) in TRAFFIC_DRIVERS:
         return TRAFFIC_DRIVERS[_ALIASES.get(traffic, traffic)]()
-    if isinstance(traffic, str) and traffic in _pretrained_names():
-        return LearnedTraffic(load_policy(_pretrained_path(traffic)), deterministic=deterministic, name=traffic)
     if isinstance(traffic, (str, os.PathLike)):
-        path = Path(traffic)
-        if not path.is_file():
+        found = model_file(traffic)
+        if found is None:
             raise ValueError(
                 f"traffic={str(traffic)!r} is neither a traffic driver name ({', '.join(sorted(TRAFFIC_DRIVERS))}), "
                 f"a pretrained driver ({', '.join(sorted(_pretrained_names()))}) nor an existing model file"
             )
-        return LearnedTraffic(load_policy(path), deterministic=deterministic, name=path.stem)
+        return LearnedTraffic(load_policy(found[0]), deterministic=deterministic, name=found[1])
     if callable(getattr(traffic, "predict", None)):
         return LearnedTraffic(traffic, deterministic=deterministic, name=type(traffic).__name__)
     raise TypeError(

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 from dataclasses import replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -15,7 +14,7 @@ import numpy as np
 from sb3_psgail.evaluation.baselines import IDMDriver
 from sb3_psgail.evaluation.drivers import _predict_recurrent, _recurrent_policy
 from sb3_psgail.sim.features import NUM_FEATURES
-from sb3_psgail.traffic.drivers import _pretrained_names, _pretrained_path, load_policy
+from sb3_psgail.traffic.drivers import _pretrained_names, load_policy, model_file
 
 if TYPE_CHECKING:
     from sb3_psgail.traffic.vec_env import TrafficVecEnv
@@ -34,17 +33,15 @@ class Ego:
     def __init__(self, kind: str | os.PathLike) -> None:
         name = {"cv": "constant_velocity"}.get(str(kind), str(kind))
         self.policy: Any = None
-        if name in _pretrained_names():
-            self.policy = load_policy(_pretrained_path(name))
-        elif name not in EGO_NAMES:
-            path = Path(kind)
-            if not path.is_file():
+        if name not in EGO_NAMES:
+            found = model_file(kind)
+            if found is None:
                 raise ValueError(
                     f"ego={str(kind)!r} is neither one of {', '.join(EGO_NAMES)}, a pretrained driver "
                     f"({', '.join(sorted(_pretrained_names()))}) nor an existing model file"
                 )
-            self.policy = load_policy(path)
-            name = path.stem
+            self.policy = load_policy(found[0])
+            name = found[1]
         self.name = name
         self._idm = IDMDriver() if name == "idm" else None
         self._hidden: Any = None
