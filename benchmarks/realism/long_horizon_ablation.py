@@ -99,21 +99,14 @@ ARMS: dict[str, dict[str, Any]] = {
         "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
         "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
     },
-    # m (gamma 0.95, keep-best) plus g's synthetic long road and curriculum to 100 agents: does living among many
-    # learned drivers on a long road lower the rates with 100 agents there, and at what cost on the real roads?
-    "p_synth95": {
-        "horizon": 200,
-        "min_horizon": 40,
-        "select_every": 10,
-        "gamma": 0.95,
-        "shares": {"us101": 0.4, "i80": 0.4, "synthetic": 0.2},
-        "curriculum": {"start": 10, "increment": 30, "max_agents": 100},
-    },
     # m with GAE lambda 0.95 (e_lambda's change, which had the lowest US-101 rates of the first round, on m)
     "q_lambda95": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "gae_lambda": 0.95},
     # m trained twice as long, still keeping the best of its checkpoints
     "r_long120": {"horizon": 200, "min_horizon": 40, "select_every": 10, "gamma": 0.95, "iterations": 120},
 }
+# g's synthetic long road and curriculum to 100 agents with m's discount and keep-best: does living among many learned
+# drivers on a long road lower the rates with 100 agents there, and at what cost on the real roads?
+ARMS["p_synth95"] = {**ARMS["g_synth"], "select_every": 10, "gamma": 0.95}
 # n's recurrent discriminator over the last 4 observation-action pairs instead of 10 (cheaper, closer to m's critic)
 ARMS["t_recdisc4"] = {**ARMS["n_recdisc95"], "discriminator_sequence_length": 4}
 # t trained twice as long (its selection scores were still falling at 60 iterations)
