@@ -64,6 +64,7 @@ def main() -> None:
 
     import torch as th
 
+    from sb3_psgail.adversarial.checkpoint import load_model
     from sb3_psgail.evaluation import BASELINES, evaluate
 
     th.set_num_threads(1)
@@ -71,7 +72,7 @@ def main() -> None:
     methods: dict[str, Any] = {"constant_velocity": BASELINES["constant_velocity"](), "idm_mobil": BASELINES["idm_mobil"]()}
     for item in [v for v in args.models.split(",") if v]:
         name, _, path = item.partition("=")
-        methods[name] = lh.algo_class(Path(path).stem.split("_")[0]).load(path, device="cpu")
+        methods[name] = load_model(path, device="cpu")  # the class the zip records
     result: dict[str, Any] = {"command": " ".join(sys.argv), "provenance": lh.provenance(), "results": {}}
     for name, m in methods.items():
         df = evaluate(m, None, n_controlled=100, n_rollouts=4, horizon=200, seed=0, simulator=val.synthetic, method=name)
