@@ -91,6 +91,17 @@ def train_ego(scenes: list[Any], traffic: Any, seed: int, args: argparse.Namespa
     }
 
 
+def evaluation_env(scenes: list[Any], traffic: Any, args: argparse.Namespace, follows_log: bool, simulator: Any) -> Any:
+    """The env of the table's (and the sanity row's) episodes: fixed horizon, no early end, the kinematics table."""
+    from sb3_psgail.traffic import TrafficVecEnv
+
+    return TrafficVecEnv(
+        scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
+        observation="kinematics", terminate_on_collision=False, terminate_on_offroad=False,
+        ego_follows_log=follows_log, seed=args.eval_seed, simulator=simulator,
+    )  # fmt: skip
+
+
 def evaluate_cell(
     scenes: list[Any], traffic: Any, ego: Any, args: argparse.Namespace, follows_log: bool = False, simulator: Any = None
 ) -> dict[str, float]:
@@ -98,13 +109,7 @@ def evaluate_cell(
 
     :param simulator: a simulator over ``scenes`` shared by the cells (its log projections are computed once)
     """
-    from sb3_psgail.traffic import TrafficVecEnv
-
-    env = TrafficVecEnv(
-        scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
-        observation="kinematics", terminate_on_collision=False, terminate_on_offroad=False,
-        ego_follows_log=follows_log, seed=args.eval_seed, simulator=simulator,
-    )  # fmt: skip
+    env = evaluation_env(scenes, traffic, args, follows_log, simulator)
     obs = env.reset()
     tot = dict.fromkeys(
         ("episodes", "ego_steps", "ego_colliding_steps", "ego_offroad_steps", "rear_ended", "front", "side",

@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import long_horizon_common as lh
-from ego_traffic_table import split
+from ego_traffic_table import evaluation_env, split
 
 #: the age buckets (steps driven by the traffic), upper bounds inclusive
 BUCKETS = (1, 2, 5, 10, 20, 40)
@@ -37,13 +37,7 @@ def bucket_of(age: np.ndarray) -> np.ndarray:
 
 def collision_by_age(scenes: list[Any], traffic: Any, args: argparse.Namespace, simulator: Any) -> dict[str, Any]:
     """Colliding and total traffic vehicle-steps per age bucket, for vehicles present at the start and entering."""
-    from sb3_psgail.traffic import TrafficVecEnv
-
-    env = TrafficVecEnv(
-        scenes, traffic=traffic, n_envs=args.n_envs, horizon=args.horizon, prime_steps=args.prime_steps,
-        observation="kinematics", terminate_on_collision=False, terminate_on_offroad=False,
-        ego_follows_log=True, seed=args.eval_seed, simulator=simulator,
-    )  # fmt: skip
+    env = evaluation_env(scenes, traffic, args, True, simulator)  # the sanity row's episodes
     env.reset()
     n = args.n_envs
     shape = (2, len(BUCKETS) + 1)  # (present at the start, entered later) x bucket
@@ -51,7 +45,7 @@ def collision_by_age(scenes: list[Any], traffic: Any, args: argparse.Namespace, 
     actions = np.zeros((n, 2), np.float32)
 
     def fresh() -> tuple[np.ndarray, np.ndarray]:
-        st = env._state
+        st = env.current_state()
         return np.zeros(st.num_vehicles, dtype=np.int64), st.present.copy()
 
     age, initial = fresh()
@@ -60,7 +54,7 @@ def collision_by_age(scenes: list[Any], traffic: Any, args: argparse.Namespace, 
         if dones.all():
             age, initial = fresh()
             continue
-        st = env._state
+        st = env.current_state()
         idx = env._traffic_idx
         age[~st.present] = 0
         age[idx] += 1
