@@ -113,6 +113,10 @@ ARMS["t_recdisc4"] = {**ARMS["n_recdisc95"], "discriminator_sequence_length": 4}
 ARMS["u_recdisc4_120"] = {**ARMS["t_recdisc4"], "iterations": 120}
 # p and q together: the synthetic long road with GAE lambda 0.95
 ARMS["s_synth_lambda95"] = {**ARMS["p_synth95"], "gae_lambda": 0.95}
+# t with q's GAE lambda 0.95 (q lowered m's US-101 error; t lowered its rates): do the two gains add up?
+ARMS["v_recdisc4_lambda95"] = {**ARMS["t_recdisc4"], "gae_lambda": 0.95}
+# v over 2 steps instead of 4: the shortest history, the closest to the single-pair critic's US-101 error
+ARMS["w_recdisc2_lambda95"] = {**ARMS["v_recdisc4_lambda95"], "discriminator_sequence_length": 2}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
