@@ -140,6 +140,10 @@ def summary(out: Path) -> tuple[str, dict[str, Any]]:
     return text, table
 
 
+# The reward-augmented follow-up's emergent rates in the original repository's saved notebook (US-101, 100 agents, 20 s)
+PUBLISHED_RAIL_RATES = {"collision_rate": 0.031, "offroad_rate": 0.007, "hard_brake_rate": 0.030}
+
+
 def targets(t: dict[str, Any]) -> str:
     """The issue's targets against the seed means, with the margin (negative: missed by that much)."""
 
@@ -175,6 +179,10 @@ def targets(t: dict[str, Any]) -> str:
         for rate in ("collision_rate", "offroad_rate", "hard_brake_rate"):
             rows.append((f"synthetic 20 s: PS-GAIL {rate} <= RAIL's", m(ps, f"synthetic_20s_100agents/{rate}"),
                          m("rail", f"synthetic_20s_100agents/{rate}"), "<="))  # fmt: skip
+    # the other reading of "below RAIL's": the follow-up paper's RAIL (US-101, 100 agents, 20 s; REFERENCE.md, section 6)
+    for part, label in (("us101_5s_all", "US-101 5 s"), ("synthetic_20s_100agents", "synthetic 20 s")):
+        for rate, bound in PUBLISHED_RAIL_RATES.items():
+            rows.append((f"{label}: PS-GAIL {rate} <= published RAIL's", m(ps, f"{part}/{rate}"), bound, "<="))
     lines = ["| target (seed means) | value | bound | met | margin |", "|---|---|---|---|---|"]
     for name, value, bound, op in rows:
         ok = value <= bound if op == "<=" else value < bound
