@@ -114,6 +114,7 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
         ("gamma: 1.5", "'gamma' in {cfg}: expected a value <= 1.0, got 1.5"),
         ("smoothing_time: .nan", "'smoothing_time' in {cfg}: expected a finite number, got nan"),
         ("disc_batch_size: 301", "'disc_batch_size' in {cfg}: expected an even number, got 301"),
+        ("disc_sequence_length: 0", "'disc_sequence_length' in {cfg}: expected a value >= 1, got 0"),
         ("data: {a: 1}", "'data' in {cfg}: expected a string or null, got {{'a': 1}}"),
         # a list is a list of sources (a recipe's form), each a path or a mapping with 'path'
         ("data: [a, 1]", "'data' in {cfg}: expected a source (a path or a mapping with 'path'), got 1"),
@@ -127,6 +128,18 @@ def test_config_file_values_are_checked_like_flags(line, message, tmp_path, caps
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message.format(cfg=cfg) in err, err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_disc_sequence_length_trains_a_discriminator_of_windows_that_the_zip_keeps(tiny, tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train", "--config", str(tiny), "--iterations", "1", "--disc-sequence-length", "3", "--verbose", "1"]
+    assert main([*argv, "--output", str(run)]) == 0
+    assert "discriminator epochs over windows of 3 pairs" in capsys.readouterr().out
+    model = PSGAIL.load(run / "model.zip")
+    assert model.discriminator_sequence_length == 3
+    assert model.discriminator.sequence_length == 3 and model.discriminator.gru is not None
+    assert json.loads((run / "config.json").read_text())["disc_sequence_length"] == 3
 
 
 def test_a_quoted_number_converts_as_on_the_command_line(tmp_path):

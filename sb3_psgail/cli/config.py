@@ -118,6 +118,9 @@ class TrainArgs:
         5, "discriminator epochs per policy iteration (the demo's 5; the library's 10; the paper's 40)", min=1
     )
     disc_batch_size: int = _opt(1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True)
+    disc_sequence_length: int = _opt(
+        1, "pairs the discriminator scores at once: 1 single pairs (the paper's), L > 1 a GRU over a vehicle's last L", min=1
+    )
     finetune_iterations: int = _opt(
         0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0
     )

@@ -180,7 +180,10 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
     episodes = f"horizon {args.horizon} steps" + (
         f" (at least {args.min_horizon}, as long as the recording allows)" if args.min_horizon > 0 else ""
     )
-    parts.append(f"{episodes}, gamma {args.gamma:g}, {args.disc_epochs} discriminator epochs, seed {args.seed}")
+    critic = f"{args.disc_epochs} discriminator epochs" + (
+        f" over windows of {args.disc_sequence_length} pairs" if args.disc_sequence_length > 1 else ""
+    )
+    parts.append(f"{episodes}, gamma {args.gamma:g}, {critic}, seed {args.seed}")
     if args.algo != "gail":
         agents = f"{counts['agents_per_scene']} agents per scene"
         if args.curriculum_increment > 0 and counts["curriculum_max"] > counts["agents_per_scene"]:
@@ -205,6 +208,7 @@ def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], 
         "target_kl": args.target_kl,
         "batch_size": value_batch_size(batch),
         "discriminator_trainer_kwargs": {"n_epochs": args.disc_epochs, "batch_size": args.disc_batch_size},
+        "discriminator_sequence_length": args.disc_sequence_length,
         "tensorboard_log": str(out / "tb") if args.tensorboard else None,
         "seed": args.seed,
         "device": args.device,
