@@ -11,12 +11,15 @@ Run (repository root)::
 
     OMP_NUM_THREADS=1 python benchmarks/realism/long_horizon_cli.py --workers 2 --out benchmarks/results/long_horizon_v4
     python benchmarks/realism/long_horizon_cli.py --table-only --out benchmarks/results/long_horizon_v4
+    # a candidate change, without editing the recipe: more train flags after the recipe's
+    OMP_NUM_THREADS=1 python benchmarks/realism/long_horizon_cli.py --train-args "--disc-sequence-length 4" --out DIR
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
 import subprocess
 import sys
@@ -34,22 +37,23 @@ import long_horizon_reproduce as lr
 RAIL_PENALTY = 0.3
 
 
-def train_command(algo: str, seed: int, out: Path) -> list[str]:
-    """The ``train`` command of one model."""
+def train_command(algo: str, seed: int, out: Path, extra: list[str] | None = None) -> list[str]:
+    """The ``train`` command of one model; ``extra``: more ``train`` flags, after the recipe's (a candidate change)."""
     # the console script sb3-psgail, run by this interpreter
     entry = "import sys; from sb3_psgail.cli.main import main; sys.exit(main())"
     cmd = [sys.executable, "-c", entry, "train", "--recipe", "us101-i80-long", "--algo", algo, "--seed", str(seed)]
     if algo == "rail":
         cmd += ["--penalty-weight", str(RAIL_PENALTY)]
+    cmd += list(extra or [])
     return [*cmd, "--no-progress-bar", "--no-tensorboard", "--output", str(out / "train" / f"{algo}_seed{seed}")]
 
 
-def run_one(algo: str, seed: int, out: Path) -> None:
+def run_one(algo: str, seed: int, out: Path, extra: list[str] | None = None) -> None:
     """Train through the CLI (skipped when its run JSON exists), evaluate the saved model, write the run JSON."""
     name = f"{algo}_seed{seed}"
     if (out / "runs" / f"{name}.json").exists():
         return
-    cmd = train_command(algo, seed, out)
+    cmd = train_command(algo, seed, out, extra)
     log = out / "train_logs" / f"{name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -84,8 +88,8 @@ def training_fields(config: dict[str, Any]) -> dict[str, Any]:
     """What a run record keeps of its ``config.json`` for the pretrained cards: the settings, the iteration of the
     kept model and the training scenes per road."""
     keys = ("algo", "iterations", "n_slots", "n_steps", "horizon", "min_horizon", "gamma", "gae_lambda", "disc_epochs",
-            "disc_batch_size", "curriculum_increment", "curriculum_every", "curriculum_max", "keep_best",
-            "select_split", "penalty_weight")  # fmt: skip
+            "disc_batch_size", "disc_sequence_length", "curriculum_increment", "curriculum_every", "curriculum_max",
+            "keep_best", "select_split", "penalty_weight")  # fmt: skip
     train = config["validation"]["train_files"]
     return {
         "settings": {k: config[k] for k in keys if k in config},
@@ -107,7 +111,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", default=str(lh.REPO / "benchmarks" / "results" / "long_horizon_v4"))
     p.add_argument("--baselines-from", default=str(lh.REPO / "benchmarks" / "results" / "long_horizon_v3" / "runs"))
     p.add_argument("--table-only", action="store_true")
+    p.add_argument(
+        "--train-args",
+        default="",
+        help="more train flags after the recipe's, e.g. '--disc-sequence-length 4' (a candidate without editing the recipe)",
+    )
     ns = p.parse_args(argv)
+    extra = shlex.split(ns.train_args)
     out = Path(ns.out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     for base in ("constant_velocity", "idm_mobil"):  # deterministic baselines on the same validation scenes
@@ -118,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
         # seed-major: a cut-short run has every algorithm of the first seeds
         tasks = [(a, int(s)) for s in ns.seeds.split(",") for a in ns.algos.split(",")]
         with ThreadPoolExecutor(max_workers=ns.workers) as pool:
-            futures = [pool.submit(run_one, a, s, out) for a, s in tasks]
+            futures = [pool.submit(run_one, a, s, out, extra) for a, s in tasks]
             for f in futures:
                 try:
                     f.result()
