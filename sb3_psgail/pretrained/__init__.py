@@ -88,20 +88,21 @@ PRETRAINED: dict[str, PretrainedDriver] = {
         results="benchmarks/results/reproduce_small_v2_full",
         model="models/gail_seed0.zip",
     ),
-    # both roads: the RAIL seed of the long-horizon reproduction v4 with the lowest I-80 position RMSE at 20 s (5.0 m)
+    # both roads: the RAIL seed of the long-horizon reproduction v6 with the lowest US-101 position RMSE at 5 s (5.79 m;
+    # I-80 at 20 s: 7.0 m), by PS-GAIL's rule: the seed with the best I-80 figure is above constant velocity on US-101
     "us101-i80-rail": PretrainedDriver(
         name="us101-i80-rail",
         algo="rail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v4",
-        model="models/rail_seed2.zip",
+        results="benchmarks/results/long_horizon_v6_recdisc2",
+        model="models/rail_seed0.zip",
     ),
-    # both roads: the PS-GAIL seed of v4 with the lowest US-101 position RMSE at 5 s (5.52 m; I-80 at 20 s: 5.4 m)
+    # both roads: the PS-GAIL seed of v6 with the lowest US-101 position RMSE at 5 s (5.20 m; I-80 at 20 s: 3.8 m)
     "us101-i80-psgail": PretrainedDriver(
         name="us101-i80-psgail",
         algo="psgail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v4",
+        results="benchmarks/results/long_horizon_v6_recdisc2",
         model="models/psgail_seed0.zip",
     ),
 }
