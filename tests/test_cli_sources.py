@@ -189,13 +189,15 @@ def _benchmark(name: str):
 
 def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction():
     abl = _benchmark("long_horizon_ablation")
-    # long_horizon_v3: arm m_gamma95 at the ablation's budget (its checkpoint selection is not a train option)
-    settings = {**abl.BUDGET, **abl.ARMS["m_gamma95"]}
+    # long_horizon_v6_recdisc2: arm w_recdisc2_lambda95 at the ablation's budget (its checkpoint selection is train's
+    # keep_best)
+    settings = {**abl.BUDGET, **abl.ARMS["w_recdisc2_lambda95"]}
     args = build_args(TrainArgs, build_parser().parse_args(["train", "--recipe", "us101-i80-long"]))
     assert (args.iterations, args.n_slots, args.n_steps) == (settings["iterations"], settings["n_slots"], settings["n_steps"])
     assert (args.horizon, args.min_horizon) == (settings["horizon"], settings["min_horizon"])
     assert (args.gamma, args.gae_lambda) == (settings["gamma"], settings["gae_lambda"])
     assert (args.disc_epochs, args.disc_batch_size) == (settings["disc_epochs"], settings["disc_batch_size"])
+    assert settings["recurrent_discriminator"] and args.disc_sequence_length == settings["discriminator_sequence_length"]
     cur = settings["curriculum"]
     stages = len(range(cur["start"], cur["max_agents"] + 1, cur["increment"]))
     assert (args.agents_per_scene, args.curriculum_increment, args.curriculum_max) == (
