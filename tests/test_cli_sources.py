@@ -189,9 +189,9 @@ def _benchmark(name: str):
 
 def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction():
     abl = _benchmark("long_horizon_ablation")
-    # long_horizon_v6_recdisc2: arm w_recdisc2_lambda95 at the ablation's budget (its checkpoint selection is train's
+    # long_horizon_v6_recdisc4: arm v_recdisc4_lambda95 at the ablation's budget (its checkpoint selection is train's
     # keep_best)
-    settings = {**abl.BUDGET, **abl.ARMS["w_recdisc2_lambda95"]}
+    settings = {**abl.BUDGET, **abl.ARMS["v_recdisc4_lambda95"]}
     args = build_args(TrainArgs, build_parser().parse_args(["train", "--recipe", "us101-i80-long"]))
     assert (args.iterations, args.n_slots, args.n_steps) == (settings["iterations"], settings["n_slots"], settings["n_steps"])
     assert (args.horizon, args.min_horizon) == (settings["horizon"], settings["min_horizon"])

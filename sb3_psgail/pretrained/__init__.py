@@ -88,22 +88,22 @@ PRETRAINED: dict[str, PretrainedDriver] = {
         results="benchmarks/results/reproduce_small_v2_full",
         model="models/gail_seed0.zip",
     ),
-    # both roads: the RAIL seed of the long-horizon reproduction v6 with the lowest US-101 position RMSE at 5 s (5.79 m;
-    # I-80 at 20 s: 7.0 m), by PS-GAIL's rule: the seed with the best I-80 figure is above constant velocity on US-101
+    # both roads: the RAIL seed of the long-horizon reproduction v6 with the lowest US-101 position RMSE at 5 s (5.51 m;
+    # I-80 at 20 s: 5.6 m), by PS-GAIL's rule
     "us101-i80-rail": PretrainedDriver(
         name="us101-i80-rail",
         algo="rail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v6_recdisc2",
-        model="models/rail_seed0.zip",
+        results="benchmarks/results/long_horizon_v6_recdisc4",
+        model="models/rail_seed1.zip",
     ),
-    # both roads: the PS-GAIL seed of v6 with the lowest US-101 position RMSE at 5 s (5.20 m; I-80 at 20 s: 3.8 m)
+    # both roads: the PS-GAIL seed of v6 with the lowest US-101 position RMSE at 5 s (5.15 m; I-80 at 20 s: 4.7 m)
     "us101-i80-psgail": PretrainedDriver(
         name="us101-i80-psgail",
         algo="psgail",
         recipe="us101-i80-long",
-        results="benchmarks/results/long_horizon_v6_recdisc2",
-        model="models/psgail_seed0.zip",
+        results="benchmarks/results/long_horizon_v6_recdisc4",
+        model="models/psgail_seed2.zip",
     ),
 }
 
