@@ -81,8 +81,11 @@ def test_a_signal_saves_a_loadable_checkpoint_and_a_matching_config(sig, tiny, t
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 240
-        while not (run / "checkpoints" / "iter_000001").is_dir():  # training is under way
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        # training is under way once a checkpoint exists (any: the older ones are removed as new ones come)
+        while not any((run / "checkpoints").glob("iter_*")):
+            if proc.poll() is not None or time.monotonic() > deadline:
+                proc.kill()
+                pytest.fail(f"no checkpoint within 240 s: {proc.communicate()}")
             time.sleep(0.2)
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=240)
