@@ -62,6 +62,9 @@ def test_resume_refuses_a_changed_configuration_and_a_fresh_run_refuses_an_unfin
     capsys.readouterr()
     assert main(["train", "--resume", str(run), "--gamma", "0.9"]) == 2
     assert "--gamma 0.9 differs from the checkpoint's 0.95" in capsys.readouterr().err
+    # a discriminator of other windows could not take the checkpoint's weights
+    assert main(["train", "--resume", str(run), "--disc-sequence-length", "4"]) == 2
+    assert "--disc-sequence-length 4 differs from the checkpoint's 1" in capsys.readouterr().err
     assert main(["train", "--config", str(tiny), "--output", str(run)]) == 2
     err = capsys.readouterr().err
     assert "unfinished run (iteration 1 of 2" in err and "--resume" in err
@@ -143,6 +146,25 @@ def test_disc_sequence_length_trains_a_discriminator_of_windows_that_the_zip_kee
     assert model.discriminator_sequence_length == 3
     assert model.discriminator.sequence_length == 3 and model.discriminator.gru is not None
     assert json.loads((run / "config.json").read_text())["disc_sequence_length"] == 3
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_disc_window_encoder_flat_puts_the_pairs_side_by_side_and_the_zip_keeps_it(tiny, tmp_path, capsys):
+    from sb3_psgail.adversarial.discriminator import WINDOW_ENCODERS
+    from sb3_psgail.cli.config import WINDOW_ENCODER_NAMES
+
+    assert WINDOW_ENCODER_NAMES == WINDOW_ENCODERS  # the CLI's copy, kept without importing torch
+    run = tmp_path / "run"
+    argv = ["train", "--config", str(tiny), "--iterations", "1", "--disc-sequence-length", "3", "--verbose", "1"]
+    assert main([*argv, "--disc-window-encoder", "flat", "--output", str(run)]) == 0
+    assert "over windows of 3 pairs side by side" in capsys.readouterr().out
+    model = PSGAIL.load(run / "model.zip")
+    assert model.discriminator.window_encoder == "flat" and model.discriminator.gru is None
+    assert model.discriminator.net[0].in_features == 3 * model.discriminator.input_dim
+    assert json.loads((run / "config.json").read_text())["disc_window_encoder"] == "flat"
+    with pytest.raises(SystemExit) as stop:  # argparse's own refusal of a choice
+        main([*argv, "--disc-window-encoder", "lstm", "--output", str(tmp_path / "bad")])
+    assert stop.value.code == 2 and "invalid choice: 'lstm'" in capsys.readouterr().err
 
 
 def test_a_quoted_number_converts_as_on_the_command_line(tmp_path):

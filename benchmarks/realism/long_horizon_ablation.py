@@ -117,6 +117,9 @@ ARMS["s_synth_lambda95"] = {**ARMS["p_synth95"], "gae_lambda": 0.95}
 ARMS["v_recdisc4_lambda95"] = {**ARMS["t_recdisc4"], "gae_lambda": 0.95}
 # v over 2 steps instead of 4: the shortest history, the closest to the single-pair critic's US-101 error
 ARMS["w_recdisc2_lambda95"] = {**ARMS["v_recdisc4_lambda95"], "discriminator_sequence_length": 2}
+# v with the window's pairs side by side in the MLP instead of a GRU over them (window_encoder="flat"): the
+# discriminator then trains on the hand-written gradient path, 3.6x less CPU per train call at 4 pairs
+ARMS["x_flat4_lambda95"] = {**ARMS["v_recdisc4_lambda95"], "discriminator_kwargs": {"window_encoder": "flat"}}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
@@ -202,6 +205,8 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
         if extra is None:
             raise RuntimeError("this library has no recurrent discriminator option")
         kwargs.update(extra)
+    if settings.get("discriminator_kwargs"):
+        kwargs["discriminator_kwargs"] = dict(settings["discriminator_kwargs"])
     model = cls("MlpGruPolicy", env, demos, **kwargs)
     init_from = None
     if settings.get("init_from") == "reference":

@@ -9,6 +9,8 @@ random (the cost does not depend on the values): 66 features and 2 actions. Time
 Run (from the repository root)::
 
     python benchmarks/speed/sequence_discriminator.py --lengths 1,10 --calls 2
+    # a window length with its encoder (``window_encoder``; gru when not given)
+    python benchmarks/speed/sequence_discriminator.py --lengths 1,4,4:flat --calls 2
 """
 
 from __future__ import annotations
@@ -38,12 +40,13 @@ N_STEPS, N_SLOTS = 40, 200
 N_EXPERT, TRACK = 20_000, 100
 
 
-def measure(length: int, calls: int, seed: int = 0) -> dict[str, float]:
-    """CPU seconds of ``calls`` discriminator train calls and of one rollout's reward scoring, for windows of ``length``."""
+def measure(length: int, calls: int, seed: int = 0, encoder: str = "gru") -> dict[str, object]:
+    """CPU seconds of ``calls`` discriminator train calls and of one rollout's reward scoring, for windows of ``length``
+    encoded by ``encoder``."""
     rng = np.random.default_rng(seed)
     expert_obs = rng.standard_normal((N_EXPERT, OBS_DIM)).astype(np.float32)
     expert_acts = rng.uniform(-1, 1, (N_EXPERT, ACT_DIM)).astype(np.float32)
-    disc = WGANGPDiscriminator(OBS_DIM, ACT_DIM, sequence_length=length)
+    disc = WGANGPDiscriminator(OBS_DIM, ACT_DIM, sequence_length=length, window_encoder=encoder)
     disc.fit_input_normalization(expert_obs, expert_acts, normalize_actions=True)
     starts = track_starts(np.full(N_EXPERT // TRACK, TRACK))
     extra = {} if length == 1 else {"expert_windows": window_indices(starts, length)}
@@ -78,6 +81,7 @@ def measure(length: int, calls: int, seed: int = 0) -> dict[str, float]:
     reward_s = time.process_time() - t0
     return {
         "sequence_length": length,
+        "window_encoder": encoder if length > 1 else None,
         "train_cpu_s_per_call": train_s,
         "train_cpu_s_mean": float(np.mean(train_s)),
         "n_updates_per_call": trainer.n_updates / calls,
@@ -87,15 +91,25 @@ def measure(length: int, calls: int, seed: int = 0) -> dict[str, float]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--lengths", default="1,10", help="window lengths, comma-separated (1: the per-pair discriminator)")
+    p.add_argument(
+        "--lengths",
+        default="1,10",
+        help="window lengths, comma-separated, each optionally L:ENCODER (gru or flat; 1: the per-pair discriminator)",
+    )
     p.add_argument("--calls", type=int, default=2, help="train calls per length (the replay fills up over 3)")
     p.add_argument("--out", default="benchmarks/results/sequence_discriminator/sequence_discriminator.json")
     args = p.parse_args()
     th.set_num_threads(1)
-    rows = [measure(int(n), args.calls) for n in args.lengths.split(",")]
-    base = rows[0]["train_cpu_s_mean"] + rows[0]["reward_cpu_s_per_rollout"]
+    rows = []
+    for item in args.lengths.split(","):  # once per configuration
+        length, _, encoder = item.partition(":")
+        rows.append(measure(int(length), args.calls, encoder=encoder or "gru"))
+
+    def cost(row: dict[str, object]) -> float:
+        return float(row["train_cpu_s_mean"]) + float(row["reward_cpu_s_per_rollout"])  # type: ignore[arg-type]
+
     for row in rows:
-        row["cpu_ratio_vs_first"] = (row["train_cpu_s_mean"] + row["reward_cpu_s_per_rollout"]) / base
+        row["cpu_ratio_vs_first"] = cost(row) / cost(rows[0])
         print(json.dumps(row))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

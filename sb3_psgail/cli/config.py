@@ -26,6 +26,8 @@ _CHECKS = ("min", "max", "min_open", "even", "sources")
 
 #: the names of :data:`sb3_psgail.adversarial.presets.PRESETS` (not imported: it needs torch, and --help should not)
 PRESET_NAMES = ("original", "legacy")
+#: ``WGANGPDiscriminator``'s window encoders (``WINDOW_ENCODERS``), here without importing torch
+WINDOW_ENCODER_NAMES = ("gru", "flat")
 
 #: train options that may differ from the checkpoint's configuration on ``--resume``
 RESUME_OVERRIDES = (
@@ -119,7 +121,12 @@ class TrainArgs:
     )
     disc_batch_size: int = _opt(1000, "discriminator batch, half expert half policy (2000 in the paper)", min=2, even=True)
     disc_sequence_length: int = _opt(
-        1, "pairs the discriminator scores at once: 1 single pairs (the paper's), L > 1 a GRU over a vehicle's last L", min=1
+        1, "pairs the discriminator scores at once: 1 single pairs (the paper's), L > 1 a vehicle's last L", min=1
+    )
+    disc_window_encoder: str = _opt(
+        "gru",
+        "with --disc-sequence-length > 1: a GRU over the window, or the pairs side by side (flat, faster)",
+        choices=WINDOW_ENCODER_NAMES,
     )
     finetune_iterations: int = _opt(
         0, "policy iterations of a second phase after --iterations, as in the paper's fine-tune (0: none)", min=0

@@ -181,7 +181,9 @@ def _config_line(args: TrainArgs, counts: dict[str, int], most: int) -> str:
         f" (at least {args.min_horizon}, as long as the recording allows)" if args.min_horizon > 0 else ""
     )
     critic = f"{args.disc_epochs} discriminator epochs" + (
-        f" over windows of {args.disc_sequence_length} pairs" if args.disc_sequence_length > 1 else ""
+        f" over windows of {args.disc_sequence_length} pairs" + (" side by side" if args.disc_window_encoder == "flat" else "")
+        if args.disc_sequence_length > 1
+        else ""
     )
     parts.append(f"{episodes}, gamma {args.gamma:g}, {critic}, seed {args.seed}")
     if args.algo != "gail":
@@ -209,6 +211,8 @@ def _build_model(args: TrainArgs, env: Any, demos: Any, counts: dict[str, int], 
         "batch_size": value_batch_size(batch),
         "discriminator_trainer_kwargs": {"n_epochs": args.disc_epochs, "batch_size": args.disc_batch_size},
         "discriminator_sequence_length": args.disc_sequence_length,
+        # only when it changes something, so that other models' zips stay as they were
+        "discriminator_kwargs": {"window_encoder": args.disc_window_encoder} if args.disc_window_encoder != "gru" else None,
         "tensorboard_log": str(out / "tb") if args.tensorboard else None,
         "seed": args.seed,
         "device": args.device,

@@ -12,7 +12,8 @@ from stable_baselines3.common.logger import configure
 
 from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL, WGANGPDiscriminator
 from sb3_psgail.adversarial.checkpoint import load_checkpoint, save_checkpoint
-from sb3_psgail.adversarial.discriminator import gradient_penalty
+from sb3_psgail.adversarial.discriminator import DiscriminatorTrainer, gradient_penalty
+from sb3_psgail.adversarial.discriminator import trainer as discriminator_trainer_module
 from sb3_psgail.adversarial.discriminator.network import WindowGRU
 from sb3_psgail.adversarial.inputs import demonstration_arrays, demonstration_segment_starts
 from sb3_psgail.adversarial.sample_memory import PolicySampleReplay
@@ -205,6 +206,54 @@ def test_a_window_score_depends_on_earlier_pairs_and_its_penalty_spans_the_windo
     assert disc.gru is not None and disc.gru.weight_hh.grad is not None and disc.gru.weight_hh.grad.abs().sum() > 0
 
 
+def test_a_flat_window_is_an_mlp_on_the_pairs_side_by_side() -> None:
+    disc = WGANGPDiscriminator(3, 2, net_arch=(8,), dropout=0.0, sequence_length=4, window_encoder="flat")
+    assert disc.gru is None and disc.net[0].in_features == 4 * 5
+    obs, acts = np.zeros((2, 4, 3), np.float32), np.zeros((2, 4, 2), np.float32)
+    obs[1, 0] = 1.0  # only the oldest pair differs
+    scores = disc.predict_scores(obs, acts)
+    assert scores[0] != scores[1]
+    flat = th.as_tensor(np.concatenate([obs, acts], axis=-1)).flatten(1)
+    th.testing.assert_close(th.as_tensor(scores), disc.net(flat).squeeze(-1).detach())
+    with pytest.raises(ValueError, match="window_encoder must be one of gru, flat, got 'lstm'"):
+        WGANGPDiscriminator(3, 2, sequence_length=4, window_encoder="lstm")
+
+
+def _sliding_windows(n: int, length: int) -> np.ndarray:
+    """(n, length) windows of consecutive rows ending at each row, the first row repeated at the front."""
+    return np.stack([np.maximum(np.arange(n) - k, 0) for k in range(length - 1, -1, -1)], axis=1)
+
+
+def test_a_flat_window_is_trained_by_hand_as_autograd_trains_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = np.random.default_rng(0)
+    expert = rng.normal(1.0, 1.0, (300, 3)).astype(np.float32), rng.uniform(-1, 1, (300, 2)).astype(np.float32)
+    batches = [
+        (rng.normal(-1.0, 1.0, (n, 3)).astype(np.float32), rng.uniform(-1, 1, (n, 2)).astype(np.float32)) for n in (200, 150)
+    ]
+    calls: list[int] = []
+    real = discriminator_trainer_module._relu_mlp_update_grads
+    monkeypatch.setattr(
+        discriminator_trainer_module, "_relu_mlp_update_grads", lambda *a, **k: calls.append(1) or real(*a, **k)
+    )
+    results = {}
+    for fused in (True, False):
+        th.manual_seed(7)
+        disc = WGANGPDiscriminator(3, 2, net_arch=(16, 16), sequence_length=4, window_encoder="flat")
+        disc.fit_input_normalization(*expert)
+        trainer = DiscriminatorTrainer(
+            disc, *expert, expert_windows=_sliding_windows(300, 4), n_epochs=2, batch_size=64, device="cpu", seed=0
+        )
+        trainer.fused_relu_gradients = fused
+        stats = [trainer.train(o, a, gen_windows=_sliding_windows(len(o), 4)) for o, a in batches]
+        results[fused] = stats, th.cat([p.detach().flatten() for p in disc.parameters()])
+    assert len(calls) == 2 * (7 + 5)  # 2 epochs x ceil(200 / 32) updates, then 2 x ceil(150 / 32)
+    (stats_fused, params_fused), (stats_ref, params_ref) = results[True], results[False]
+    th.testing.assert_close(params_fused, params_ref, rtol=1e-5, atol=1e-6)
+    for fused_call, ref_call in zip(stats_fused, stats_ref, strict=True):
+        for key, value in ref_call.items():
+            assert fused_call[key] == pytest.approx(value, rel=1e-5, abs=1e-6), key
+
+
 def test_replay_memory_keeps_windows_per_iteration() -> None:
     replay = PolicySampleReplay(2)
     for n in (3, 4, 5):
@@ -241,6 +290,17 @@ def test_save_load_and_checkpoint_keep_the_length(cls, scene, demos, tmp_path) -
     assert np.array_equal(resumed.discriminator_trainer.replay.windows(), model.discriminator_trainer.replay.windows())
 
 
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_save_and_load_keep_a_flat_window(scene, demos, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    flat = {"window_encoder": "flat"}
+    model = PSGAIL("MlpGruPolicy", make_env(scene), demos, discriminator_sequence_length=3, discriminator_kwargs=flat, **TINY)
+    model.save(tmp_path / "m.zip")
+    loaded = PSGAIL.load(tmp_path / "m.zip", make_env(scene), demonstrations=demos)
+    assert loaded.discriminator.window_encoder == "flat" and loaded.discriminator.gru is None
+    for a, b in zip(model.discriminator.state_dict().values(), loaded.discriminator.state_dict().values(), strict=True):
+        assert th.equal(a, b)
+
+
 @pytest.mark.parametrize("bad", [0, -2, 2.5, True, "3", None])
 def test_a_bad_length_is_refused_by_name(bad, scene, demos) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError, match="discriminator_sequence_length must be an integer >= 1"):
@@ -263,7 +323,7 @@ def test_what_windows_cannot_work_with_is_refused(scene, demos) -> None:
         discriminator_sequence_length=3,
         **{**TINY, "discriminator_trainer_kwargs": trainer_kwargs},
     )
-    with pytest.raises(ValueError, match=r"dropout_rng='pcg64'.*discriminator_sequence_length=3"):
+    with pytest.raises(ValueError, match=r"dropout_rng='pcg64'.*a GRU over windows always is"):
         model.learn(8 * 4)
 
 

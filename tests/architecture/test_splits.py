@@ -42,9 +42,9 @@ ALLOWED: dict[str, tuple[int, str]] = {
         "discriminator_sequence_length, whose rollout hook and buffer windows stay here) and the recorded default epochs",
     ),
     "adversarial/discriminator/trainer.py": (
-        560,
-        "the one DiscriminatorTrainer class, whose train() holds the hand-written and the autograd update paths, for "
-        "pairs and for windows; not yet reviewed for a split of the update paths out of the loop",
+        565,
+        "the one DiscriminatorTrainer class, whose train() holds the hand-written update path (pairs and flat windows) "
+        "and the autograd one (any network, GRU windows); not yet reviewed for a split of the update paths out of the loop",
     ),
     "traffic/vec_env.py": (
         540,

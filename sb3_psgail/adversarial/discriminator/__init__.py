@@ -23,7 +23,12 @@ Its parts:
 - :mod:`~sb3_psgail.adversarial.discriminator.trainer`: :class:`DiscriminatorTrainer` and :func:`compute_discriminator_stats`.
 """
 
-from sb3_psgail.adversarial.discriminator.network import UniformDropout, WGANGPDiscriminator, gradient_penalty
+from sb3_psgail.adversarial.discriminator.network import (
+    WINDOW_ENCODERS,
+    UniformDropout,
+    WGANGPDiscriminator,
+    gradient_penalty,
+)
 from sb3_psgail.adversarial.discriminator.trainer import (
     DiscriminatorTrainer,
     compute_discriminator_stats,
@@ -31,6 +36,7 @@ from sb3_psgail.adversarial.discriminator.trainer import (
 )
 
 __all__ = [
+    "WINDOW_ENCODERS",
     "DiscriminatorTrainer",
     "UniformDropout",
     "WGANGPDiscriminator",

@@ -19,14 +19,15 @@ def _relu_mlp_layers(discriminator: WGANGPDiscriminator) -> tuple[list[tuple[nn.
     """The discriminator's layers if its network is ``(Linear, ReLU[, UniformDropout]) * k, Linear``, else None.
 
     That structure is what :func:`_relu_mlp_update_grads` differentiates by hand; any other network (another
-    activation, a subclass with its own ``score_normalized``, a discriminator of windows) is trained through autograd.
+    activation, a subclass with its own ``score_normalized``, a GRU over windows) is trained through autograd; a flat
+    window (``window_encoder="flat"``) is an MLP on the L pairs side by side, and is differentiated here.
 
     :param discriminator: the discriminator
     :return: ([(hidden linear, dropout probability), ...], output linear), or None
     """
     if type(discriminator).score_normalized is not WGANGPDiscriminator.score_normalized:
         return None
-    if getattr(discriminator, "gru", None) is not None:  # a window discriminator: the GRU comes before the MLP
+    if getattr(discriminator, "gru", None) is not None:  # a GRU over the window comes before the MLP
         return None
     modules = list(discriminator.net)
     hidden: list[tuple[nn.Linear, float]] = []

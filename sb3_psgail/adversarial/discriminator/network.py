@@ -45,6 +45,10 @@ def _check_windows(obs: np.ndarray, acts: np.ndarray, obs_dim: int, act_dim: int
     _check_samples(obs.reshape(-1, obs_dim), acts.reshape(-1, act_dim), obs_dim, act_dim, what)
 
 
+#: how a discriminator of windows encodes them (``WGANGPDiscriminator(window_encoder=...)``)
+WINDOW_ENCODERS = ("gru", "flat")
+
+
 class WindowGRU(nn.Module):
     """A one-layer GRU that returns its last hidden state, written with plain tensor operations.
 
@@ -142,7 +146,12 @@ class WGANGPDiscriminator(nn.Module):
         normalised pair by pair; a :class:`WindowGRU` runs over it, and the MLP scores its last hidden state next to the
         window's last pair, so the current pair keeps the direct path it has at L = 1 and the GRU adds what the
         history says. The trainers set it from ``discriminator_sequence_length``
-    :param gru_hidden_size: hidden size of the GRU (L > 1 only)
+    :param gru_hidden_size: hidden size of the GRU (L > 1 with ``window_encoder="gru"`` only)
+    :param window_encoder: how a window of L > 1 pairs reaches the MLP: ``"gru"`` (above) or ``"flat"``, the L
+        normalised pairs side by side as one input of L * input_dim to the MLP. A flat window keeps the network a ReLU
+        MLP, so it trains on the hand-written gradient path (:mod:`~sb3_psgail.adversarial.discriminator.fused_gradients`)
+        instead of autograd's double backward through the GRU; it sees every pair of the window directly but has no
+        notion of their order beyond their positions
     """
 
     input_mean: th.Tensor
@@ -158,8 +167,11 @@ class WGANGPDiscriminator(nn.Module):
         dropout: float = 0.2,
         sequence_length: int = 1,
         gru_hidden_size: int = 64,
+        window_encoder: str = "gru",
     ) -> None:
         super().__init__()
+        if window_encoder not in WINDOW_ENCODERS:
+            raise ValueError(f"window_encoder must be one of {', '.join(WINDOW_ENCODERS)}, got {window_encoder!r}")
         if isinstance(sequence_length, bool) or not isinstance(sequence_length, int | np.integer) or sequence_length < 1:
             raise ValueError(f"sequence_length must be an integer >= 1, got {sequence_length!r}")
         if observation_dim < 1 or action_dim < 1:
@@ -173,13 +185,16 @@ class WGANGPDiscriminator(nn.Module):
         self.dropout = dropout
         self.sequence_length = int(sequence_length)
         self.gru_hidden_size = gru_hidden_size
+        self.window_encoder = window_encoder
         layers: list[nn.Module] = []
         last = self.input_dim
         # built only for windows, so that a per-pair discriminator draws the same initial weights as before
         self.gru: WindowGRU | None = None
-        if self.sequence_length > 1:
+        if self.sequence_length > 1 and window_encoder == "gru":
             self.gru = WindowGRU(self.input_dim, gru_hidden_size)
             last = gru_hidden_size + self.input_dim
+        elif self.sequence_length > 1:
+            last = self.sequence_length * self.input_dim
         for width in self.net_arch:
             layers += [nn.Linear(last, width), activation_fn()]
             if dropout > 0:
@@ -246,7 +261,8 @@ class WGANGPDiscriminator(nn.Module):
         :return: (batch,) scores, expert is high
         """
         if self.gru is None:
-            return self.net(z).squeeze(-1)
+            # a flat window: its pairs side by side, oldest first
+            return self.net(z if z.ndim == 2 else z.flatten(1)).squeeze(-1)
         hidden = self.gru(z)  # (batch, L, input_dim) -> (batch, gru_hidden_size)
         return self.net(th.cat([hidden, z[:, -1]], dim=-1)).squeeze(-1)
 

@@ -424,11 +424,7 @@ class DiscriminatorTrainer:
         # A ReLU MLP (the default discriminator) is differentiated by hand, without autograd's double backward.
         relu_mlp = _relu_mlp_layers(self.discriminator) if self.fused_relu_gradients else None
         if relu_mlp is None and (self.dropout_rng != "torch" or self.compute_dtype not in (None, self._dtype)):
-            windows = (
-                f" (discriminator_sequence_length={self.sequence_length}: a discriminator of windows always is)"
-                if self.sequence_length > 1
-                else ""
-            )
+            windows = " (a GRU over windows always is)" if getattr(self.discriminator, "gru", None) is not None else ""
             raise ValueError(
                 f"dropout_rng={self.dropout_rng!r} and compute_dtype={self.compute_dtype} need the hand-written path of a "
                 "ReLU MLP discriminator (fused_relu_gradients and (Linear, ReLU[, dropout]) layers); this discriminator is "
@@ -441,9 +437,10 @@ class DiscriminatorTrainer:
             hidden_layers, output_layer = relu_mlp
             relu_params = [p for linear, _ in hidden_layers for p in (linear.weight, linear.bias)]
             relu_params += [output_layer.weight, output_layer.bias]
-            batch = _workspace_buffer(
-                self._workspace, "batch", (2 * half, gen_inputs.shape[1]), gen_inputs.dtype, gen_inputs.device
-            )  # (2 * half, input_dim) raw inputs, expert half first
+            # (2 * half * L, input_dim) raw inputs, one pair per row, expert half first (L = 1 for single pairs)
+            n_rows, width = 2 * half * self.sequence_length, gen_inputs.shape[1]
+            rows = _workspace_buffer(self._workspace, "batch", (n_rows, width), gen_inputs.dtype, gen_inputs.device)
+            batch = rows.view(2 * half, -1, width) if gen_windows_t is not None else rows
             # A subclass's own normalisation is called as it is.
             normalize_in_place = type(self.discriminator).normalize_inputs is WGANGPDiscriminator.normalize_inputs
         stats: list[dict[str, th.Tensor]] = []
@@ -462,9 +459,13 @@ class DiscriminatorTrainer:
                 if relu_mlp is not None:
                     # The batch is gathered straight into one buffer, expert half first, and normalised in place: the
                     # same values as normalize_inputs(cat([x_expert, x_gen])) without three temporaries per update.
-                    th.index_select(self._expert_inputs, 0, expert_idx[update], out=batch[:half])
-                    th.index_select(gen_inputs, 0, gen_idx[update], out=batch[half:])
+                    expert_rows, gen_rows = expert_idx[update], gen_idx[update]
+                    if self._expert_windows is not None and gen_windows_t is not None:  # a flat window's L rows, oldest first
+                        expert_rows, gen_rows = self._expert_windows[expert_rows].view(-1), gen_windows_t[gen_rows].view(-1)
+                    th.index_select(self._expert_inputs, 0, expert_rows, out=rows[: len(expert_rows)])
+                    th.index_select(gen_inputs, 0, gen_rows, out=rows[len(expert_rows) :])
                     z = self._normalize_in_place(batch) if normalize_in_place else self.discriminator.normalize_inputs(batch)
+                    z = z.reshape(2 * half, -1)  # (2 * half, L * input_dim): a window's pairs side by side
                     scores, penalty, loss = self._relu_mlp_update(relu_mlp, z, alphas[update], mask_rng)
                     # the same operations as clip_grad_norm_ (one device, one dtype), without its per-call grouping
                     grad_norm = _clip_grad_norm([p.grad for p in relu_params], self.max_grad_norm)  # type: ignore[misc]

@@ -1,0 +1,255 @@
+"""How often, and in how many distinct events, committed models collide on US-101 at 5 s with every vehicle controlled.
+
+The verdict's US-101 protocol (100 sampled windows of the five validation scenes) visits every qualifying window of
+those scenes once, and consecutive windows start 0.1 s apart: one pair of vehicles drifting into each other in one
+stretch of one recording shows up in several windows. The collision rate of a model is then a count of a few events,
+weighted by how many windows happen to reproduce each. This script counts those events and widens the set of
+scenes, so that two models' collision rates can be compared with the number of events behind them in view:
+
+- ``validation``: the five validation scenes (the verdict's);
+- ``selection``: the US-101 scenes the run held out for checkpoint selection (never trained on; chosen by RMSE only);
+- ``training``: the run's US-101 training scenes (trained on: a collision there is a driver failing on a scene it
+  imitated).
+
+For each model and scene group: every window of 5 s (``prime`` frames before it) with every present vehicle
+controlled, deterministic actions; the fraction of vehicle-steps colliding, the number of windows with a collision,
+and **events**: a vehicle colliding in a window, merged over windows when the same vehicle of the same recording
+starts colliding at the same recording frame within 1 s (the same conflict seen from neighbouring starts).
+
+    python benchmarks/realism/us101_collision_events.py --out benchmarks/results/us101_collision_events
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import long_horizon_common as lh
+
+HORIZON = 50
+#: onsets of one vehicle within this many recording frames of each other are one event
+MERGE_FRAMES = 10
+#: a collision starting less than this behind the vehicle's leader (one step before) is a rear-end. Units: m
+INTO_LEADER_GAP = 1.5
+RESULTS = lh.REPO / "benchmarks" / "results"
+DEFAULT_MODELS = [
+    *(f"psgail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/psgail_seed{s}.zip" for s in (0, 1, 2)),
+    *(f"psgail_seed{s}={RESULTS}/long_horizon_v6_more_seeds/models/psgail_seed{s}.zip" for s in (3, 4)),
+    *(f"rail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/rail_seed{s}.zip" for s in (0, 1, 2)),
+    *(f"rail_seed{s}={RESULTS}/long_horizon_v6_more_seeds/models/rail_seed{s}.zip" for s in (3, 4)),
+    *(f"gail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/gail_seed{s}.zip" for s in (0, 1, 2)),
+]
+DEFAULT_RUN = RESULTS / "long_horizon_v6_recdisc4" / "runs" / "psgail_seed0.json"
+
+
+def scene_groups(run_record: Path) -> dict[str, list[str]]:
+    """US-101 file names per group, read from a run record (its selection and training files) and the verdict's
+    validation rule."""
+    rec = json.loads(run_record.read_text())
+    sel = rec["selection"]
+    selection = [Path(f).name for part in sel["parts"] for f in part["files"] if "US101" in Path(f).name]
+    training = [Path(f).name for f in sel["train_files"] if "US101" in Path(f).name]
+    _, val = lh.load_us101()
+    validation = [Path(s.source).name for s in val]
+    overlap = (set(selection) | set(training)) & set(validation)
+    if overlap:
+        raise ValueError(f"{run_record}: scenes {sorted(overlap)} are both validation and selection/training scenes")
+    return {"validation": validation, "selection": selection, "training": training}
+
+
+def all_windows(sim: Any, horizon: int, prime: int) -> list[Any]:
+    """Every window of every recording with all its present vehicles controlled (the verdict's ``"all"`` windows,
+    each once)."""
+    from sb3_psgail.sim.simulator import InstanceSpec
+
+    specs = []
+    for k, counts in enumerate(sim.window_counts(horizon, prime)):  # once per recording
+        for start in np.flatnonzero(counts >= 1):  # once per window
+            cand = sim.window_candidates(k, int(start), horizon, prime)
+            specs.append(InstanceSpec(scene=k, start=int(start), controlled=cand.astype(np.int64), horizon=horizon))
+    return specs
+
+
+def events(df: pd.DataFrame, column: str = "is_colliding") -> pd.DataFrame:
+    """Distinct collision events: per (scene, vehicle), onsets (recording frame of a window's first colliding step)
+    more than :data:`MERGE_FRAMES` apart."""
+    hit = df[df[column]]
+    if hit.empty:
+        return pd.DataFrame(columns=["scene_id", "vehicle_id", "onset_frame", "windows"])
+    onsets = (
+        hit.assign(frame=hit["start_frame"] + hit["step"])
+        .groupby(["scene_id", "rollout", "vehicle_id"], as_index=False)["frame"]
+        .min()
+        .sort_values(["scene_id", "vehicle_id", "frame"])
+    )
+    rows = []
+    for (scene, vid), g in onsets.groupby(["scene_id", "vehicle_id"]):  # once per colliding vehicle
+        frames = g["frame"].to_numpy()
+        new = np.r_[True, np.diff(frames) > MERGE_FRAMES]
+        for cluster in np.split(frames, np.flatnonzero(new)[1:]):  # once per event
+            rows.append({"scene_id": scene, "vehicle_id": int(vid), "onset_frame": int(cluster[0]), "windows": len(cluster)})
+    return pd.DataFrame(rows)
+
+
+def onset_kinds(df: pd.DataFrame) -> dict[str, Any]:
+    """What the simulated collisions look like where they start (each vehicle's first colliding step in a window):
+    ``into_leader`` when its gap to its leader was under :data:`INTO_LEADER_GAP` one step before (a rear-end), else
+    ``lateral`` (a neighbour in the next lane, or a vehicle cutting in); the median step of onset and the median
+    distance between the simulated and the logged lane offset there."""
+    rows = df.sort_values(["rollout", "vehicle_id", "step"])
+    prev_gap = rows.groupby(["rollout", "vehicle_id"])["gap_to_leader"].shift(1)
+    first = rows[rows["is_colliding"]].assign(prev_gap=prev_gap).groupby(["rollout", "vehicle_id"]).head(1)
+    if first.empty:
+        return {"onsets": 0}
+    into = first["prev_gap"] < INTO_LEADER_GAP
+    return {
+        "onsets": len(first),
+        "into_leader": int(into.sum()),
+        "lateral": int((~into).sum()),
+        "median_step": float(first["step"].median()),
+        "median_lane_offset_error_m": float((first["lane_offset"] - first["logged_lane_offset"]).abs().median()),
+    }
+
+
+def measure(df: pd.DataFrame, logged: bool = False) -> dict[str, Any]:
+    column = "logged_is_colliding" if logged else "is_colliding"
+    ev = events(df, column)
+    per_window = df.groupby("rollout")[column].any()
+    return {
+        **({} if logged else {"onset_kinds": onset_kinds(df)}),
+        "collision_rate": float(df[column].mean()),
+        "colliding_steps": int(df[column].sum()),
+        "vehicle_steps": len(df),
+        "windows": int(per_window.size),
+        "windows_with_collision": int(per_window.sum()),
+        "events": len(ev),
+        "event_list": ev.to_dict("records"),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--models", default=",".join(DEFAULT_MODELS), help="NAME=ZIP,... (the algorithm is NAME's prefix)")
+    p.add_argument("--run-record", type=Path, default=DEFAULT_RUN, help="a run JSON whose selection/training files to use")
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--table-only", action="store_true", help="rewrite table.md from OUT/events.json")
+    args = p.parse_args(argv)
+    if args.table_only:
+        (args.out / "table.md").write_text(table(json.loads((args.out / "events.json").read_text())))
+        return
+
+    from sb3_psgail.evaluation import BASELINES, evaluate
+    from sb3_psgail.sim.simulator import Simulator
+
+    groups = scene_groups(args.run_record)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from sb3_psgail.data import load_scenes
+
+        scenes = {Path(s.source).name: s for s in load_scenes(str(lh.US101.resolve()), ignore_unknown=True)}
+    sims = {g: Simulator([scenes[f] for f in files]) for g, files in groups.items()}
+    specs = {g: all_windows(sim, HORIZON, lh.PRIME) for g, sim in sims.items()}
+
+    methods: dict[str, Any] = {}
+    for item in args.models.split(","):
+        name, path = item.split("=", 1)
+        methods[name] = (lh.algo_class(name.split("_")[0]), Path(path))
+    methods["constant_velocity"] = (None, None)
+    methods["idm_mobil"] = (None, None)
+
+    out: dict[str, Any] = {
+        "command": " ".join(["python", *sys.argv]),
+        "groups": groups,
+        "horizon": HORIZON,
+        "merge_frames": MERGE_FRAMES,
+        "methods": {},
+        "provenance": lh.provenance(),
+    }
+    t0 = time.perf_counter()
+    for name, (cls, path) in methods.items():  # once per model
+        model = BASELINES[name]() if cls is None else cls.load(str(path))
+        res: dict[str, Any] = {"model": None if path is None else str(path.relative_to(lh.REPO))}
+        for g, sim in sims.items():  # once per scene group
+            df = evaluate(model, None, instances=specs[g], horizon=HORIZON, simulator=sim, method=name)
+            res[g] = measure(df)
+            if name == "constant_velocity":
+                out.setdefault("logged_replay", {})[g] = measure(df, logged=True)
+        out["methods"][name] = res
+        print(name, {g: (res[g]["collision_rate"], res[g]["events"]) for g in sims}, flush=True)
+    out["wall_s"] = time.perf_counter() - t0
+    args.out.mkdir(parents=True, exist_ok=True)
+    lh.write_json(args.out / "events.json", out)
+    (args.out / "table.md").write_text(table(out))
+    print(table(out))
+
+
+def table(out: dict[str, Any]) -> str:
+    """Rates and vehicle events per scene group, pooled over each method's seeds (all seeds, then seeds 0-2: the
+    committed models), then per seed; ``held out`` is validation and selection together."""
+    groups = list(out["groups"])
+    rows = dict(out["methods"])
+    rows["logged_replay"] = out["logged_replay"]
+    columns = [*([g] for g in groups), ["validation", "selection"], groups]
+    names_of_columns = [*groups, "held out", "all 21 scenes"]
+    head = "| method | " + " | ".join(f"{c} rate | {c} vehicle events (windows)" for c in names_of_columns) + " |"
+    lines = [head, "|" + "---|" * (2 * len(columns) + 1)]
+    families: dict[str, list[str]] = {}
+    for name in rows:
+        families.setdefault(name.split("_seed")[0], []).append(name)
+
+    def cells(names: list[str]) -> str:
+        parts = []
+        for col in columns:  # once per column
+            steps = sum(rows[n][g]["vehicle_steps"] for n in names for g in col)
+            coll = sum(rows[n][g]["colliding_steps"] for n in names for g in col)
+            ev = sum(rows[n][g]["events"] for n in names for g in col)
+            win = sum(rows[n][g]["windows_with_collision"] for n in names for g in col)
+            parts.append(f"{coll / steps:.4f} | {ev} ({win})")
+        return " | ".join(parts)
+
+    for fam, names in families.items():  # once per method family
+        if len(names) == 1:
+            lines.append(f"| {fam} | {cells(names)} |")
+            continue
+        lines.append(f"| **{fam}** ({len(names)} seeds, pooled) | {cells(names)} |")
+        committed = [n for n in names if n.rsplit("_seed", 1)[-1] in ("0", "1", "2")]
+        if 1 < len(committed) < len(names):
+            lines.append(f"| {fam} seeds 0-2 (the committed models), pooled | {cells(committed)} |")
+        lines += [f"| &nbsp; {n} | {cells([n])} |" for n in names]
+    lines += [
+        "",
+        "| method | onsets (vehicle x window) | lateral | into its leader | median onset step | median lane-offset error "
+        "at onset [m] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for fam, names in families.items():  # once per method family
+        kinds = [out["methods"][n][g].get("onset_kinds", {}) for n in names if n in out["methods"] for g in groups]
+        kinds = [k for k in kinds if k.get("onsets")]
+        if not kinds:
+            continue
+        n_on = sum(k["onsets"] for k in kinds)
+        lat = sum(k["lateral"] for k in kinds)
+        step = float(np.median([k["median_step"] for k in kinds]))
+        err = float(np.median([k["median_lane_offset_error_m"] for k in kinds]))
+        lines.append(f"| {fam} | {n_on} | {lat / n_on:.0%} | {1 - lat / n_on:.0%} | {step:.0f} | {err:.2f} |")
+    n_win = {g: out["methods"]["constant_velocity"][g]["windows"] for g in groups}
+    lines.append("")
+    lines.append("Windows per group: " + ", ".join(f"{g} {n_win[g]} ({len(out['groups'][g])} scenes)" for g in groups))
+    lines.append(
+        "A vehicle event is one vehicle colliding, counted once over the windows that reproduce it (a collision of two "
+        "controlled vehicles is two events); in brackets the number of windows with any collision."
+    )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
