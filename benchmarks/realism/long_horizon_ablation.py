@@ -120,6 +120,12 @@ ARMS["w_recdisc2_lambda95"] = {**ARMS["v_recdisc4_lambda95"], "discriminator_seq
 # v with the window's pairs side by side in the MLP instead of a GRU over them (window_encoder="flat"): the
 # discriminator then trains on the hand-written gradient path, 3.6x less CPU per train call at 4 pairs
 ARMS["x_flat4_lambda95"] = {**ARMS["v_recdisc4_lambda95"], "discriminator_kwargs": {"window_encoder": "flat"}}
+# v with every vehicle of a window controlled from the first iteration (no curriculum; v reaches all of them only in its
+# last 20 iterations): the US-101 collisions are two learned neighbours drifting into each other
+ARMS["y_allagents_recdisc4"] = {**ARMS["v_recdisc4_lambda95"], "curriculum": {"start": 30, "increment": 10, "max_agents": 30}}
+# v keeping the checkpoint by RMSE plus 50 x the selection scenes' collision and offroad fractions (o_select_rates
+# weighed them 10x and never changed a pick): the same training per seed, another checkpoint kept where it collides less
+ARMS["z_select_rates50"] = {**ARMS["v_recdisc4_lambda95"], "select_rates_weight": 50.0}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
@@ -194,6 +200,7 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
     if algo in ("psgail", "rail"):
         cur = dict(settings["curriculum"])
         top = min(cur["max_agents"], env.max_agents_per_scene)
+        cur["start"] = min(cur["start"], top)  # a start at the top: every vehicle controlled from the first iteration
         stages = len(range(cur["start"], top + 1, cur["increment"])) or 1
         curriculum = {**cur, "max_agents": top, "every_n_iterations": max(1, settings["iterations"] // stages)}
         kwargs["curriculum"] = curriculum
