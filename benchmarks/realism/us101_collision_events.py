@@ -40,7 +40,7 @@ HORIZON = 50
 MERGE_FRAMES = 10
 #: a collision starting less than this behind the vehicle's leader (one step before) is a rear-end. Units: m
 INTO_LEADER_GAP = 1.5
-RESULTS = lh.REPO / "benchmarks" / "results"
+RESULTS = "benchmarks/results"  # model paths are relative to the repository root
 DEFAULT_MODELS = [
     *(f"psgail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/psgail_seed{s}.zip" for s in (0, 1, 2)),
     *(f"psgail_seed{s}={RESULTS}/long_horizon_v6_more_seeds/models/psgail_seed{s}.zip" for s in (3, 4)),
@@ -48,7 +48,7 @@ DEFAULT_MODELS = [
     *(f"rail_seed{s}={RESULTS}/long_horizon_v6_more_seeds/models/rail_seed{s}.zip" for s in (3, 4)),
     *(f"gail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/gail_seed{s}.zip" for s in (0, 1, 2)),
 ]
-DEFAULT_RUN = RESULTS / "long_horizon_v6_recdisc4" / "runs" / "psgail_seed0.json"
+DEFAULT_RUN = lh.REPO / RESULTS / "long_horizon_v6_recdisc4" / "runs" / "psgail_seed0.json"
 
 
 def scene_groups(run_record: Path) -> dict[str, list[str]]:
@@ -139,6 +139,7 @@ def measure(df: pd.DataFrame, logged: bool = False) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--models", default=",".join(DEFAULT_MODELS), help="NAME=ZIP,... (the algorithm is NAME's prefix)")
+    p.add_argument("--add-models", default="", help="more NAME=ZIP,... after --models")
     p.add_argument("--run-record", type=Path, default=DEFAULT_RUN, help="a run JSON whose selection/training files to use")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--table-only", action="store_true", help="rewrite table.md from OUT/events.json")
@@ -160,9 +161,10 @@ def main(argv: list[str] | None = None) -> None:
     specs = {g: all_windows(sim, HORIZON, lh.PRIME) for g, sim in sims.items()}
 
     methods: dict[str, Any] = {}
-    for item in args.models.split(","):
+    for item in filter(None, [*args.models.split(","), *args.add_models.split(",")]):  # once per model
         name, path = item.split("=", 1)
-        methods[name] = (lh.algo_class(name.split("_")[0]), Path(path))
+        full = Path(path) if Path(path).is_absolute() else lh.REPO / path
+        methods[name] = (lh.algo_class(name.split("_")[0]), full.resolve())
     methods["constant_velocity"] = (None, None)
     methods["idm_mobil"] = (None, None)
 
