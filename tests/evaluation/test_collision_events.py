@@ -1,0 +1,66 @@
+"""``benchmarks/realism/us101_collision_events.py``: what it counts as one collision event and as a rear-end, since its
+tables are read as the number of conflicts behind a collision rate."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "realism" / "us101_collision_events.py"
+
+
+def _script():
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        spec = importlib.util.spec_from_file_location("us101_collision_events", SCRIPT)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    return module
+
+
+def _rows(hits: list[tuple[int, int, int, int]], gaps: dict[tuple[int, int, int], float] | None = None) -> pd.DataFrame:
+    """(rollout, start_frame, vehicle, first colliding step) -> rows of steps 0..49, colliding from that step on."""
+    rows = []
+    for rollout, start, vehicle, first in hits:
+        for step in range(50):
+            gap = (gaps or {}).get((rollout, vehicle, step), 30.0)
+            rows.append(
+                {
+                    "scene_id": "s",
+                    "rollout": rollout,
+                    "start_frame": start,
+                    "vehicle_id": vehicle,
+                    "step": step,
+                    "is_colliding": step >= first,
+                    "gap_to_leader": gap,
+                    "lane_offset": 0.5,
+                    "logged_lane_offset": 0.0,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_one_conflict_seen_from_neighbouring_starts_is_one_event():
+    ce = _script()
+    # vehicle 7 starts colliding at recording frame 40 in two windows, and again at frame 57 (a new conflict, more than
+    # MERGE_FRAMES later); vehicle 8 once
+    df = _rows([(0, 10, 7, 30), (1, 11, 7, 29), (2, 12, 7, 45), (0, 10, 8, 30)])
+    ev = ce.events(df)
+    assert sorted(zip(ev["vehicle_id"], ev["onset_frame"], ev["windows"], strict=True)) == [(7, 40, 2), (7, 57, 1), (8, 40, 1)]
+    got = ce.measure(df)
+    assert (got["events"], got["windows"], got["windows_with_collision"]) == (3, 3, 3)
+
+
+def test_a_collision_that_starts_close_behind_the_leader_is_a_rear_end():
+    ce = _script()
+    df = _rows([(0, 10, 7, 30), (0, 10, 8, 20)], gaps={(0, 7, 29): 0.5})
+    kinds = ce.onset_kinds(df)
+    assert (kinds["onsets"], kinds["into_leader"], kinds["lateral"]) == (2, 1, 1)
+    assert kinds["median_step"] == 25.0 and kinds["median_lane_offset_error_m"] == 0.5
+    assert ce.onset_kinds(_rows([(0, 10, 7, 50)])) == {"onsets": 0}
