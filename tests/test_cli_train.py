@@ -162,6 +162,8 @@ def test_disc_window_encoder_flat_puts_the_pairs_side_by_side_and_the_zip_keeps_
     assert model.discriminator.window_encoder == "flat" and model.discriminator.gru is None
     assert model.discriminator.net[0].in_features == 3 * model.discriminator.input_dim
     assert json.loads((run / "config.json").read_text())["disc_window_encoder"] == "flat"
+    assert main(["train", "--config", str(tiny), "--disc-window-encoder", "flat", "--output", str(tmp_path / "one")]) == 2
+    assert "--disc-window-encoder flat needs --disc-sequence-length > 1 (got 1)" in capsys.readouterr().err
     with pytest.raises(SystemExit) as stop:  # argparse's own refusal of a choice
         main([*argv, "--disc-window-encoder", "lstm", "--output", str(tmp_path / "bad")])
     assert stop.value.code == 2 and "invalid choice: 'lstm'" in capsys.readouterr().err

@@ -14,7 +14,7 @@ scenes, so that two models' collision rates can be compared with the number of e
 For each model and scene group: every window of 5 s (``prime`` frames before it) with every present vehicle
 controlled, deterministic actions; the fraction of vehicle-steps colliding, the number of windows with a collision,
 and **events**: a vehicle colliding in a window, merged over windows when the same vehicle of the same recording
-starts colliding at the same recording frame within 1 s (the same conflict seen from neighbouring starts).
+starts colliding within 1 s of its previous onset (the same conflict seen from neighbouring starts).
 
     python benchmarks/realism/us101_collision_events.py --out benchmarks/results/us101_collision_events
 """
@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import long_horizon_common as lh
 
 HORIZON = 50
-#: onsets of one vehicle within this many recording frames of each other are one event
+#: onsets of one vehicle each within this many recording frames of the previous one are one event
 MERGE_FRAMES = 10
 #: a collision starting less than this behind the vehicle's leader (one step before) is a rear-end. Units: m
 INTO_LEADER_GAP = 1.5
@@ -101,22 +101,24 @@ def events(df: pd.DataFrame, column: str = "is_colliding") -> pd.DataFrame:
 
 
 def onset_kinds(df: pd.DataFrame) -> dict[str, Any]:
-    """What the simulated collisions look like where they start (each vehicle's first colliding step in a window):
-    ``into_leader`` when its gap to its leader was under :data:`INTO_LEADER_GAP` one step before (a rear-end), else
-    ``lateral`` (a neighbour in the next lane, or a vehicle cutting in); the median step of onset and the median
-    distance between the simulated and the logged lane offset there."""
+    """Where the simulated collisions start (each vehicle's first colliding step in a window): ``into_leader`` when
+    the vehicle's gap to its own leader was under :data:`INTO_LEADER_GAP` one step before (it drove into the vehicle
+    ahead), ``at_start`` when it collides from the window's first step, else ``other`` (a neighbour beside it, a
+    vehicle cutting in, or one driving into it from behind); with each onset's step and the distance between its
+    simulated and logged lane offset there, for pooled medians."""
     rows = df.sort_values(["rollout", "vehicle_id", "step"])
-    prev_gap = rows.groupby(["rollout", "vehicle_id"])["gap_to_leader"].shift(1)
-    first = rows[rows["is_colliding"]].assign(prev_gap=prev_gap).groupby(["rollout", "vehicle_id"]).head(1)
-    if first.empty:
-        return {"onsets": 0}
-    into = first["prev_gap"] < INTO_LEADER_GAP
+    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
+    rows = rows.assign(prev_gap=per_vehicle["gap_to_leader"].shift(1), first_row=per_vehicle["step"].transform("min"))
+    first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
+    at_start = first["step"] == first["first_row"]
+    into = ~at_start & (first["prev_gap"] < INTO_LEADER_GAP)
     return {
         "onsets": len(first),
         "into_leader": int(into.sum()),
-        "lateral": int((~into).sum()),
-        "median_step": float(first["step"].median()),
-        "median_lane_offset_error_m": float((first["lane_offset"] - first["logged_lane_offset"]).abs().median()),
+        "at_start": int(at_start.sum()),
+        "other": int((~into & ~at_start).sum()),
+        "steps": first["step"].astype(int).tolist(),
+        "lane_offset_errors_m": (first["lane_offset"] - first["logged_lane_offset"]).abs().round(4).tolist(),
     }
 
 
@@ -229,9 +231,9 @@ def table(out: dict[str, Any]) -> str:
         lines += [f"| &nbsp; {n} | {cells([n])} |" for n in names]
     lines += [
         "",
-        "| method | onsets (vehicle x window) | lateral | into its leader | median onset step | median lane-offset error "
-        "at onset [m] |",
-        "|---|---|---|---|---|---|",
+        "| method | onsets (vehicle x window) | not into its own leader | into its own leader | from the first step | "
+        "median onset step | median lane-offset error at onset [m] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for fam, names in families.items():  # once per method family
         kinds = [out["methods"][n][g].get("onset_kinds", {}) for n in names if n in out["methods"] for g in groups]
@@ -239,10 +241,13 @@ def table(out: dict[str, Any]) -> str:
         if not kinds:
             continue
         n_on = sum(k["onsets"] for k in kinds)
-        lat = sum(k["lateral"] for k in kinds)
-        step = float(np.median([k["median_step"] for k in kinds]))
-        err = float(np.median([k["median_lane_offset_error_m"] for k in kinds]))
-        lines.append(f"| {fam} | {n_on} | {lat / n_on:.0%} | {1 - lat / n_on:.0%} | {step:.0f} | {err:.2f} |")
+        share = {key: sum(k[key] for k in kinds) / n_on for key in ("other", "into_leader", "at_start")}
+        step = float(np.median([s for k in kinds for s in k["steps"]]))
+        err = float(np.median([e for k in kinds for e in k["lane_offset_errors_m"]]))
+        lines.append(
+            f"| {fam} | {n_on} | {share['other']:.0%} | {share['into_leader']:.0%} | {share['at_start']:.0%} | {step:.0f} "
+            f"| {err:.2f} |"
+        )
     n_win = {g: out["methods"]["constant_velocity"][g]["windows"] for g in groups}
     lines.append("")
     lines.append("Windows per group: " + ", ".join(f"{g} {n_win[g]} ({len(out['groups'][g])} scenes)" for g in groups))

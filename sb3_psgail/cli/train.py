@@ -298,6 +298,8 @@ def _train_locked(args: TrainArgs, out: Path, checkpoint: Path | None) -> Path:
 
     if args.algo != "rail" and args.penalty_weight != 1.0:
         raise ConfigError(f"--penalty-weight {args.penalty_weight} applies to --algo rail only (got --algo {args.algo})")
+    if args.disc_window_encoder != "gru" and args.disc_sequence_length == 1:
+        raise ConfigError(f"--disc-window-encoder {args.disc_window_encoder} needs --disc-sequence-length > 1 (got 1)")
     if checkpoint is None:
         check_fresh_output(out)
     t0 = time.perf_counter()

@@ -61,6 +61,7 @@ def test_a_collision_that_starts_close_behind_the_leader_is_a_rear_end():
     ce = _script()
     df = _rows([(0, 10, 7, 30), (0, 10, 8, 20)], gaps={(0, 7, 29): 0.5})
     kinds = ce.onset_kinds(df)
-    assert (kinds["onsets"], kinds["into_leader"], kinds["lateral"]) == (2, 1, 1)
-    assert kinds["median_step"] == 25.0 and kinds["median_lane_offset_error_m"] == 0.5
-    assert ce.onset_kinds(_rows([(0, 10, 7, 50)])) == {"onsets": 0}
+    assert (kinds["onsets"], kinds["into_leader"], kinds["other"], kinds["at_start"]) == (2, 1, 1, 0)
+    assert sorted(kinds["steps"]) == [20, 30] and kinds["lane_offset_errors_m"] == [0.5, 0.5]
+    assert ce.onset_kinds(_rows([(0, 10, 7, 0)]))["at_start"] == 1  # no step before it to judge by
+    assert ce.onset_kinds(_rows([(0, 10, 7, 50)]))["onsets"] == 0

@@ -346,7 +346,7 @@ class DiscriminatorTrainer:
         """Set the parameter gradients of one update by hand (:func:`_relu_mlp_update_grads`); see :meth:`_autograd_update`.
 
         :param layers: what :func:`_relu_mlp_layers` returned for the discriminator
-        :param z: (2 * half, input_dim) normalised inputs, expert half first
+        :param z: (2 * half, input_dim) normalised inputs, expert half first ((2 * half, L * input_dim): flat windows)
         :param alpha: (half, 1) interpolation coefficients of the gradient penalty
         :param dropout_rng: numpy generator of the dropout masks (``dropout_rng="pcg64"``), None: torch's
         :return: the (2 * half,) scores, expert first, the penalty without λ and the loss
@@ -374,7 +374,7 @@ class DiscriminatorTrainer:
     def _normalize_in_place(self, inputs: th.Tensor) -> th.Tensor:
         """:meth:`WGANGPDiscriminator.normalize_inputs` written into ``inputs`` (the same operations, so the same values).
 
-        :param inputs: (batch, input_dim) raw inputs, overwritten
+        :param inputs: (batch, input_dim) raw inputs, or (batch, L, input_dim) windows, overwritten
         :return: ``inputs``, now the normalised inputs ``z``
         """
         discriminator = self.discriminator
