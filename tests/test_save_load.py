@@ -75,6 +75,7 @@ NON_DEFAULT: dict[str, Any] = {
     "discriminator_obs_normalization": "expert",
     "discriminator_normalize_actions": False,
     "discriminator_sequence_length": 3,
+    "window_encoder": "flat",
     "bc_epochs": 1,
     "bc_kwargs": {"seq_len": 5, "batch_size": 4},
     "log_diagnostics": False,
