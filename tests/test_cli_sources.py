@@ -4,9 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -174,21 +172,8 @@ def test_init_from_refuses_a_missing_model_and_one_of_other_shapes(tmp_path):
 
 
 # -------------------------------------------------------------------------------------------------------------- recipe
-def _benchmark(name: str):
-    path = REPO / "benchmarks" / "realism" / f"{name}.py"
-    sys.path.insert(0, str(path.parent))
-    try:
-        spec = importlib.util.spec_from_file_location(name, path)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(path.parent))
-    return module
-
-
-def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction():
-    abl = _benchmark("long_horizon_ablation")
+def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction(benchmark_script):
+    abl = benchmark_script("long_horizon_ablation")
     # long_horizon_v6_recdisc4: arm v_recdisc4_lambda95 at the ablation's budget (its checkpoint selection is train's
     # keep_best)
     settings = {**abl.BUDGET, **abl.ARMS["v_recdisc4_lambda95"]}
@@ -207,7 +192,7 @@ def test_the_long_horizon_recipe_carries_the_settings_of_its_reproduction():
     )
     assert args.curriculum_every == settings["iterations"] // stages
     us, i80 = parse_sources(args.data)
-    lh = _benchmark("long_horizon_common")
+    lh = benchmark_script("long_horizon_common")
     assert (us.share, i80.share) == (lh.DEFAULT_SHARES["us101"], lh.DEFAULT_SHARES["i80"])
     assert (us.controlled, i80.controlled, i80.holdout) == ("all", "follower", "last")
     assert Path(us.path).name == lh.US101.name and Path(i80.path).name == lh.I80.name

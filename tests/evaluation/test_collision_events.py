@@ -3,25 +3,7 @@ tables are read as the number of conflicts behind a collision rate."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pandas as pd
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "realism" / "us101_collision_events.py"
-
-
-def _script():
-    sys.path.insert(0, str(SCRIPT.parent))
-    try:
-        spec = importlib.util.spec_from_file_location("us101_collision_events", SCRIPT)
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    finally:
-        sys.path.remove(str(SCRIPT.parent))
-    return module
 
 
 def _rows(hits: list[tuple[int, int, int, int]], gaps: dict[tuple[int, int, int], float] | None = None) -> pd.DataFrame:
@@ -46,8 +28,8 @@ def _rows(hits: list[tuple[int, int, int, int]], gaps: dict[tuple[int, int, int]
     return pd.DataFrame(rows)
 
 
-def test_one_conflict_seen_from_neighbouring_starts_is_one_event():
-    ce = _script()
+def test_one_conflict_seen_from_neighbouring_starts_is_one_event(benchmark_script):
+    ce = benchmark_script("us101_collision_events")
     # vehicle 7 starts colliding at recording frame 40 in two windows, and again at frame 57 (a new conflict, more than
     # MERGE_FRAMES later); vehicle 8 once
     df = _rows([(0, 10, 7, 30), (1, 11, 7, 29), (2, 12, 7, 45), (0, 10, 8, 30)])
@@ -57,8 +39,8 @@ def test_one_conflict_seen_from_neighbouring_starts_is_one_event():
     assert (got["events"], got["windows"], got["windows_with_collision"]) == (3, 3, 3)
 
 
-def test_a_collision_that_starts_close_behind_the_leader_is_a_rear_end():
-    ce = _script()
+def test_a_collision_that_starts_close_behind_the_leader_is_a_rear_end(benchmark_script):
+    ce = benchmark_script("us101_collision_events")
     df = _rows([(0, 10, 7, 30), (0, 10, 8, 20)], gaps={(0, 7, 29): 0.5})
     kinds = ce.onset_kinds(df)
     assert (kinds["onsets"], kinds["into_leader"], kinds["other"], kinds["at_start"]) == (2, 1, 1, 0)
