@@ -25,7 +25,6 @@ import argparse
 import json
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -51,15 +50,13 @@ DEFAULT_MODELS = [
 DEFAULT_RUN = lh.REPO / RESULTS / "long_horizon_v6_recdisc4" / "runs" / "psgail_seed0.json"
 
 
-def scene_groups(run_record: Path) -> dict[str, list[str]]:
-    """US-101 file names per group, read from a run record (its selection and training files) and the verdict's
-    validation rule."""
+def scene_groups(run_record: Path, validation: list[str]) -> dict[str, list[str]]:
+    """US-101 file names per group: the verdict's ``validation`` scenes, and the selection and training files of a
+    run record."""
     rec = json.loads(run_record.read_text())
     sel = rec["selection"]
     selection = [Path(f).name for part in sel["parts"] for f in part["files"] if "US101" in Path(f).name]
     training = [Path(f).name for f in sel["train_files"] if "US101" in Path(f).name]
-    _, val = lh.load_us101()
-    validation = [Path(s.source).name for s in val]
     overlap = (set(selection) | set(training)) & set(validation)
     if overlap:
         raise ValueError(f"{run_record}: scenes {sorted(overlap)} are both validation and selection/training scenes")
@@ -153,12 +150,9 @@ def main(argv: list[str] | None = None) -> None:
     from sb3_psgail.evaluation import BASELINES, evaluate
     from sb3_psgail.sim.simulator import Simulator
 
-    groups = scene_groups(args.run_record)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        from sb3_psgail.data import load_scenes
-
-        scenes = {Path(s.source).name: s for s in load_scenes(str(lh.US101.resolve()), ignore_unknown=True)}
+    train, val = lh.load_us101()  # the verdict's split, loaded once
+    scenes = {Path(s.source).name: s for s in [*train, *val]}
+    groups = scene_groups(args.run_record, [Path(s.source).name for s in val])
     sims = {g: Simulator([scenes[f] for f in files]) for g, files in groups.items()}
     specs = {g: all_windows(sim, HORIZON, lh.PRIME) for g, sim in sims.items()}
 
