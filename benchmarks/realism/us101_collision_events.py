@@ -1,7 +1,7 @@
 """How often, and in how many distinct events, committed models collide on US-101 at 5 s with every vehicle controlled.
 
-The verdict's US-101 protocol (100 sampled windows of the five validation scenes) visits every qualifying window of
-those scenes once, and consecutive windows start 0.1 s apart: one pair of vehicles drifting into each other in one
+The verdict's US-101 protocol samples 100 of the 116 qualifying windows of the five validation scenes, each once,
+and consecutive windows start 0.1 s apart: one pair of vehicles drifting into each other in one
 stretch of one recording shows up in several windows. The collision rate of a model is then a count of a few events,
 weighted by how many windows happen to reproduce each. This script counts those events and widens the set of
 scenes, so that two models' collision rates can be compared with the number of events behind them in view:
