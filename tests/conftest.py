@@ -29,7 +29,7 @@ def torch_single_threaded_session() -> Iterator[None]:
     th.set_num_threads(n_threads)
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def benchmark_script() -> Callable[[str], ModuleType]:
     """Import a script of ``benchmarks/realism`` by name (with its folder on the path while it imports its siblings)."""
 
