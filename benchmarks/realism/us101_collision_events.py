@@ -39,6 +39,9 @@ HORIZON = 50
 MERGE_FRAMES = 10
 #: a collision starting less than this behind the vehicle's leader (one step before) is a rear-end. Units: m
 INTO_LEADER_GAP = 1.5
+#: a step-to-step jump of the lane offset larger than this is a lane change (the offset is to the new lane's centre).
+#: Units: m
+LANE_CHANGE_JUMP = 1.5
 RESULTS = "benchmarks/results"  # model paths are relative to the repository root
 DEFAULT_MODELS = [
     *(f"psgail_seed{s}={RESULTS}/long_horizon_v6_recdisc4/models/psgail_seed{s}.zip" for s in (0, 1, 2)),
@@ -97,23 +100,57 @@ def events(df: pd.DataFrame, column: str = "is_colliding") -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def lane_changes(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (rollout, vehicle): whether the log (``log``) and the simulation (``sim``) change lanes in the window, and
+    the lane-offset error at the window's last step (``lateral_error``)."""
+    rows = df.sort_values(["rollout", "vehicle_id", "step"])
+    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
+    jumps = pd.DataFrame(
+        {
+            "log": per_vehicle["logged_lane_offset"].diff().abs() > LANE_CHANGE_JUMP,
+            "sim": per_vehicle["lane_offset"].diff().abs() > LANE_CHANGE_JUMP,
+        }
+    )
+    out = jumps.groupby([rows["rollout"], rows["vehicle_id"]]).any()
+    last = per_vehicle.tail(1).set_index(["rollout", "vehicle_id"])
+    return out.join((last["lane_offset"] - last["logged_lane_offset"]).rename("lateral_error"))
+
+
+def lane_record(df: pd.DataFrame) -> dict[str, Any]:
+    """How many vehicle-windows change lanes in the log and in the simulation, and the summed squared lane-offset
+    error at the last step over those where neither does (pooled into an in-lane lateral RMSE by :func:`table`)."""
+    lanes = lane_changes(df)
+    in_lane = lanes[~lanes["log"] & ~lanes["sim"]]
+    return {
+        "vehicle_windows": len(lanes),
+        "log_lane_changes": int(lanes["log"].sum()),
+        "sim_lane_changes": int(lanes["sim"].sum()),
+        "in_lane_windows": len(in_lane),
+        "in_lane_lateral_sq_sum": float((in_lane["lateral_error"] ** 2).sum()),
+    }
+
+
 def onset_kinds(df: pd.DataFrame) -> dict[str, Any]:
     """Where the simulated collisions start (each vehicle's first colliding step in a window): ``into_leader`` when
     the vehicle's gap to its own leader was under :data:`INTO_LEADER_GAP` one step before (it drove into the vehicle
     ahead), ``at_start`` when it collides from the window's first step, else ``other`` (a neighbour beside it, a
     vehicle cutting in, or one driving into it from behind); with each onset's step and the distance between its
-    simulated and logged lane offset there, for pooled medians."""
+    simulated and logged lane offset there, for pooled medians; and how many of the colliding vehicles change lanes
+    in the window in the log (``log_lane_change``) or in the simulation (``sim_lane_change``)."""
     rows = df.sort_values(["rollout", "vehicle_id", "step"])
     per_vehicle = rows.groupby(["rollout", "vehicle_id"])
     rows = rows.assign(prev_gap=per_vehicle["gap_to_leader"].shift(1), first_row=per_vehicle["step"].transform("min"))
     first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
     at_start = first["step"] == first["first_row"]
     into = ~at_start & (first["prev_gap"] < INTO_LEADER_GAP)
+    changes = lane_changes(df).loc[pd.MultiIndex.from_frame(first[["rollout", "vehicle_id"]])]
     return {
         "onsets": len(first),
         "into_leader": int(into.sum()),
         "at_start": int(at_start.sum()),
         "other": int((~into & ~at_start).sum()),
+        "log_lane_change": int(changes["log"].sum()),
+        "sim_lane_change": int(changes["sim"].sum()),
         "steps": first["step"].astype(int).tolist(),
         "lane_offset_errors_m": (first["lane_offset"] - first["logged_lane_offset"]).abs().round(4).tolist(),
     }
@@ -124,7 +161,7 @@ def measure(df: pd.DataFrame, logged: bool = False) -> dict[str, Any]:
     ev = events(df, column)
     per_window = df.groupby("rollout")[column].any()
     return {
-        **({} if logged else {"onset_kinds": onset_kinds(df)}),
+        **({} if logged else {"onset_kinds": onset_kinds(df), "lanes": lane_record(df)}),
         "collision_rate": float(df[column].mean()),
         "colliding_steps": int(df[column].sum()),
         "vehicle_steps": len(df),
@@ -226,8 +263,8 @@ def table(out: dict[str, Any]) -> str:
     lines += [
         "",
         "| method | onsets (vehicle x window) | not into its own leader | into its own leader | from the first step | "
-        "median onset step | median lane-offset error at onset [m] |",
-        "|---|---|---|---|---|---|---|",
+        "median onset step | median lane-offset error at onset [m] | changing lanes in the log | in the simulation |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for fam, names in families.items():  # once per method family
         kinds = [out["methods"][n][g].get("onset_kinds", {}) for n in names if n in out["methods"] for g in groups]
@@ -238,9 +275,27 @@ def table(out: dict[str, Any]) -> str:
         share = {key: sum(k[key] for k in kinds) / n_on for key in ("other", "into_leader", "at_start")}
         step = float(np.median([s for k in kinds for s in k["steps"]]))
         err = float(np.median([e for k in kinds for e in k["lane_offset_errors_m"]]))
+        lane = [sum(k.get(key, 0) for k in kinds) for key in ("log_lane_change", "sim_lane_change")]
         lines.append(
             f"| {fam} | {n_on} | {share['other']:.0%} | {share['into_leader']:.0%} | {share['at_start']:.0%} | {step:.0f} "
-            f"| {err:.2f} |"
+            f"| {err:.2f} | {lane[0]} | {lane[1]} |"
+        )
+    lines += [
+        "",
+        "| method | vehicle-windows | changing lanes in the log | in the simulation | lane-offset RMSE at 5 s where "
+        "neither changes lanes [m] |",
+        "|---|---|---|---|---|",
+    ]
+    for fam, names in families.items():  # once per method family
+        recs = [out["methods"][n][g]["lanes"] for n in names if n in out["methods"] for g in groups]
+        recs = [r for r in recs if r.get("vehicle_windows")]
+        if not recs:
+            continue
+        n_vw = sum(r["vehicle_windows"] for r in recs)
+        rmse = np.sqrt(sum(r["in_lane_lateral_sq_sum"] for r in recs) / sum(r["in_lane_windows"] for r in recs))
+        lines.append(
+            f"| {fam} | {n_vw} | {sum(r['log_lane_changes'] for r in recs) / n_vw:.1%} | "
+            f"{sum(r['sim_lane_changes'] for r in recs) / n_vw:.1%} | {rmse:.2f} |"
         )
     n_win = {g: out["methods"]["constant_velocity"][g]["windows"] for g in groups}
     lines.append("")

@@ -47,3 +47,20 @@ def test_a_collision_that_starts_close_behind_the_leader_is_a_rear_end(benchmark
     assert sorted(kinds["steps"]) == [20, 30] and kinds["lane_offset_errors_m"] == [0.5, 0.5]
     assert ce.onset_kinds(_rows([(0, 10, 7, 0)]))["at_start"] == 1  # no step before it to judge by
     assert ce.onset_kinds(_rows([(0, 10, 7, 50)]))["onsets"] == 0
+
+
+def test_a_jump_of_the_lane_offset_is_a_lane_change_and_in_lane_error_leaves_changers_out(benchmark_script):
+    ce = benchmark_script("us101_collision_events")
+    df = _rows([(0, 10, 7, 30), (0, 10, 8, 60), (0, 10, 9, 60)])
+    log_changes = (df["vehicle_id"] == 8) & (df["step"] >= 25)  # vehicle 8's log crosses into the next lane
+    df.loc[log_changes, "logged_lane_offset"] = -3.4
+    df.loc[(df["vehicle_id"] == 7) & (df["step"] >= 40), "lane_offset"] = -2.9  # vehicle 7 changes lanes in the sim
+    lanes = ce.lane_changes(df)
+    assert lanes["log"].to_dict() == {(0, 7): False, (0, 8): True, (0, 9): False}
+    assert lanes["sim"].to_dict() == {(0, 7): True, (0, 8): False, (0, 9): False}
+    rec = ce.lane_record(df)
+    # only vehicle 9 keeps its lane in both: its error at the last step is 0.5 m
+    assert (rec["vehicle_windows"], rec["log_lane_changes"], rec["sim_lane_changes"], rec["in_lane_windows"]) == (3, 1, 1, 1)
+    assert rec["in_lane_lateral_sq_sum"] == 0.25
+    kinds = ce.onset_kinds(df)  # vehicle 7 collides, and changes lanes in the simulation only
+    assert (kinds["onsets"], kinds["log_lane_change"], kinds["sim_lane_change"]) == (1, 0, 1)
