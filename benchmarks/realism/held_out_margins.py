@@ -8,7 +8,10 @@ each target would hold on recordings like these:
 - **I-80, 20 s**: the follower of every validation pair and of every pair the run held out for checkpoint selection,
   controlled from each start ``--every-s`` apart while 20 s remain;
 - **US-101, 5 s, every vehicle controlled**: every window of the five validation scenes and of the run's selection
-  scenes (the windows of ``us101_collision_events.py``).
+  scenes (the windows of ``us101_collision_events.py``);
+- **synthetic long roads, 20 s, 100 agents** (with ``--synthetic-seeds``): the verdict's 2 km road with an on-ramp,
+  drawn with generator seeds the verdict does not use (it uses seed 1), ``--synthetic-rollouts`` windows per road,
+  each window a unit of the resampling.
 
 Each target is computed as the verdict does (seed means of each algorithm's committed models), then again on
 ``--bootstrap`` resamples of the recordings (pairs for I-80, scenes for US-101, drawn with replacement; every model
@@ -38,7 +41,7 @@ RESULTS = "benchmarks/results/long_horizon_v6_recdisc4/models"
 DEFAULT_MODELS = [f"{a}_seed{s}={RESULTS}/{a}_seed{s}.zip" for a in ("psgail", "gail", "rail") for s in (0, 1, 2)]
 #: RAIL's published rates at 100 agents, 20 s (``REFERENCE.md`` section 6): collision, offroad, hard brake
 PUBLISHED_RAIL = {"collision": 0.031, "offroad": 0.007, "hard_brake": 0.030}
-I80_HORIZON, US101_HORIZON = 200, 50
+I80_HORIZON, US101_HORIZON, SYNTH_HORIZON, SYNTH_AGENTS = 200, 50, 200, 100
 
 
 def per_recording(df: pd.DataFrame, horizon: int) -> pd.DataFrame:
@@ -102,26 +105,45 @@ def targets(m: dict[str, dict[str, dict[str, float]]]) -> dict[str, bool]:
         "us101: PS-GAIL <= GAIL at 5 s": mean("us101", "psgail", "rmse_pos") <= mean("us101", "gail", "rmse_pos"),
         "us101: PS-GAIL |accel| > 3 on < 2 % of steps": mean("us101", "psgail", "hard_accel") < 0.02,
     }
-    for rate, published in PUBLISHED_RAIL.items():
-        ps = mean("us101", "psgail", rate)
-        out[f"us101: PS-GAIL {rate} rate below RAIL's published {published}"] = ps < published
-        out[f"us101: PS-GAIL {rate} rate <= the trained RAIL's"] = ps <= mean("us101", "rail", rate)
+    if "synthetic" in m:
+        out["synthetic: PS-GAIL <= GAIL at 20 s"] = mean("synthetic", "psgail", "rmse_pos") <= mean(
+            "synthetic", "gail", "rmse_pos"
+        )
+    for road in ("us101", "synthetic"):
+        if road not in m:
+            continue
+        for rate, published in PUBLISHED_RAIL.items():
+            ps = mean(road, "psgail", rate)
+            out[f"{road}: PS-GAIL {rate} rate below RAIL's published {published}"] = ps < published
+            out[f"{road}: PS-GAIL {rate} rate <= the trained RAIL's"] = ps <= mean(road, "rail", rate)
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--models", default=",".join(DEFAULT_MODELS), help="NAME=ZIP,... (the algorithm is NAME's prefix)")
+    p.add_argument(
+        "--models",
+        default=",".join(DEFAULT_MODELS),
+        help="NAME=ZIP,... (the algorithm is NAME's first word; only psgail_seedK, gail_seedK, rail_seedK enter the targets)",
+    )
     p.add_argument("--run-record", type=Path, default=DEFAULT_RUN, help="a run JSON whose selection files to add")
     p.add_argument(
         "--every-s", type=float, default=5.0, help="seconds between I-80 starts of one pair (0: one start, the verdict's)"
     )
+    p.add_argument("--synthetic-seeds", default="", help="generator seeds of synthetic long roads to add, e.g. 2,3,4")
+    p.add_argument("--synthetic-rollouts", type=int, default=8, help="windows of 100 agents per synthetic road")
     p.add_argument("--bootstrap", type=int, default=2000, help="resamples of the recordings")
     p.add_argument("--seed", type=int, default=0, help="seed of the resampling")
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
-    if args.every_s < 0 or args.bootstrap < 1:
-        p.error(f"--every-s must be >= 0 and --bootstrap >= 1, got {args.every_s} and {args.bootstrap}")
+    if args.every_s < 0 or args.bootstrap < 1 or args.synthetic_rollouts < 1:
+        p.error(
+            f"--every-s must be >= 0, --bootstrap and --synthetic-rollouts >= 1, got {args.every_s}, {args.bootstrap} "
+            f"and {args.synthetic_rollouts}"
+        )
+    synth_seeds = [int(x) for x in args.synthetic_seeds.split(",") if x.strip()]
+    if 1 in synth_seeds:
+        p.error("--synthetic-seeds: seed 1 is the verdict's road, not a held-out one")
 
     from sb3_psgail.evaluation import BASELINES, evaluate
     from sb3_psgail.sim.simulator import Simulator
@@ -142,23 +164,39 @@ def main(argv: list[str] | None = None) -> None:
         "us101": all_windows(us_sim, US101_HORIZON, lh.PRIME),
     }
     sims, horizons = {"i80": i80_sim, "us101": us_sim}, {"i80": I80_HORIZON, "us101": US101_HORIZON}
+    if synth_seeds:
+        sims["synthetic"] = Simulator([scene for seed in synth_seeds for scene in lh.load_synthetic(seed)])
+        horizons["synthetic"] = SYNTH_HORIZON
 
     methods: dict[str, tuple[Any, Path | None]] = {}
-    for item in args.models.split(","):  # once per model
+    for item in filter(None, args.models.split(",")):  # once per model
         name, path = item.split("=", 1)
         full = Path(path) if Path(path).is_absolute() else lh.REPO / path
         if not full.is_file():
             raise FileNotFoundError(f"--models: {name}: no model zip at {full}")
-        methods[name] = (lh.algo_class(name.split("_seed")[0]), full.resolve())
+        methods[name] = (lh.algo_class(name.split("_")[0]), full.resolve())
     methods["constant_velocity"] = (None, None)
     methods["idm_mobil"] = (None, None)
 
     t0 = time.perf_counter()
-    stats: dict[str, dict[str, pd.DataFrame]] = {"i80": {}, "us101": {}}
+    stats: dict[str, dict[str, pd.DataFrame]] = {road: {} for road in sims}
     for name, (cls, path) in methods.items():  # once per model
         model = BASELINES[name]() if cls is None else cls.load(str(path))
         for road in stats:  # once per road
-            df = evaluate(model, None, instances=specs[road], horizon=horizons[road], simulator=sims[road], method=name)
+            if road == "synthetic":  # the same sampled windows for every method (one seed); each window is a unit
+                df = evaluate(
+                    model,
+                    None,
+                    n_controlled=SYNTH_AGENTS,
+                    n_rollouts=args.synthetic_rollouts * len(synth_seeds),
+                    horizon=SYNTH_HORIZON,
+                    seed=0,
+                    simulator=sims[road],
+                    method=name,
+                )
+                df = df.assign(scene_id=df["scene_id"].astype(str) + "#" + df["rollout"].astype(str))
+            else:
+                df = evaluate(model, None, instances=specs[road], horizon=horizons[road], simulator=sims[road], method=name)
             stats[road][name] = per_recording(df, horizons[road])
         print(name, f"{time.perf_counter() - t0:.0f} s", flush=True)
     recordings = {road: stats[road]["constant_velocity"].index for road in stats}
@@ -182,7 +220,8 @@ def main(argv: list[str] | None = None) -> None:
     out = {
         "command": " ".join(["python", *sys.argv]),
         "recordings": {road: list(r) for road, r in recordings.items()},
-        "rollouts": {road: len(s) for road, s in specs.items()},
+        "rollouts": {road: len(r) if road == "synthetic" else len(specs[road]) for road, r in recordings.items()},
+        "synthetic_seeds": synth_seeds,
         "every_s": args.every_s,
         "bootstrap": args.bootstrap,
         "metrics": point,
@@ -198,19 +237,24 @@ def main(argv: list[str] | None = None) -> None:
 
 def table(out: dict[str, Any]) -> str:
     """Markdown: every method's pooled metrics on the held-out recordings, then each target with its hold rate."""
+    m = out["metrics"]
+    synth = "synthetic" in m
     lines = [
         "| method | I-80 20 s [m] | speed RMSE 20 s | I-80 coll. / off | US-101 5 s [m] | collision | offroad | hard brake "
-        "| \\|accel\\| > 3 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| \\|accel\\| > 3 |" + (" synthetic 20 s [m] | collision | offroad | hard brake |" if synth else ""),
+        "|---|---|---|---|---|---|---|---|---|" + ("---|---|---|---|" if synth else ""),
     ]
-    m = out["metrics"]
     for name in m["us101"]:  # once per method
         i, u = m["i80"][name], m["us101"][name]
-        lines.append(
+        row = (
             f"| {name} | {i['rmse_pos']:.1f} | {i['rmse_speed']:.2f} | {i['collision']:.4f} / {i['offroad']:.4f} | "
             f"{u['rmse_pos']:.2f} | {u['collision']:.4f} | {u['offroad']:.4f} | {u['hard_brake']:.4f} | "
             f"{u['hard_accel']:.4f} |"
         )
+        if synth:
+            y = m["synthetic"][name]
+            row += f" {y['rmse_pos']:.1f} | {y['collision']:.4f} | {y['offroad']:.4f} | {y['hard_brake']:.4f} |"
+        lines.append(row)
     lines += [
         "",
         f"| target (seed means) | met on these recordings | hold rate over {out['bootstrap']} resamples |",
@@ -222,7 +266,13 @@ def table(out: dict[str, Any]) -> str:
     lines.append(
         f"Held out: {n['i80']} I-80 pairs ({out['rollouts']['i80']} starts"
         + (f", {out['every_s']:g} s apart), " if out["every_s"] else ", one per pair), ")
-        + f"{n['us101']} US-101 scenes ({out['rollouts']['us101']} windows, every vehicle controlled)."
+        + f"{n['us101']} US-101 scenes ({out['rollouts']['us101']} windows, every vehicle controlled)"
+        + (
+            f", {n['synthetic']} windows of {SYNTH_AGENTS} agents on synthetic roads of generator seeds "
+            f"{', '.join(map(str, out['synthetic_seeds']))}."
+            if synth
+            else "."
+        )
     )
     return "\n".join(lines) + "\n"
 

@@ -72,7 +72,7 @@ def _draw(psgail: list[float], gail: list[float], rail: list[float], cv: float) 
         **{f"rail_seed{k}": row(v, v / 1000) for k, v in enumerate(rail)},
         "constant_velocity": row(cv, 0.04),
     }
-    return {"i80": road, "us101": road}
+    return {"i80": road, "us101": road, "synthetic": road}
 
 
 def test_targets_compare_seed_means_in_the_stated_direction(benchmark_script):
@@ -82,6 +82,10 @@ def test_targets_compare_seed_means_in_the_stated_direction(benchmark_script):
     assert got["i80: PS-GAIL <= GAIL at 20 s"] and got["us101: PS-GAIL < constant velocity at 5 s"]
     assert not got["us101: PS-GAIL collision rate <= the trained RAIL's"]
     assert got["us101: PS-GAIL collision rate below RAIL's published 0.031"]
+    assert got["synthetic: PS-GAIL <= GAIL at 20 s"] and not got["synthetic: PS-GAIL collision rate <= the trained RAIL's"]
     got = hom.targets(_draw([4.0, 5.0, 6.1], [5.0, 5.0, 5.0], [6.0, 6.0, 6.0], cv=5.0))
     assert not got["i80: PS-GAIL <= GAIL at 20 s"] and not got["us101: PS-GAIL < constant velocity at 5 s"]
     assert got["us101: PS-GAIL collision rate <= the trained RAIL's"]
+    assert not got["synthetic: PS-GAIL <= GAIL at 20 s"] and got["synthetic: PS-GAIL offroad rate <= the trained RAIL's"]
+    without = {road: v for road, v in _draw([5.0], [5.0], [5.0], cv=6.0).items() if road != "synthetic"}
+    assert not any(name.startswith("synthetic") for name in hom.targets(without))  # no synthetic roads, no targets
