@@ -126,6 +126,14 @@ ARMS["y_allagents_recdisc4"] = {**ARMS["v_recdisc4_lambda95"], "curriculum": {"s
 # v keeping the checkpoint by RMSE plus 50 x the selection scenes' collision and offroad fractions (o_select_rates
 # weighed them 10x and never changed a pick): the same training per seed, another checkpoint kept where it collides less
 ARMS["z_select_rates50"] = {**ARMS["v_recdisc4_lambda95"], "select_rates_weight": 50.0}
+# v with the synthetic long road as a fifth of the controlled vehicles and the curriculum to 100 agents there (p's data
+# on v): the synthetic roads have standing queues (a tenth of their steps below 0.5 m/s) that the real data barely
+# has, and v's drivers creep into stopped leaders on synthetic roads they never saw
+ARMS["aa_synth_recdisc4"] = {
+    **ARMS["v_recdisc4_lambda95"],
+    "shares": ARMS["p_synth95"]["shares"],
+    "curriculum": ARMS["p_synth95"]["curriculum"],
+}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
