@@ -134,8 +134,10 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--synthetic-rollouts", type=int, default=8, help="windows of 100 agents per synthetic road")
     p.add_argument("--bootstrap", type=int, default=2000, help="resamples of the recordings")
     p.add_argument("--seed", type=int, default=0, help="seed of the resampling")
-    p.add_argument("--out", type=Path, required=True)
+    lh.add_output_args(p, "margins.json")
     args = p.parse_args(argv)
+    if lh.rewrite_table(args, "margins.json", table):
+        return
     if args.every_s < 0 or args.bootstrap < 1 or args.synthetic_rollouts < 1:
         p.error(
             f"--every-s must be >= 0, --bootstrap and --synthetic-rollouts >= 1, got {args.every_s}, {args.bootstrap} "
@@ -255,6 +257,7 @@ def table(out: dict[str, Any]) -> str:
             y = m["synthetic"][name]
             row += f" {y['rmse_pos']:.1f} | {y['collision']:.4f} | {y['offroad']:.4f} | {y['hard_brake']:.4f} |"
         lines.append(row)
+    lines += ["", *family_table(m)]
     lines += [
         "",
         f"| target (seed means) | met on these recordings | hold rate over {out['bootstrap']} resamples |",
@@ -275,6 +278,31 @@ def table(out: dict[str, Any]) -> str:
         )
     )
     return "\n".join(lines) + "\n"
+
+
+def family_table(m: dict[str, dict[str, dict[str, float]]]) -> list[str]:
+    """Markdown lines: mean ± std over the seeds of each family of models (the name before ``_seed``)."""
+    roads = [r for r in ("us101", "i80", "synthetic") if r in m]
+    families: dict[str, list[str]] = {}
+    for name in m["us101"]:  # once per method
+        families.setdefault(name.rsplit("_seed", 1)[0], []).append(name)
+    head = {
+        "us101": "US-101 5 s [m] | collision",
+        "i80": "I-80 20 s [m] | colliding",
+        "synthetic": "synthetic 20 s [m] | collision",
+    }
+    lines = [
+        "| family (mean ± std over seeds) | seeds | " + " | ".join(head[r] for r in roads) + " |",
+        "|---|---|" + "---|---|" * len(roads),
+    ]
+    for fam, names in families.items():  # once per family
+        cells = []
+        for road in roads:  # once per road
+            pos = np.array([m[road][n]["rmse_pos"] for n in names])
+            coll = np.array([m[road][n]["collision"] for n in names])
+            cells.append(f"{pos.mean():.2f} ± {pos.std():.2f} | {coll.mean():.4f}")
+        lines.append(f"| {fam} | {len(names)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ evenly over its scenes.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import os
@@ -28,6 +29,7 @@ import platform
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -409,6 +411,20 @@ def json_default(value: Any) -> Any:
     if isinstance(value, (tuple, set)):
         return list(value)
     return str(value)
+
+
+def add_output_args(parser: argparse.ArgumentParser, record: str) -> None:
+    """``--out`` (the results folder) and ``--table-only`` (rewrite its ``table.md`` from ``record``, run nothing)."""
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--table-only", action="store_true", help=f"rewrite table.md from OUT/{record}")
+
+
+def rewrite_table(args: argparse.Namespace, record: str, table: Callable[[dict[str, Any]], str]) -> bool:
+    """With ``--table-only``, rewrite ``OUT/table.md`` from ``OUT/record`` and say so (True); else False."""
+    if not args.table_only:
+        return False
+    (args.out / "table.md").write_text(table(json.loads((args.out / record).read_text())))
+    return True
 
 
 def write_json(path: Path, obj: Any) -> None:

@@ -2,12 +2,18 @@
 
 The long-horizon benchmark's synthetic evaluation (generator seed 1, 2 km, 100 controlled of the vehicles present,
 the others replaying the generated log, 20 s, 4 rollouts, seed 0), split by second of the rollout, by position along
-the road, by the controlled vehicle's lane offset, and against the same vehicles in the log (``logged_*`` columns).
+the road, by the controlled vehicle's lane offset, and against the same vehicles in the log (``logged_*`` columns);
+with ``--seeds`` and ``--rollouts``, on other roads of the same generator. Each collision onset (a vehicle's first
+colliding step in a window) is classified as in ``us101_collision_events.py`` (into its own leader, or not; lane
+changes), and the onsets into the leader are described by the speed, the acceleration one step before and whether
+the leader changed in the 2 s before (a gap jump of more than :data:`LEADER_CHANGE_JUMP`).
 
 Run (repository root)::
 
     OMP_NUM_THREADS=1 python benchmarks/realism/synthetic_collisions.py \
         --models psgail=benchmarks/results/long_horizon_v4/models/psgail_seed0.zip --out /tmp/synthetic_collisions.json
+    # the roads the verdict never drives
+    OMP_NUM_THREADS=1 python benchmarks/realism/synthetic_collisions.py --seeds 2,3,4 --rollouts 24 --models ... --out F
 """
 
 from __future__ import annotations
@@ -21,6 +27,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import long_horizon_common as lh
+from us101_collision_events import onset_kinds
+
+#: a change of the gap to the leader by more than this within 2 s is a new leader (a cut-in or a lane change). Units: m
+LEADER_CHANGE_JUMP = 8.0
 
 
 def breakdown(df: Any) -> dict[str, Any]:
@@ -53,29 +63,101 @@ def breakdown(df: Any) -> dict[str, Any]:
     out["speed_of_colliding_mean"] = float(df["speed"].to_numpy()[col].mean()) if col.any() else None
     out["logged_speed_of_colliding_mean"] = float(df["logged_speed"].to_numpy()[col].mean()) if col.any() else None
     out["nearest_object_median_m"] = float(np.median(dist))
+    kinds = onset_kinds(df)
+    out["onsets"] = {k: v for k, v in kinds.items() if not isinstance(v, list)}
+    out["onsets"]["median_step"] = float(np.median(kinds["steps"])) if kinds["steps"] else None
+    rows = df.sort_values(["rollout", "vehicle_id", "step"])
+    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
+    rows = rows.assign(
+        gap_1=per_vehicle["gap_to_leader"].shift(1),
+        gap_20=per_vehicle["gap_to_leader"].shift(20),
+        accel_1=per_vehicle["accel"].shift(1),
+        speed_1=per_vehicle["speed"].shift(1),
+    )
+    first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
+    into = first[first["gap_1"] < 1.5]
+    out["into_leader"] = {
+        "onsets": len(into),
+        "median_speed_mps": float(into["speed_1"].median()) if len(into) else None,
+        "median_accel_before_mps2": float(into["accel_1"].median()) if len(into) else None,
+        "median_gap_2s_before_m": float(into["gap_20"].median()) if len(into) else None,
+        "share_new_leader_in_2s": float(((into["gap_20"] - into["gap_1"]).abs() > LEADER_CHANGE_JUMP).mean())
+        if len(into)
+        else None,
+    }
+    colliding_steps = df[df["is_colliding"]].groupby(["rollout", "vehicle_id"]).size()
+    out["mean_colliding_steps_per_colliding_vehicle"] = float(colliding_steps.mean()) if len(colliding_steps) else None
+    out["accel_quantiles_0.001_0.01"] = [float(q) for q in df["accel"].quantile([0.001, 0.01])]
+    out["logged_accel_quantiles_0.001_0.01"] = [float(q) for q in df["logged_accel"].quantile([0.001, 0.01])]
+    out["min_accel"] = float(df["accel"].min())
+    out["logged_speed_shares"] = speed_shares(df)
     return out
+
+
+def speed_shares(df: Any) -> dict[str, float]:
+    """Shares of the controlled vehicles' logged steps below 0.5, 2 and 5 m/s, and the median logged gap to the leader
+    below 2 m/s: how much standing and creeping traffic the recording holds."""
+    v = df["logged_speed"].to_numpy()
+    slow = v < 2.0
+    return {
+        "below_0.5": float(np.mean(v < 0.5)),
+        "below_2": float(np.mean(slow)),
+        "below_5": float(np.mean(v < 5.0)),
+        "median_gap_below_2_m": float(np.nanmedian(df["logged_gap_to_leader"].to_numpy()[slow])) if slow.any() else None,
+    }
+
+
+def real_speed_shares() -> dict[str, dict[str, float | None]]:
+    """:func:`speed_shares` of the real recordings, replayed: every I-80 pair (the follower, from 0.5 s after its first
+    frame and every 10 s after) and 100 sampled 5 s windows of the 21 US-101 scenes, every vehicle."""
+    from sb3_psgail.evaluation import BASELINES, evaluate
+    from sb3_psgail.sim.simulator import Simulator
+
+    log = BASELINES["logged_replay"]()
+    pairs = Simulator([scene for part in lh.load_pairs() for scene in part])
+    us = Simulator([scene for part in lh.load_us101() for scene in part])
+    df_pairs = evaluate(log, None, instances=lh.i80_instances(pairs, 200, 10.0), horizon=200, simulator=pairs)
+    df_us = evaluate(log, None, n_controlled="all", n_rollouts=100, horizon=50, seed=0, simulator=us)
+    return {"i80_pairs": speed_shares(df_pairs), "us101": speed_shares(df_us)}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--models", default="", help="comma-separated name=model.zip (constant velocity and IDM always run)")
+    p.add_argument("--seeds", default="", help="generator seeds of the roads (default: the verdict's road, seed 1)")
+    p.add_argument("--rollouts", type=int, default=4, help="windows of 100 agents, over all the roads")
+    p.add_argument("--real-speed-shares", action="store_true", help="also the real recordings' slow-traffic shares")
     p.add_argument("--out", required=True)
     args = p.parse_args()
+    if args.rollouts < 1:
+        p.error(f"--rollouts must be >= 1, got {args.rollouts}")
 
     import torch as th
 
     from sb3_psgail.adversarial.checkpoint import load_model
     from sb3_psgail.evaluation import BASELINES, evaluate
 
+    from sb3_psgail.sim.simulator import Simulator
+
     th.set_num_threads(1)
-    val = lh.validation(with_synthetic=True)
+    seeds = [int(k) for k in args.seeds.split(",") if k.strip()]
+    road = Simulator([s for k in seeds for s in lh.load_synthetic(k)]) if seeds else lh.validation(True).synthetic
     methods: dict[str, Any] = {"constant_velocity": BASELINES["constant_velocity"](), "idm_mobil": BASELINES["idm_mobil"]()}
     for item in [v for v in args.models.split(",") if v]:
         name, _, path = item.partition("=")
         methods[name] = load_model(path, device="cpu")  # the class the zip records
-    result: dict[str, Any] = {"command": " ".join(sys.argv), "provenance": lh.provenance(), "results": {}}
+    result: dict[str, Any] = {
+        "command": " ".join(sys.argv),
+        "seeds": seeds or [1],
+        "rollouts": args.rollouts,
+        "provenance": lh.provenance(),
+        "results": {},
+    }
+    if args.real_speed_shares:
+        result["real_logged_speed_shares"] = real_speed_shares()
+        print("real recordings", result["real_logged_speed_shares"], flush=True)
     for name, m in methods.items():
-        df = evaluate(m, None, n_controlled=100, n_rollouts=4, horizon=200, seed=0, simulator=val.synthetic, method=name)
+        df = evaluate(m, None, n_controlled=100, n_rollouts=args.rollouts, horizon=200, seed=0, simulator=road, method=name)
         r = breakdown(df)
         result["results"][name] = r
         print(name, {k: v for k, v in r.items() if isinstance(v, float)}, flush=True)

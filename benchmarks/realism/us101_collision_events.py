@@ -26,6 +26,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -177,11 +178,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--models", default=",".join(DEFAULT_MODELS), help="NAME=ZIP,... (the algorithm is NAME's prefix)")
     p.add_argument("--add-models", default="", help="more NAME=ZIP,... after --models")
     p.add_argument("--run-record", type=Path, default=DEFAULT_RUN, help="a run JSON whose selection/training files to use")
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--table-only", action="store_true", help="rewrite table.md from OUT/events.json")
+    lh.add_output_args(p, "events.json")
     args = p.parse_args(argv)
-    if args.table_only:
-        (args.out / "table.md").write_text(table(json.loads((args.out / "events.json").read_text())))
+    if lh.rewrite_table(args, "events.json", table):
         return
 
     from sb3_psgail.evaluation import BASELINES, evaluate
@@ -266,11 +265,16 @@ def table(out: dict[str, Any]) -> str:
         "median onset step | median lane-offset error at onset [m] | changing lanes in the log | in the simulation |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for fam, names in families.items():  # once per method family
-        kinds = [out["methods"][n][g].get("onset_kinds", {}) for n in names if n in out["methods"] for g in groups]
-        kinds = [k for k in kinds if k.get("onsets")]
-        if not kinds:
-            continue
+
+    def records(key: str, count: str) -> Iterator[tuple[str, list[dict[str, Any]]]]:
+        """Each family's ``key`` records over its models and groups, those with a nonzero ``count``."""
+        for fam, names in families.items():  # once per method family
+            recs = [out["methods"][n][g].get(key, {}) for n in names if n in out["methods"] for g in groups]
+            recs = [r for r in recs if r.get(count)]
+            if recs:
+                yield fam, recs
+
+    for fam, kinds in records("onset_kinds", "onsets"):  # once per method family with collisions
         n_on = sum(k["onsets"] for k in kinds)
         share = {key: sum(k[key] for k in kinds) / n_on for key in ("other", "into_leader", "at_start")}
         step = float(np.median([s for k in kinds for s in k["steps"]]))
@@ -286,11 +290,7 @@ def table(out: dict[str, Any]) -> str:
         "neither changes lanes [m] |",
         "|---|---|---|---|---|",
     ]
-    for fam, names in families.items():  # once per method family
-        recs = [out["methods"][n][g]["lanes"] for n in names if n in out["methods"] for g in groups]
-        recs = [r for r in recs if r.get("vehicle_windows")]
-        if not recs:
-            continue
+    for fam, recs in records("lanes", "vehicle_windows"):  # once per method family
         n_vw = sum(r["vehicle_windows"] for r in recs)
         rmse = np.sqrt(sum(r["in_lane_lateral_sq_sum"] for r in recs) / sum(r["in_lane_windows"] for r in recs))
         lines.append(
