@@ -6,7 +6,8 @@ the road, by the controlled vehicle's lane offset, and against the same vehicles
 with ``--seeds`` and ``--rollouts``, on other roads of the same generator. Each collision onset (a vehicle's first
 colliding step in a window) is classified as in ``us101_collision_events.py`` (into its own leader, or not; lane
 changes), and the onsets into the leader are described by the speed, the acceleration one step before and whether
-the leader changed in the 2 s before (a gap jump of more than :data:`LEADER_CHANGE_JUMP`).
+the leader changed in the 2 s before (a gap jump of more than :data:`LEADER_CHANGE_JUMP`); and what a vehicle does
+next when it is slow and close behind its leader, against the log (:func:`queue_behaviour`).
 
 Run (repository root)::
 
@@ -91,6 +92,36 @@ def breakdown(df: Any) -> dict[str, Any]:
     out["logged_accel_quantiles_0.001_0.01"] = [float(q) for q in df["logged_accel"].quantile([0.001, 0.01])]
     out["min_accel"] = float(df["accel"].min())
     out["logged_speed_shares"] = speed_shares(df)
+    out["in_queue"] = queue_behaviour(df)
+    return out
+
+
+#: speed bands of :func:`queue_behaviour`. Units: m/s
+QUEUE_SPEED_BANDS = ((0.0, 0.5), (0.5, 2.0), (2.0, 5.0))
+#: a vehicle this close behind its leader is in a queue. Units: m
+QUEUE_GAP = 5.0
+
+
+def queue_behaviour(df: Any) -> dict[str, dict[str, float | int]]:
+    """What a vehicle does next when it is slow and less than :data:`QUEUE_GAP` behind its leader, per speed band, for
+    the simulation (not yet colliding) and for the log on the same windows: the steps, the mean acceleration of the
+    next step, and the share of next steps accelerating by more than 0.3 m/s²."""
+    rows = df.sort_values(["rollout", "vehicle_id", "step"])
+    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
+    nxt, log_nxt = per_vehicle["accel"].shift(-1), per_vehicle["logged_accel"].shift(-1)
+    out: dict[str, dict[str, float | int]] = {}
+    for lo, hi in QUEUE_SPEED_BANDS:  # once per speed band
+        sim = rows["speed"].between(lo, hi, inclusive="left") & (rows["gap_to_leader"] < QUEUE_GAP) & ~rows["is_colliding"]
+        log = rows["logged_speed"].between(lo, hi, inclusive="left") & (rows["logged_gap_to_leader"] < QUEUE_GAP)
+        a, b = nxt[sim].dropna(), log_nxt[log].dropna()
+        out[f"{lo:g}-{hi:g}"] = {
+            "steps": len(a),
+            "next_accel_mean": float(a.mean()) if len(a) else float("nan"),
+            "share_accelerating": float((a > 0.3).mean()) if len(a) else float("nan"),
+            "logged_steps": len(b),
+            "logged_next_accel_mean": float(b.mean()) if len(b) else float("nan"),
+            "logged_share_accelerating": float((b > 0.3).mean()) if len(b) else float("nan"),
+        }
     return out
 
 
