@@ -93,11 +93,13 @@ def breakdown(df: Any) -> dict[str, Any]:
     out["min_accel"] = float(df["accel"].min())
     out["logged_speed_shares"] = speed_shares(df)
     out["in_queue"] = queue_behaviour(df)
+    out["rolling_back_share"] = float((df["speed"] < 0).mean())
+    out["logged_rolling_back_share"] = float((df["logged_speed"] < 0).mean())
     return out
 
 
 #: speed bands of :func:`queue_behaviour`. Units: m/s
-QUEUE_SPEED_BANDS = ((0.0, 0.5), (0.5, 2.0), (2.0, 5.0))
+QUEUE_SPEED_BANDS = ((-np.inf, 0.0), (0.0, 0.5), (0.5, 2.0), (2.0, 5.0))
 #: a vehicle this close behind its leader is in a queue. Units: m
 QUEUE_GAP = 5.0
 
@@ -114,7 +116,7 @@ def queue_behaviour(df: Any) -> dict[str, dict[str, float | int]]:
         sim = rows["speed"].between(lo, hi, inclusive="left") & (rows["gap_to_leader"] < QUEUE_GAP) & ~rows["is_colliding"]
         log = rows["logged_speed"].between(lo, hi, inclusive="left") & (rows["logged_gap_to_leader"] < QUEUE_GAP)
         a, b = nxt[sim].dropna(), log_nxt[log].dropna()
-        out[f"{lo:g}-{hi:g}"] = {
+        out["below 0" if lo == -np.inf else f"{lo:g}-{hi:g}"] = {
             "steps": len(a),
             "next_accel_mean": float(a.mean()) if len(a) else float("nan"),
             "share_accelerating": float((a > 0.3).mean()) if len(a) else float("nan"),

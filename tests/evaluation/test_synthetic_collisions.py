@@ -35,6 +35,7 @@ def test_moving_off_behind_a_close_leader_is_counted_against_the_log_standing_st
     assert band["next_accel_mean"] == np.mean([0.5, 0.5, 0.1, 0.0])
     assert (band["logged_steps"], band["logged_share_accelerating"]) == (4, 0.0)
     assert got["0.5-2"]["steps"] == 0 and np.isnan(got["0.5-2"]["next_accel_mean"])
+    assert sc.queue_behaviour(_queue([0.5] * 3, speed=-0.1, gap=3.0))["below 0"]["steps"] == 2  # rolling back
 
 
 def test_far_behind_or_already_colliding_is_not_in_a_queue(benchmark_script):
