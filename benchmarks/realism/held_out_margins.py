@@ -35,7 +35,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import long_horizon_common as lh
-from us101_collision_events import DEFAULT_RUN, all_windows, scene_groups
+from us101_collision_events import DEFAULT_RUN, all_windows, group_scenes
 
 RESULTS = "benchmarks/results/long_horizon_v6_recdisc4/models"
 DEFAULT_MODELS = [f"{a}_seed{s}={RESULTS}/{a}_seed{s}.zip" for a in ("psgail", "gail", "rail") for s in (0, 1, 2)]
@@ -150,10 +150,8 @@ def main(argv: list[str] | None = None) -> None:
     from sb3_psgail.evaluation import BASELINES, evaluate
     from sb3_psgail.sim.simulator import Simulator
 
-    us_train, us_val = lh.load_us101()
-    us_by_name = {Path(s.source).name: s for s in [*us_train, *us_val]}
-    groups = scene_groups(args.run_record, [Path(s.source).name for s in us_val])
-    us_sim = Simulator([us_by_name[f] for f in [*groups["validation"], *groups["selection"]]])
+    _, us_scenes = group_scenes(args.run_record)
+    us_sim = Simulator([*us_scenes["validation"], *us_scenes["selection"]])
     pair_train, pair_val = lh.load_pairs()
     sel = json.loads(args.run_record.read_text())["selection"]
     sel_pairs = {Path(f).name for part in sel["parts"] for f in part["files"] if "i80" in Path(f).name}
@@ -170,13 +168,7 @@ def main(argv: list[str] | None = None) -> None:
         sims["synthetic"] = Simulator([scene for seed in synth_seeds for scene in lh.load_synthetic(seed)])
         horizons["synthetic"] = SYNTH_HORIZON
 
-    methods: dict[str, tuple[Any, Path | None]] = {}
-    for item in filter(None, args.models.split(",")):  # once per model
-        name, path = item.split("=", 1)
-        full = Path(path) if Path(path).is_absolute() else lh.REPO / path
-        if not full.is_file():
-            raise FileNotFoundError(f"--models: {name}: no model zip at {full}")
-        methods[name] = (lh.algo_class(name.split("_")[0]), full.resolve())
+    methods: dict[str, tuple[Any, Path | None]] = dict(lh.parse_models(args.models.split(",")))
     methods["constant_velocity"] = (None, None)
     methods["idm_mobil"] = (None, None)
 

@@ -195,6 +195,22 @@ def trainer_kwargs_name() -> str:
     return "discriminator_trainer_kwargs" if "discriminator_trainer_kwargs" in params else "critic_trainer_kwargs"
 
 
+def parse_models(items: list[str], option: str = "--models") -> dict[str, tuple[Any, Path]]:
+    """``NAME=ZIP`` items (empty ones skipped) -> name -> (algorithm class, resolved zip). The class is named by the
+    name's first word (``psgail_...``, ``gail_...``, ``rail_...``); a relative path is taken from the repository root.
+
+    :raises FileNotFoundError: a zip that is not there, named with its item
+    """
+    methods: dict[str, tuple[Any, Path]] = {}
+    for item in filter(None, items):  # once per model
+        name, path = item.split("=", 1)
+        full = Path(path) if Path(path).is_absolute() else REPO / path
+        if not full.is_file():
+            raise FileNotFoundError(f"{option}: {name}: no model zip at {full}")
+        methods[name] = (algo_class(name.split("_")[0]), full.resolve())
+    return methods
+
+
 def algo_class(algo: str) -> Any:
     from sb3_psgail.adversarial import GAIL, PSGAIL, RAIL
 

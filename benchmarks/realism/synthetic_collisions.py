@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import long_horizon_common as lh
-from us101_collision_events import onset_kinds
+from us101_collision_events import onset_kinds, onset_rows
 
 #: a change of the gap to the leader by more than this within 2 s is a new leader (a cut-in or a lane change). Units: m
 LEADER_CHANGE_JUMP = 8.0
@@ -67,22 +67,14 @@ def breakdown(df: Any) -> dict[str, Any]:
     kinds = onset_kinds(df)
     out["onsets"] = {k: v for k, v in kinds.items() if not isinstance(v, list)}
     out["onsets"]["median_step"] = float(np.median(kinds["steps"])) if kinds["steps"] else None
-    rows = df.sort_values(["rollout", "vehicle_id", "step"])
-    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
-    rows = rows.assign(
-        gap_1=per_vehicle["gap_to_leader"].shift(1),
-        gap_20=per_vehicle["gap_to_leader"].shift(20),
-        accel_1=per_vehicle["accel"].shift(1),
-        speed_1=per_vehicle["speed"].shift(1),
-    )
-    first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
-    into = first[first["gap_1"] < 1.5]
+    first = onset_rows(df, gap_20=("gap_to_leader", 20), accel_1=("accel", 1), speed_1=("speed", 1))
+    into = first[first["into_leader"]]
     out["into_leader"] = {
         "onsets": len(into),
         "median_speed_mps": float(into["speed_1"].median()) if len(into) else None,
         "median_accel_before_mps2": float(into["accel_1"].median()) if len(into) else None,
         "median_gap_2s_before_m": float(into["gap_20"].median()) if len(into) else None,
-        "share_new_leader_in_2s": float(((into["gap_20"] - into["gap_1"]).abs() > LEADER_CHANGE_JUMP).mean())
+        "share_new_leader_in_2s": float(((into["gap_20"] - into["prev_gap"]).abs() > LEADER_CHANGE_JUMP).mean())
         if len(into)
         else None,
     }

@@ -67,6 +67,14 @@ def scene_groups(run_record: Path, validation: list[str]) -> dict[str, list[str]
     return {"validation": validation, "selection": selection, "training": training}
 
 
+def group_scenes(run_record: Path) -> tuple[dict[str, list[str]], dict[str, list[Any]]]:
+    """The file names of :func:`scene_groups` and the loaded scenes of each group (the US-101 scenes loaded once)."""
+    train, val = lh.load_us101()  # the verdict's split
+    by_name = {Path(s.source).name: s for s in [*train, *val]}
+    groups = scene_groups(run_record, [Path(s.source).name for s in val])
+    return groups, {g: [by_name[f] for f in files] for g, files in groups.items()}
+
+
 def all_windows(sim: Any, horizon: int, prime: int) -> list[Any]:
     """Every window of every recording with all its present vehicles controlled (the verdict's ``"all"`` windows,
     each once)."""
@@ -117,10 +125,10 @@ def lane_changes(df: pd.DataFrame) -> pd.DataFrame:
     return out.join((last["lane_offset"] - last["logged_lane_offset"]).rename("lateral_error"))
 
 
-def lane_record(df: pd.DataFrame) -> dict[str, Any]:
-    """How many vehicle-windows change lanes in the log and in the simulation, and the summed squared lane-offset
-    error at the last step over those where neither does (pooled into an in-lane lateral RMSE by :func:`table`)."""
-    lanes = lane_changes(df)
+def lane_record(lanes: pd.DataFrame) -> dict[str, Any]:
+    """How many vehicle-windows of :func:`lane_changes` change lanes in the log and in the simulation, and the summed
+    squared lane-offset error at the last step over those where neither does (pooled into an in-lane lateral RMSE by
+    :func:`table`)."""
     in_lane = lanes[~lanes["log"] & ~lanes["sim"]]
     return {
         "vehicle_windows": len(lanes),
@@ -131,20 +139,35 @@ def lane_record(df: pd.DataFrame) -> dict[str, Any]:
     }
 
 
-def onset_kinds(df: pd.DataFrame) -> dict[str, Any]:
+def onset_rows(df: pd.DataFrame, **before: tuple[str, int]) -> pd.DataFrame:
+    """Each vehicle's first colliding row in a window, with ``prev_gap`` (its gap to its leader one step before),
+    ``at_start`` (it collides from the window's first step) and ``into_leader`` (``prev_gap`` under
+    :data:`INTO_LEADER_GAP`, not at the start); ``before`` adds columns NAME=(column, steps) read that many steps
+    earlier."""
+    rows = df.sort_values(["rollout", "vehicle_id", "step"])
+    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
+    shifted = {"prev_gap": ("gap_to_leader", 1), **before}
+    rows = rows.assign(
+        first_row=per_vehicle["step"].transform("min"),
+        **{name: per_vehicle[column].shift(steps) for name, (column, steps) in shifted.items()},
+    )
+    first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
+    at_start = first["step"] == first["first_row"]
+    return first.assign(at_start=at_start, into_leader=~at_start & (first["prev_gap"] < INTO_LEADER_GAP))
+
+
+def onset_kinds(df: pd.DataFrame, lanes: pd.DataFrame | None = None) -> dict[str, Any]:
     """Where the simulated collisions start (each vehicle's first colliding step in a window): ``into_leader`` when
     the vehicle's gap to its own leader was under :data:`INTO_LEADER_GAP` one step before (it drove into the vehicle
     ahead), ``at_start`` when it collides from the window's first step, else ``other`` (a neighbour beside it, a
     vehicle cutting in, or one driving into it from behind); with each onset's step and the distance between its
     simulated and logged lane offset there, for pooled medians; and how many of the colliding vehicles change lanes
-    in the window in the log (``log_lane_change``) or in the simulation (``sim_lane_change``)."""
-    rows = df.sort_values(["rollout", "vehicle_id", "step"])
-    per_vehicle = rows.groupby(["rollout", "vehicle_id"])
-    rows = rows.assign(prev_gap=per_vehicle["gap_to_leader"].shift(1), first_row=per_vehicle["step"].transform("min"))
-    first = rows[rows["is_colliding"]].groupby(["rollout", "vehicle_id"]).head(1)
-    at_start = first["step"] == first["first_row"]
-    into = ~at_start & (first["prev_gap"] < INTO_LEADER_GAP)
-    changes = lane_changes(df).loc[pd.MultiIndex.from_frame(first[["rollout", "vehicle_id"]])]
+    in the window in the log (``log_lane_change``) or in the simulation (``sim_lane_change``; ``lanes``: the
+    :func:`lane_changes` of ``df`` when already computed)."""
+    first = onset_rows(df)
+    at_start, into = first["at_start"], first["into_leader"]
+    lanes = lane_changes(df) if lanes is None else lanes
+    changes = lanes.loc[pd.MultiIndex.from_frame(first[["rollout", "vehicle_id"]])]
     return {
         "onsets": len(first),
         "into_leader": int(into.sum()),
@@ -161,8 +184,9 @@ def measure(df: pd.DataFrame, logged: bool = False) -> dict[str, Any]:
     column = "logged_is_colliding" if logged else "is_colliding"
     ev = events(df, column)
     per_window = df.groupby("rollout")[column].any()
+    lanes = None if logged else lane_changes(df)
     return {
-        **({} if logged else {"onset_kinds": onset_kinds(df), "lanes": lane_record(df)}),
+        **({} if lanes is None else {"onset_kinds": onset_kinds(df, lanes), "lanes": lane_record(lanes)}),
         "collision_rate": float(df[column].mean()),
         "colliding_steps": int(df[column].sum()),
         "vehicle_steps": len(df),
@@ -186,17 +210,11 @@ def main(argv: list[str] | None = None) -> None:
     from sb3_psgail.evaluation import BASELINES, evaluate
     from sb3_psgail.sim.simulator import Simulator
 
-    train, val = lh.load_us101()  # the verdict's split, loaded once
-    scenes = {Path(s.source).name: s for s in [*train, *val]}
-    groups = scene_groups(args.run_record, [Path(s.source).name for s in val])
-    sims = {g: Simulator([scenes[f] for f in files]) for g, files in groups.items()}
+    groups, scenes = group_scenes(args.run_record)
+    sims = {g: Simulator(group) for g, group in scenes.items()}
     specs = {g: all_windows(sim, HORIZON, lh.PRIME) for g, sim in sims.items()}
 
-    methods: dict[str, Any] = {}
-    for item in filter(None, [*args.models.split(","), *args.add_models.split(",")]):  # once per model
-        name, path = item.split("=", 1)
-        full = Path(path) if Path(path).is_absolute() else lh.REPO / path
-        methods[name] = (lh.algo_class(name.split("_")[0]), full.resolve())
+    methods: dict[str, Any] = dict(lh.parse_models([*args.models.split(","), *args.add_models.split(",")]))
     methods["constant_velocity"] = (None, None)
     methods["idm_mobil"] = (None, None)
 

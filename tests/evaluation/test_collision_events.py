@@ -58,7 +58,7 @@ def test_a_jump_of_the_lane_offset_is_a_lane_change_and_in_lane_error_leaves_cha
     lanes = ce.lane_changes(df)
     assert lanes["log"].to_dict() == {(0, 7): False, (0, 8): True, (0, 9): False}
     assert lanes["sim"].to_dict() == {(0, 7): True, (0, 8): False, (0, 9): False}
-    rec = ce.lane_record(df)
+    rec = ce.lane_record(lanes)
     # only vehicle 9 keeps its lane in both: its error at the last step is 0.5 m
     assert (rec["vehicle_windows"], rec["log_lane_changes"], rec["sim_lane_changes"], rec["in_lane_windows"]) == (3, 1, 1, 1)
     assert rec["in_lane_lateral_sq_sum"] == 0.25
