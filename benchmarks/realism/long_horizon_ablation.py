@@ -134,6 +134,10 @@ ARMS["aa_synth_recdisc4"] = {
     "shares": ARMS["p_synth95"]["shares"],
     "curriculum": ARMS["p_synth95"]["curriculum"],
 }
+# v trained on every scene and its mirror image: the drivers drift left on straight roads (US-101's scenes curve left
+# on average, so its drivers turn left more than right), and a sideways drift of a metre in 20 s puts a wheel in the
+# next lane
+ARMS["ab_mirror_recdisc4"] = {**ARMS["v_recdisc4_lambda95"], "mirror": True}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
@@ -155,7 +159,11 @@ def make_env_and_demos(settings: dict[str, Any], seed: int) -> tuple[Any, list[A
     from sb3_psgail.envs import DrivingVecEnv
     from sb3_psgail.sim.simulator import Simulator
 
-    ts = lh.training_set(settings.get("shares", lh.DEFAULT_SHARES), hold_out_selection=bool(settings.get("select_every")))
+    ts = lh.training_set(
+        settings.get("shares", lh.DEFAULT_SHARES),
+        hold_out_selection=bool(settings.get("select_every")),
+        mirror=bool(settings.get("mirror")),
+    )
     sim = Simulator(ts.scenes)
     env = DrivingVecEnv(
         ts.scenes,

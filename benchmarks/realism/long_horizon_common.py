@@ -121,10 +121,12 @@ def selection_split() -> tuple[list[Any], list[Any]]:
     return us[-N_SELECT_US101:], pairs[-N_SELECT_PAIRS:]
 
 
-def training_set(shares: dict[str, float], hold_out_selection: bool = False) -> TrainingSet:
+def training_set(shares: dict[str, float], hold_out_selection: bool = False, mirror: bool = False) -> TrainingSet:
     """Every training scene of the roads with a positive share, their controllable masks and scene weights.
 
-    With ``hold_out_selection`` the scenes of :func:`selection_split` are left out (of the env and the experts).
+    With ``hold_out_selection`` the scenes of :func:`selection_split` are left out (of the env and the experts); with
+    ``mirror`` every training scene is followed by its mirror image (:func:`sb3_psgail.data.augment.mirror_scene`),
+    each road keeping its share.
     """
     parts: list[tuple[str, list[Any], list[np.ndarray | None]]] = []
     held = set()
@@ -142,6 +144,10 @@ def training_set(shares: dict[str, float], hold_out_selection: bool = False) -> 
     if shares.get("synthetic", 0) > 0:
         train = load_synthetic(0)
         parts.append(("synthetic", train, [None] * len(train)))
+    if mirror:
+        from sb3_psgail.data.augment import with_mirror_images
+
+        parts = [(road, with_mirror_images(scenes), [m for m in masks for _ in (0, 1)]) for road, scenes, masks in parts]
     from sb3_psgail.data.sources import scene_weights
 
     out = TrainingSet([], [], [], [])
