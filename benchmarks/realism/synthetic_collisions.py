@@ -32,6 +32,27 @@ from us101_collision_events import onset_kinds, onset_rows
 
 #: a change of the gap to the leader by more than this within 2 s is a new leader (a cut-in or a lane change). Units: m
 LEADER_CHANGE_JUMP = 8.0
+#: the merge zone of the synthetic roads starts this far before the on-ramp's first merge point and ends at the ramp's
+#: end: the main-lane vehicles there slow for (replayed) ramp vehicles that merge at short gaps. Units: m
+MERGE_APPROACH = 100.0
+
+
+def merge_zone(
+    df: Any, ramp_start: float = lh.SYNTH["ramp_start"], ramp_end: float = lh.SYNTH["ramp_end"]
+) -> dict[str, float]:
+    """Collision rates inside the merge zone (``ramp_start - MERGE_APPROACH`` to ``ramp_end`` along the road, by the
+    vehicle's x) and outside it, and the share of all colliding steps that lie inside."""
+    col = df["is_colliding"].to_numpy(bool)
+    x = df["x"].to_numpy()
+    inside = (x >= ramp_start - MERGE_APPROACH) & (x < ramp_end)
+    return {
+        "from_m": ramp_start - MERGE_APPROACH,
+        "to_m": ramp_end,
+        "share_of_steps": float(inside.mean()),
+        "collision_rate_inside": float(col[inside].mean()) if inside.any() else float("nan"),
+        "collision_rate_outside": float(col[~inside].mean()) if (~inside).any() else float("nan"),
+        "share_of_colliding_steps_inside": float(col[inside].sum() / col.sum()) if col.any() else float("nan"),
+    }
 
 
 def breakdown(df: Any) -> dict[str, Any]:
@@ -60,6 +81,7 @@ def breakdown(df: Any) -> dict[str, Any]:
         "collision": [float(col[b == i].mean()) for i in sorted(set(b.tolist()))],
         "offroad": [float(off[b == i].mean()) for i in sorted(set(b.tolist()))],
     }
+    out["merge_zone"] = merge_zone(df)
     dist = df["distance_to_nearest_object"].to_numpy()
     out["speed_of_colliding_mean"] = float(df["speed"].to_numpy()[col].mean()) if col.any() else None
     out["logged_speed_of_colliding_mean"] = float(df["logged_speed"].to_numpy()[col].mean()) if col.any() else None

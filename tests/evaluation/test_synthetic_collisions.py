@@ -42,3 +42,14 @@ def test_far_behind_or_already_colliding_is_not_in_a_queue(benchmark_script):
     sc = benchmark_script("synthetic_collisions")
     assert sc.queue_behaviour(_queue([0.5] * 4, speed=0.2, gap=sc.QUEUE_GAP + 1.0))["0-0.5"]["steps"] == 0
     assert sc.queue_behaviour(_queue([0.5] * 4, speed=0.2, gap=1.0, colliding=True))["0-0.5"]["steps"] == 0
+
+
+def test_merge_zone_splits_the_colliding_steps_by_position_along_the_road(benchmark_script):
+    sc = benchmark_script("synthetic_collisions")
+    x = np.array([100.0, 520.0, 600.0, 749.0, 750.0, 1200.0])
+    df = pd.DataFrame({"x": x, "is_colliding": [False, True, True, False, True, False]})
+    zone = sc.merge_zone(df, ramp_start=600.0, ramp_end=750.0)
+    assert (zone["from_m"], zone["to_m"]) == (500.0, 750.0)
+    assert zone["share_of_steps"] == 0.5  # 520, 600 and 749 m; 750 m is past the ramp's end
+    assert zone["collision_rate_inside"] == 2 / 3 and zone["collision_rate_outside"] == 1 / 3
+    assert zone["share_of_colliding_steps_inside"] == 2 / 3
