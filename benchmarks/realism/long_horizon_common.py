@@ -97,12 +97,15 @@ def load_us101() -> tuple[list[Any], list[Any]]:
         return load_split(str(US101.resolve()))
 
 
-def load_synthetic(seed: int) -> list[Any]:
+def load_synthetic(seed: int, **overrides: Any) -> list[Any]:
+    """The synthetic long road :data:`SYNTH` of generator ``seed`` (``overrides``: other config fields, e.g.
+    ``on_ramp=False``)."""
     from sb3_psgail.data.synthetic import SyntheticConfig, synthetic_scenes
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return list(synthetic_scenes(SyntheticConfig.large(**SYNTH, seed=seed), cache_dir=SYNTH_CACHE))
+        config = SyntheticConfig.large(**{**SYNTH, **overrides}, seed=seed)
+        return list(synthetic_scenes(config, cache_dir=SYNTH_CACHE))
 
 
 @dataclasses.dataclass

@@ -7,7 +7,9 @@ with ``--seeds`` and ``--rollouts``, on other roads of the same generator. Each 
 colliding step in a window) is classified as in ``us101_collision_events.py`` (into its own leader, or not; lane
 changes), and the onsets into the leader are described by the speed, the acceleration one step before and whether
 the leader changed in the 2 s before (a gap jump of more than :data:`LEADER_CHANGE_JUMP`); and what a vehicle does
-next when it is slow and close behind its leader, against the log (:func:`queue_behaviour`).
+next when it is slow and close behind its leader, against the log (:func:`queue_behaviour`); and the collision rates
+inside and outside the merge zone (:func:`merge_zone`). With ``--no-ramp`` the same roads are drawn without their
+on-ramp: no merge and no standing queue.
 
 Run (repository root)::
 
@@ -15,6 +17,9 @@ Run (repository root)::
         --models psgail=benchmarks/results/long_horizon_v4/models/psgail_seed0.zip --out /tmp/synthetic_collisions.json
     # the roads the verdict never drives
     OMP_NUM_THREADS=1 python benchmarks/realism/synthetic_collisions.py --seeds 2,3,4 --rollouts 24 --models ... --out F
+    # and without their on-ramp
+    OMP_NUM_THREADS=1 python benchmarks/realism/synthetic_collisions.py --seeds 2,3,4 --no-ramp --rollouts 24 --models ... \
+        --out F
 """
 
 from __future__ import annotations
@@ -173,6 +178,7 @@ def main() -> None:
     p.add_argument("--models", default="", help="comma-separated name=model.zip (constant velocity and IDM always run)")
     p.add_argument("--seeds", default="", help="generator seeds of the roads (default: the verdict's road, seed 1)")
     p.add_argument("--rollouts", type=int, default=4, help="windows of 100 agents, over all the roads")
+    p.add_argument("--no-ramp", action="store_true", help="the same roads without their on-ramp (no merge, no standing queue)")
     p.add_argument("--real-speed-shares", action="store_true", help="also the real recordings' slow-traffic shares")
     p.add_argument("--out", required=True)
     args = p.parse_args()
@@ -188,7 +194,10 @@ def main() -> None:
 
     th.set_num_threads(1)
     seeds = [int(k) for k in args.seeds.split(",") if k.strip()]
-    road = Simulator([s for k in seeds for s in lh.load_synthetic(k)]) if seeds else lh.validation(True).synthetic
+    if args.no_ramp and not seeds:
+        p.error("--no-ramp needs --seeds (the verdict's road keeps its ramp)")
+    extra = {"on_ramp": False} if args.no_ramp else {}
+    road = Simulator([s for k in seeds for s in lh.load_synthetic(k, **extra)]) if seeds else lh.validation(True).synthetic
     methods: dict[str, Any] = {"constant_velocity": BASELINES["constant_velocity"](), "idm_mobil": BASELINES["idm_mobil"]()}
     for item in [v for v in args.models.split(",") if v]:
         name, _, path = item.partition("=")
@@ -197,6 +206,7 @@ def main() -> None:
         "command": " ".join(sys.argv),
         "seeds": seeds or [1],
         "rollouts": args.rollouts,
+        "on_ramp": not args.no_ramp,
         "provenance": lh.provenance(),
         "results": {},
     }
