@@ -1,4 +1,4 @@
-"""Where and when do the drivers collide and leave the road on the synthetic long road with 100 agents?
+"""Where and when do the drivers collide and leave the road on the synthetic long road with 100 agents (or more)?
 
 The long-horizon benchmark's synthetic evaluation (generator seed 1, 2 km, 100 controlled of the vehicles present,
 the others replaying the generated log, 20 s, 4 rollouts, seed 0), split by second of the rollout, by position along
@@ -9,7 +9,8 @@ changes), and the onsets into the leader are described by the speed, the acceler
 the leader changed in the 2 s before (a gap jump of more than :data:`LEADER_CHANGE_JUMP`); and what a vehicle does
 next when it is slow and close behind its leader, against the log (:func:`queue_behaviour`); and the collision rates
 inside and outside the merge zone (:func:`merge_zone`). With ``--no-ramp`` the same roads are drawn without their
-on-ramp: no merge and no standing queue.
+on-ramp: no merge and no standing queue; with ``--agents all`` every vehicle present over a window is controlled
+(none of them replays its log).
 
 Run (repository root)::
 
@@ -177,13 +178,19 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--models", default="", help="comma-separated name=model.zip (constant velocity and IDM always run)")
     p.add_argument("--seeds", default="", help="generator seeds of the roads (default: the verdict's road, seed 1)")
-    p.add_argument("--rollouts", type=int, default=4, help="windows of 100 agents, over all the roads")
+    p.add_argument("--rollouts", type=int, default=4, help="windows of --agents agents, over all the roads")
+    p.add_argument(
+        "--agents", default="100", help="controlled vehicles per window, or 'all' (every vehicle present throughout)"
+    )
     p.add_argument("--no-ramp", action="store_true", help="the same roads without their on-ramp (no merge, no standing queue)")
     p.add_argument("--real-speed-shares", action="store_true", help="also the real recordings' slow-traffic shares")
     p.add_argument("--out", required=True)
     args = p.parse_args()
     if args.rollouts < 1:
         p.error(f"--rollouts must be >= 1, got {args.rollouts}")
+    if args.agents != "all" and not (args.agents.isdigit() and int(args.agents) >= 1):
+        p.error(f"--agents must be a whole number >= 1 or 'all', got {args.agents!r}")
+    agents: int | str = args.agents if args.agents == "all" else int(args.agents)
 
     import torch as th
 
@@ -206,6 +213,7 @@ def main() -> None:
         "command": " ".join(sys.argv),
         "seeds": seeds or [1],
         "rollouts": args.rollouts,
+        "agents": agents,
         "on_ramp": not args.no_ramp,
         "provenance": lh.provenance(),
         "results": {},
@@ -214,7 +222,7 @@ def main() -> None:
         result["real_logged_speed_shares"] = real_speed_shares()
         print("real recordings", result["real_logged_speed_shares"], flush=True)
     for name, m in methods.items():
-        df = evaluate(m, None, n_controlled=100, n_rollouts=args.rollouts, horizon=200, seed=0, simulator=road, method=name)
+        df = evaluate(m, None, n_controlled=agents, n_rollouts=args.rollouts, horizon=200, seed=0, simulator=road, method=name)
         r = breakdown(df)
         result["results"][name] = r
         print(name, {k: v for k, v in r.items() if isinstance(v, float)}, flush=True)
