@@ -138,6 +138,10 @@ ARMS["aa_synth_recdisc4"] = {
 # on average, so its drivers turn left more than right), and a sideways drift of a metre in 20 s puts a wheel in the
 # next lane
 ARMS["ab_mirror_recdisc4"] = {**ARMS["v_recdisc4_lambda95"], "mirror": True}
+# v's runs (the same training per seed) keeping the checkpoint by RMSE plus 10 x the collision and offroad fractions on
+# a synthetic road with an on-ramp that v never trains on: most of v's collisions on unseen synthetic roads are at the
+# merge, where the selection scenes of US-101 and I-80 hold little
+ARMS["ac_select_synth10"] = {**ARMS["v_recdisc4_lambda95"], "select_synthetic_weight": 10.0}
 REFERENCE_MODELS = lh.REPO / "benchmarks" / "results" / "reproduce_small_v2_full" / "models"
 
 
@@ -267,7 +271,11 @@ def train_run(settings: dict[str, Any], name: str, seed: int, out: str) -> dict[
             t2 = time.perf_counter()
             score = {
                 "iteration": int(model.n_iterations),
-                **lh.selection_score(model, rates_weight=float(settings.get("select_rates_weight", 0.0))),
+                **lh.selection_score(
+                    model,
+                    rates_weight=float(settings.get("select_rates_weight", 0.0)),
+                    synthetic_weight=float(settings.get("select_synthetic_weight", 0.0)),
+                ),
             }
             select_s += time.perf_counter() - t2
             score["kept"] = score["score"] < best

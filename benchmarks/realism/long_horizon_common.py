@@ -328,12 +328,14 @@ def validation(with_synthetic: bool = False) -> Validation:
 _SELECT: dict[str, Any] = {}
 
 
-def selection_score(method: Any, rates_weight: float = 0.0) -> dict[str, float]:
+def selection_score(method: Any, rates_weight: float = 0.0, synthetic_weight: float = 0.0) -> dict[str, float]:
     """The checkpoint-selection score on the held-out selection split (lower is better).
 
     ``score_rmse`` is the sum over both roads of the position RMSE relative to constant velocity's on the same
     instances: US-101 at 5 s with every vehicle controlled (30 windows) and I-80 car following at 20 s. ``score`` adds
-    ``rates_weight`` times the summed fractions of steps colliding and off road on both roads (0: the RMSE alone).
+    ``rates_weight`` times the summed fractions of steps colliding and off road on both roads (0: the RMSE alone), and
+    ``synthetic_weight`` times those fractions on the synthetic long road of generator seed 0 (100 agents, 4 windows of
+    20 s; a road only the arms with a synthetic share train on, and none of the evaluations drives).
     """
     from sb3_psgail.evaluation import BASELINES, evaluate, rmse_by_horizon
     from sb3_psgail.sim.simulator import Simulator
@@ -360,10 +362,18 @@ def selection_score(method: Any, rates_weight: float = 0.0) -> dict[str, float]:
     got, cv = both(method), _SELECT["cv"]
     rmse = got["us101_rmse_pos_5s"] / cv["us101_rmse_pos_5s"] + got["i80_rmse_pos_20s"] / cv["i80_rmse_pos_20s"]
     rates = got["us101_collision"] + got["us101_offroad"] + got["i80_collision"] + got["i80_offroad"]
+    synthetic = 0.0
+    if synthetic_weight > 0:
+        if "synthetic" not in _SELECT:
+            _SELECT["synthetic"] = Simulator(load_synthetic(0))
+        df_s = evaluate(method, None, n_controlled=100, n_rollouts=4, horizon=200, seed=0, simulator=_SELECT["synthetic"])
+        got["synthetic_collision"] = float(df_s["is_colliding"].mean())
+        got["synthetic_offroad"] = float(df_s["is_offroad"].mean())
+        synthetic = got["synthetic_collision"] + got["synthetic_offroad"]
     return {
         **got,
         "score_rmse": rmse,
-        "score": rmse + rates_weight * rates,
+        "score": rmse + rates_weight * rates + synthetic_weight * synthetic,
         "cv_us101_rmse_pos_5s": cv["us101_rmse_pos_5s"],
         "cv_i80_rmse_pos_20s": cv["i80_rmse_pos_20s"],
     }
