@@ -134,9 +134,8 @@ ARMS["aa_synth_recdisc4"] = {
     "shares": ARMS["p_synth95"]["shares"],
     "curriculum": ARMS["p_synth95"]["curriculum"],
 }
-# v trained on every scene and its mirror image: the drivers drift left on straight roads (US-101's scenes curve left
-# on average, so its drivers turn left more than right), and a sideways drift of a metre in 20 s puts a wheel in the
-# next lane
+# v trained on every scene and its mirror image: one seed drifted left on straight roads, and US-101's scenes curve left
+# on average (so its drivers turn left more than right); other seeds turned out to drift either way
 ARMS["ab_mirror_recdisc4"] = {**ARMS["v_recdisc4_lambda95"], "mirror": True}
 # v's runs (the same training per seed) keeping the checkpoint by RMSE plus 10 x the collision and offroad fractions on
 # a synthetic road with an on-ramp that v never trains on: most of v's collisions on unseen synthetic roads are at the

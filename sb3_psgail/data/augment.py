@@ -1,9 +1,9 @@
 """Scene transforms that make more training data out of a recording.
 
-:func:`mirror_scene` reflects a recording left for right. Recorded roads are not symmetric (US-101's scenes curve
-left more than right on average, so its drivers turn left more than right), and a policy that reads the lane
-curvature imperfectly keeps the average turn as a bias on every road, drifting sideways on a straight one. Training on
-each scene and its mirror image makes every left turn of the data also a right turn.
+:func:`mirror_scene` reflects a recording left for right, so that every left turn of the data is also a right turn:
+recorded roads are not symmetric (US-101's scenes curve left more than right on average). As an augmentation of the
+long-horizon recipe it did not help: the learned drivers kept a side bias of their own, whichever way, and drove
+US-101 worse at the same budget (``benchmarks/results/long_horizon_ablation_s12/``).
 """
 
 from __future__ import annotations
@@ -54,13 +54,12 @@ def mirror_scene(scene: Scene) -> Scene:
     """
     if scene.scene_id.endswith(MIRROR_SUFFIX):
         raise ValueError(f"scene {scene.scene_id!r} is already mirrored; mirror its recording instead")
-    heading = np.where(scene.present, -scene.heading, np.nan)
     return dataclasses.replace(
         scene,
         scene_id=f"{scene.scene_id}{MIRROR_SUFFIX}",
         roadway=mirror_roadway(scene.roadway),
         y=np.where(scene.present, -scene.y, np.nan),
-        heading=heading,
+        heading=np.where(scene.present, -scene.heading, np.nan),
         meta={**scene.meta, "mirrored_from": scene.scene_id},
     ).validate()
 
